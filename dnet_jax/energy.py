@@ -1,0 +1,129 @@
+"""Masked spring energy, real-space forces and the virial stress of a network.
+
+Each active bond ``b`` (valid and intact) is a Hookean spring of rest length ``l0`` and
+stiffness ``mu`` in stress units, with tension ``T = mu (l - l0) / l0`` and energy
+``mu l0 / 2 ((l - l0) / l0)**2``: a spring constant ``k = mu / l0``. It is built as jax-md's
+``energy.simple_spring_bond`` (``epsilon = k * active``, ``length = l0``) over
+``space.periodic_general`` with fractional coordinates, so a constant-area uniaxial stretch
+
+    L_y = L_y0 (1 + eps),  L_x = L_x0 / (1 + eps)
+
+is a change of box only (:func:`strained_box`). A broken bond has ``epsilon = 0``: it
+contributes exactly zero energy, force and stress, and no array changes shape.
+
+The stress is the Irving-Kirkwood (virial) tensor, tension positive,
+
+    Sigma = (1/A) sum_b T_b l_b (e_b outer e_b),
+
+split into its sacrificial and matrix parts, which add up to the total. ``jax_md.quantity.stress``
+gives the same tensor with the opposite (pressure-like) sign; the tests check the two agree and
+that ``Sigma_yy - Sigma_xx = (1/A) dE/deps`` at fixed fractional positions.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from jax_md import energy as jmd_energy
+from jax_md import space
+from jaxtyping import Array, Float
+
+from .network import MATRIX, SACRIFICIAL, Network
+
+
+def strained_box(box0: Float[Array, "2 2"], eps) -> Float[Array, "2 2"]:
+    """Box after a constant-area uniaxial stretch ``eps`` along y (affine map of box0)."""
+    one = jnp.ones_like(eps)
+    stretch = jnp.diag(jnp.stack([one / (1.0 + eps), one * (1.0 + eps)]))
+    return stretch @ box0
+
+
+def spring_constants(net: Network) -> Float[Array, " b"]:
+    """``k = mu / l0`` for active bonds, 0 for broken or padding bonds."""
+    return jnp.where(net.active, net.mu / net.l0, 0.0)
+
+
+def energy_fn(net: Network, box, bond_mask=None):
+    """The network's energy as a function of fractional positions, a jax-md bonded potential.
+
+    Args:
+        net: the network (its bonds, ``l0``, ``mu`` and intact mask are used).
+        box: the current box, shape ``(2, 2)``.
+        bond_mask: optional extra boolean mask, shape ``(b,)`` (e.g. one kind of bond).
+
+    Returns:
+        ``E(positions, **kwargs)``: energy in units of ``mu_s * L_unit**2``; accepts jax-md's
+        ``perturbation=`` keyword (used by ``quantity.stress``).
+    """
+    k = spring_constants(net)
+    if bond_mask is not None:
+        k = jnp.where(bond_mask, k, 0.0)
+    displacement, _ = space.periodic_general(box, fractional_coordinates=True)
+    return jmd_energy.simple_spring_bond(displacement, net.bonds, length=net.l0, epsilon=k)
+
+
+def total_energy(net: Network, positions, box) -> Array:
+    """Total spring energy at fractional ``positions`` (shape ``(n, 2)``) in ``box``."""
+    return energy_fn(net, box)(positions)
+
+
+def real_forces(net: Network, positions, box) -> Float[Array, "n 2"]:
+    """Real-space node forces ``F = -dE/dr`` with ``r = box @ s``, shape ``(n, 2)``.
+
+    The gradient with respect to fractional coordinates is ``box.T @ dE/dr``; FIRE and the
+    force tolerance act on the real force, so this undoes that metric factor.
+    """
+    g_frac = jax.grad(energy_fn(net, box))(positions)
+    return -jnp.linalg.solve(box.T, g_frac.T).T
+
+
+def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
+    """Real minimum-image bond vectors ``r_j - r_i``, shape ``(b, 2)``."""
+    d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
+    d = d - jnp.round(d)
+    return d @ box.T
+
+
+def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:
+    return jnp.linalg.norm(bond_vectors(net, positions, box), axis=-1)
+
+
+def bond_strains(net: Network, positions, box) -> Float[Array, " b"]:
+    """Bond strain ``(l - l0) / l0`` for every bond (broken ones included), shape ``(b,)``."""
+    return bond_lengths(net, positions, box) / net.l0 - 1.0
+
+
+def bond_tensions(net: Network, positions, box) -> Float[Array, " b"]:
+    """Bond stress ``sigma_sb = T = mu (l - l0) / l0``, zero for broken bonds, shape ``(b,)``."""
+    return jnp.where(net.active, net.mu * bond_strains(net, positions, box), 0.0)
+
+
+def area(box) -> Array:
+    return jnp.abs(jnp.linalg.det(box))
+
+
+def bond_stress_contributions(net: Network, positions, box) -> Float[Array, "b 2 2"]:
+    """Each bond's Kirkwood term ``T l (e outer e) / A``, shape ``(b, 2, 2)``."""
+    d = bond_vectors(net, positions, box)
+    l = jnp.linalg.norm(d, axis=-1)
+    t = jnp.where(net.active, net.mu * (l / net.l0 - 1.0), 0.0)
+    safe_l = jnp.where(l > 0, l, 1.0)
+    return (t / safe_l)[:, None, None] * d[:, :, None] * d[:, None, :] / area(box)
+
+
+def stress(net: Network, positions, box) -> dict:
+    """Virial stress tensors, tension positive, shape ``(2, 2)`` each.
+
+    Returns a dict with ``total``, ``sacrificial`` and ``matrix``; the parts add up to the
+    total. ``Sigma_yy = out["total"][1, 1]`` is "the stress" of the paper.
+    """
+    c = bond_stress_contributions(net, positions, box)
+    sac = jnp.sum(jnp.where((net.kind == SACRIFICIAL)[:, None, None], c, 0.0), axis=0)
+    mat = jnp.sum(jnp.where((net.kind == MATRIX)[:, None, None], c, 0.0), axis=0)
+    return {"total": sac + mat, "sacrificial": sac, "matrix": mat}
+
+
+def stress_yy(net: Network, positions, box) -> Array:
+    """``(Sigma_yy total, sacrificial, matrix)`` as a shape ``(3,)`` array."""
+    s = stress(net, positions, box)
+    return jnp.stack([s["total"][1, 1], s["sacrificial"][1, 1], s["matrix"][1, 1]])

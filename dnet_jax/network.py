@@ -1,0 +1,229 @@
+"""The `Network` pytree: a 2D periodic spring network with a bond mask.
+
+A network is a set of nodes in a periodic box joined by Hookean springs. Node positions are
+stored in *fractional* coordinates ``s`` in the unit square, so the real position is
+``r = box @ s``; a macroscopic deformation changes the box only (jax-md's
+``space.periodic_general`` convention). Each bond carries its rest length ``l0``, stiffness
+``mu`` (tension ``T = mu (l - l0) / l0``), breaking threshold ``lam`` on the bond strain
+``(l - l0) / l0``, its kind (0 = sacrificial, 1 = matrix) and an ``intact`` flag.
+
+Breaking a bond flips ``intact``; array shapes never change, so jitted code never recompiles.
+``node_valid`` and ``bond_valid`` mark real entries, so networks of different sizes can be padded
+to one shape (:func:`pad`) and stacked for ``jax.vmap`` (:func:`stack`).
+
+The bond vector is the minimum image of the fractional separation. Because an affine strain
+changes the box and not ``s``, that image stays correct at any macroscopic strain as long as a
+bond's *non-affine* fractional separation stays below one half of the box (checked by
+:func:`max_fractional_extent`).
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+SACRIFICIAL = 0
+MATRIX = 1
+KIND_NAMES = {SACRIFICIAL: "sacrificial", MATRIX: "matrix"}
+
+
+class Network(eqx.Module):
+    """A periodic 2D spring network (immutable pytree).
+
+    Attributes:
+        positions: fractional node coordinates in ``[0, 1)``, shape ``(n, 2)``.
+        box: reference box at zero strain, shape ``(2, 2)``; columns are the cell vectors,
+            in units of the sacrificial bond length (``L = sqrt(N_S)`` for a square box).
+        bonds: node indices ``(i, j)`` of each bond, shape ``(b, 2)``, int32.
+        l0: rest lengths, shape ``(b,)``.
+        mu: spring stiffness (stress units, ``mu_s = 1``), shape ``(b,)``.
+        lam: breaking threshold on the bond strain, shape ``(b,)``.
+        kind: 0 for sacrificial, 1 for matrix bonds, shape ``(b,)``, int32.
+        intact: False once a bond has broken, shape ``(b,)``.
+        bond_valid: False for padding bonds, shape ``(b,)``.
+        node_valid: False for padding nodes, shape ``(n,)``.
+        in_sacrificial: node belongs to the sacrificial network, shape ``(n,)``.
+        in_matrix: node belongs to the matrix network, shape ``(n,)``. In a double network
+            the sacrificial nodes belong to both.
+    """
+
+    positions: Float[Array, "n 2"]
+    box: Float[Array, "2 2"]
+    bonds: Int[Array, "b 2"]
+    l0: Float[Array, " b"]
+    mu: Float[Array, " b"]
+    lam: Float[Array, " b"]
+    kind: Int[Array, " b"]
+    intact: Bool[Array, " b"]
+    bond_valid: Bool[Array, " b"]
+    node_valid: Bool[Array, " n"]
+    in_sacrificial: Bool[Array, " n"]
+    in_matrix: Bool[Array, " n"]
+
+    @property
+    def n_nodes(self) -> int:
+        return self.positions.shape[-2]
+
+    @property
+    def n_bonds(self) -> int:
+        return self.bonds.shape[-2]
+
+    @property
+    def active(self) -> Bool[Array, " b"]:
+        """Bonds that carry load: valid and intact."""
+        return self.intact & self.bond_valid
+
+    def with_intact(self, intact: Bool[Array, " b"]) -> "Network":
+        """A copy with a new intact mask (same shapes: no recompilation)."""
+        return eqx.tree_at(lambda n: n.intact, self, jnp.asarray(intact, bool))
+
+    def with_params(self, *, mu=None, lam=None) -> "Network":
+        """A copy with new per-bond ``mu`` and/or ``lam`` (arrays of shape ``(b,)``)."""
+        net = self
+        if mu is not None:
+            net = eqx.tree_at(lambda n: n.mu, net, jnp.broadcast_to(mu, net.mu.shape).astype(net.mu.dtype))
+        if lam is not None:
+            net = eqx.tree_at(lambda n: n.lam, net, jnp.broadcast_to(lam, net.lam.shape).astype(net.lam.dtype))
+        return net
+
+    def only_kind(self, kind: int) -> "Network":
+        """The same network with every bond of the other kind switched off (one network alone)."""
+        return self.with_intact(self.intact & (self.kind == kind))
+
+
+def make_network(positions, box, bonds, l0, mu, lam, kind, intact=None, in_sacrificial=None,
+                 in_matrix=None, dtype=None) -> Network:
+    """Build a `Network` from array-likes, checking shapes and values on the host.
+
+    ``in_sacrificial`` / ``in_matrix`` default to the nodes touched by a bond of that kind, or
+    to every node when the network has bonds of one kind only. ``dtype`` defaults to the
+    current default float (float64 when x64 is enabled).
+    """
+    dtype = dtype or jnp.zeros(()).dtype
+    positions = np.asarray(positions, np.float64)
+    bonds = np.asarray(bonds, np.int64).reshape(-1, 2)
+    n, b = positions.shape[0], bonds.shape[0]
+    if positions.ndim != 2 or positions.shape[1] != 2:
+        raise ValueError(f"positions must have shape (n, 2), got {positions.shape}")
+    if b and (bonds.min() < 0 or bonds.max() >= n):
+        raise ValueError(f"bond endpoints must lie in [0, {n}), got [{bonds.min()}, {bonds.max()}]")
+    arrays = {k: np.broadcast_to(np.asarray(v, np.float64), (b,)) for k, v in
+              dict(l0=l0, mu=mu, lam=lam).items()}
+    for name, v in arrays.items():
+        if not np.all(np.isfinite(v)) or np.any(v <= 0):
+            raise ValueError(f"{name} must be finite and > 0 for every bond")
+    kind = np.broadcast_to(np.asarray(kind, np.int64), (b,))
+    if not np.all((kind == SACRIFICIAL) | (kind == MATRIX)):
+        raise ValueError("kind must be 0 (sacrificial) or 1 (matrix)")
+    intact = np.ones(b, bool) if intact is None else np.broadcast_to(np.asarray(intact, bool), (b,))
+    member = {}
+    for k, given in ((SACRIFICIAL, in_sacrificial), (MATRIX, in_matrix)):
+        if given is not None:
+            member[k] = np.broadcast_to(np.asarray(given, bool), (n,))
+        elif np.all(kind == k):
+            member[k] = np.ones(n, bool)
+        else:
+            member[k] = np.zeros(n, bool)
+            member[k][bonds[kind == k].ravel()] = True
+    return Network(
+        positions=jnp.asarray(np.mod(positions, 1.0), dtype),
+        box=jnp.asarray(box, dtype).reshape(2, 2),
+        bonds=jnp.asarray(bonds, jnp.int32),
+        l0=jnp.asarray(arrays["l0"], dtype),
+        mu=jnp.asarray(arrays["mu"], dtype),
+        lam=jnp.asarray(arrays["lam"], dtype),
+        kind=jnp.asarray(kind, jnp.int32),
+        intact=jnp.asarray(intact),
+        bond_valid=jnp.ones(b, bool),
+        node_valid=jnp.ones(n, bool),
+        in_sacrificial=jnp.asarray(member[SACRIFICIAL]),
+        in_matrix=jnp.asarray(member[MATRIX]),
+    )
+
+
+def pad(net: Network, n_nodes: int, n_bonds: int) -> Network:
+    """Pad a network to ``n_nodes`` nodes and ``n_bonds`` bonds.
+
+    Padding nodes sit at the origin with no bonds; padding bonds join node 0 to itself, have
+    ``l0 = mu = lam = 1`` (harmless values) and are neither valid nor intact, so they contribute
+    exactly zero energy, force and stress.
+    """
+    dn, db = n_nodes - net.n_nodes, n_bonds - net.n_bonds
+    if dn < 0 or db < 0:
+        raise ValueError(f"cannot pad a network of {net.n_nodes} nodes / {net.n_bonds} bonds "
+                         f"to {n_nodes} / {n_bonds}")
+
+    def grow(x, k, fill):
+        return jnp.concatenate([x, jnp.full((k,) + x.shape[1:], fill, x.dtype)])
+
+    return Network(
+        positions=grow(net.positions, dn, 0.0), box=net.box,
+        bonds=grow(net.bonds, db, 0), l0=grow(net.l0, db, 1.0), mu=grow(net.mu, db, 1.0),
+        lam=grow(net.lam, db, 1.0), kind=grow(net.kind, db, MATRIX),
+        intact=grow(net.intact, db, False), bond_valid=grow(net.bond_valid, db, False),
+        node_valid=grow(net.node_valid, dn, False),
+        in_sacrificial=grow(net.in_sacrificial, dn, False),
+        in_matrix=grow(net.in_matrix, dn, False),
+    )
+
+
+def stack(nets: list[Network]) -> Network:
+    """Pad networks to a common shape and stack them along a new leading axis (for vmap)."""
+    n = max(x.n_nodes for x in nets)
+    b = max(x.n_bonds for x in nets)
+    padded = [pad(x, n, b) for x in nets]
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *padded)
+
+
+def unpad(net: Network) -> Network:
+    """Drop padding entries (host-side; inverse of :func:`pad` for unstacked networks)."""
+    nv = np.asarray(net.node_valid)
+    bv = np.asarray(net.bond_valid)
+    if not nv[: nv.sum()].all() or not bv[: bv.sum()].all():
+        raise ValueError("padding must come after the real entries")
+    n, b = int(nv.sum()), int(bv.sum())
+    return Network(net.positions[:n], net.box, net.bonds[:b], net.l0[:b], net.mu[:b],
+                   net.lam[:b], net.kind[:b], net.intact[:b], net.bond_valid[:b],
+                   net.node_valid[:n], net.in_sacrificial[:n], net.in_matrix[:n])
+
+
+def coordination(net: Network) -> dict:
+    """Coordination numbers, as measured, for each kind of bond (host-side).
+
+    ``z = 2 B / N`` over the nodes that belong to each network (``in_sacrificial``,
+    ``in_matrix``) and its active bonds; rattlers are member nodes with fewer than 3 active
+    bonds of that kind (isolated nodes included).
+    """
+    bonds = np.asarray(net.bonds)
+    kind = np.asarray(net.kind)
+    active = np.asarray(net.active)
+    n = int(np.asarray(net.node_valid).sum())
+    out = {}
+    for k, name in KIND_NAMES.items():
+        sel = (kind == k) & np.asarray(net.bond_valid)
+        if not sel.any():
+            continue
+        members = np.asarray(net.in_sacrificial if k == SACRIFICIAL else net.in_matrix)[:n]
+        deg = np.bincount(bonds[sel & active].ravel(), minlength=n)[:n]
+        n_k = int(members.sum())
+        key = name[0]
+        out[f"n_nodes_{key}"] = n_k
+        out[f"n_bonds_{key}"] = int((sel & active).sum())
+        out[f"z_{key}"] = 2.0 * int((sel & active).sum()) / max(n_k, 1)
+        out[f"rattlers_{key}"] = int(((deg < 3) & members).sum())
+    return out
+
+
+def max_fractional_extent(net: Network, positions=None) -> Array:
+    """Largest component of an active bond's minimum-image fractional separation.
+
+    The minimum-image convention is exact while this is below 0.5; it is the quantity to watch
+    at very large strain or after a crack opens.
+    """
+    s = net.positions if positions is None else positions
+    d = s[net.bonds[:, 1]] - s[net.bonds[:, 0]]
+    d = d - jnp.round(d)
+    return jnp.max(jnp.where(net.active[:, None], jnp.abs(d), 0.0))

@@ -1,0 +1,165 @@
+"""Energy minimisation of a network at fixed box with jax-md's FIRE.
+
+FIRE (Bitzek et al., PRL 97, 170201 (2006)) is damped molecular dynamics that mixes the velocity
+towards the force direction and adapts its time step. Here ``jax_md.minimize.fire_descent``
+runs inside a jitted ``lax.while_loop`` that stops when the rms real-space node force
+
+    sqrt(mean_i |F_i|**2)   (over valid nodes)
+
+falls below ``force_tol`` (the paper's 1e-6) or after ``max_steps``. The result says whether it
+converged: where float32 cannot reach the tolerance the answer is ``converged = False``, never a
+silent success. Everything is a pure function of ``(network, positions, box)``: it works under
+``jax.vmap`` over parameter sets or over padded networks, and a new intact mask never recompiles.
+
+Two details of jax-md's FIRE matter here and are handled:
+
+* Positions are fractional but FIRE must move nodes with the *real* force; the force function
+  handed to FIRE is the real-space force and ``shift_fn`` maps the real step back to fractional.
+* jax-md's FIRE adds 1e-6 to ``|F|**2`` in its velocity mixing, which spoils the mixing once
+  ``|F| < 1e-3``, far above our tolerance. FIRE's trajectory is unchanged by scaling the force by
+  ``c`` and the time steps by ``1 / sqrt(c)``; ``FireSettings.force_scale`` (default 1e6) does
+  that so the regularisation is negligible.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jax_md import minimize, space
+from jaxtyping import Array, Bool, Float, Int
+
+from .energy import real_forces, total_energy
+from .network import Network
+
+
+class FireSettings(eqx.Module):
+    """FIRE parameters and stopping rule (static: a change recompiles, a new network does not).
+
+    Attributes:
+        force_tol: stop when the rms node force is below this (stress x length units).
+        max_steps: stop after this many FIRE steps and report ``converged = False``.
+        dt_start, dt_max: initial and largest time step (mass 1).
+        n_min, f_inc, f_dec, alpha_start, f_alpha: the usual FIRE constants (Bitzek et al.).
+        force_scale: internal force scaling that keeps jax-md's 1e-6 regularisation negligible
+            (trajectory-neutral; see the module docstring).
+    """
+
+    force_tol: float = eqx.field(static=True, default=1e-6)
+    max_steps: int = eqx.field(static=True, default=200_000)
+    dt_start: float = eqx.field(static=True, default=0.1)
+    dt_max: float = eqx.field(static=True, default=0.4)
+    n_min: int = eqx.field(static=True, default=5)
+    f_inc: float = eqx.field(static=True, default=1.1)
+    f_dec: float = eqx.field(static=True, default=0.5)
+    alpha_start: float = eqx.field(static=True, default=0.1)
+    f_alpha: float = eqx.field(static=True, default=0.99)
+    force_scale: float = eqx.field(static=True, default=1e6)
+
+    def __check_init__(self):
+        if not (0 < self.force_tol < 1):
+            raise ValueError(f"force_tol must lie in (0, 1), got {self.force_tol}")
+        if not (isinstance(self.max_steps, int) and self.max_steps >= 1):
+            raise ValueError(f"max_steps must be an integer >= 1, got {self.max_steps}")
+        if not (0 < self.dt_start <= self.dt_max):
+            raise ValueError("need 0 < dt_start <= dt_max")
+        if not (0 < self.f_dec < 1 < self.f_inc):
+            raise ValueError("need 0 < f_dec < 1 < f_inc")
+        if not (0 < self.alpha_start < 1 and 0 < self.f_alpha <= 1):
+            raise ValueError("need 0 < alpha_start < 1 and 0 < f_alpha <= 1")
+        if not self.force_scale > 0:
+            raise ValueError("force_scale must be > 0")
+
+
+class RelaxResult(eqx.Module):
+    """Outcome of a relaxation.
+
+    Attributes:
+        positions: relaxed fractional positions, shape ``(n, 2)``.
+        energy: spring energy at ``positions``.
+        rms_force: rms real-space node force over valid nodes.
+        max_force: largest node force magnitude.
+        steps: FIRE steps taken.
+        converged: ``rms_force < force_tol``.
+    """
+
+    positions: Float[Array, "n 2"]
+    energy: Float[Array, ""]
+    rms_force: Float[Array, ""]
+    max_force: Float[Array, ""]
+    steps: Int[Array, ""]
+    converged: Bool[Array, ""]
+
+
+def force_norms(net: Network, forces) -> tuple[Array, Array]:
+    """``(rms, max)`` of the node force magnitudes over valid nodes."""
+    f2 = jnp.where(net.node_valid, jnp.sum(forces**2, axis=-1), 0.0)
+    n = jnp.maximum(jnp.sum(net.node_valid), 1)
+    return jnp.sqrt(jnp.sum(f2) / n), jnp.sqrt(jnp.max(f2))
+
+
+def fire_minimizer(force_fn, shift_fn, settings: FireSettings):
+    """jax-md FIRE on ``force_fn`` with the trajectory-neutral force scaling of the settings.
+
+    Returns ``(init_fn, apply_fn, unscale)``; ``unscale(state.force)`` is the physical force.
+    """
+    c = settings.force_scale
+    root_c = c**0.5
+
+    def scaled_force(x, **kwargs):
+        return c * force_fn(x, **kwargs)
+
+    init, apply = minimize.fire_descent(
+        scaled_force, shift_fn, dt_start=settings.dt_start / root_c,
+        dt_max=settings.dt_max / root_c, n_min=settings.n_min, f_inc=settings.f_inc,
+        f_dec=settings.f_dec, alpha_start=settings.alpha_start, f_alpha=settings.f_alpha)
+    return init, apply, lambda f: f / c
+
+
+def relax(net: Network, box, positions=None, settings: FireSettings = FireSettings()) -> RelaxResult:
+    """Minimise the spring energy over node positions at fixed ``box`` with FIRE.
+
+    Args:
+        net: network; its ``positions`` are the start unless ``positions`` is given.
+        box: current box, shape ``(2, 2)`` (e.g. ``strained_box(net.box, eps)``).
+        positions: optional fractional start positions, shape ``(n, 2)``.
+        settings: FIRE settings and stopping rule.
+
+    Returns:
+        A `RelaxResult`. Jit-compatible and vmappable; wrap in ``jax.jit`` (or use
+        :func:`relax_jit`) for speed.
+    """
+    s0 = net.positions if positions is None else positions
+    _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=True)
+
+    def force(s):
+        return jnp.where(net.node_valid[:, None], real_forces(net, s, box), 0.0)
+
+    init, apply, unscale = fire_minimizer(force, shift, settings)
+    tol = jnp.asarray(settings.force_tol, s0.dtype)
+
+    def rms(state):
+        return force_norms(net, unscale(state.force))[0]
+
+    def cond(carry):
+        state, step = carry
+        return (rms(state) >= tol) & (step < settings.max_steps)
+
+    def body(carry):
+        state, step = carry
+        return apply(state), step + 1
+
+    state0 = init(s0)
+    state, steps = jax.lax.while_loop(cond, body, (state0, jnp.zeros((), jnp.int32)))
+    f_rms, f_max = force_norms(net, unscale(state.force))
+    return RelaxResult(
+        positions=state.position,
+        energy=total_energy(net, state.position, box),
+        rms_force=f_rms,
+        max_force=f_max,
+        steps=steps,
+        converged=f_rms < tol,
+    )
+
+
+relax_jit = jax.jit(relax)
