@@ -68,20 +68,21 @@ def total_energy(net: Network, positions, box) -> Array:
 
 
 def real_forces(net: Network, positions, box) -> Float[Array, "n 2"]:
-    """Real-space node forces ``F = -dE/dr`` with ``r = box @ s``, shape ``(n, 2)``.
+    """Real-space node forces ``F = -dE/dr``, shape ``(n, 2)``.
 
-    The gradient with respect to fractional coordinates is ``box.T @ dE/dr``; FIRE and the
-    force tolerance act on the real force, so this undoes that metric factor.
+    jax-md's ``space.transform`` (``r = box @ s``) carries a custom JVP that passes a
+    fractional tangent through unchanged, so ``jax.grad`` with respect to fractional
+    positions already is the real-space gradient ``dE/dr``. Every bond vector in this package
+    is built with ``space.transform`` so that all derivatives share that convention: a tangent
+    ``v`` of the fractional positions means the real displacement ``v``.
     """
-    g_frac = jax.grad(energy_fn(net, box))(positions)
-    return -jnp.linalg.solve(box.T, g_frac.T).T
+    return -jax.grad(energy_fn(net, box))(positions)
 
 
 def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
     """Real minimum-image bond vectors ``r_j - r_i``, shape ``(b, 2)``."""
     d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
-    d = d - jnp.round(d)
-    return d @ box.T
+    return space.transform(box, d - jnp.round(d))
 
 
 def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:

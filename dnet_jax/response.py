@@ -1,0 +1,228 @@
+"""Linear response of a relaxed network: Hessian-vector products, CG solves and moduli.
+
+Near a mechanical equilibrium ``s*`` at strain ``eps0``, write node positions as the affinely
+strained reference plus a real non-affine displacement ``u`` (shape ``(n, 2)``):
+
+    r = box(eps0 + d) @ s* + u,      f(u, d) = E(r(u, d)).
+
+(Derivatives in ``u`` are taken through jax-md's ``space.transform`` convention, in which a
+tangent of the fractional positions is a real displacement; see ``energy.real_forces``.)
+
+The relaxed response to a strain increment ``d`` solves the force balance to first order,
+
+    H du/d(d) = -d/d(d) grad_u f,     H = grad_u grad_u f    (Hessian, real coordinates),
+
+and the modulus is the total derivative ``G = dSigma_yy/deps = d_eps Sigma + grad_u Sigma . du``
+(affine term plus non-affine relaxation). ``H`` is never formed: a conjugate-gradient solve uses
+Hessian-vector products (``jax.jvp`` of ``jax.grad``) with a 2x2 block-Jacobi preconditioner.
+Zero modes (global translations, rattlers, floppy dangling parts) are harmless: the right-hand
+side has no component along them at a force-balanced state, CG stays in the range of ``H``, and
+isolated nodes get a zero preconditioner block. No FIRE is involved: this is exact to the CG
+tolerance.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from .energy import bond_vectors, spring_constants, strained_box, stress_yy, total_energy
+from .network import MATRIX, SACRIFICIAL, Network
+
+
+class CGSettings(eqx.Module):
+    """Conjugate-gradient stopping rule: ``|r| <= rtol |b|`` or ``max_iter`` iterations."""
+
+    rtol: float = eqx.field(static=True, default=1e-10)
+    max_iter: int = eqx.field(static=True, default=20_000)
+
+    def __check_init__(self):
+        if not (0 < self.rtol < 1):
+            raise ValueError(f"rtol must lie in (0, 1), got {self.rtol}")
+        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
+            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter}")
+
+
+class LinearSolve(eqx.Module):
+    """Result of a CG solve ``H x = b``: solution, iterations, relative residual, converged."""
+
+    x: Float[Array, "n 2"]
+    iterations: Int[Array, ""]
+    residual: Float[Array, ""]
+    converged: Bool[Array, ""]
+
+
+class Moduli(eqx.Module):
+    """Linear-response slopes ``dSigma_yy/deps`` (stress units) of one network state.
+
+    Attributes:
+        G: slope of the total stress.
+        G_sacrificial, G_matrix: slopes of the sacrificial and matrix parts of that stress
+            (they add up to ``G``); in a double network these are the paper's ``G_S``, ``G_M``.
+        solve: the CG solve behind them.
+    """
+
+    G: Float[Array, ""]
+    G_sacrificial: Float[Array, ""]
+    G_matrix: Float[Array, ""]
+    solve: LinearSolve
+
+
+def _positions(net: Network, s_star, eps0, u, d):
+    # jax-md convention (see energy.real_forces): a tangent of the fractional positions is a
+    # real displacement, so ``s_star + u`` has the right derivatives at u = 0, the only point
+    # where this map is differentiated.
+    return s_star + u, strained_box(net.box, eps0 + d)
+
+
+def _energy_of(net: Network, s_star, eps0):
+    def f(u, d):
+        s, box = _positions(net, s_star, eps0, u, d)
+        return total_energy(net, s, box)
+
+    return f
+
+
+def hvp_fn(net: Network, positions, eps0=0.0):
+    """``v -> H v`` at ``(positions, eps0)``, with ``H`` the real-space Hessian, ``(n, 2)``."""
+    f = _energy_of(net, positions, eps0)
+    zero_u = jnp.zeros_like(positions)
+    grad_u = jax.grad(f, argnums=0)
+
+    def hvp(v):
+        return jax.jvp(lambda u: grad_u(u, 0.0), (zero_u,), (v,))[1]
+
+    return hvp
+
+
+def block_jacobi(net: Network, positions, box) -> Float[Array, "n 2 2"]:
+    """Inverse 2x2 diagonal blocks of the Hessian (pseudo-inverse where a block is singular).
+
+    Each active bond adds ``k e e^T + max(T, 0) / l (I - e e^T)`` to both end nodes.
+    """
+    d = bond_vectors(net, positions, box)
+    l = jnp.linalg.norm(d, axis=-1)
+    e = d / jnp.where(l > 0, l, 1.0)[:, None]
+    k = spring_constants(net)
+    t = jnp.maximum(k * (l - net.l0), 0.0) / jnp.where(l > 0, l, 1.0)
+    ee = e[:, :, None] * e[:, None, :]
+    kb = k[:, None, None] * ee + t[:, None, None] * (jnp.eye(2) - ee)
+    n = positions.shape[0]
+    blocks = (jax.ops.segment_sum(kb, net.bonds[:, 0], n)
+              + jax.ops.segment_sum(kb, net.bonds[:, 1], n))
+    tr = jnp.trace(blocks, axis1=1, axis2=2)
+    det = jnp.linalg.det(blocks)
+    regular = det > 1e-8 * tr**2
+    adj = jnp.stack([jnp.stack([blocks[:, 1, 1], -blocks[:, 0, 1]], -1),
+                     jnp.stack([-blocks[:, 1, 0], blocks[:, 0, 0]], -1)], -2)
+    inv = adj / jnp.where(regular, det, 1.0)[:, None, None]
+    # Singular block (one bond, or collinear bonds): invert along its one stiff direction.
+    pinv = blocks / jnp.where(tr > 0, tr**2, 1.0)[:, None, None]
+    return jnp.where(regular[:, None, None], inv, jnp.where((tr > 0)[:, None, None], pinv, 0.0))
+
+
+def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolve:
+    """Preconditioned conjugate gradients for ``H x = b`` with ``H`` symmetric PSD.
+
+    Args:
+        hvp: ``v -> H v`` on arrays shaped like ``b``.
+        b: right-hand side, shape ``(n, 2)``.
+        precond: inverse diagonal blocks, shape ``(n, 2, 2)``.
+    """
+    apply_p = lambda r: jnp.einsum("nij,nj->ni", precond, r)
+    dot = lambda a, c: jnp.vdot(a, c)
+    b_norm = jnp.sqrt(dot(b, b))
+    target = settings.rtol * b_norm
+
+    x0 = jnp.zeros_like(b)
+    r0 = b
+    z0 = apply_p(r0)
+    init = (x0, r0, z0, z0, dot(r0, z0), jnp.zeros((), jnp.int32))
+
+    def cond(c):
+        _, r, _, _, _, k = c
+        return (jnp.sqrt(dot(r, r)) > target) & (k < settings.max_iter)
+
+    def body(c):
+        x, r, z, p, rz, k = c
+        hp = hvp(p)
+        php = dot(p, hp)
+        alpha = rz / jnp.where(php != 0, php, 1.0)
+        x = x + alpha * p
+        r = r - alpha * hp
+        z = apply_p(r)
+        rz_new = dot(r, z)
+        p = z + (rz_new / jnp.where(rz != 0, rz, 1.0)) * p
+        return x, r, z, p, rz_new, k + 1
+
+    x, r, _, _, _, k = jax.lax.while_loop(cond, body, init)
+    res = jnp.sqrt(dot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)
+    return LinearSolve(x=x, iterations=k, residual=res, converged=res <= settings.rtol)
+
+
+def strain_response(net: Network, positions=None, eps0=0.0,
+                    settings: CGSettings = CGSettings()) -> LinearSolve:
+    """Non-affine displacement per unit strain ``du/deps``, shape ``(n, 2)`` (real units).
+
+    ``positions`` must be a relaxed state at strain ``eps0`` (default: the network's own
+    positions at zero strain, where a generated network is exactly stress-free).
+    """
+    s_star = net.positions if positions is None else positions
+    f = _energy_of(net, s_star, eps0)
+    zero_u = jnp.zeros_like(s_star)
+    grad_u = jax.grad(f, argnums=0)
+    # b = -d/d(d) grad_u f at (0, 0): the force that an affine strain step puts on each node.
+    b = -jax.jvp(lambda d: grad_u(zero_u, d), (jnp.zeros(()),), (jnp.ones(()),))[1]
+    b = jnp.where(net.node_valid[:, None], b, 0.0)
+    box = strained_box(net.box, eps0)
+    return cg_solve(hvp_fn(net, s_star, eps0), b, block_jacobi(net, s_star, box), settings)
+
+
+def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSettings()) -> Moduli:
+    """``dSigma_yy/deps`` of the total stress and of its sacrificial and matrix parts.
+
+    Jit-compatible and vmappable. For one network alone, pass ``net.only_kind(kind)``.
+    """
+    s_star = net.positions if positions is None else positions
+    sol = strain_response(net, s_star, eps0, settings)
+
+    def sigma(t):
+        s, box = _positions(net, s_star, eps0, t * sol.x, t)
+        return stress_yy(net, s, box)
+
+    g = jax.jvp(sigma, (jnp.zeros(()),), (jnp.ones(()),))[1]
+    return Moduli(G=g[0], G_sacrificial=g[1], G_matrix=g[2], solve=sol)
+
+
+moduli_jit = jax.jit(moduli)
+
+
+def modulus_report(net: Network, settings: CGSettings = CGSettings()) -> dict:
+    """All the moduli a user asks of a network at zero strain, as plain floats.
+
+    For a double network: ``G_D`` with its shares ``G_S``, ``G_M`` (``G_D = G_S + G_M``), the
+    ratios ``G_D/G_S`` and ``G_D/G_M``, and each network stretched alone
+    (``G_S_alone``, ``G_M_alone``). For a single network: its ``G``. Each entry records whether
+    its CG solve converged.
+    """
+    kinds = set(int(k) for k in jnp.unique(net.kind[net.active]))
+    out = {}
+    m = moduli_jit(net, None, 0.0, settings)
+    conv = {"full": bool(m.solve.converged)}
+    iters = {"full": int(m.solve.iterations)}
+    if kinds == {SACRIFICIAL, MATRIX}:
+        out.update(G_D=float(m.G), G_S=float(m.G_sacrificial), G_M=float(m.G_matrix))
+        out["G_D/G_S"] = out["G_D"] / out["G_S"] if out["G_S"] else float("inf")
+        out["G_D/G_M"] = out["G_D"] / out["G_M"] if out["G_M"] else float("inf")
+        for kind, name in ((SACRIFICIAL, "S"), (MATRIX, "M")):
+            alone = moduli_jit(net.only_kind(kind), None, 0.0, settings)
+            out[f"G_{name}_alone"] = float(alone.G)
+            conv[name] = bool(alone.solve.converged)
+            iters[name] = int(alone.solve.iterations)
+    else:
+        out["G"] = float(m.G)
+    out["cg_converged"] = conv
+    out["cg_iterations"] = iters
+    return out
