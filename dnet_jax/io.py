@@ -1,0 +1,246 @@
+"""Reading and writing networks: HDF5 (native), BinV2 (the authors' binary format), LAMMPS data.
+
+HDF5 layout (``schema`` attribute = :data:`SCHEMA`)::
+
+    /network/{positions, box, bonds, l0, mu, lam, kind, intact, bond_valid, node_valid,
+              in_sacrificial, in_matrix}          datasets, stored bit-exactly
+    /network.attrs: schema, dnet_jax_version, jax_version, created, spec (JSON), report (JSON)
+
+Writes go to a temporary file in the same folder that is renamed into place on success, so a
+failed or interrupted write never leaves a half-written file under the requested name.
+
+BinV2 (little-endian, packed): header ``N, B`` (uint64), ``Lx, Ly, shear`` (float64); ``N`` node
+positions ``x, y`` (float64, absolute, in ``[0, L)``); ``B`` bond records ``i, j`` (uint64),
+``connected`` (uint8), ``matrix`` (uint8), ``l0, mu, lam`` (float64). Springs are normalised
+(tension ``mu (l - l0) / l0``) and the bond vector is the minimum image, as here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import json
+import os
+import tempfile
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import __version__
+from .network import MATRIX, SACRIFICIAL, Network, make_network
+
+SCHEMA = "dnet_jax.network/1"
+_FIELDS = ("positions", "box", "bonds", "l0", "mu", "lam", "kind", "intact", "bond_valid",
+           "node_valid", "in_sacrificial", "in_matrix")
+
+
+class NetworkFileError(ValueError):
+    """A file that is not a readable network of the expected format."""
+
+
+@contextlib.contextmanager
+def atomic_path(path: str):
+    """Yield a temporary path next to ``path``; rename it to ``path`` only on success."""
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def provenance() -> dict:
+    return {"dnet_jax_version": __version__, "jax_version": jax.__version__,
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat()}
+
+
+def spec_dict(spec) -> dict:
+    """A `NetworkSpec` (or any eqx.Module of plain fields) as a JSON-able dict."""
+    if spec is None:
+        return {}
+    return {k: getattr(spec, k) for k in spec.__dataclass_fields__}
+
+
+def write_network_group(group: h5py.Group, net: Network, spec=None, report=None):
+    """Write ``net`` (and its generation spec and report) into an open HDF5 group."""
+    for name in _FIELDS:
+        group.create_dataset(name, data=np.asarray(getattr(net, name)))
+    group.attrs["schema"] = SCHEMA
+    for k, v in provenance().items():
+        group.attrs[k] = v
+    group.attrs["spec"] = json.dumps(spec_dict(spec))
+    group.attrs["report"] = json.dumps(report or {})
+
+
+def read_network_group(group: h5py.Group) -> Network:
+    if group.attrs.get("schema") != SCHEMA:
+        raise NetworkFileError(f"unknown network schema {group.attrs.get('schema')!r} "
+                               f"(expected {SCHEMA!r})")
+    missing = [f for f in _FIELDS if f not in group]
+    if missing:
+        raise NetworkFileError(f"network group lacks datasets {missing}")
+    arrays = {f: jnp.asarray(group[f][()]) for f in _FIELDS}
+    return Network(**arrays)
+
+
+def save_network(path: str, net: Network, spec=None, report=None):
+    """Save a network to HDF5 atomically (see the module docstring for the layout)."""
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            write_network_group(f.create_group("network"), net, spec, report)
+
+
+def load_network(path: str) -> tuple[Network, dict]:
+    """Load a network from HDF5. Returns ``(network, meta)`` with ``spec``, ``report`` and
+    provenance. Raises `NetworkFileError` on a truncated, foreign or corrupt file."""
+    try:
+        with h5py.File(path, "r") as f:
+            if "network" not in f:
+                raise NetworkFileError(f"{path}: no /network group (not a dnet_jax file)")
+            g = f["network"]
+            net = read_network_group(g)
+            meta = {k: (json.loads(v) if k in ("spec", "report") else v)
+                    for k, v in g.attrs.items()}
+    except NetworkFileError:
+        raise
+    except (OSError, KeyError, ValueError) as e:
+        raise NetworkFileError(f"{path}: not a readable dnet_jax HDF5 file ({e})") from e
+    return net, meta
+
+
+# --- BinV2 -----------------------------------------------------------------------------------
+
+_HEADER = np.dtype([("N", "<u8"), ("B", "<u8"), ("Lx", "<f8"), ("Ly", "<f8"), ("shear", "<f8")])
+_NODE = np.dtype([("x", "<f8"), ("y", "<f8")])
+_BOND = np.dtype([("i", "<u8"), ("j", "<u8"), ("connected", "u1"), ("matrix", "u1"),
+                  ("l0", "<f8"), ("mu", "<f8"), ("lam", "<f8")])
+assert _HEADER.itemsize == 40 and _NODE.itemsize == 16 and _BOND.itemsize == 42
+
+
+def read_binv2(path: str) -> Network:
+    """Import a BinV2 network. Its box (``Lx``, ``Ly``) becomes the zero-strain box.
+
+    Raises `NetworkFileError` if the file is truncated or inconsistent, or has a non-zero shear.
+    """
+    raw = open(path, "rb").read()
+    if len(raw) < _HEADER.itemsize:
+        raise NetworkFileError(f"{path}: too short for a BinV2 header ({len(raw)} bytes)")
+    h = np.frombuffer(raw, _HEADER, count=1)[0]
+    n, b = int(h["N"]), int(h["B"])
+    expected = _HEADER.itemsize + n * _NODE.itemsize + b * _BOND.itemsize
+    if len(raw) != expected:
+        raise NetworkFileError(f"{path}: BinV2 size mismatch: header says N={n}, B={b} "
+                               f"({expected} bytes), file has {len(raw)} bytes")
+    lx, ly, shear = float(h["Lx"]), float(h["Ly"]), float(h["shear"])
+    if not (np.isfinite([lx, ly]).all() and lx > 0 and ly > 0):
+        raise NetworkFileError(f"{path}: box sides must be finite and > 0, got {lx}, {ly}")
+    if shear != 0.0:
+        raise NetworkFileError(f"{path}: sheared boxes are not supported (shear = {shear})")
+    nodes = np.frombuffer(raw, _NODE, count=n, offset=_HEADER.itemsize)
+    bonds = np.frombuffer(raw, _BOND, count=b, offset=_HEADER.itemsize + n * _NODE.itemsize)
+    pos = np.stack([nodes["x"] / lx, nodes["y"] / ly], axis=1)
+    pairs = np.stack([bonds["i"], bonds["j"]], axis=1).astype(np.int64)
+    kind = np.where(bonds["matrix"] == 1, MATRIX, SACRIFICIAL)
+    try:
+        return make_network(pos, np.diag([lx, ly]), pairs, bonds["l0"], bonds["mu"],
+                            bonds["lam"], kind, intact=bonds["connected"] == 1,
+                            dtype=jnp.float64)
+    except ValueError as e:
+        raise NetworkFileError(f"{path}: {e}") from e
+
+
+def write_binv2(path: str, net: Network, positions=None):
+    """Export a network (valid entries only) to BinV2, atomically."""
+    box = np.asarray(net.box)
+    if abs(box[0, 1]) > 0 or abs(box[1, 0]) > 0:
+        raise ValueError("BinV2 export needs a rectangular box")
+    nv, bv = np.asarray(net.node_valid), np.asarray(net.bond_valid)
+    s = np.asarray(net.positions if positions is None else positions)[nv]
+    header = np.zeros(1, _HEADER)
+    header["N"], header["B"] = nv.sum(), bv.sum()
+    header["Lx"], header["Ly"], header["shear"] = box[0, 0], box[1, 1], 0.0
+    nodes = np.zeros(int(nv.sum()), _NODE)
+    nodes["x"] = np.mod(s[:, 0], 1.0) * box[0, 0]
+    nodes["y"] = np.mod(s[:, 1], 1.0) * box[1, 1]
+    bonds = np.zeros(int(bv.sum()), _BOND)
+    pairs = np.asarray(net.bonds)[bv]
+    bonds["i"], bonds["j"] = pairs[:, 0], pairs[:, 1]
+    bonds["connected"] = np.asarray(net.intact)[bv]
+    bonds["matrix"] = np.asarray(net.kind)[bv] == MATRIX
+    for k in ("l0", "mu", "lam"):
+        bonds[k] = np.asarray(getattr(net, k))[bv]
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(header.tobytes() + nodes.tobytes() + bonds.tobytes())
+
+
+# --- LAMMPS ----------------------------------------------------------------------------------
+
+def write_lammps_data(path: str, net: Network, positions=None):
+    """Export intact bonds as a LAMMPS data file (``atom_style bond``, ``bond_style harmonic``).
+
+    One bond type per bond with ``K = mu / (2 l0)`` (LAMMPS' harmonic is ``K (r - r0)**2``) and
+    ``r0 = l0``; atom type 1 (sacrificial node) or 2 (matrix-only node), mass 1. A 2D run needs
+    ``dimension 2`` and ``boundary p p p`` in the input script.
+    """
+    box = np.asarray(net.box)
+    if abs(box[0, 1]) > 0 or abs(box[1, 0]) > 0:
+        raise ValueError("LAMMPS export needs a rectangular box")
+    nv = np.asarray(net.node_valid)
+    s = np.mod(np.asarray(net.positions if positions is None else positions)[nv], 1.0)
+    r = s * np.diag(box)
+    active = np.asarray(net.active)
+    pairs = np.asarray(net.bonds)[active]
+    l0, mu = np.asarray(net.l0)[active], np.asarray(net.mu)[active]
+    types = np.where(np.asarray(net.in_sacrificial)[nv], 1, 2)
+    g = lambda x: repr(float(x))  # shortest round-trip decimal
+    lines = ["LAMMPS data file written by dnet_jax " + __version__, "",
+             f"{len(r)} atoms", f"{len(pairs)} bonds", "2 atom types", f"{len(pairs)} bond types",
+             "", f"0.0 {g(box[0, 0])} xlo xhi", f"0.0 {g(box[1, 1])} ylo yhi", "-0.5 0.5 zlo zhi",
+             "", "Masses", "", "1 1.0", "2 1.0", "", "Bond Coeffs # harmonic", ""]
+    lines += [f"{b + 1} {g(mu[b] / (2 * l0[b]))} {g(l0[b])}" for b in range(len(pairs))]
+    lines += ["", "Atoms # bond", ""]
+    lines += [f"{i + 1} 1 {types[i]} {g(r[i, 0])} {g(r[i, 1])} 0.0" for i in range(len(r))]
+    lines += ["", "Bonds", ""]
+    lines += [f"{b + 1} {b + 1} {pairs[b, 0] + 1} {pairs[b, 1] + 1}" for b in range(len(pairs))]
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            f.write("\n".join(lines) + "\n")
+
+
+def read_any(path: str) -> tuple[Network, dict]:
+    """Read ``.h5``/``.hdf5`` (native) or ``.bin`` (BinV2) by extension."""
+    ext = os.path.splitext(path)[1].lower()
+    if not os.path.exists(path):
+        raise NetworkFileError(f"{path}: no such file")
+    if ext in (".h5", ".hdf5"):
+        return load_network(path)
+    if ext == ".bin":
+        return read_binv2(path), {"source": "BinV2", "path": os.path.abspath(path)}
+    raise NetworkFileError(f"{path}: unknown extension {ext!r} (expected .h5, .hdf5 or .bin)")
+
+
+def write_any(path: str, net: Network, meta: dict | None = None):
+    """Write ``.h5`` (native), ``.bin`` (BinV2) or ``.data`` (LAMMPS, export only)."""
+    ext = os.path.splitext(path)[1].lower()
+    meta = meta or {}
+    if ext in (".h5", ".hdf5"):
+        with atomic_path(path) as tmp:
+            with h5py.File(tmp, "w") as f:
+                g = f.create_group("network")
+                write_network_group(g, net, None, meta.get("report"))
+                g.attrs["spec"] = json.dumps(meta.get("spec", {}))
+                if "source" in meta:
+                    g.attrs["source"] = json.dumps({"source": meta["source"],
+                                                    "path": meta.get("path")})
+    elif ext == ".bin":
+        write_binv2(path, net)
+    elif ext == ".data":
+        write_lammps_data(path, net)
+    else:
+        raise ValueError(f"unknown output extension {ext!r} (expected .h5, .bin or .data)")
