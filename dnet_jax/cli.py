@@ -1,4 +1,4 @@
-"""The ``dnet`` command line: generate, info, modulus, convert.
+"""The ``dnet`` command line: generate, info, modulus, convert, plot.
 
 Each subcommand parses and checks its arguments, builds a spec, calls the library and writes
 its output atomically. Bad arguments give a one-line error naming the parameter and the allowed
@@ -166,6 +166,27 @@ def cmd_convert(args) -> int:
     return 0
 
 
+def cmd_plot(args) -> int:
+    if os.path.splitext(args.output)[1].lower() not in (".png", ".pdf", ".svg"):
+        raise UsageError(f"-o/--output must end in .png, .pdf or .svg, got {args.output!r}")
+    _setup_jax()
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import plot
+    from .io import atomic_path
+    net, _ = _read(args.network_file)
+    ax = plot.network(net)
+    ax.set_title(os.path.basename(args.network_file))
+    with atomic_path(args.output) as tmp:
+        ax.figure.savefig(tmp, dpi=150, bbox_inches="tight",
+                          format=os.path.splitext(args.output)[1][1:])
+    plt.close(ax.figure)
+    print(json.dumps({"output": args.output}) if args.json else f"wrote {args.output}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="dnet", description="Double-network spring models in JAX.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -204,6 +225,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("output")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_convert)
+
+    pl = sub.add_parser("plot", help="draw a network: sacrificial bonds red, matrix blue")
+    pl.add_argument("network_file")
+    pl.add_argument("-o", "--output", default="net.png")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=cmd_plot)
     return p
 
 

@@ -1,0 +1,60 @@
+"""All plotting lives here. Every function takes ``ax=None`` and returns the axes.
+
+matplotlib is imported lazily, so the numerical core runs without it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .network import MATRIX, SACRIFICIAL, Network
+
+COLORS = {SACRIFICIAL: "tab:red", MATRIX: "tab:blue"}
+
+
+def _axes(ax):
+    if ax is None:
+        import matplotlib.pyplot as plt
+        _, ax = plt.subplots(figsize=(6, 6))
+    return ax
+
+
+def network(net: Network, positions=None, box=None, ax=None, show_broken=False, lw=None):
+    """Draw the intact bonds, sacrificial red and matrix blue (like the paper's Fig. 1).
+
+    Args:
+        net: the network.
+        positions: fractional positions, shape ``(n, 2)`` (default: ``net.positions``).
+        box: box to draw in, shape ``(2, 2)`` (default: ``net.box``, zero strain).
+        show_broken: also draw broken bonds, light grey.
+    """
+    from matplotlib.collections import LineCollection
+
+    ax = _axes(ax)
+    box = np.asarray(net.box if box is None else box)
+    s = np.mod(np.asarray(net.positions if positions is None else positions), 1.0)
+    bonds = np.asarray(net.bonds)
+    d = s[bonds[:, 1]] - s[bonds[:, 0]]
+    d -= np.round(d)
+    start = s[bonds[:, 0]] @ box.T
+    end = start + d @ box.T
+    segs = np.stack([start, end], axis=1)
+    valid = np.asarray(net.bond_valid)
+    intact = np.asarray(net.intact) & valid
+    kind = np.asarray(net.kind)
+    n = max(int(valid.sum()), 1)
+    width = lw if lw is not None else float(np.clip(60.0 / np.sqrt(n), 0.2, 2.0))
+    if show_broken:
+        ax.add_collection(LineCollection(segs[valid & ~intact], colors="0.85", linewidths=width))
+    # Matrix first, sacrificial on top.
+    for k in (MATRIX, SACRIFICIAL):
+        sel = intact & (kind == k)
+        ax.add_collection(LineCollection(segs[sel], colors=COLORS[k],
+                                         linewidths=width * (1.5 if k == SACRIFICIAL else 1.0)))
+    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]) @ box.T
+    ax.plot(corners[:, 0], corners[:, 1], color="k", lw=0.5)
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    return ax

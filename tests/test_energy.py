@@ -1,0 +1,125 @@
+"""Energy, forces and stress: physics invariants and an analytic lattice."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax_md import quantity
+
+from dnet_jax import energy
+from dnet_jax.network import SACRIFICIAL
+
+
+def test_energy_and_force_zero_at_rest(double_net):
+    box = double_net.box
+    assert float(energy.total_energy(double_net, double_net.positions, box)) < 1e-20
+    f = energy.real_forces(double_net, double_net.positions, box)
+    assert float(jnp.max(jnp.abs(f))) < 1e-10
+    assert float(jnp.max(jnp.abs(energy.bond_strains(double_net, double_net.positions, box)))) < 1e-12
+
+
+def _strained_state(net, eps=0.03, seed=0):
+    box = energy.strained_box(net.box, eps)
+    noise = 1e-3 * jax.random.normal(jax.random.PRNGKey(seed), net.positions.shape)
+    return net.positions + noise, box
+
+
+def test_force_is_minus_real_gradient(double_net):
+    """Central differences of E in *real* displacements; O(h^2) error, h = 1e-6."""
+    s, box = _strained_state(double_net)
+    f = energy.real_forces(double_net, s, box)
+    e = lambda x: energy.total_energy(double_net, x, box)
+    inv = jnp.linalg.inv(box)
+    h = 1e-6
+    for node in [0, 5, 17, 300]:
+        for c in range(2):
+            dr = jnp.zeros(2).at[c].set(h)
+            ds = inv @ dr
+            fd = -(e(s.at[node].add(ds)) - e(s.at[node].add(-ds))) / (2 * h)
+            assert abs(float(fd) - float(f[node, c])) < 1e-8 * max(1.0, abs(float(fd)))
+
+
+def test_stress_parts_add_up_and_match_jax_md(double_net):
+    s, box = _strained_state(double_net)
+    st = energy.stress(double_net, s, box)
+    np.testing.assert_allclose(st["sacrificial"] + st["matrix"], st["total"], rtol=1e-14, atol=1e-18)
+    jmd = quantity.stress(energy.energy_fn(double_net, box), s, box)
+    np.testing.assert_allclose(st["total"], -jmd, rtol=1e-10, atol=1e-14)
+    # symmetric, and the sacrificial part equals the stress of the sacrificial bonds alone
+    np.testing.assert_allclose(st["total"], st["total"].T, atol=1e-15)
+    alone = energy.stress(double_net.only_kind(SACRIFICIAL), s, box)["total"]
+    np.testing.assert_allclose(alone, st["sacrificial"], rtol=1e-13)
+
+
+def test_stress_is_strain_derivative_of_energy(double_net):
+    """Constant-area stretch: dE/deps at fixed fractional positions = A (Sigma_yy - Sigma_xx)."""
+    s, _ = _strained_state(double_net, eps=0.0)
+    eps0 = 0.05
+    e = lambda eps: energy.total_energy(double_net, s, energy.strained_box(double_net.box, eps))
+    box = energy.strained_box(double_net.box, eps0)
+    st = energy.stress(double_net, s, box)["total"]
+    a = energy.area(box)
+    # d box / d eps = diag(-1/(1+eps)^2, 1)  box0 -> relative rates -1/(1+eps), +1/(1+eps)
+    expected = a * (st[1, 1] - st[0, 0]) / (1 + eps0)
+    h = 1e-6
+    fd = (e(eps0 + h) - e(eps0 - h)) / (2 * h)
+    assert abs(float(fd - expected)) < 1e-7 * abs(float(expected))
+    assert abs(float(jax.grad(e)(eps0) - expected)) < 1e-10 * abs(float(expected))
+
+
+def test_energy_expansion_remainder_is_cubic(double_net):
+    """E(eps) - [E0 + E' eps + E'' eps^2/2] = O(eps^3) at fixed fractional positions."""
+    s, _ = _strained_state(double_net, eps=0.0)
+    e = lambda eps: energy.total_energy(double_net, s, energy.strained_box(double_net.box, eps))
+    d1, d2 = jax.grad(e)(0.0), jax.grad(jax.grad(e))(0.0)
+    rem = [abs(float(e(x) - e(0.0) - d1 * x - 0.5 * d2 * x * x)) for x in (1e-2, 2e-2)]
+    assert 6.0 < rem[1] / rem[0] < 10.0  # 8 for a cubic remainder
+
+
+def test_invariances(double_net):
+    s, box = _strained_state(double_net)
+    e0 = energy.total_energy(double_net, s, box)
+    shift = jnp.array([0.3141, -0.2718])
+    assert abs(float(energy.total_energy(double_net, s + shift, box) - e0)) < 1e-12 * float(e0)
+    wrapped = s.at[3].add(jnp.array([1.0, -2.0]))  # a whole box image
+    assert abs(float(energy.total_energy(double_net, wrapped, box) - e0)) < 1e-12 * float(e0)
+
+
+def test_broken_bonds_contribute_exactly_zero(double_net):
+    s, box = _strained_state(double_net)
+    broken = double_net.with_intact(double_net.intact.at[jnp.arange(0, 60, 3)].set(False))
+    k = energy.spring_constants(broken)
+    assert float(jnp.sum(jnp.where(broken.intact, 0.0, k))) == 0.0
+    # energy equals the sum over intact bonds computed independently
+    strain = energy.bond_strains(broken, s, box)
+    direct = jnp.sum(jnp.where(broken.intact, broken.mu * broken.l0 / 2 * strain**2, 0.0))
+    np.testing.assert_allclose(energy.total_energy(broken, s, box), direct, rtol=1e-12)
+    c = energy.bond_stress_contributions(broken, s, box)
+    assert float(jnp.max(jnp.abs(jnp.where(broken.intact[:, None, None], 0.0, c)))) == 0.0
+
+
+def test_triangular_lattice_stress_is_analytic(lattice):
+    """Affine stretch of a triangular lattice is an equilibrium; Sigma follows bond by bond."""
+    eps = 0.02
+    box = energy.strained_box(lattice.box, eps)
+    f = energy.real_forces(lattice, lattice.positions, box)
+    assert float(jnp.max(jnp.abs(f))) < 1e-13
+    a, mu = 1.0, 1.0
+    sig = np.zeros((2, 2))
+    area = float(energy.area(box))
+    for ex, ey in [(1.0, 0.0), (0.5, np.sqrt(3) / 2), (-0.5, np.sqrt(3) / 2)]:
+        d = np.array([ex * a / (1 + eps), ey * a * (1 + eps)])
+        l = np.linalg.norm(d)
+        t = mu * (l / a - 1)
+        sig += 16 * t / l * np.outer(d, d) / area  # 16 nodes, one bond of each direction each
+    np.testing.assert_allclose(energy.stress(lattice, lattice.positions, box)["total"], sig,
+                               rtol=1e-12, atol=1e-15)
+
+
+def test_float32_energy_close_to_float64(double_net):
+    s, box = _strained_state(double_net)
+    e64 = energy.total_energy(double_net, s, box)
+    net32 = jax.tree_util.tree_map(
+        lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, double_net)
+    e32 = energy.total_energy(net32, s.astype(jnp.float32), box.astype(jnp.float32))
+    assert e32.dtype == jnp.float32
+    assert abs(float(e32) - float(e64)) < 1e-4 * float(e64)
