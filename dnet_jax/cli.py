@@ -91,7 +91,10 @@ def cmd_generate(args) -> int:
     from .generate import build
     from .io import save_network
     t = time.perf_counter()
-    net, report = build(spec)
+    try:
+        net, report = build(spec)
+    except ValueError as e:  # e.g. a z_m above the undiluted coordination
+        raise UsageError(str(e))
     report["generation_s"] = time.perf_counter() - t
     save_network(args.output, net, spec, report)
     info = _info_dict(net, {"spec": {}})

@@ -1,0 +1,79 @@
+"""The dnet command line, run in-process."""
+
+import json
+
+import pytest
+
+from dnet_jax.cli import main
+
+
+def _json(capsys):
+    out = capsys.readouterr().out
+    lines = [l for l in out.splitlines() if l.strip()]
+    assert len(lines) == 1, out  # --json prints exactly one object on stdout
+    return json.loads(lines[0])
+
+
+@pytest.fixture(scope="module")
+def net_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("cli") / "net.h5"
+    assert main(["generate", "--n-matrix", "400", "--M", "3", "--seed", "5", "-o", str(p)]) == 0
+    return p
+
+
+def test_generate_info_modulus_json(net_file, capsys):
+    capsys.readouterr()
+    assert main(["info", str(net_file), "--json"]) == 0
+    info = _json(capsys)
+    assert info["nodes"] == 400 and info["n_nodes_s"] == 44
+    for k in ("z_s", "z_m", "rattlers_s", "rattlers_m", "box", "M_effective"):
+        assert k in info
+    assert main(["modulus", str(net_file), "--json"]) == 0
+    mod = _json(capsys)
+    assert abs(mod["G_D"] - mod["G_S"] - mod["G_M"]) < 1e-12
+    assert mod["G_D/G_S"] > 1 and mod["G_D/G_M"] > 1
+
+
+def test_convert_round_trip_and_single_network_modulus(net_file, tmp_path, capsys):
+    b = tmp_path / "net.bin"
+    h = tmp_path / "back.h5"
+    assert main(["convert", str(net_file), str(b)]) == 0
+    assert main(["convert", str(b), str(h)]) == 0
+    assert main(["convert", str(h), str(tmp_path / "net.data")]) == 0
+    capsys.readouterr()
+    assert main(["modulus", str(net_file), "--json"]) == 0
+    a = _json(capsys)
+    assert main(["modulus", str(h), "--json"]) == 0
+    c = _json(capsys)
+    assert abs(a["G_D"] - c["G_D"]) < 1e-10 * a["G_D"]
+    s = tmp_path / "s.h5"
+    assert main(["generate", "--network", "single-s", "--n-matrix", "400", "-o", str(s)]) == 0
+    capsys.readouterr()
+    assert main(["modulus", str(s), "--json"]) == 0
+    single = _json(capsys)
+    assert set(single) >= {"G"} and "G_D" not in single
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--M", "1"], "M must"), (["--M", "0.5"], "M must"), (["--mu-m", "-1"], "mu_m"),
+    (["--lam-m", "0"], "lam_m"), (["--mu-s", "nan"], "--mu-s"), (["--n-matrix", "50"], "n_matrix"),
+    (["--n-matrix", "abc"], "--n-matrix"), (["--z-m", "9"], None),
+])
+def test_bad_arguments_exit_2_without_output(tmp_path, capsys, args, word):
+    out = tmp_path / "x.h5"
+    rc = main(["generate", "--n-matrix", "400", *args, "-o", str(out)] if "--n-matrix" not in args
+              else ["generate", *args, "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert len(err.strip().splitlines()) == 1 and err.startswith("dnet: error:")
+    if word:
+        assert word in err
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_missing_or_foreign_input(tmp_path, capsys):
+    assert main(["info", str(tmp_path / "nope.h5")]) == 2
+    (tmp_path / "x.txt").write_text("x")
+    assert main(["modulus", str(tmp_path / "x.txt")]) == 2
+    assert main(["convert", str(tmp_path / "x.txt"), str(tmp_path / "y.h5")]) == 2
+    assert not (tmp_path / "y.h5").exists()

@@ -1,0 +1,97 @@
+"""Network generation: determinism, stress-free start, pinning, dilution, input checks."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dnet_jax import energy, generate
+from dnet_jax.network import MATRIX, SACRIFICIAL, coordination
+
+from conftest import SMALL
+
+FIELDS = ("positions", "box", "bonds", "l0", "mu", "lam", "kind", "intact", "in_sacrificial",
+          "in_matrix")
+
+
+def test_same_seed_is_bitwise_identical(double_net):
+    again = generate.build(generate.NetworkSpec(network="double", seed=11, **SMALL))[0]
+    for f in FIELDS:
+        assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(double_net, f))), f
+
+
+def test_different_seed_differs(double_net):
+    other = generate.build(generate.NetworkSpec(network="double", seed=12, **SMALL))[0]
+    assert not np.array_equal(np.asarray(other.positions[:10]), np.asarray(double_net.positions[:10]))
+
+
+def test_sizes_radii_and_effective_M(double_built):
+    net, rep = double_built
+    n_s, n_m = rep["N_S"], rep["N_M"]
+    assert n_s == 2 * round(400 / 9 / 2) == 44 and n_m == 400
+    np.testing.assert_allclose(rep["L"], np.sqrt(n_s))
+    # area fraction exactly 1 for both packings
+    for n, r in ((n_s, rep["R_s"]), (n_m, rep["R_m"])):
+        np.testing.assert_allclose(n / 2 * np.pi * r**2 * (1 + 1.4**2), rep["L"] ** 2, rtol=1e-14)
+    np.testing.assert_allclose(rep["M_effective"], rep["R_s"] / rep["R_m"], rtol=1e-14)
+    assert rep["sacrificial_packing"]["max_force"] < 1e-10
+    assert rep["matrix_packing"]["max_force"] < 1e-10
+    assert net.n_nodes == n_m
+    assert int(net.in_sacrificial.sum()) == n_s and bool(net.in_matrix.all())
+
+
+def test_stress_free_start_and_kinds(double_net):
+    s = energy.bond_strains(double_net, double_net.positions, double_net.box)
+    assert float(jnp.max(jnp.abs(s))) < 1e-12
+    kind = np.asarray(double_net.kind)
+    bonds = np.asarray(double_net.bonds)
+    # sacrificial bonds join sacrificial nodes only; parameters follow the kind
+    assert np.all(bonds[kind == SACRIFICIAL] < 44)
+    np.testing.assert_array_equal(np.asarray(double_net.mu)[kind == MATRIX], 0.2)
+    np.testing.assert_array_equal(np.asarray(double_net.lam)[kind == SACRIFICIAL], 0.5)
+    # no duplicate bonds, no self bonds
+    assert len({tuple(b) for b in bonds[kind == MATRIX]}) == int((kind == MATRIX).sum())
+    assert np.all(bonds[:, 0] != bonds[:, 1])
+
+
+def test_sacrificial_nodes_are_pinned_exactly(double_net, sacrificial_net):
+    """The double network's sacrificial part is the single sacrificial network of that seed."""
+    np.testing.assert_array_equal(np.asarray(double_net.positions[:44]),
+                                  np.asarray(sacrificial_net.positions))
+    sel = np.asarray(double_net.kind) == SACRIFICIAL
+    np.testing.assert_array_equal(np.asarray(double_net.bonds)[sel], np.asarray(sacrificial_net.bonds))
+
+
+def test_coordination_is_plausible(double_net):
+    c = coordination(double_net)
+    # paper: z_s = 5.42, z_m = 5.33 (at unstated M); far above isostatic 4
+    assert 4.5 < c["z_s"] < 6.0 and 4.5 < c["z_m"] < 6.0
+
+
+def test_single_matrix_network():
+    net, rep = generate.build(generate.NetworkSpec(network="single-m", seed=3, **SMALL))
+    assert net.n_nodes == 400 and bool(jnp.all(net.kind == MATRIX))
+    assert not bool(net.in_sacrificial.any())
+    np.testing.assert_allclose(np.asarray(net.box), rep["L"] * np.eye(2))
+
+
+def test_dilution_hits_target_exactly_and_is_seeded(double_net):
+    spec = generate.NetworkSpec(network="double", seed=11, z_m=3.5, **SMALL)
+    net = generate.build(spec)[0]
+    c = coordination(net)
+    assert int((net.kind == MATRIX).sum()) == round(3.5 * 400 / 2)
+    assert abs(c["z_m"] - 3.5) < 1e-12
+    # sacrificial part untouched; the kept matrix bonds are a subset of the undiluted ones
+    full = {tuple(b) for b in np.asarray(double_net.bonds)}
+    assert {tuple(b) for b in np.asarray(net.bonds)} <= full
+    again = generate.build(spec)[0]
+    np.testing.assert_array_equal(np.asarray(again.bonds), np.asarray(net.bonds))
+
+
+@pytest.mark.parametrize("kwargs, word", [
+    (dict(M=1.0), "M must"), (dict(M=float("nan")), "M must"), (dict(mu_m=-0.1), "mu_m"),
+    (dict(lam_s=0.0), "lam_s"), (dict(n_matrix=100, M=3.0), "n_matrix"),
+    (dict(network="triple"), "network"), (dict(seed=-1), "seed"), (dict(z_m=-1.0), "z_m"),
+])
+def test_bad_input_names_the_parameter(kwargs, word):
+    with pytest.raises(ValueError, match=word):
+        generate.NetworkSpec(**kwargs)
