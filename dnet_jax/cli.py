@@ -139,19 +139,21 @@ def cmd_modulus(args) -> int:
 
 
 def _equilibrate(net, tol):
-    """Relax a loaded network with FIRE if it is not already in force balance."""
-    import jax
+    """Bring a loaded network to force balance if it is not already: FIRE, then Newton steps."""
+    import equinox as eqx
+    import jax.numpy as jnp
 
     from .energy import real_forces
     from .relax import FireSettings, force_norms, relax_jit
+    from .response import newton_polish
     rms0 = float(force_norms(net, real_forces(net, net.positions, net.box))[0])
     if rms0 <= tol:
         return net, {"initial_rms_force": rms0, "pre_relaxed": False}
-    res = relax_jit(net, net.box, None, FireSettings(force_tol=tol, max_steps=1_000_000))
-    import equinox as eqx
-    net = eqx.tree_at(lambda n: n.positions, net, jax.numpy.mod(res.positions, 1.0))
-    return net, {"initial_rms_force": rms0, "pre_relaxed": True,
-                 "rms_force": float(res.rms_force), "pre_relax_converged": bool(res.converged)}
+    res = relax_jit(net, net.box, None, FireSettings(force_tol=1e-8, max_steps=1_000_000))
+    s, rms = newton_polish(net, res.positions, net.box)
+    net = eqx.tree_at(lambda n: n.positions, net, jnp.mod(s, 1.0))
+    return net, {"initial_rms_force": rms0, "pre_relaxed": True, "fire_steps": int(res.steps),
+                 "rms_force": float(rms), "pre_relax_converged": bool(float(rms) <= tol)}
 
 
 def cmd_convert(args) -> int:

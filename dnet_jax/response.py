@@ -162,6 +162,50 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
     return LinearSolve(x=x, iterations=k, residual=res, converged=res <= settings.rtol)
 
 
+def newton_polish(net: Network, positions, box, iterations: int = 5,
+                  settings: CGSettings = CGSettings(rtol=1e-6)):
+    """Refine a near-equilibrium by Newton steps ``H du = F`` (CG), to round-off force level.
+
+    FIRE's rms-force stop leaves a residual force; linear response assumes exact force balance.
+    Starting from a FIRE state, a few Newton steps (each one CG solve) bring the rms force down to
+    round-off, so moduli of loaded or pre-stressed networks are exact to the CG tolerance.
+
+    Each step is an inexact Newton step (CG to ``settings.rtol``, 1e-6 by default): the force
+    falls by about that factor per step. The force's round-off component along the global
+    translation is projected out first; at a force of 1e-10 it would otherwise sit above a
+    relative CG tolerance and CG would chase a zero mode.
+
+    Returns ``(positions, rms_force)``: at most ``iterations`` steps, each kept only if it
+    lowers the rms force.
+    """
+    from .energy import real_forces
+    from .relax import force_norms
+
+    def rms_of(x):
+        return force_norms(net, real_forces(net, x, box))[0]
+
+    # Host-side loop (not a hot path): a step is kept only if it lowers the force, since at
+    # round-off level the right-hand side is noise with components along the zero modes.
+    s, rms = positions, rms_of(positions)
+    for _ in range(iterations):
+        valid = net.node_valid[:, None]
+        f = jnp.where(valid, real_forces(net, s, box), 0.0)
+        f = jnp.where(valid, f - jnp.sum(f, 0) / jnp.maximum(jnp.sum(valid), 1), 0.0)
+        sol = cg_solve(hvp_fn_box(net, s, box), f, block_jacobi(net, s, box), settings)
+        trial = s + jnp.linalg.solve(box, sol.x.T).T
+        rms_trial = rms_of(trial)
+        if not bool(rms_trial < rms):
+            break
+        s, rms = trial, rms_trial
+    return s, rms
+
+
+def hvp_fn_box(net: Network, positions, box):
+    """``v -> H v`` at fractional ``positions`` in a given ``box`` (real-space Hessian)."""
+    grad_s = jax.grad(lambda x: total_energy(net, x, box))
+    return lambda v: jax.jvp(grad_s, (positions,), (v,))[1]
+
+
 def strain_response(net: Network, positions=None, eps0=0.0,
                     settings: CGSettings = CGSettings()) -> LinearSolve:
     """Non-affine displacement per unit strain ``du/deps``, shape ``(n, 2)`` (real units).

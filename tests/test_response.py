@@ -90,3 +90,22 @@ def test_modulus_report_keys(double_net):
         assert np.isfinite(rep[k])
     assert all(rep["cg_converged"].values())
     np.testing.assert_allclose(rep["G_D"], rep["G_S"] + rep["G_M"], rtol=1e-12)
+
+
+def test_newton_polish_reaches_round_off_and_exact_modulus(double_net, double_moduli):
+    """A pre-stressed start (rest lengths 2 % off) relaxed by FIRE to 1e-6 then Newton-polished:
+    the force drops to round-off and the modulus matches the one from a FIRE-1e-12 state."""
+    import equinox as eqx
+    net = eqx.tree_at(lambda n: n.l0, double_net, double_net.l0 * (1 + 0.02 * jnp.sin(
+        jnp.arange(double_net.n_bonds))))
+    loose = relax.relax_jit(net, net.box, None, relax.FireSettings(force_tol=1e-6))
+    s, rms = response.newton_polish(net, loose.positions, net.box)
+    assert float(rms) < 1e-13
+    tight = relax.relax_jit(net, net.box, None, relax.FireSettings(force_tol=1e-12,
+                                                                   max_steps=10**6))
+    assert bool(tight.converged)
+    m_polished = response.moduli_jit(net, s)
+    m_tight = response.moduli_jit(net, tight.positions)
+    np.testing.assert_allclose(m_polished.G, m_tight.G, rtol=1e-8)
+    # pre-stress matters: the modulus differs from the stress-free network's
+    assert abs(float(m_polished.G) / float(double_moduli.G) - 1) > 1e-4
