@@ -77,3 +77,24 @@ def test_missing_or_foreign_input(tmp_path, capsys):
     assert main(["modulus", str(tmp_path / "x.txt")]) == 2
     assert main(["convert", str(tmp_path / "x.txt"), str(tmp_path / "y.h5")]) == 2
     assert not (tmp_path / "y.h5").exists()
+
+
+def test_modulus_of_a_loaded_off_equilibrium_binv2(net_file, tmp_path, capsys):
+    """A BinV2 network whose nodes are displaced from equilibrium is relaxed (FIRE + Newton)
+    before the linear response; the modulus equals that of the original network."""
+    import numpy as np
+
+    from dnet_jax import io
+    net, _ = io.load_network(str(net_file))
+    rng = np.random.default_rng(0)
+    moved = net.positions + 1e-3 * rng.standard_normal(net.positions.shape) / float(net.box[0, 0])
+    import equinox as eqx
+    p = tmp_path / "moved.bin"
+    io.write_binv2(str(p), eqx.tree_at(lambda n: n.positions, net, moved))
+    capsys.readouterr()
+    assert main(["modulus", str(p), "--json"]) == 0
+    a = _json(capsys)
+    assert a["pre_relaxed"] and a["pre_relax_converged"] and a["rms_force"] < 1e-10
+    assert main(["modulus", str(net_file), "--json"]) == 0
+    b = _json(capsys)
+    assert abs(a["G_D"] / b["G_D"] - 1) < 1e-8
