@@ -89,6 +89,11 @@ class Network(eqx.Module):
             net = eqx.tree_at(lambda n: n.lam, net, jnp.broadcast_to(lam, net.lam.shape).astype(net.lam.dtype))
         return net
 
+    def astype(self, dtype) -> "Network":
+        """A copy with every floating-point array cast to ``dtype`` (e.g. ``jnp.float32``)."""
+        return jax.tree_util.tree_map(
+            lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, self)
+
     def only_kind(self, kind: int) -> "Network":
         """The same network with every bond of the other kind switched off (one network alone)."""
         return self.with_intact(self.intact & (self.kind == kind))

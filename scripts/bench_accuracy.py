@@ -26,11 +26,6 @@ import jax.numpy as jnp  # noqa: E402
 from dnet_jax import energy, generate, relax, response  # noqa: E402
 
 
-def _cast(net, dtype):
-    return jax.tree_util.tree_map(
-        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, net)
-
-
 def _best(fn, repeat):
     best, out = float("inf"), None
     for _ in range(repeat):
@@ -41,7 +36,7 @@ def _best(fn, repeat):
 
 
 def fire_row(net, eps, dtype, tol, repeat, ref):
-    n = _cast(net, dtype)
+    n = net.astype(dtype)
     box = energy.strained_box(n.box, jnp.asarray(eps, dtype))
     st = relax.FireSettings(force_tol=tol, max_steps=200_000 if dtype == jnp.float64 else 20_000)
     f = jax.jit(lambda a, b: relax.relax(a, b, settings=st)).lower(n, box).compile()

@@ -27,11 +27,6 @@ import jax.numpy as jnp  # noqa: E402
 from dnet_jax import energy, generate, relax  # noqa: E402
 
 
-def _cast(net, dtype):
-    return jax.tree_util.tree_map(
-        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, net)
-
-
 def _best(fn, repeat):
     times = []
     for _ in range(repeat):
@@ -43,7 +38,7 @@ def _best(fn, repeat):
 
 
 def bench_one(net, dtype, tol, repeat, eps=1e-3):
-    net = _cast(net, dtype)
+    net = net.astype(dtype)
     box = energy.strained_box(net.box, jnp.asarray(eps, dtype))
     # float32 cannot always reach 1e-6: cap its steps so the unconverged case stays cheap
     max_steps = 100_000 if dtype == jnp.float64 else 20_000

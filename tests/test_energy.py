@@ -118,8 +118,7 @@ def test_triangular_lattice_stress_is_analytic(lattice):
 def test_float32_energy_close_to_float64(double_net):
     s, box = _strained_state(double_net)
     e64 = energy.total_energy(double_net, s, box)
-    net32 = jax.tree_util.tree_map(
-        lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, double_net)
+    net32 = double_net.astype(jnp.float32)
     e32 = energy.total_energy(net32, s.astype(jnp.float32), box.astype(jnp.float32))
     assert e32.dtype == jnp.float32
     assert abs(float(e32) - float(e64)) < 1e-4 * float(e64)

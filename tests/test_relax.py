@@ -30,8 +30,7 @@ def test_relax_converges_and_reports(double_net, relax_fn):
 
 
 def test_unreachable_tolerance_is_reported_not_hidden(double_net):
-    net32 = jax.tree_util.tree_map(
-        lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, double_net)
+    net32 = double_net.astype(jnp.float32)
     box = energy.strained_box(net32.box, jnp.float32(1e-2))
     st = relax.FireSettings(force_tol=1e-12, max_steps=3000)
     r = jax.jit(lambda n, b: relax.relax(n, b, settings=st))(net32, box)
@@ -44,8 +43,7 @@ def test_unreachable_tolerance_is_reported_not_hidden(double_net):
 def test_float32_stress_close_to_float64(double_net, relax_fn):
     box = energy.strained_box(double_net.box, 1e-2)
     r64 = relax_fn(double_net, box, double_net.positions)
-    net32 = jax.tree_util.tree_map(
-        lambda x: x.astype(jnp.float32) if x.dtype == jnp.float64 else x, double_net)
+    net32 = double_net.astype(jnp.float32)
     st = relax.FireSettings(force_tol=1e-5, max_steps=50_000)
     box32 = box.astype(jnp.float32)
     r32 = jax.jit(lambda n, b: relax.relax(n, b, settings=st))(net32, box32)
