@@ -85,16 +85,13 @@ def _energy_of(net: Network, s_star, eps0):
     return f
 
 
-def hvp_fn(net: Network, positions, eps0=0.0):
-    """``v -> H v`` at ``(positions, eps0)``, with ``H`` the real-space Hessian, ``(n, 2)``."""
-    f = _energy_of(net, positions, eps0)
-    zero_u = jnp.zeros_like(positions)
-    grad_u = jax.grad(f, argnums=0)
+def hvp_fn(net: Network, positions, box):
+    """``v -> H v``: the real-space Hessian of the energy at fractional ``positions`` in ``box``.
 
-    def hvp(v):
-        return jax.jvp(lambda u: grad_u(u, 0.0), (zero_u,), (v,))[1]
-
-    return hvp
+    ``v`` has shape ``(n, 2)`` and is a real displacement (jax-md's transform convention).
+    """
+    grad_s = jax.grad(lambda x: total_energy(net, x, box))
+    return lambda v: jax.jvp(grad_s, (positions,), (v,))[1]
 
 
 def block_jacobi(net: Network, positions, box) -> Float[Array, "n 2 2"]:
@@ -191,19 +188,13 @@ def newton_polish(net: Network, positions, box, iterations: int = 5,
         valid = net.node_valid[:, None]
         f = jnp.where(valid, real_forces(net, s, box), 0.0)
         f = jnp.where(valid, f - jnp.sum(f, 0) / jnp.maximum(jnp.sum(valid), 1), 0.0)
-        sol = cg_solve(hvp_fn_box(net, s, box), f, block_jacobi(net, s, box), settings)
+        sol = cg_solve(hvp_fn(net, s, box), f, block_jacobi(net, s, box), settings)
         trial = s + jnp.linalg.solve(box, sol.x.T).T
         rms_trial = rms_of(trial)
         if not bool(rms_trial < rms):
             break
         s, rms = trial, rms_trial
     return s, rms
-
-
-def hvp_fn_box(net: Network, positions, box):
-    """``v -> H v`` at fractional ``positions`` in a given ``box`` (real-space Hessian)."""
-    grad_s = jax.grad(lambda x: total_energy(net, x, box))
-    return lambda v: jax.jvp(grad_s, (positions,), (v,))[1]
 
 
 def strain_response(net: Network, positions=None, eps0=0.0,
@@ -221,7 +212,7 @@ def strain_response(net: Network, positions=None, eps0=0.0,
     b = -jax.jvp(lambda d: grad_u(zero_u, d), (jnp.zeros(()),), (jnp.ones(()),))[1]
     b = jnp.where(net.node_valid[:, None], b, 0.0)
     box = strained_box(net.box, eps0)
-    return cg_solve(hvp_fn(net, s_star, eps0), b, block_jacobi(net, s_star, box), settings)
+    return cg_solve(hvp_fn(net, s_star, box), b, block_jacobi(net, s_star, box), settings)
 
 
 def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSettings()) -> Moduli:

@@ -6,7 +6,8 @@ given its own reachable tolerance, reported), wall time per relaxation (best of 
 per step per bond, and the ratio of one FIRE step to one force evaluation measured in the same
 run (the baseline: a FIRE step cannot be cheaper than the force it needs).
 
-    python scripts/bench_relax.py [--sizes 32 64 128] [--repeat 5] [-o out/bench_relax.json]
+    python scripts/bench_relax.py [--sizes 32 64 128] [--repeat 5] [--rows float64:1e-6 ...]
+                                  [-o out/bench_relax.json]
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def bench_one(net, dtype, tol, repeat, eps=1e-3):
     net = net.astype(dtype)
     box = energy.strained_box(net.box, jnp.asarray(eps, dtype))
     # float32 cannot always reach 1e-6: cap its steps so the unconverged case stays cheap
-    max_steps = 100_000 if dtype == jnp.float64 else 20_000
+    max_steps = 100_000 if jnp.dtype(dtype) == jnp.float64 else 20_000
     settings = relax.FireSettings(force_tol=tol, max_steps=max_steps)
     f = jax.jit(lambda n, b: relax.relax(n, b, settings=settings))
     t = time.perf_counter()
@@ -65,6 +66,8 @@ def main(argv=None):
     p.add_argument("--sizes", type=int, nargs="+", default=[32, 64, 128])
     p.add_argument("--repeat", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--rows", nargs="+", default=["float64:1e-6", "float32:1e-6", "float32:1e-5"],
+                   help="dtype:force_tol pairs to run (default: all three)")
     p.add_argument("-o", "--output", default="out/bench_relax.json")
     args = p.parse_args(argv)
     rows = []
@@ -73,7 +76,9 @@ def main(argv=None):
         net, rep = generate.build(generate.NetworkSpec(n_matrix=n * n, M=3.0, mu_m=0.2,
                                                        seed=args.seed))
         gen_s = time.perf_counter() - t
-        for dtype, tol in ((jnp.float64, 1e-6), (jnp.float32, 1e-6), (jnp.float32, 1e-5)):
+        for spec in args.rows:
+            name, tol = spec.split(":")
+            dtype, tol = jnp.dtype(name).type, float(tol)
             row = {"N_M": n * n, "bonds": int(net.n_bonds), "nodes": int(net.n_nodes),
                    "generation_s": gen_s}
             row.update(bench_one(net, dtype, tol, args.repeat))

@@ -109,3 +109,17 @@ def test_newton_polish_reaches_round_off_and_exact_modulus(double_net, double_mo
     np.testing.assert_allclose(m_polished.G, m_tight.G, rtol=1e-8)
     # pre-stress matters: the modulus differs from the stress-free network's
     assert abs(float(m_polished.G) / float(double_moduli.G) - 1) > 1e-4
+
+
+def test_hvp_is_minus_derivative_of_real_force(double_net):
+    """H v = -dF/dh along a real displacement h v (central differences, O(h^2) ~ 1e-10)."""
+    box = energy.strained_box(double_net.box, 0.03)
+    s = double_net.positions + 1e-3 * jax.random.normal(jax.random.PRNGKey(2),
+                                                        double_net.positions.shape)
+    v = jax.random.normal(jax.random.PRNGKey(3), s.shape)
+    ds = jnp.linalg.solve(box, v.T).T
+    h = 1e-5
+    fd = -(energy.real_forces(double_net, s + h * ds, box)
+           - energy.real_forces(double_net, s - h * ds, box)) / (2 * h)
+    hv = response.hvp_fn(double_net, s, box)(v)
+    np.testing.assert_allclose(hv, fd, atol=1e-8 * float(jnp.max(jnp.abs(fd))))
