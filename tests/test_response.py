@@ -123,3 +123,20 @@ def test_hvp_is_minus_derivative_of_real_force(double_net):
            - energy.real_forces(double_net, s - h * ds, box)) / (2 * h)
     hv = response.hvp_fn(double_net, s, box)(v)
     np.testing.assert_allclose(hv, fd, atol=1e-8 * float(jnp.max(jnp.abs(fd))))
+
+
+def test_moduli_vmap_over_mu_m_matches_loop(double_net):
+    mu_m = jnp.array([0.05, 0.2, 1.0])
+
+    def g(m):
+        net = double_net.with_params(mu=jnp.where(double_net.kind == MATRIX, m, double_net.mu))
+        mod = response.moduli(net)
+        return jnp.stack([mod.G, mod.G_sacrificial, mod.G_matrix])
+
+    batched = jax.jit(jax.vmap(g))(mu_m)
+    single = jax.jit(g)
+    for i, m in enumerate(mu_m):
+        np.testing.assert_allclose(batched[i], single(m), rtol=1e-9)
+    # more matrix stiffness: stiffer network, smaller sacrificial share (paper Fig. 4f)
+    share = batched[:, 1] / batched[:, 0]
+    assert bool(jnp.all(jnp.diff(batched[:, 0]) > 0)) and bool(jnp.all(jnp.diff(share) < 0))
