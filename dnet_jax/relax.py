@@ -19,6 +19,10 @@ Two details of jax-md's FIRE matter here and are handled:
   ``|F| < 1e-3``, far above our tolerance. FIRE's trajectory is unchanged by scaling the force by
   ``c`` and the time steps by ``1 / sqrt(c)``; ``FireSettings.force_scale`` (default 1e6) does
   that so the regularisation is negligible.
+
+jax-md stores FIRE's constants at the smallest float type that holds them (``util.static_cast``:
+``f_alpha = 0.99`` becomes float16 0.9897, ``f_inc = 1.1`` becomes 1.0996); that changes the
+FIRE constants in the third digit, not the minimum it converges to.
 """
 
 from __future__ import annotations
