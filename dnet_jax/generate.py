@@ -87,8 +87,8 @@ class NetworkSpec(eqx.Module):
         n_s = self.n_sacrificial
         _require(n_s >= 16, f"n_matrix / M**2 must give at least 16 sacrificial disks "
                  f"(n_matrix >= {math.ceil(15 * self.M**2)} at M = {self.M}); got N_S = {n_s}")
-        _require(self.n_matrix >= 2 * n_s,
-                 f"n_matrix must be at least 2 N_S = {2 * n_s}, got {self.n_matrix}")
+        _require(self.n_matrix > n_s,
+                 f"n_matrix must exceed N_S = round(n_matrix / M**2) = {n_s}, got {self.n_matrix}")
         if self.z_m is not None:
             _require(self.network != "single-s", "z_m (matrix dilution) needs a matrix network")
             _require(_finite(self.z_m) and 0 < self.z_m,

@@ -95,3 +95,10 @@ def test_dilution_hits_target_exactly_and_is_seeded(double_net):
 def test_bad_input_names_the_parameter(kwargs, word):
     with pytest.raises(ValueError, match=word):
         generate.NetworkSpec(**kwargs)
+
+
+def test_M_just_above_one_is_allowed():
+    """1 < M < sqrt(2) gives N_S > N_M / 2: still a valid double network."""
+    net, rep = generate.build(generate.NetworkSpec(network="double", n_matrix=400, M=1.2, seed=1))
+    assert rep["N_S"] == 278 and net.n_nodes == 400
+    assert int((net.kind == SACRIFICIAL).sum()) > 0 and int((net.kind == MATRIX).sum()) > 0

@@ -140,3 +140,15 @@ def test_moduli_vmap_over_mu_m_matches_loop(double_net):
     # more matrix stiffness: stiffer network, smaller sacrificial share (paper Fig. 4f)
     share = batched[:, 1] / batched[:, 0]
     assert bool(jnp.all(jnp.diff(batched[:, 0]) > 0)) and bool(jnp.all(jnp.diff(share) < 0))
+
+
+def test_subisostatic_matrix_alone_is_floppy():
+    """Diluted to z_m = 3.5 < 4 (Maxwell), the matrix alone has zero modulus; in the double
+    network the sacrificial part carries nearly all the stiffness (paper Fig. 2c, d)."""
+    from dnet_jax import generate
+    from conftest import SMALL
+    net = generate.build(generate.NetworkSpec(network="double", seed=11, z_m=3.5, **SMALL))[0]
+    rep = response.modulus_report(net)
+    assert all(rep["cg_converged"].values())
+    assert abs(rep["G_M_alone"]) < 1e-9
+    assert rep["G_S"] / rep["G_D"] > 0.9
