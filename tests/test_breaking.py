@@ -1,0 +1,72 @@
+"""Breaking: thresholds, the quasistatic cascade on an analytic chain and on a double network."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dnet_jax import breaking, energy, relax
+from dnet_jax.network import make_network
+
+SETTINGS = relax.FireSettings(force_tol=1e-9, max_steps=100_000)
+
+
+def chain(n=6, lam=(0.1, 0.1, 0.05, 0.1, 0.1, 0.1)):
+    """A periodic chain of n nodes along y, spacing 1, box n x n: under stretch every bond has
+    strain eps exactly (an affine equilibrium), so the first to break is the one with the
+    smallest threshold."""
+    pos = np.stack([np.full(n, 0.5), (np.arange(n) + 0.5) / n], axis=1)
+    bonds = np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1)
+    return make_network(pos, n * np.eye(2), bonds, 1.0, 1.0, np.asarray(lam), 0,
+                        dtype=jnp.float64)
+
+
+@pytest.fixture(scope="module")
+def cascade_fn():
+    return jax.jit(lambda n, s, b: breaking.quasistatic_cascade(n, s, b, SETTINGS))
+
+
+def test_thresholds_on_the_chain():
+    net = chain()
+    box = energy.strained_box(net.box, 0.07)
+    np.testing.assert_allclose(energy.bond_strains(net, net.positions, box), 0.07, rtol=1e-12)
+    assert np.asarray(breaking.over_threshold(net, net.positions, box)).tolist() == [
+        False, False, True, False, False, False]
+    # compression never breaks a bond
+    comp = energy.strained_box(net.box, -0.2)
+    assert not bool(breaking.over_threshold(net, net.positions, comp).any())
+    broken = net.with_intact(net.intact.at[2].set(False))
+    assert float(breaking.load_ratio(broken, net.positions, box)[2]) == -np.inf
+
+
+@pytest.mark.parametrize("eps", [0.07, 0.15])
+def test_chain_breaks_weakest_bond_only(cascade_fn, eps):
+    """At eps = 0.15 every bond is over threshold, but breaking the most strained (relative to
+    its threshold) first unloads the chain: exactly one bond breaks, the weakest."""
+    net = chain()
+    box = energy.strained_box(net.box, eps)
+    res = cascade_fn(net, net.positions, box)
+    assert bool(res.completed)
+    assert np.asarray(res.network.intact).tolist() == [True, True, False, True, True, True]
+    assert np.asarray(res.n_broken).tolist() == [1, 0] and int(res.rounds) == 1
+    s = energy.bond_strains(res.network, res.relax.positions, box)
+    assert float(jnp.max(jnp.abs(jnp.where(res.network.intact, s, 0.0)))) < 1e-8
+
+
+def test_cascade_on_double_network_leaves_no_bond_over_threshold(double_net, cascade_fn):
+    eps = 0.45  # past the first sacrificial breaks (lam_s = 0.5) of this small network
+    box = energy.strained_box(double_net.box, eps)
+    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    n_over = int(breaking.over_threshold(double_net, r0.positions, box).sum())
+    assert n_over > 1
+    res = cascade_fn(double_net, r0.positions, box)
+    assert bool(res.completed) and bool(res.relax.converged)
+    assert not bool(breaking.over_threshold(res.network, res.relax.positions, box).any())
+    n_broken = int((~res.network.intact).sum())
+    assert n_broken == int(res.n_broken.sum()) == int(res.rounds) >= 1
+    # broken bonds stay broken, shapes unchanged, and a second call does not recompile
+    assert res.network.intact.shape == double_net.intact.shape
+    size = cascade_fn._cache_size()
+    again = cascade_fn(res.network, res.relax.positions, box)
+    assert cascade_fn._cache_size() == size
+    assert int(again.rounds) == 0 and bool(jnp.all(again.network.intact == res.network.intact))
