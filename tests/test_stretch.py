@@ -74,3 +74,19 @@ def test_bad_protocol_settings():
         StretchProtocol(root_tol=1.0)
     with pytest.raises(ValueError, match="force_tol"):
         StretchProtocol(force_tol=0.5)
+
+
+def test_failure_analysis_of_the_chain():
+    from dnet_jax import analysis
+    net = chain(lam=(0.1, 0.1, 0.055, 0.1, 0.1, 0.1))
+    state, events = stretch(net, PROTO)
+    out = analysis.failure(events, (6, 0))
+    # elastic slope of the chain: Sigma_yy = eps (1 + eps) / 6, so G -> 1/6 (+ O(eps))
+    assert abs(out["G"] - 1 / 6 * 1.01) < 1e-3
+    assert abs(out["eps_star"] - 0.05) < 1e-12  # last equilibrium before the break
+    np.testing.assert_allclose(out["sigma_star"], 6 * 0.05 * 1.05 / 36, rtol=1e-9)
+    assert out["eps_drop10"] == pytest.approx(0.06)
+    assert out["first_break_strain"] == pytest.approx(0.06)
+    assert out["f"] == 0.0 and out["broken_at_end"] == [1, 0]
+    assert out["cascade_sizes"] == [1]
+    np.testing.assert_allclose(out["cascade_stress_drops"], [6 * 0.06 * 1.06 / 36], rtol=1e-6)

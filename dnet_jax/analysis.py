@@ -1,0 +1,67 @@
+"""Failure observables of a stretch run (``shared/MODEL.md``), from its list of events.
+
+* ``G``: the initial slope ``Sigma_yy / eps`` over the elastic events before the first break
+  (a least-squares line through the origin over events with ``eps <= g_strain``).
+* ``eps_star``, ``sigma_star``: strain and value of the maximum of ``Sigma_yy(eps)``.
+* ``eps_drop10``: first strain after the peak where the stress is below 10 % of ``sigma_star``.
+* ``f``: fraction of the sacrificial bonds broken at ``eps_star``.
+* cascades: every event with a break, its strain, size by kind and stress drop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def curves(events) -> dict:
+    """Host arrays over events: ``eps``, ``sigma`` (total, sacrificial, matrix ``Sigma_yy``),
+    ``n_intact`` ``(k, 2)``, ``n_broken`` ``(k, 2)``, ``broke``, ``sigma_before``."""
+    return {
+        "eps": np.array([float(e.eps) for e in events]),
+        "sigma": np.array([np.asarray(e.stress)[:, 1, 1] for e in events]).reshape(-1, 3),
+        "sigma_before": np.array([np.asarray(e.sigma_before) for e in events]).reshape(-1, 3),
+        "n_intact": np.array([np.asarray(e.n_intact) for e in events]).reshape(-1, 2),
+        "n_broken": np.array([np.asarray(e.n_broken) for e in events]).reshape(-1, 2),
+        "broke": np.array([bool(e.broke) for e in events]),
+    }
+
+
+def failure(events, n_intact0, g_strain: float = 0.01) -> dict:
+    """Failure observables of a run.
+
+    Args:
+        events: the run's `Event` records (or anything with the same fields).
+        n_intact0: intact bonds before the run, ``(sacrificial, matrix)``.
+        g_strain: largest strain used for the initial slope ``G``.
+    """
+    c = curves(events)
+    eps, sig = c["eps"], c["sigma"][:, 0]
+    if eps.size == 0:
+        raise ValueError("no events: nothing to analyse")
+    first_break = int(np.argmax(c["broke"])) if c["broke"].any() else eps.size
+    elastic = np.arange(eps.size) < first_break
+    sel = elastic & (eps <= g_strain)
+    if not sel.any():
+        sel = np.zeros(eps.size, bool)
+        sel[0] = True
+    G = float(np.sum(eps[sel] * sig[sel]) / np.sum(eps[sel] ** 2))
+    i = int(np.argmax(sig))
+    after = np.flatnonzero((np.arange(eps.size) > i) & (sig < 0.1 * sig[i]))
+    n0 = np.asarray(n_intact0, float)
+    cascades = c["broke"]
+    sizes = c["n_broken"][cascades]
+    drops = (c["sigma_before"][cascades, 0] - sig[cascades])
+    return {
+        "G": G,
+        "eps_star": float(eps[i]),
+        "sigma_star": float(sig[i]),
+        "eps_drop10": float(eps[after[0]]) if after.size else float("nan"),
+        "first_break_strain": float(eps[first_break]) if first_break < eps.size else float("nan"),
+        "f": float(1.0 - c["n_intact"][i, 0] / n0[0]) if n0[0] > 0 else float("nan"),
+        "broken_at_end": (n0 - c["n_intact"][-1]).astype(int).tolist(),
+        "n_cascades": int(cascades.sum()),
+        "cascade_sizes": sizes.sum(axis=1).astype(int).tolist(),
+        "cascade_sizes_by_kind": sizes.astype(int).tolist(),
+        "cascade_strains": eps[cascades].tolist(),
+        "cascade_stress_drops": drops.tolist(),
+    }
