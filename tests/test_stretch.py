@@ -90,3 +90,28 @@ def test_failure_analysis_of_the_chain():
     assert out["f"] == 0.0 and out["broken_at_end"] == [1, 0]
     assert out["cascade_sizes"] == [1]
     np.testing.assert_allclose(out["cascade_stress_drops"], [6 * 0.06 * 1.06 / 36], rtol=1e-6)
+
+
+def test_vmapped_batch_equals_separate_runs(double_net):
+    """Three matrix stiffnesses stretched as one vmapped batch: each member follows its own
+    events, and the histories equal three separate runs."""
+    import jax
+
+    from dnet_jax.network import MATRIX
+    from dnet_jax.scenes import stretch_batch
+    proto = StretchProtocol(d_eps=1e-2, force_tol=1e-8, max_strain=0.55)
+    mu_m = jnp.array([0.05, 0.2, 1.0])
+    make = lambda m: double_net.with_params(mu=jnp.where(double_net.kind == MATRIX, m,
+                                                         double_net.mu))
+    batch = jax.vmap(make)(mu_m)
+    _, histories = stretch_batch(batch, proto)
+    n_breaks = []
+    for i, m in enumerate(mu_m):
+        _, single = stretch(make(m), proto)
+        assert len(single) == len(histories[i])
+        for a, b in zip(single, histories[i]):
+            assert float(a.eps) == pytest.approx(float(b.eps), abs=1e-12)
+            assert np.asarray(a.n_broken).tolist() == np.asarray(b.n_broken).tolist()
+            np.testing.assert_allclose(b.stress, a.stress, rtol=1e-7, atol=1e-12)
+        n_breaks.append(sum(int(np.sum(e.n_broken)) for e in single))
+    assert sum(n_breaks) > 0

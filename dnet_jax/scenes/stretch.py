@@ -72,11 +72,14 @@ class StretchProtocol(eqx.Module):
 
 class StretchState(eqx.Module):
     """Where a stretch run stands: the network (with its intact mask), the relaxed fractional
-    positions ``(n, 2)`` and the strain of that equilibrium."""
+    positions ``(n, 2)``, the strain of that equilibrium, and whether the run has stopped (a
+    stopped member of a vmapped batch takes zero-length steps that cost a few force
+    evaluations and change nothing)."""
 
     network: Network
     positions: Float[Array, "n 2"]
     eps: Float[Array, ""]
+    done: Bool[Array, ""]
 
 
 class Event(eqx.Module):
@@ -125,7 +128,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         r = relax(net, box, s_acc, fire)
         return r, jnp.sum(over_threshold(net, r.positions, box))
 
-    eps_hi = eps0 + protocol.d_eps
+    eps_hi = eps0 + jnp.where(state.done, 0.0, protocol.d_eps)
     r_hi, n_hi = trial(eps_hi)
 
     # Bisection on "some bond over threshold" (lo has none, hi has some), run only when the full
@@ -163,7 +166,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         n_broken=c.n_broken, n_intact=n_intact,
         relaxations=1 + k + c.rounds, fire_steps=r_hi.steps + c.fire_steps,
         converged=ok & c.completed, bracket=bracket)
-    return StretchState(new, c.relax.positions, eps_hi), event
+    return StretchState(new, c.relax.positions, eps_hi, state.done), event
 
 
 advance_jit = jax.jit(advance)
@@ -171,12 +174,13 @@ advance_jit = jax.jit(advance)
 
 def initial_state(net: Network, eps: float = 0.0) -> StretchState:
     """A stretch state at strain ``eps`` from the network's own (relaxed) positions."""
-    return StretchState(net, net.positions, jnp.asarray(eps, net.positions.dtype))
+    return StretchState(net, net.positions, jnp.asarray(eps, net.positions.dtype),
+                        jnp.zeros((), bool))
 
 
 def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=None,
             callback=None):
-    """Stretch to failure on the host: call :func:`advance_jit` until a stop criterion holds.
+    """Stretch one network to failure: call :func:`advance_jit` until :func:`should_stop`.
 
     Args:
         net: a relaxed network at zero strain.
@@ -189,7 +193,6 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
     """
     state = initial_state(net) if state is None else state
     events = []
-    peak = 0.0
     while True:
         t = time.perf_counter()
         state, ev = advance_jit(state, protocol)
@@ -197,11 +200,42 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
         events.append(ev)
         if callback is not None:
             callback(state, ev, time.perf_counter() - t)
-        sig = float(ev.stress[0, 1, 1])
-        peak = max(peak, sig)
-        if float(ev.eps) >= protocol.max_strain:
+        if should_stop(events, protocol):
             break
-        if peak > 0 and sig < protocol.stop_fraction * peak and any(
-                bool(e.broke) for e in events):
-            break
-    return state, events
+    return eqx.tree_at(lambda s: s.done, state, jnp.ones((), bool)), events
+
+
+def should_stop(events, protocol: StretchProtocol) -> bool:
+    """Stop rule on a member's host-side event list: ``max_strain`` reached, or the stress has
+    fallen below ``stop_fraction`` of its peak after at least one break."""
+    last = events[-1]
+    if float(last.eps) >= protocol.max_strain:
+        return True
+    peak = max(float(e.stress[0, 1, 1]) for e in events)
+    broke = any(bool(e.broke) for e in events)
+    return broke and peak > 0 and float(last.stress[0, 1, 1]) < protocol.stop_fraction * peak
+
+
+advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))
+
+
+def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol()):
+    """Stretch a batch of networks (stacked along axis 0, e.g. by `network.stack` or by
+    ``jax.vmap``-style parameter sets) with one vmapped event per call; each member follows
+    its own events and stops by its own rule.
+
+    Returns ``(states, histories)``: the batched final state and one event list per member.
+    """
+    b = nets.positions.shape[0]
+    state = jax.vmap(initial_state)(nets)
+    histories = [[] for _ in range(b)]
+    done = [False] * b
+    while not all(done):
+        state, ev = advance_batch(state, protocol)
+        ev = jax.device_get(ev)
+        for i in range(b):
+            if not done[i]:
+                histories[i].append(jax.tree_util.tree_map(lambda x: x[i], ev))
+                done[i] = should_stop(histories[i], protocol)
+        state = eqx.tree_at(lambda s: s.done, state, jnp.asarray(done))
+    return state, histories
