@@ -65,3 +65,45 @@ def failure(events, n_intact0, g_strain: float = 0.01) -> dict:
         "cascade_strains": eps[cascades].tolist(),
         "cascade_stress_drops": drops.tolist(),
     }
+
+
+def percolates(net, positions=None, kind=None, axis: int = 1) -> bool:
+    """Whether the active bonds (of ``kind``, if given) contain a cluster that wraps the periodic
+    box along ``axis`` (1 = y): a cycle whose summed minimum-image fractional bond vectors
+    have a non-zero winding along that axis.
+
+    Host-side union-find with image offsets, ``O(bonds)``; an analysis, not a hot path.
+    """
+    s = np.asarray(net.positions if positions is None else positions)
+    bonds = np.asarray(net.bonds)
+    sel = np.asarray(net.active)
+    if kind is not None:
+        sel = sel & (np.asarray(net.kind) == kind)
+    parent = np.arange(s.shape[0])
+    offset = np.zeros((s.shape[0], 2))  # unwrapped position of a node minus its root's
+
+    def find(i):
+        path = []
+        while parent[i] != i:
+            path.append(i)
+            i = parent[i]
+        root, acc = i, np.zeros(2)
+        for j in reversed(path):  # compress, accumulating offsets from the root downwards
+            acc = acc + offset[j]
+            offset[j] = acc
+            parent[j] = root
+        return root
+
+    for i, j in bonds[sel]:
+        d = s[j] - s[i]
+        d -= np.round(d)
+        ri, rj = find(i), find(j)
+        # unwrapped: u_j = u_i + d; u_i = u_ri + offset[i]
+        if ri == rj:
+            winding = offset[i] + d - offset[j]
+            if abs(winding[axis]) > 0.5:
+                return True
+        else:
+            parent[rj] = ri
+            offset[rj] = offset[i] + d - offset[j]
+    return False

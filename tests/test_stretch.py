@@ -115,3 +115,23 @@ def test_vmapped_batch_equals_separate_runs(double_net):
             np.testing.assert_allclose(b.stress, a.stress, rtol=1e-7, atol=1e-12)
         n_breaks.append(sum(int(np.sum(e.n_broken)) for e in single))
     assert sum(n_breaks) > 0
+
+
+def test_percolation(double_net):
+    from dnet_jax import analysis
+    from dnet_jax.network import SACRIFICIAL
+    net = chain()
+    assert analysis.percolates(net) and not analysis.percolates(net, axis=0)
+    assert not analysis.percolates(net.with_intact(net.intact.at[2].set(False)))
+    assert analysis.percolates(double_net, kind=SACRIFICIAL)
+    assert analysis.percolates(double_net, axis=0)
+    # cut every sacrificial bond crossing a horizontal line: no longer percolates along y
+    s = np.asarray(double_net.positions)
+    b = np.asarray(double_net.bonds)
+    y0, y1 = s[b[:, 0], 1], s[b[:, 1], 1]
+    dy = y1 - y0 - np.round(y1 - y0)
+    lo = np.minimum(y0, y0 + dy)
+    crosses = ((lo < 0.5) & (lo + np.abs(dy) > 0.5)) | ((lo < -0.5) & (lo + np.abs(dy) > -0.5))
+    cut = double_net.with_intact(double_net.intact & ~jnp.asarray(crosses))
+    assert not analysis.percolates(cut, kind=SACRIFICIAL)
+    assert analysis.percolates(cut, kind=SACRIFICIAL, axis=0)
