@@ -35,11 +35,12 @@ def over_threshold(net: Network, positions, box) -> Bool[Array, " b"]:
     return load_ratio(net, positions, box) > 1.0
 
 
-def most_strained(net: Network, positions, box) -> tuple[Int[Array, ""], Bool[Array, ""]]:
-    """Index of the active bond with the largest ``strain / lam`` and whether it is over 1."""
+def most_strained(net: Network, positions, box):
+    """``(index, over, ratio)``: the active bond with the largest ``strain / lam``, whether that
+    ratio exceeds 1, and the ratio."""
     r = load_ratio(net, positions, box)
     i = jnp.argmax(r)
-    return i, r[i] > 1.0
+    return i, r[i] > 1.0, r[i]
 
 
 class CascadeResult(eqx.Module):
@@ -53,6 +54,7 @@ class CascadeResult(eqx.Module):
         fire_steps: FIRE steps summed over the rounds.
         completed: True when no intact bond is over threshold and every relaxation converged
             (False if ``max_rounds`` ran out or a relaxation did not converge).
+        break_ratio: ``strain / lam`` of each bond when it broke (NaN if it has not), ``(b,)``.
     """
 
     network: Network
@@ -61,30 +63,34 @@ class CascadeResult(eqx.Module):
     rounds: Int[Array, ""]
     fire_steps: Int[Array, ""]
     completed: Bool[Array, ""]
+    break_ratio: Float[Array, " b"]
 
 
 def quasistatic_cascade(net: Network, positions, box, settings: FireSettings = FireSettings(),
-                        max_rounds: int = 1_000_000) -> CascadeResult:
+                        max_rounds: int = 1_000_000, break_ratio=None) -> CascadeResult:
     """Break the most strained over-threshold bond and relax, until none is over threshold.
 
-    ``positions`` should be a relaxed state in ``box``. Jit-compatible and vmappable.
+    ``positions`` should be a relaxed state in ``box``; ``break_ratio`` (``(b,)``, NaN for
+    unbroken bonds) is carried over from earlier cascades. Jit-compatible and vmappable.
     """
     r0 = relax(net, box, positions, settings)
+    ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
 
     def cond(c):
-        n, r, _, k, _, ok = c
+        n, r, _, k, _, ok, _ = c
         return most_strained(n, r.positions, box)[1] & (k < max_rounds) & ok
 
     def body(c):
-        n, r, broken, k, steps, ok = c
-        i, _ = most_strained(n, r.positions, box)
+        n, r, broken, k, steps, ok, ratios = c
+        i, _, ratio = most_strained(n, r.positions, box)
         n = n.with_intact(n.intact.at[i].set(False))
         broken = broken.at[jnp.where(n.kind[i] == SACRIFICIAL, 0, 1)].add(1)
         r = relax(n, box, r.positions, settings)
-        return n, r, broken, k + 1, steps + r.steps, ok & r.converged
+        return n, r, broken, k + 1, steps + r.steps, ok & r.converged, ratios.at[i].set(ratio)
 
-    init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged)
-    n, r, broken, k, steps, ok = jax.lax.while_loop(cond, body, init)
+    init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
+            ratios0)
+    n, r, broken, k, steps, ok, ratios = jax.lax.while_loop(cond, body, init)
     done = ok & ~most_strained(n, r.positions, box)[1]
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
-                         completed=done)
+                         completed=done, break_ratio=ratios)

@@ -80,6 +80,7 @@ class StretchState(eqx.Module):
     positions: Float[Array, "n 2"]
     eps: Float[Array, ""]
     done: Bool[Array, ""]
+    break_ratio: Float[Array, " b"]
 
 
 class Event(eqx.Module):
@@ -155,7 +156,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
 
     # The cascade (a no-op when nothing is over threshold).
-    c = quasistatic_cascade(net, r_hi.positions, box, fire)
+    c = quasistatic_cascade(net, r_hi.positions, box, fire, break_ratio=state.break_ratio)
     new = c.network
     kind = new.kind
     n_intact = jnp.stack([jnp.sum(new.active & (kind == SACRIFICIAL)),
@@ -166,7 +167,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         n_broken=c.n_broken, n_intact=n_intact,
         relaxations=1 + k + c.rounds, fire_steps=r_hi.steps + c.fire_steps,
         converged=ok & c.completed, bracket=bracket)
-    return StretchState(new, c.relax.positions, eps_hi, state.done), event
+    return StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio), event
 
 
 advance_jit = jax.jit(advance)
@@ -175,7 +176,7 @@ advance_jit = jax.jit(advance)
 def initial_state(net: Network, eps: float = 0.0) -> StretchState:
     """A stretch state at strain ``eps`` from the network's own (relaxed) positions."""
     return StretchState(net, net.positions, jnp.asarray(eps, net.positions.dtype),
-                        jnp.zeros((), bool))
+                        jnp.zeros((), bool), jnp.full(net.l0.shape, jnp.nan, net.l0.dtype))
 
 
 def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=None,

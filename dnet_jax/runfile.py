@@ -1,0 +1,271 @@
+"""One HDF5 file per stretch run, written incrementally so that a killed run loses nothing.
+
+Layout::
+
+    /network                 the network at the start (io.write_network_group), with its spec
+    /run.attrs               schema, protocol (JSON), provenance
+    /events/<field>          one row per recorded equilibrium (resizable; see FIELDS)
+    /breaks/{event, bond, kind, ratio}   one row per broken bond (event index, bond index,
+                             kind, strain / lam just before it broke), in event order
+    /checkpoint/{0,1}/{n_events, eps, positions, intact}   two alternating state slots
+
+Crash safety: the file is opened in HDF5's single-writer/multiple-reader (SWMR) mode, whose
+ordered writes keep the file readable at every moment, even after ``kill -9``. Each flush first
+invalidates the older checkpoint slot (``n_events = -1``), writes its state, then stamps its
+event count. :func:`resume` reads the newest valid slot, keeps the events up to it and copies
+everything into a fresh file that replaces the old one atomically; the run then continues from
+the exact checkpointed state, so the history is bitwise the same as an uninterrupted run's.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import h5py
+import jax.numpy as jnp
+import numpy as np
+
+from .io import atomic_path, provenance, read_network_group, spec_dict, write_network_group
+
+SCHEMA = "dnet_jax.run/1"
+# field -> (per-row shape, dtype)
+FIELDS = {
+    "eps": ((), "f8"), "broke": ((), "u1"), "sigma_before": ((3,), "f8"),
+    "stress": ((3, 2, 2), "f8"), "energy": ((), "f8"), "n_broken": ((2,), "i4"),
+    "n_intact": ((2,), "i4"), "relaxations": ((), "i4"), "fire_steps": ((), "i4"),
+    "converged": ((), "u1"), "bracket": ((), "f8"), "wall_s": ((), "f8"),
+}
+BREAK_FIELDS = {"event": "i8", "bond": "i8", "kind": "i1", "ratio": "f8"}
+
+
+class RunFileError(ValueError):
+    """A run file that cannot be read or resumed."""
+
+
+def _create(path, net, protocol, spec=None):
+    f = h5py.File(path, "w", libver="latest")
+    write_network_group(f.create_group("network"), net, spec)
+    run = f.create_group("run")
+    run.attrs["schema"] = SCHEMA
+    run.attrs["protocol"] = json.dumps(spec_dict(protocol))
+    for k, v in provenance().items():
+        run.attrs[k] = v
+    ev = f.create_group("events")
+    for name, (shape, dt) in FIELDS.items():
+        ev.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dt,
+                          chunks=(256,) + shape)
+    br = f.create_group("breaks")
+    for name, dt in BREAK_FIELDS.items():
+        br.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt, chunks=(1024,))
+    n = net.n_nodes
+    for slot in ("0", "1"):
+        g = f.create_group(f"checkpoint/{slot}")
+        g.create_dataset("n_events", data=np.array([-1], "i8"))
+        g.create_dataset("eps", data=np.zeros(1))
+        g.create_dataset("positions", shape=(n, 2), dtype="f8")
+        g.create_dataset("intact", shape=(net.n_bonds,), dtype="u1")
+        g.create_dataset("break_ratio", shape=(net.n_bonds,), dtype="f8")
+    return f
+
+
+class RunWriter:
+    """Append events and breaks to a run file and checkpoint the state (see module docstring).
+
+    Use as a context manager; ``write(state, event, wall_s)`` after every event; the state is
+    checkpointed every ``checkpoint_every`` events and on close.
+    """
+
+    def __init__(self, path, net, protocol, spec=None, checkpoint_every: int = 20, _file=None):
+        self.path = path
+        self.f = _file if _file is not None else _create(path, net, protocol, spec)
+        self.f.swmr_mode = True
+        self.every = checkpoint_every
+        self.n = self.f["events/eps"].shape[0]
+        self.slot = 0
+        self.pending = 0
+        self._state = None
+        self._prev_intact = None
+
+    def write(self, state, event, wall_s=0.0):
+        ev = self.f["events"]
+        for name in FIELDS:
+            d = ev[name]
+            d.resize(self.n + 1, axis=0)
+            d[self.n] = wall_s if name == "wall_s" else np.asarray(getattr(event, name))
+        intact = np.asarray(state.network.intact)
+        if self._prev_intact is None:
+            self._prev_intact = np.asarray(self.f["network/intact"][()]).astype(bool) \
+                if self.n == 0 else intact
+        if bool(event.broke):
+            new = np.flatnonzero(self._prev_intact & ~intact)
+            ratio = np.asarray(state.break_ratio)
+            br = self.f["breaks"]
+            m = br["bond"].shape[0]
+            for name in BREAK_FIELDS:
+                br[name].resize(m + new.size, axis=0)
+            br["event"][m:] = self.n
+            br["bond"][m:] = new
+            br["kind"][m:] = np.asarray(state.network.kind)[new]
+            br["ratio"][m:] = ratio[new]
+        self._prev_intact = intact
+        self.n += 1
+        self.pending += 1
+        self._state = state
+        if self.pending >= self.every:
+            self.checkpoint()
+
+    def checkpoint(self):
+        if self._state is None:
+            return
+        g = self.f[f"checkpoint/{self.slot}"]
+        g["n_events"][0] = -1
+        self.f.flush()
+        g["positions"][...] = np.asarray(self._state.positions)
+        g["intact"][...] = np.asarray(self._state.network.intact)
+        g["break_ratio"][...] = np.asarray(self._state.break_ratio)
+        g["eps"][0] = float(self._state.eps)
+        self.f.flush()
+        g["n_events"][0] = self.n
+        self.f.flush()
+        self.slot = 1 - self.slot
+        self.pending = 0
+
+    def close(self):
+        self.checkpoint()
+        self.f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def read_run(path) -> dict:
+    """Read a run file (also one left by a killed run): network, protocol, events, breaks, and
+    the newest valid checkpoint (``None`` if none was written)."""
+    try:
+        f = h5py.File(path, "r", swmr=True)
+    except OSError as e:
+        raise RunFileError(f"{path}: not a readable run file ({e})") from e
+    with f:
+        if f.get("run") is None or f["run"].attrs.get("schema") != SCHEMA:
+            raise RunFileError(f"{path}: not a dnet_jax run file")
+        net = read_network_group(f["network"])
+        out = {"network": net, "protocol": json.loads(f["run"].attrs["protocol"]),
+               "spec": json.loads(f["network"].attrs.get("spec", "{}")),
+               "events": {k: f["events"][k][()] for k in FIELDS},
+               "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
+        best = -1
+        for slot in ("0", "1"):
+            g = f[f"checkpoint/{slot}"]
+            k = int(g["n_events"][0])
+            if k > best and k <= out["events"]["eps"].shape[0]:
+                best = k
+                out["checkpoint"] = {"n_events": k, "eps": float(g["eps"][0]),
+                                     "positions": g["positions"][()],
+                                     "intact": g["intact"][()].astype(bool),
+                                     "break_ratio": g["break_ratio"][()]}
+    return out
+
+
+def resume(path, protocol_cls):
+    """Reopen a run file for writing from its newest checkpoint.
+
+    Returns ``(writer, state, protocol)``; events after the checkpoint are dropped (they are
+    recomputed identically).
+    """
+    from .scenes.stretch import StretchState
+
+    run = read_run(path)
+    if run["checkpoint"] is None:
+        raise RunFileError(f"{path}: no checkpoint to resume from")
+    cp = run["checkpoint"]
+    k = cp["n_events"]
+    protocol = protocol_cls(**run["protocol"])
+    net = run["network"]
+    breaks_keep = run["breaks"]["event"] < k
+    with atomic_path(path) as tmp:  # the rebuilt file replaces the old one atomically
+        f = _create(tmp, net, protocol, None)
+        f["network"].attrs["spec"] = json.dumps(run["spec"])
+        for name in FIELDS:
+            d = f["events"][name]
+            d.resize(k, axis=0)
+            d[...] = run["events"][name][:k]
+        for name in BREAK_FIELDS:
+            d = f["breaks"][name]
+            vals = run["breaks"][name][breaks_keep]
+            d.resize(vals.shape[0], axis=0)
+            d[...] = vals
+        g = f["checkpoint/0"]
+        g["positions"][...] = cp["positions"]
+        g["intact"][...] = cp["intact"]
+        g["break_ratio"][...] = cp["break_ratio"]
+        g["eps"][0] = cp["eps"]
+        g["n_events"][0] = k
+        f.close()
+    state_net = net.with_intact(jnp.asarray(cp["intact"]))
+    state = StretchState(state_net, jnp.asarray(cp["positions"]), jnp.asarray(cp["eps"]),
+                         jnp.zeros((), bool), jnp.asarray(cp["break_ratio"]))
+    writer = RunWriter(path, net, protocol, _file=h5py.File(path, "r+", libver="latest"))
+    writer._prev_intact = cp["intact"]
+    writer._state = state
+    writer.slot = 1  # slot 0 holds the resumed checkpoint
+    return writer, state, protocol
+
+
+def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, callback=None,
+                    _resume: bool = False):
+    """Run the stretch protocol, writing every event to the run file at ``path``.
+
+    With ``_resume`` (see :func:`resume_file`) the run continues from the file's checkpoint.
+    Returns the final state.
+    """
+    from .scenes.stretch import advance_jit, initial_state, should_stop
+    import time
+
+    import jax
+
+    if _resume:
+        writer, state, protocol = resume(path, type(protocol))
+        history = _events_from_file(path)
+    else:
+        writer, state, history = RunWriter(path, net, protocol, spec, checkpoint_every), \
+            initial_state(net), []
+    writer.every = checkpoint_every
+    with writer:
+        if history and should_stop(history, protocol):
+            return state
+        while True:
+            t = time.perf_counter()
+            state, ev = advance_jit(state, protocol)
+            ev = jax.device_get(ev)
+            wall = time.perf_counter() - t
+            writer.write(state, ev, wall)
+            history.append(ev)
+            if callback is not None:
+                callback(state, ev, wall)
+            if should_stop(history, protocol):
+                break
+    return state
+
+
+class _Row:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+def _events_from_file(path):
+    ev = read_run(path)["events"]
+    return [_Row(**{k: ev[k][i] for k in FIELDS}) for i in range(ev["eps"].shape[0])]
+
+
+def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):
+    """Continue a (possibly killed) run in ``path`` to its end; returns the final state."""
+    from .scenes.stretch import StretchProtocol
+
+    cls = protocol_cls or StretchProtocol
+    run = read_run(path)
+    return stretch_to_file(run["network"], cls(**run["protocol"]), path,
+                           checkpoint_every=checkpoint_every, callback=callback, _resume=True)
