@@ -7,7 +7,8 @@ Layout::
     /events/<field>          one row per recorded equilibrium (resizable; see FIELDS)
     /breaks/{event, bond, kind, ratio}   one row per broken bond (event index, bond index,
                              kind, strain / lam just before it broke), in event order
-    /checkpoint/{0,1}/{n_events, eps, positions, intact}   two alternating state slots
+    /checkpoint/{0,1}/{n_events, eps, positions, intact, break_ratio}   two alternating slots
+    /snapshots/peak/{valid, eps, sigma, positions, intact}   the state at the stress maximum
 
 Crash safety: the file is opened in HDF5's single-writer/multiple-reader (SWMR) mode, whose
 ordered writes keep the file readable at every moment, even after ``kill -9``. Each flush first
@@ -66,6 +67,12 @@ def _create(path, net, protocol, spec=None):
         g.create_dataset("positions", shape=(n, 2), dtype="f8")
         g.create_dataset("intact", shape=(net.n_bonds,), dtype="u1")
         g.create_dataset("break_ratio", shape=(net.n_bonds,), dtype="f8")
+    g = f.create_group("snapshots/peak")  # the equilibrium of largest stress so far
+    g.create_dataset("valid", data=np.array([0], "u1"))
+    g.create_dataset("eps", data=np.zeros(1))
+    g.create_dataset("sigma", data=np.zeros(1))
+    g.create_dataset("positions", shape=(n, 2), dtype="f8")
+    g.create_dataset("intact", shape=(net.n_bonds,), dtype="u1")
     return f
 
 
@@ -86,6 +93,8 @@ class RunWriter:
         self.pending = 0
         self._state = None
         self._prev_intact = None
+        g = self.f["snapshots/peak"]
+        self.peak = float(g["sigma"][0]) if int(g["valid"][0]) else -np.inf
 
     def write(self, state, event, wall_s=0.0):
         ev = self.f["events"]
@@ -112,6 +121,15 @@ class RunWriter:
         self.n += 1
         self.pending += 1
         self._state = state
+        sig = float(np.asarray(event.stress)[0, 1, 1])
+        if sig > self.peak:
+            self.peak = sig
+            g = self.f["snapshots/peak"]
+            g["valid"][0] = 0
+            g["positions"][...] = np.asarray(state.positions)
+            g["intact"][...] = np.asarray(state.network.intact)
+            g["eps"][0], g["sigma"][0] = float(event.eps), sig
+            g["valid"][0] = 1
         if self.pending >= self.every:
             self.checkpoint()
 
@@ -157,6 +175,10 @@ def read_run(path) -> dict:
                "spec": json.loads(f["network"].attrs.get("spec", "{}")),
                "events": {k: f["events"][k][()] for k in FIELDS},
                "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
+        g = f["snapshots/peak"]
+        out["peak"] = ({"eps": float(g["eps"][0]), "sigma": float(g["sigma"][0]),
+                        "positions": g["positions"][()], "intact": g["intact"][()].astype(bool)}
+                       if int(g["valid"][0]) else None)
         best = -1
         for slot in ("0", "1"):
             g = f[f"checkpoint/{slot}"]
@@ -168,6 +190,15 @@ def read_run(path) -> dict:
                                      "intact": g["intact"][()].astype(bool),
                                      "break_ratio": g["break_ratio"][()]}
     return out
+
+
+def _peak_upto(run, k):
+    """The peak snapshot if it belongs to the first ``k`` events (else none: it is rebuilt)."""
+    peak = run["peak"]
+    if peak is None or k == 0:
+        return None
+    sig = run["events"]["stress"][:k, 0, 1, 1]
+    return peak if np.isclose(np.max(sig), peak["sigma"], rtol=0, atol=0) else None
 
 
 def resume(path, protocol_cls):
@@ -204,6 +235,12 @@ def resume(path, protocol_cls):
         g["break_ratio"][...] = cp["break_ratio"]
         g["eps"][0] = cp["eps"]
         g["n_events"][0] = k
+        peak = _peak_upto(run, k)
+        if peak is not None:
+            g = f["snapshots/peak"]
+            g["positions"][...] = peak["positions"]
+            g["intact"][...] = peak["intact"]
+            g["eps"][0], g["sigma"][0], g["valid"][0] = peak["eps"], peak["sigma"], 1
         f.close()
     state_net = net.with_intact(jnp.asarray(cp["intact"]))
     state = StretchState(state_net, jnp.asarray(cp["positions"]), jnp.asarray(cp["eps"]),
@@ -212,6 +249,9 @@ def resume(path, protocol_cls):
     writer._prev_intact = cp["intact"]
     writer._state = state
     writer.slot = 1  # slot 0 holds the resumed checkpoint
+    if k and writer.peak == -np.inf:
+        # The stored peak lay in the dropped tail: the recomputed tail will reach it again.
+        writer.peak = float(np.max(run["events"]["stress"][:k, 0, 1, 1]))
     return writer, state, protocol
 
 

@@ -68,3 +68,14 @@ def test_foreign_file_is_refused(tmp_path):
         f["a"] = 1
     with pytest.raises(runfile.RunFileError):
         runfile.read_run(str(p))
+
+
+def test_peak_snapshot_is_the_stress_maximum(tmp_path, double_net):
+    p = tmp_path / "run.h5"
+    runfile.stretch_to_file(double_net, StretchProtocol(**PROTO), str(p), checkpoint_every=7)
+    run = runfile.read_run(str(p))
+    sig = run["events"]["stress"][:, 0, 1, 1]
+    i = int(np.argmax(sig))
+    assert run["peak"]["sigma"] == sig[i] and run["peak"]["eps"] == run["events"]["eps"][i]
+    n_intact = run["events"]["n_intact"][i].sum()
+    assert int(run["peak"]["intact"].sum()) == n_intact
