@@ -1,4 +1,4 @@
-"""The ``dnet`` command line: generate, info, modulus, convert, plot.
+"""The ``dnet`` command line: generate, info, modulus, convert, stretch, plot.
 
 Each subcommand parses and checks its arguments, builds a spec, calls the library and writes
 its output atomically. Bad arguments give a one-line error naming the parameter and the allowed
@@ -51,9 +51,20 @@ def _setup_jax():
     jax.config.update("jax_enable_x64", True)
 
 
+def _jsonable(x):
+    """NaN and infinities become null: strict JSON has no such numbers."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    return x
+
+
 def _emit(args, obj: dict, text_lines: list[str]):
     if args.json:
-        print(json.dumps(obj, default=float))
+        print(json.dumps(_jsonable(obj), default=float))
     else:
         print("\n".join(text_lines))
 
@@ -171,25 +182,176 @@ def cmd_convert(args) -> int:
     return 0
 
 
+def _save(ax, path):
+    import matplotlib.pyplot as plt
+
+    from .io import atomic_path
+    with atomic_path(path) as tmp:
+        ax.figure.savefig(tmp, dpi=120, bbox_inches="tight", format=os.path.splitext(path)[1][1:])
+    plt.close(ax.figure)
+
+
+def _is_run_file(path) -> bool:
+    import h5py
+    try:
+        with h5py.File(path, "r", swmr=True) as f:
+            return "run" in f
+    except OSError:
+        return False
+
+
+def plot_run(path, stem) -> list[str]:
+    """Stress-strain curve, snapshot at the stress peak and at the end, cascade sizes."""
+    import matplotlib
+    matplotlib.use("Agg")
+
+    from . import analysis, plot
+    from .energy import strained_box
+    from .runfile import read_run
+    run = read_run(path)
+    ev = run["events"]
+    out = []
+    sig = ev["stress"][:, :, 1, 1]
+    ax = plot.stress_strain(ev["eps"], sig)
+    ax.set_title(os.path.basename(path))
+    _save(ax, f"{stem}_stress_strain.png")
+    out.append(f"{stem}_stress_strain.png")
+    net = run["network"]
+    snaps = [("peak", run["peak"]), ("end", run["checkpoint"])]
+    for name, snap in snaps:
+        if snap is None:
+            continue
+        ax = plot.network(net.with_intact(snap["intact"]), snap["positions"],
+                          strained_box(net.box, snap["eps"]))
+        ax.set_title(f"{name}: eps = {snap['eps']:.3f}")
+        _save(ax, f"{stem}_{name}.png")
+        out.append(f"{stem}_{name}.png")
+    sizes = ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1)
+    ax = plot.cascade_sizes(sizes)
+    _save(ax, f"{stem}_cascades.png")
+    out.append(f"{stem}_cascades.png")
+    del analysis
+    return out
+
+
 def cmd_plot(args) -> int:
     if os.path.splitext(args.output)[1].lower() not in (".png", ".pdf", ".svg"):
         raise UsageError(f"-o/--output must end in .png, .pdf or .svg, got {args.output!r}")
     _setup_jax()
+    if _is_run_file(args.network_file):
+        files = plot_run(args.network_file, os.path.splitext(args.output)[0])
+        print(json.dumps({"outputs": files}) if args.json else "wrote " + ", ".join(files))
+        return 0
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from . import plot
-    from .io import atomic_path
     net, _ = _read(args.network_file)
     ax = plot.network(net)
     ax.set_title(os.path.basename(args.network_file))
-    with atomic_path(args.output) as tmp:
-        ax.figure.savefig(tmp, dpi=150, bbox_inches="tight",
-                          format=os.path.splitext(args.output)[1][1:])
-    plt.close(ax.figure)
+    _save(ax, args.output)
     print(json.dumps({"output": args.output}) if args.json else f"wrote {args.output}")
     return 0
+
+
+def _summary(path, wall_s) -> dict:
+    import numpy as np
+
+    from . import analysis
+    from .network import SACRIFICIAL
+    from .runfile import _events_from_file, read_run
+    run = read_run(path)
+    net = run["network"]
+    kind = np.asarray(net.kind)
+    n0 = [int((np.asarray(net.active) & (kind == k)).sum()) for k in (0, 1)]
+    events = _events_from_file(path)
+    out = analysis.failure(events, n0)
+    ev = run["events"]
+    for name, snap in (("peak", run["peak"]), ("end", run["checkpoint"])):
+        if snap is not None:
+            out[f"percolates_{name}"] = analysis.percolates(
+                net.with_intact(snap["intact"]), snap["positions"], kind=SACRIFICIAL)
+    out.update(wall_s=wall_s, events=int(ev["eps"].size), relaxations=int(ev["relaxations"].sum()),
+               fire_steps=int(ev["fire_steps"].sum()),
+               all_converged=bool(ev["converged"].all()),
+               broken_sacrificial=out["broken_at_end"][0], broken_matrix=out["broken_at_end"][1])
+    for k in ("cascade_sizes", "cascade_sizes_by_kind", "cascade_strains", "cascade_stress_drops"):
+        out.pop(k)
+    return out
+
+
+def cmd_stretch(args) -> int:
+    from .scenes.stretch import StretchProtocol
+    try:
+        protocol = StretchProtocol(d_eps=args.d_eps, force_tol=args.force_tol,
+                                   root_tol=args.root_tol, max_strain=args.max_strain)
+    except ValueError as e:
+        raise UsageError(str(e))
+    if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
+        raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
+    _setup_jax()
+    from tqdm import tqdm
+
+    from . import runfile
+    bar = tqdm(total=round(protocol.max_strain, 6), unit="strain", file=sys.stderr,
+               disable=args.json and not sys.stderr.isatty(), bar_format=(
+                   "{l_bar}{bar}| eps {n:.3f}/{total:.2f} [{elapsed}<{remaining}{postfix}]"))
+    t0 = time.perf_counter()
+    counts = {"events": 0}
+
+    def progress(state, ev, wall):
+        counts["events"] += 1
+        bar.n = round(float(ev.eps), 6)
+        bar.set_postfix_str(f"stress {float(ev.stress[0, 1, 1]):.4f}, intact S/M "
+                            f"{int(ev.n_intact[0])}/{int(ev.n_intact[1])}, "
+                            f"{counts['events'] / (time.perf_counter() - t0):.0f} ev/s",
+                            refresh=False)
+        bar.refresh()
+
+    if args.resume:
+        if not os.path.exists(args.resume):
+            raise UsageError(f"--resume: no such file {args.resume!r}")
+        try:
+            runfile.resume_file(args.resume, callback=progress)
+        except runfile.RunFileError as e:
+            raise UsageError(str(e))
+        path = args.resume
+    else:
+        if args.network_file:
+            net, meta = _read(args.network_file)
+            spec = None
+        else:
+            from .generate import NetworkSpec, build
+            try:
+                spec = NetworkSpec(network=args.network, n_matrix=args.n_matrix, M=args.M,
+                                   mu_s=args.mu_s, lam_s=args.lam_s, mu_m=args.mu_m,
+                                   lam_m=args.lam_m, seed=args.seed, z_m=args.z_m)
+                net, _ = build(spec)
+            except ValueError as e:
+                raise UsageError(str(e))
+        path = args.output
+        runfile.stretch_to_file(net, protocol, path, spec=spec, callback=progress)
+    bar.close()
+    out = _summary(path, time.perf_counter() - t0)
+    out["output"] = path
+    if not args.no_plots:
+        out["plots"] = plot_run(path, os.path.splitext(path)[0])
+    _emit(args, out, [f"{k} = {v}" for k, v in out.items()])
+    return 0
+
+
+def _generation_options(p, default_n):
+    p.add_argument("--network", choices=["double", "single-s", "single-m"], default="double")
+    p.add_argument("--n-matrix", type=_int("--n-matrix"), default=default_n,
+                   help=f"number of matrix disks N_M (default {default_n}; the paper: 320**2)")
+    p.add_argument("--M", type=_float("--M"), default=3.0, help="R_s / R_m > 1 (default 3)")
+    p.add_argument("--mu-s", type=_float("--mu-s"), default=1.0)
+    p.add_argument("--lam-s", type=_float("--lam-s"), default=0.5)
+    p.add_argument("--mu-m", type=_float("--mu-m"), default=0.2)
+    p.add_argument("--lam-m", type=_float("--lam-m"), default=3.0)
+    p.add_argument("--z-m", type=_float("--z-m"), default=None,
+                   help="dilute the matrix to this mean coordination")
+    p.add_argument("--seed", type=_int("--seed"), default=0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -197,17 +359,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     g = sub.add_parser("generate", help="generate a network and save it to HDF5")
-    g.add_argument("--network", choices=["double", "single-s", "single-m"], default="double")
-    g.add_argument("--n-matrix", type=_int("--n-matrix"), default=48**2,
-                   help="number of matrix disks N_M (default 48**2; the paper: 320**2)")
-    g.add_argument("--M", type=_float("--M"), default=3.0, help="R_s / R_m > 1 (default 3)")
-    g.add_argument("--mu-s", type=_float("--mu-s"), default=1.0)
-    g.add_argument("--lam-s", type=_float("--lam-s"), default=0.5)
-    g.add_argument("--mu-m", type=_float("--mu-m"), default=0.2)
-    g.add_argument("--lam-m", type=_float("--lam-m"), default=3.0)
-    g.add_argument("--z-m", type=_float("--z-m"), default=None,
-                   help="dilute the matrix to this mean coordination")
-    g.add_argument("--seed", type=_int("--seed"), default=0)
+    _generation_options(g, default_n=48**2)
     g.add_argument("-o", "--output", default="net.h5")
     g.add_argument("--json", action="store_true")
     g.set_defaults(func=cmd_generate)
@@ -231,7 +383,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_convert)
 
-    pl = sub.add_parser("plot", help="draw a network: sacrificial bonds red, matrix blue")
+    st = sub.add_parser("stretch", help="quasistatic stretch to failure (the main job)")
+    st.add_argument("network_file", nargs="?", default=None,
+                    help="a network (.h5 or .bin); default: generate one from the options")
+    _generation_options(st, default_n=32**2)
+    st.add_argument("--d-eps", type=_float("--d-eps"), default=1e-3)
+    st.add_argument("--force-tol", type=_float("--force-tol"), default=1e-6)
+    st.add_argument("--root-tol", type=_float("--root-tol"), default=1e-8)
+    st.add_argument("--max-strain", type=_float("--max-strain"), default=3.0)
+    st.add_argument("--resume", default=None, metavar="RUN.h5",
+                    help="continue a killed or unfinished run file")
+    st.add_argument("--no-plots", action="store_true")
+    st.add_argument("-o", "--output", default="run.h5")
+    st.add_argument("--json", action="store_true")
+    st.set_defaults(func=cmd_stretch)
+
+    pl = sub.add_parser("plot", help="draw a network, or a run's curves and snapshots")
     pl.add_argument("network_file")
     pl.add_argument("-o", "--output", default="net.png")
     pl.add_argument("--json", action="store_true")

@@ -58,3 +58,44 @@ def network(net: Network, positions=None, box=None, ax=None, show_broken=False, 
     ax.set_xlabel("x")
     ax.set_ylabel("y")
     return ax
+
+
+def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None):
+    """Stress-strain curve (like the paper's Fig. 2).
+
+    Args:
+        eps: strains, shape ``(k,)``.
+        sigma: ``Sigma_yy``, shape ``(k,)`` or ``(k, 3)`` (total, sacrificial, matrix).
+        parts: with ``(k, 3)`` input, also draw the sacrificial (red dashed) and matrix (blue
+            dotted) parts.
+        mark_failure: mark the maximum (``eps*``, ``Sigma*``).
+    """
+    ax = _axes(ax)
+    eps = np.asarray(eps)
+    sigma = np.asarray(sigma)
+    total = sigma if sigma.ndim == 1 else sigma[:, 0]
+    ax.plot(eps, total, color="k", lw=1.5, label=label or "total")
+    if parts and sigma.ndim == 2:
+        ax.plot(eps, sigma[:, 1], "--", color=COLORS[SACRIFICIAL], lw=1.2, label="sacrificial")
+        ax.plot(eps, sigma[:, 2], ":", color=COLORS[MATRIX], lw=1.5, label="matrix")
+    if mark_failure and total.size:
+        i = int(np.argmax(total))
+        ax.plot([eps[i]], [total[i]], "o", mfc="none", mec="k", ms=8)
+    ax.set_xlabel(r"strain $\epsilon$")
+    ax.set_ylabel(r"stress $\Sigma_{yy}$")
+    ax.legend(frameon=False)
+    return ax
+
+
+def cascade_sizes(sizes, ax=None):
+    """Histogram of cascade sizes (bonds broken per event), log-binned."""
+    ax = _axes(ax)
+    sizes = np.asarray(sizes)
+    if sizes.size:
+        bins = np.unique(np.round(np.logspace(0, np.log10(max(sizes.max(), 1)) + 0.01, 20)))
+        ax.hist(sizes, bins=np.append(bins, bins[-1] + 1), color="0.4")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel("cascade size (bonds)")
+    ax.set_ylabel("count")
+    return ax

@@ -98,3 +98,23 @@ def test_modulus_of_a_loaded_off_equilibrium_binv2(net_file, tmp_path, capsys):
     assert main(["modulus", str(net_file), "--json"]) == 0
     b = _json(capsys)
     assert abs(a["G_D"] / b["G_D"] - 1) < 1e-8
+
+
+def test_stretch_json_plots_and_resume(net_file, tmp_path, capsys):
+    run = tmp_path / "run.h5"
+    capsys.readouterr()
+    assert main(["stretch", str(net_file), "--d-eps", "5e-3", "--max-strain", "0.5",
+                 "-o", str(run), "--json"]) == 0
+    out = _json(capsys)
+    for k in ("eps_star", "sigma_star", "G", "f", "first_break_strain", "percolates_peak",
+              "broken_sacrificial", "broken_matrix", "wall_s", "relaxations", "fire_steps"):
+        assert k in out
+    assert out["all_converged"] and out["events"] >= 100
+    for p in out["plots"]:
+        assert (tmp_path / p.split("/")[-1]).exists()
+    # a finished run resumes to itself
+    assert main(["stretch", "--resume", str(run), "--json", "--no-plots"]) == 0
+    again = _json(capsys)
+    assert again["events"] == out["events"] and again["eps_star"] == out["eps_star"]
+    assert main(["stretch", "--d-eps", "-1", "-o", str(tmp_path / "bad.h5")]) == 2
+    assert not (tmp_path / "bad.h5").exists()
