@@ -293,8 +293,9 @@ def cmd_stretch(args) -> int:
     from tqdm import tqdm
 
     from . import runfile
+    tty = sys.stderr.isatty()
     bar = tqdm(total=round(protocol.max_strain, 6), unit="strain", file=sys.stderr,
-               disable=args.json and not sys.stderr.isatty(), bar_format=(
+               mininterval=0.2 if tty else 10.0, disable=args.json and not tty, bar_format=(
                    "{l_bar}{bar}| eps {n:.3f}/{total:.2f} [{elapsed}<{remaining}{postfix}]"))
     t0 = time.perf_counter()
     counts = {"events": 0}
@@ -306,7 +307,7 @@ def cmd_stretch(args) -> int:
                             f"{int(ev.n_intact[0])}/{int(ev.n_intact[1])}, "
                             f"{counts['events'] / (time.perf_counter() - t0):.0f} ev/s",
                             refresh=False)
-        bar.refresh()
+        bar.update(0)  # redraws at most every mininterval
 
     if args.resume:
         if not os.path.exists(args.resume):
