@@ -88,14 +88,19 @@ def _info_dict(net, meta) -> dict:
     return out
 
 
-def cmd_generate(args) -> int:
+def _spec_from_args(args):
+    """The `NetworkSpec` of the generation options, checked (a UsageError names the parameter)."""
     from .generate import NetworkSpec
     try:
-        spec = NetworkSpec(network=args.network, n_matrix=args.n_matrix, M=args.M,
+        return NetworkSpec(network=args.network, n_matrix=args.n_matrix, M=args.M,
                            mu_s=args.mu_s, lam_s=args.lam_s, mu_m=args.mu_m, lam_m=args.lam_m,
                            seed=args.seed, z_m=args.z_m)
     except ValueError as e:
         raise UsageError(str(e))
+
+
+def cmd_generate(args) -> int:
+    spec = _spec_from_args(args)
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
         raise UsageError(f"-o/--output must end in .h5 or .hdf5, got {args.output!r}")
     _setup_jax()
@@ -205,7 +210,7 @@ def plot_run(path, stem) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
 
-    from . import analysis, plot
+    from . import plot
     from .energy import strained_box
     from .runfile import read_run
     run = read_run(path)
@@ -230,7 +235,6 @@ def plot_run(path, stem) -> list[str]:
     ax = plot.cascade_sizes(sizes)
     _save(ax, f"{stem}_cascades.png")
     out.append(f"{stem}_cascades.png")
-    del analysis
     return out
 
 
@@ -289,6 +293,7 @@ def cmd_stretch(args) -> int:
         raise UsageError(str(e))
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
         raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
+    spec = None if (args.network_file or args.resume) else _spec_from_args(args)
     _setup_jax()
     from tqdm import tqdm
 
@@ -319,16 +324,12 @@ def cmd_stretch(args) -> int:
         path = args.resume
     else:
         if args.network_file:
-            net, meta = _read(args.network_file)
-            spec = None
+            net, _ = _read(args.network_file)
         else:
-            from .generate import NetworkSpec, build
+            from .generate import build
             try:
-                spec = NetworkSpec(network=args.network, n_matrix=args.n_matrix, M=args.M,
-                                   mu_s=args.mu_s, lam_s=args.lam_s, mu_m=args.mu_m,
-                                   lam_m=args.lam_m, seed=args.seed, z_m=args.z_m)
                 net, _ = build(spec)
-            except ValueError as e:
+            except ValueError as e:  # e.g. a z_m above the undiluted coordination
                 raise UsageError(str(e))
         path = args.output
         runfile.stretch_to_file(net, protocol, path, spec=spec, callback=progress)
