@@ -7,7 +7,9 @@ A bond breaks once its strain ``(l - l0) / l0`` exceeds its threshold ``lam`` (`
 The *quasistatic* cascade (the paper's rule, ``shared/MODEL.md`` step 3): while any intact bond
 is over its threshold, break the most strained one (largest ``strain / lam``; ties go to the
 lowest index) and relax fully with FIRE. Everything runs inside one jitted ``lax.while_loop``.
-These are the building blocks of the stretch-to-failure protocol.
+The *all* rule (:func:`all_cascade`) breaks every over-threshold bond at once before each
+relaxation: faster, and never fewer breaks. These are the building blocks of the
+stretch-to-failure protocol.
 """
 
 from __future__ import annotations
@@ -94,3 +96,39 @@ def quasistatic_cascade(net: Network, positions, box, settings: FireSettings = F
     done = ok & ~most_strained(n, r.positions, box)[1]
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
                          completed=done, break_ratio=ratios)
+
+
+def all_cascade(net: Network, positions, box, settings: FireSettings = FireSettings(),
+                max_rounds: int = 1_000_000, break_ratio=None) -> CascadeResult:
+    """The faster ``all`` rule: break every over-threshold bond at once, relax, repeat.
+
+    Fewer relaxations than the quasistatic rule, at the price of breaking bonds that the
+    quasistatic rule would have unloaded first (it can only break more). Same result type.
+    """
+    r0 = relax(net, box, positions, settings)
+    ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
+
+    def cond(c):
+        n, r, _, k, _, ok, _ = c
+        return jnp.any(over_threshold(n, r.positions, box)) & (k < max_rounds) & ok
+
+    def body(c):
+        n, r, broken, k, steps, ok, ratios = c
+        ratio = load_ratio(n, r.positions, box)
+        over = ratio > 1.0
+        n = n.with_intact(n.intact & ~over)
+        broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
+                                     jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
+        r = relax(n, box, r.positions, settings)
+        return (n, r, broken, k + 1, steps + r.steps, ok & r.converged,
+                jnp.where(over, ratio, ratios))
+
+    init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
+            ratios0)
+    n, r, broken, k, steps, ok, ratios = jax.lax.while_loop(cond, body, init)
+    done = ok & ~jnp.any(over_threshold(n, r.positions, box))
+    return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
+                         completed=done, break_ratio=ratios)
+
+
+CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade}

@@ -288,7 +288,8 @@ def cmd_stretch(args) -> int:
     from .scenes.stretch import StretchProtocol
     try:
         protocol = StretchProtocol(d_eps=args.d_eps, force_tol=args.force_tol,
-                                   root_tol=args.root_tol, max_strain=args.max_strain)
+                                   root_tol=args.root_tol, max_strain=args.max_strain,
+                                   cascade=args.cascade)
     except ValueError as e:
         raise UsageError(str(e))
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
@@ -393,6 +394,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--force-tol", type=_float("--force-tol"), default=1e-6)
     st.add_argument("--root-tol", type=_float("--root-tol"), default=1e-8)
     st.add_argument("--max-strain", type=_float("--max-strain"), default=3.0)
+    st.add_argument("--cascade", choices=["quasistatic", "all"], default="quasistatic")
     st.add_argument("--resume", default=None, metavar="RUN.h5",
                     help="continue a killed or unfinished run file")
     st.add_argument("--no-plots", action="store_true")

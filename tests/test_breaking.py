@@ -70,3 +70,26 @@ def test_cascade_on_double_network_leaves_no_bond_over_threshold(double_net, cas
     again = cascade_fn(res.network, res.relax.positions, box)
     assert cascade_fn._cache_size() == size
     assert int(again.rounds) == 0 and bool(jnp.all(again.network.intact == res.network.intact))
+
+
+def test_all_rule_breaks_every_over_threshold_bond():
+    """At eps = 0.15 every chain bond is over threshold: the all rule breaks all six at once,
+    where the quasistatic rule breaks one."""
+    net = chain()
+    box = energy.strained_box(net.box, 0.15)
+    res = jax.jit(lambda n, s, b: breaking.all_cascade(n, s, b, SETTINGS))(net, net.positions, box)
+    assert bool(res.completed) and int(res.rounds) == 1
+    assert np.asarray(res.n_broken).tolist() == [6, 0] and not bool(res.network.intact.any())
+    np.testing.assert_allclose(res.break_ratio, 0.15 / np.array([0.1, 0.1, 0.05, 0.1, 0.1, 0.1]))
+
+
+def test_all_rule_on_double_network_breaks_at_least_as_many(double_net, cascade_fn):
+    box = energy.strained_box(double_net.box, 0.45)
+    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    qs = cascade_fn(double_net, r0.positions, box)
+    al = jax.jit(lambda n, s, b: breaking.all_cascade(n, s, b, SETTINGS))(
+        double_net, r0.positions, box)
+    assert bool(al.completed)
+    assert not bool(breaking.over_threshold(al.network, al.relax.positions, box).any())
+    assert int(al.n_broken.sum()) >= int(qs.n_broken.sum())
+    assert int(al.rounds) <= int(qs.rounds)

@@ -135,3 +135,9 @@ def test_percolation(double_net):
     cut = double_net.with_intact(double_net.intact & ~jnp.asarray(crosses))
     assert not analysis.percolates(cut, kind=SACRIFICIAL)
     assert analysis.percolates(cut, kind=SACRIFICIAL, axis=0)
+
+
+def test_unknown_cascade_rule_is_refused():
+    with pytest.raises(ValueError, match="cascade"):
+        StretchProtocol(cascade="avalanche")
+    assert StretchProtocol(cascade="all").cascade == "all"

@@ -9,7 +9,8 @@ recorded equilibrium:
    bisect the step (each trial relaxed from the last accepted state) on "any bond over
    threshold" until the bracket is below ``root_tol`` in strain, which locates the first
    crossing; if two bonds still cross within it, the most strained breaks first.
-3. The cascade runs to completion by the quasistatic rule (`breaking.quasistatic_cascade`).
+3. The cascade runs to completion by the protocol's rule (``breaking.CASCADE_RULES``; the
+   default is the paper's quasistatic rule).
 4. The new equilibrium is recorded in an `Event`.
 
 The host loop :func:`stretch` calls :func:`advance` until the stress has fallen below
@@ -26,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ..breaking import over_threshold, quasistatic_cascade
+from ..breaking import CASCADE_RULES, over_threshold
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
 from ..relax import FireSettings, relax
@@ -42,6 +43,8 @@ class StretchProtocol(eqx.Module):
         max_strain: stop at this strain.
         stop_fraction: stop once the stress after the peak falls below this fraction of it.
         max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
+        cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule)
+            or ``"all"`` (break every over-threshold bond, relax, repeat: faster).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -50,6 +53,7 @@ class StretchProtocol(eqx.Module):
     max_strain: float = eqx.field(static=True, default=3.0)
     stop_fraction: float = eqx.field(static=True, default=1e-3)
     max_fire_steps: int = eqx.field(static=True, default=200_000)
+    cascade: str = eqx.field(static=True, default="quasistatic")
 
     def __check_init__(self):
         checks = [
@@ -60,6 +64,8 @@ class StretchProtocol(eqx.Module):
             (self.max_strain > 0, f"max_strain must be > 0, got {self.max_strain}"),
             (0 <= self.stop_fraction < 1,
              f"stop_fraction must lie in [0, 1), got {self.stop_fraction}"),
+            (self.cascade in CASCADE_RULES,
+             f"cascade must be one of {sorted(CASCADE_RULES)}, got {self.cascade!r}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -156,7 +162,8 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
 
     # The cascade (a no-op when nothing is over threshold).
-    c = quasistatic_cascade(net, r_hi.positions, box, fire, break_ratio=state.break_ratio)
+    c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, fire,
+                                        break_ratio=state.break_ratio)
     new = c.network
     kind = new.kind
     n_intact = jnp.stack([jnp.sum(new.active & (kind == SACRIFICIAL)),
