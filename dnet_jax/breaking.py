@@ -8,7 +8,9 @@ The *quasistatic* cascade (the paper's rule, ``shared/MODEL.md`` step 3): while 
 is over its threshold, break the most strained one (largest ``strain / lam``; ties go to the
 lowest index) and relax fully with FIRE. Everything runs inside one jitted ``lax.while_loop``.
 The *all* rule (:func:`all_cascade`) breaks every over-threshold bond at once before each
-relaxation: faster, and never fewer breaks. These are the building blocks of the
+relaxation: faster, and never fewer breaks. The *overdamped* rule (:func:`overdamped_cascade`)
+is the one of the authors' code: overdamped dynamics after the first break, testing and breaking
+bonds at every time step. These are the building blocks of the
 stretch-to-failure protocol.
 """
 
@@ -131,4 +133,75 @@ def all_cascade(net: Network, positions, box, settings: FireSettings = FireSetti
                          completed=done, break_ratio=ratios)
 
 
-CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade}
+def overdamped_cascade(net: Network, positions, box, settings: FireSettings = FireSettings(),
+                       max_rounds: int = 1_000_000, break_ratio=None, atol: float = 1e-3,
+                       dt_reset: float = 1e-4, max_steps: int = 2_000_000) -> CascadeResult:
+    """The rule of the authors' own code: after the first break, overdamped dynamics.
+
+    The most strained over-threshold bond breaks; then ``dr/dt = F`` (drag 1) is integrated with
+    an adaptive Euler-Heun scheme (absolute error tolerance ``atol`` on the step's displacement,
+    time step reset to ``dt_reset`` after every break), breaking every over-threshold bond after
+    each accepted step, until the rms force is below ``settings.force_tol`` (or ``max_steps``).
+    ``rounds`` counts accepted steps; ``fire_steps`` counts force evaluations.
+
+    The time step is also capped at ``1 / (2 max_i sum_b k_b)``: by Gershgorin, with the
+    tension terms ``T / l <= k`` of stretched bonds, ``lambda_max <= 4 max_i sum_b k_b``, so the
+    cap stays below the explicit scheme's stability limit ``2 / lambda_max``. An absolute error test alone cannot see an
+    instability at small force amplitude, and without the cap the rms force stalls near
+    ``atol / dt``.
+    """
+    from .energy import real_forces
+    from .relax import force_norms
+
+    tol = settings.force_tol
+    ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
+    i, first, ratio = most_strained(net, positions, box)
+    n0 = net.with_intact(jnp.where(first, net.intact.at[i].set(False), net.intact))
+    broken0 = jnp.where(first, jnp.zeros(2, jnp.int32).at[
+        jnp.where(net.kind[i] == SACRIFICIAL, 0, 1)].set(1), jnp.zeros(2, jnp.int32))
+    ratios0 = jnp.where(first, ratios0.at[i].set(ratio), ratios0)
+    to_frac = lambda d: jnp.linalg.solve(box, d.T).T
+    k_node = (jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 0], net.n_nodes)
+              + jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 1], net.n_nodes))
+    dt_cap = 0.5 / jnp.maximum(jnp.max(k_node), 1e-300)
+
+    def force(n, s):
+        return jnp.where(n.node_valid[:, None], real_forces(n, s, box), 0.0)
+
+    def cond(c):
+        n, s, f, dt, broken, k, evals, ratios = c
+        return first & (force_norms(n, f)[0] >= tol) & (evals < max_steps)
+
+    def body(c):
+        n, s, f1, dt, broken, k, evals, ratios = c
+        s_e = s + to_frac(dt * f1)
+        f2 = force(n, s_e)
+        err = jnp.max(jnp.abs(0.5 * dt * (f2 - f1)))
+        ok = err <= atol
+        s_new = jnp.where(ok, s + to_frac(0.5 * dt * (f1 + f2)), s)
+        ratio = load_ratio(n, s_new, box)
+        over = ok & (ratio > 1.0)
+        any_over = jnp.any(over)
+        n_new = n.with_intact(n.intact & ~over)
+        broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
+                                     jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
+        grow = jnp.clip(0.9 * jnp.sqrt(atol / jnp.maximum(err, 1e-300)), 0.2, 5.0)
+        dt_new = jnp.minimum(jnp.where(any_over, dt_reset, dt * grow), dt_cap)
+        f_new = jnp.where(ok, force(n_new, s_new), f1)
+        return (n_new, s_new, f_new, dt_new, broken, k + ok.astype(jnp.int32), evals + 2,
+                jnp.where(over, ratio, ratios))
+
+    init = (n0, positions, force(n0, positions), jnp.asarray(dt_reset, positions.dtype), broken0,
+            jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), ratios0)
+    n, s, f, dt, broken, k, evals, ratios = jax.lax.while_loop(cond, body, init)
+    rms, fmax = force_norms(n, f)
+    from .energy import total_energy
+    r = RelaxResult(positions=s, energy=total_energy(n, s, box), rms_force=rms, max_force=fmax,
+                    steps=evals, converged=rms < tol)
+    done = r.converged & ~jnp.any(over_threshold(n, s, box))
+    return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=evals,
+                         completed=done, break_ratio=ratios)
+
+
+CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade,
+                 "overdamped": overdamped_cascade}

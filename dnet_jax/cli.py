@@ -394,7 +394,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--force-tol", type=_float("--force-tol"), default=1e-6)
     st.add_argument("--root-tol", type=_float("--root-tol"), default=1e-8)
     st.add_argument("--max-strain", type=_float("--max-strain"), default=3.0)
-    st.add_argument("--cascade", choices=["quasistatic", "all"], default="quasistatic")
+    st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"],
+                    default="quasistatic")
     st.add_argument("--resume", default=None, metavar="RUN.h5",
                     help="continue a killed or unfinished run file")
     st.add_argument("--no-plots", action="store_true")

@@ -93,3 +93,30 @@ def test_all_rule_on_double_network_breaks_at_least_as_many(double_net, cascade_
     assert not bool(breaking.over_threshold(al.network, al.relax.positions, box).any())
     assert int(al.n_broken.sum()) >= int(qs.n_broken.sum())
     assert int(al.rounds) <= int(qs.rounds)
+
+
+def test_overdamped_rule_breaks_bonds_still_loaded_during_the_dynamics():
+    """Chain at eps = 0.15, every bond over threshold: after the first (weakest) break the chain
+    relaxes by overdamped dynamics, but the other bonds are still over threshold at the next time
+    step and break too; the quasistatic rule breaks only the first."""
+    net = chain()
+    box = energy.strained_box(net.box, 0.15)
+    res = jax.jit(lambda n, s, b: breaking.overdamped_cascade(n, s, b, SETTINGS))(
+        net, net.positions, box)
+    assert bool(res.completed)
+    assert not bool(res.network.intact[2]) and np.isclose(float(res.break_ratio[2]), 3.0)
+    assert int(res.n_broken.sum()) == 6
+
+
+def test_overdamped_rule_on_double_network(double_net):
+    box = energy.strained_box(double_net.box, 0.45)
+    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    res = jax.jit(lambda n, s, b: breaking.overdamped_cascade(n, s, b, SETTINGS))(
+        double_net, r0.positions, box)
+    assert bool(res.completed) and float(res.relax.rms_force) < SETTINGS.force_tol
+    assert not bool(breaking.over_threshold(res.network, res.relax.positions, box).any())
+    assert int(res.n_broken.sum()) >= 1
+    # nothing over threshold to begin with: a no-op
+    again = jax.jit(lambda n, s, b: breaking.overdamped_cascade(n, s, b, SETTINGS))(
+        res.network, res.relax.positions, box)
+    assert int(again.n_broken.sum()) == 0 and int(again.fire_steps) == 0

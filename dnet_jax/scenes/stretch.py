@@ -43,8 +43,9 @@ class StretchProtocol(eqx.Module):
         max_strain: stop at this strain.
         stop_fraction: stop once the stress after the peak falls below this fraction of it.
         max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
-        cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule)
-            or ``"all"`` (break every over-threshold bond, relax, repeat: faster).
+        cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
+            ``"all"`` (break every over-threshold bond, relax, repeat: faster) or
+            ``"overdamped"`` (overdamped dynamics after the first break: the authors' code).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
