@@ -21,9 +21,9 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .energy import bond_strains
+from .energy import bond_strains, real_forces, total_energy
 from .network import SACRIFICIAL, Network
-from .relax import FireSettings, RelaxResult, relax
+from .relax import FireSettings, RelaxResult, force_norms, relax
 
 
 def load_ratio(net: Network, positions, box) -> Float[Array, " b"]:
@@ -150,9 +150,6 @@ def overdamped_cascade(net: Network, positions, box, settings: FireSettings = Fi
     instability at small force amplitude, and without the cap the rms force stalls near
     ``atol / dt``.
     """
-    from .energy import real_forces
-    from .relax import force_norms
-
     tol = settings.force_tol
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
     i, first, ratio = most_strained(net, positions, box)
@@ -195,7 +192,6 @@ def overdamped_cascade(net: Network, positions, box, settings: FireSettings = Fi
             jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), ratios0)
     n, s, f, dt, broken, k, evals, ratios = jax.lax.while_loop(cond, body, init)
     rms, fmax = force_norms(n, f)
-    from .energy import total_energy
     r = RelaxResult(positions=s, energy=total_energy(n, s, box), rms_force=rms, max_force=fmax,
                     steps=evals, converged=rms < tol)
     done = r.converged & ~jnp.any(over_threshold(n, s, box))
