@@ -263,12 +263,12 @@ def _summary(path, wall_s) -> dict:
 
     from . import analysis
     from .network import SACRIFICIAL
-    from .runfile import _events_from_file, read_run
+    from .runfile import events_of, read_run
     run = read_run(path)
     net = run["network"]
     kind = np.asarray(net.kind)
     n0 = [int((np.asarray(net.active) & (kind == k)).sum()) for k in (0, 1)]
-    events = _events_from_file(path)
+    events = events_of(run)
     out = analysis.failure(events, n0)
     ev = run["events"]
     for name, snap in (("peak", run["peak"]), ("end", run["checkpoint"])):

@@ -21,7 +21,6 @@ the exact checkpointed state, so the history is bitwise the same as an uninterru
 from __future__ import annotations
 
 import json
-import os
 
 import h5py
 import jax.numpy as jnp
@@ -262,32 +261,23 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
     With ``_resume`` (see :func:`resume_file`) the run continues from the file's checkpoint.
     Returns the final state.
     """
-    from .scenes.stretch import advance_jit, initial_state, should_stop
-    import time
-
-    import jax
+    from .scenes.stretch import initial_state, stretch
 
     if _resume:
         writer, state, protocol = resume(path, type(protocol))
-        history = _events_from_file(path)
+        history = events_of(read_run(path))
     else:
-        writer, state, history = RunWriter(path, net, protocol, spec, checkpoint_every), \
-            initial_state(net), []
+        writer = RunWriter(path, net, protocol, spec, checkpoint_every)
+        state, history = initial_state(net), []
     writer.every = checkpoint_every
+
+    def record(st, ev, wall):
+        writer.write(st, ev, wall)
+        if callback is not None:
+            callback(st, ev, wall)
+
     with writer:
-        if history and should_stop(history, protocol):
-            return state
-        while True:
-            t = time.perf_counter()
-            state, ev = advance_jit(state, protocol)
-            ev = jax.device_get(ev)
-            wall = time.perf_counter() - t
-            writer.write(state, ev, wall)
-            history.append(ev)
-            if callback is not None:
-                callback(state, ev, wall)
-            if should_stop(history, protocol):
-                break
+        state, _ = stretch(net, protocol, state, callback=record, history=history)
     return state
 
 
@@ -296,8 +286,9 @@ class _Row:
         self.__dict__.update(kw)
 
 
-def _events_from_file(path):
-    ev = read_run(path)["events"]
+def events_of(run: dict) -> list:
+    """The events of a run read by :func:`read_run`, as records with `Event`'s field names."""
+    ev = run["events"]
     return [_Row(**{k: ev[k][i] for k in FIELDS}) for i in range(ev["eps"].shape[0])]
 
 

@@ -12,10 +12,6 @@ CG rtol 1e-10).
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
-import time
 
 import jax
 
@@ -23,16 +19,9 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 
+from _bench import best_of, write_json  # noqa: E402
 from dnet_jax import energy, generate, relax, response  # noqa: E402
 
-
-def _best(fn, repeat):
-    best, out = float("inf"), None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t)
-    return best, out
 
 
 def fire_row(net, eps, dtype, tol, repeat, ref):
@@ -40,7 +29,7 @@ def fire_row(net, eps, dtype, tol, repeat, ref):
     box = energy.strained_box(n.box, jnp.asarray(eps, dtype))
     st = relax.FireSettings(force_tol=tol, max_steps=200_000 if dtype == jnp.float64 else 20_000)
     f = jax.jit(lambda a, b: relax.relax(a, b, settings=st)).lower(n, box).compile()
-    wall, r = _best(lambda: f(n, box), repeat)
+    wall, r = best_of(lambda: f(n, box), repeat)
     sig = jnp.asarray(energy.stress_yy(n, r.positions, box), jnp.float64)
     return {"knob": "FIRE", "dtype": jnp.dtype(dtype).name, "tol": tol, "steps": int(r.steps),
             "converged": bool(r.converged), "time_s": wall,
@@ -52,7 +41,7 @@ def fire_row(net, eps, dtype, tol, repeat, ref):
 def cg_row(net, rtol, repeat, g_ref):
     st = response.CGSettings(rtol=rtol)
     f = jax.jit(lambda a: response.moduli(a, settings=st)).lower(net).compile()
-    wall, m = _best(lambda: f(net), repeat)
+    wall, m = best_of(lambda: f(net), repeat)
     return {"knob": "CG", "dtype": "float64", "tol": rtol, "steps": int(m.solve.iterations),
             "converged": bool(m.solve.converged), "time_s": wall,
             "rel_err_G": float(abs(m.G / g_ref - 1))}
@@ -80,12 +69,7 @@ def main(argv=None):
               "CG": next(r for r in rows if r["knob"] == "CG" and r["tol"] == 1e-10)["time_s"]}
     for r in rows:
         r["time_ratio_to_strict"] = r["time_s"] / strict[r["knob"]]
-    out = {"machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
-                       "jax": jax.__version__, "backend": jax.default_backend()},
-           "N_M": args.n**2, "eps": args.eps, "rows": rows}
-    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
-    with open(args.output, "w") as f:
-        json.dump(out, f, indent=1)
+    write_json(args.output, {"N_M": args.n**2, "eps": args.eps, "rows": rows})
     print(f"N_M = {args.n}^2, eps = {args.eps}; FIRE errors vs force_tol 1e-10 float64, "
           f"CG errors vs rtol 1e-12")
     print(f"{'knob':>4} {'dtype':>7} {'tol':>6} {'steps':>6} {'conv':>5} {'time ms':>8} "

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 
 import jax
@@ -24,6 +22,7 @@ jax.config.update("jax_enable_x64", True)
 
 import numpy as np  # noqa: E402
 
+from _bench import write_json  # noqa: E402
 from dnet_jax import analysis, generate  # noqa: E402
 from dnet_jax.scenes import StretchProtocol, stretch  # noqa: E402
 from dnet_jax.scenes.stretch import advance_jit, initial_state  # noqa: E402
@@ -83,11 +82,7 @@ def main(argv=None):
                                      / r_fail["sigma_star"]) if sel.any() else float("nan")
             rows.append(row)
             print(json.dumps(row), flush=True)
-    out = {"machine": {"platform": platform.platform(), "cpu_count": os.cpu_count(),
-                       "jax": jax.__version__}, "N_M": args.n**2, "seed": args.seed, "rows": rows}
-    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
-    with open(args.output, "w") as f:
-        json.dump(out, f, indent=1)
+    write_json(args.output, {"N_M": args.n**2, "seed": args.seed, "rows": rows})
     print(f"\n{'network':>8} {'variant':>20} {'time s':>7} {'x strict':>8} {'eps*':>7} "
           f"{'err eps*':>8} {'err S*':>8} {'err G':>8} {'err f':>8} {'err curve':>9}")
     for r in rows:

@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import sys
 import time
 
@@ -25,17 +23,9 @@ jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
 
+from _bench import best_of, write_json  # noqa: E402
 from dnet_jax import energy, generate, relax  # noqa: E402
 
-
-def _best(fn, repeat):
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        jax.block_until_ready(out)
-        times.append(time.perf_counter() - t)
-    return min(times), out
 
 
 def bench_one(net, dtype, tol, repeat, eps=1e-3):
@@ -48,9 +38,9 @@ def bench_one(net, dtype, tol, repeat, eps=1e-3):
     t = time.perf_counter()
     compiled = f.lower(net, box).compile()
     compile_s = time.perf_counter() - t
-    wall, r = _best(lambda: compiled(net, box), repeat)
+    wall, r = best_of(lambda: compiled(net, box), repeat)
     force = jax.jit(energy.real_forces).lower(net, net.positions, box).compile()
-    f_wall, _ = _best(lambda: force(net, net.positions, box), max(repeat, 20))
+    f_wall, _ = best_of(lambda: force(net, net.positions, box), max(repeat, 20))
     steps = int(r.steps)
     b = int(net.n_bonds)
     return {
@@ -84,13 +74,7 @@ def main(argv=None):
             row.update(bench_one(net, dtype, tol, args.repeat))
             rows.append(row)
             print(json.dumps(row), file=sys.stderr, flush=True)
-    out = {"machine": {"platform": platform.platform(), "processor": platform.processor(),
-                       "cpu_count": os.cpu_count(), "jax": jax.__version__,
-                       "backend": jax.default_backend()},
-           "rows": rows}
-    os.makedirs(os.path.dirname(os.path.abspath(args.output)), exist_ok=True)
-    with open(args.output, "w") as f:
-        json.dump(out, f, indent=1)
+    write_json(args.output, {"rows": rows})
     print(f"{'N_M':>6} {'bonds':>6} {'dtype':>8} {'tol':>6} {'steps':>5} {'conv':>5} "
           f"{'gen s':>6} {'compile s':>9} {'relax ms':>9} {'ns/step/bond':>12} {'step/force':>10}")
     for r in rows:

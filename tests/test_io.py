@@ -1,7 +1,6 @@
 """HDF5 round trip, BinV2 import/export, LAMMPS export and bad files."""
 
 import h5py
-import jax.numpy as jnp
 import numpy as np
 import pytest
 

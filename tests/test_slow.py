@@ -1,6 +1,5 @@
 """Slow checks at a larger size (./dev test-slow)."""
 
-import jax
 import numpy as np
 import pytest
 

@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 from dnet_jax import breaking, energy
-from dnet_jax.scenes import StretchProtocol, initial_state, stretch
-from dnet_jax.scenes.stretch import advance_jit
+from dnet_jax.scenes import StretchProtocol, stretch
 
 from test_breaking import chain
 

@@ -188,20 +188,25 @@ def initial_state(net: Network, eps: float = 0.0) -> StretchState:
 
 
 def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=None,
-            callback=None):
+            callback=None, history=None):
     """Stretch one network to failure: call :func:`advance_jit` until :func:`should_stop`.
 
     Args:
         net: a relaxed network at zero strain.
         protocol: protocol settings.
         state: optional `StretchState` to continue from.
-        callback: optional ``f(state, event)`` called after every event (progress, writing).
+        callback: optional ``f(state, event, wall_s)`` called after every event (progress,
+            writing).
+        history: events already recorded before ``state`` (when continuing a run); they count
+            for the stop rule and are returned with the new ones.
 
     Returns:
         ``(state, events)``: the final state and the list of `Event` records (host arrays).
     """
     state = initial_state(net) if state is None else state
-    events = []
+    events = [] if history is None else list(history)
+    if events and should_stop(events, protocol):
+        return state, events
     while True:
         t = time.perf_counter()
         state, ev = advance_jit(state, protocol)
