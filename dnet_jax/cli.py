@@ -16,6 +16,10 @@ import sys
 import time
 
 
+# The names of scenes.stretch.PRESETS (not imported here, so that --help stays fast).
+PRESET_NAMES = ("strict", "fast", "accurate")
+
+
 class UsageError(Exception):
     """Bad user input: reported in one line, exit status 2."""
 
@@ -222,8 +226,7 @@ def plot_run(path, stem) -> list[str]:
     _save(ax, f"{stem}_stress_strain.png")
     out.append(f"{stem}_stress_strain.png")
     net = run["network"]
-    snaps = [("peak", run["peak"]), ("end", run["checkpoint"])]
-    for name, snap in snaps:
+    for name, snap in _snapshots(run).items():
         if snap is None:
             continue
         ax = plot.network(net.with_intact(snap["intact"]), snap["positions"],
@@ -258,6 +261,14 @@ def cmd_plot(args) -> int:
     return 0
 
 
+def _snapshots(run) -> dict:
+    """A run's snapshots by name; a run killed before its end shows its last checkpoint."""
+    snaps = dict(run["snapshots"])
+    if "end" not in snaps and run["checkpoint"] is not None:
+        snaps["end"] = run["checkpoint"]
+    return snaps
+
+
 def _summary(path, wall_s) -> dict:
     import numpy as np
 
@@ -271,8 +282,8 @@ def _summary(path, wall_s) -> dict:
     events = events_of(run)
     out = analysis.failure(events, n0)
     ev = run["events"]
-    for name, snap in (("peak", run["peak"]), ("end", run["checkpoint"])):
-        if snap is not None:
+    for name, snap in _snapshots(run).items():
+        if name in ("peak", "end"):
             out[f"percolates_{name}"] = analysis.percolates(
                 net.with_intact(snap["intact"]), snap["positions"], kind=SACRIFICIAL)
     out.update(wall_s=wall_s, events=int(ev["eps"].size), relaxations=int(ev["relaxations"].sum()),
@@ -285,13 +296,22 @@ def _summary(path, wall_s) -> dict:
 
 
 def cmd_stretch(args) -> int:
-    from .scenes.stretch import StretchProtocol
+    from .scenes.stretch import check_precision, preset
+    given = {k: getattr(args, k) for k in ("d_eps", "force_tol", "root_tol", "root_method",
+                                           "cascade", "max_strain", "warm_start")
+             if getattr(args, k) is not None}
     try:
-        protocol = StretchProtocol(d_eps=args.d_eps, force_tol=args.force_tol,
-                                   root_tol=args.root_tol, max_strain=args.max_strain,
-                                   cascade=args.cascade)
+        protocol = preset(args.preset, **given)
+        check_precision(protocol, args.dtype)
     except ValueError as e:
         raise UsageError(str(e))
+    strains = sorted(set(args.snapshot_strain or []))
+    if any(not 0 < x <= protocol.max_strain for x in strains):
+        raise UsageError(f"--snapshot-strain must lie in (0, max_strain = "
+                         f"{protocol.max_strain:g}], got {strains}")
+    if args.resume and (given or args.preset != "strict" or args.dtype != "float64" or strains):
+        raise UsageError("--resume continues a run with its own settings; give no protocol, "
+                         "--preset, --dtype or --snapshot-strain options with it")
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
         raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
     spec = None if (args.network_file or args.resume) else _spec_from_args(args)
@@ -332,8 +352,10 @@ def cmd_stretch(args) -> int:
                 net, _ = build(spec)
             except ValueError as e:  # e.g. a z_m above the undiluted coordination
                 raise UsageError(str(e))
+        import jax.numpy as jnp
         path = args.output
-        runfile.stretch_to_file(net, protocol, path, spec=spec, callback=progress)
+        runfile.stretch_to_file(net.astype(jnp.dtype(args.dtype)), protocol, path, spec=spec,
+                                callback=progress, snapshot_strains=strains)
     bar.close()
     out = _summary(path, time.perf_counter() - t0)
     out["output"] = path
@@ -390,12 +412,26 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("network_file", nargs="?", default=None,
                     help="a network (.h5 or .bin); default: generate one from the options")
     _generation_options(st, default_n=32**2)
-    st.add_argument("--d-eps", type=_float("--d-eps"), default=1e-3)
-    st.add_argument("--force-tol", type=_float("--force-tol"), default=1e-6)
-    st.add_argument("--root-tol", type=_float("--root-tol"), default=1e-8)
-    st.add_argument("--max-strain", type=_float("--max-strain"), default=3.0)
-    st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"],
-                    default="quasistatic")
+    st.add_argument("--preset", choices=sorted(PRESET_NAMES), default="strict",
+                    help="protocol settings to start from (default strict: the paper's "
+                         "protocol); the options below override it")
+    st.add_argument("--d-eps", type=_float("--d-eps"), default=None,
+                    help="strain step (strict 1e-3)")
+    st.add_argument("--force-tol", type=_float("--force-tol"), default=None,
+                    help="rms force at which a relaxation stops (strict 1e-6)")
+    st.add_argument("--root-tol", type=_float("--root-tol"), default=None,
+                    help="strain resolution of a break (strict 1e-8)")
+    st.add_argument("--root-method", choices=["bisect", "secant"], default=None,
+                    help="how the first crossing is bracketed (strict: bisect)")
+    st.add_argument("--warm-start", choices=["affine", "extrapolate"], default=None,
+                    help="start of each relaxation (strict: affine)")
+    st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
+                    help="stop at this strain (default 3)")
+    st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
+                    help="cascade rule (strict: quasistatic)")
+    st.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
+                    metavar="EPS", help="also keep a snapshot at this strain (repeatable)")
     st.add_argument("--resume", default=None, metavar="RUN.h5",
                     help="continue a killed or unfinished run file")
     st.add_argument("--no-plots", action="store_true")

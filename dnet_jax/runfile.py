@@ -7,8 +7,12 @@ Layout::
     /events/<field>          one row per recorded equilibrium (resizable; see FIELDS)
     /breaks/{event, bond, kind, ratio}   one row per broken bond (event index, bond index,
                              kind, strain / lam just before it broke), in event order
-    /checkpoint/{0,1}/{n_events, eps, positions, intact, break_ratio}   two alternating slots
-    /snapshots/peak/{valid, eps, sigma, positions, intact}   the state at the stress maximum
+    /checkpoint/{0,1}/{n_events, eps, positions, intact, break_ratio, velocity}   two
+                             alternating slots with the full `StretchState`
+    /snapshots/<name>/{valid, event, eps, sigma, positions, intact}   states after an event:
+                             ``peak`` (the stress maximum so far, i.e. failure), ``end`` (written
+                             when the run finishes) and ``eps_<x>`` for each requested strain x
+                             (the first event at or beyond it)
 
 Crash safety: the file is opened in HDF5's single-writer/multiple-reader (SWMR) mode, whose
 ordered writes keep the file readable at every moment, even after ``kill -9``. Each flush first
@@ -34,7 +38,8 @@ FIELDS = {
     "eps": ((), "f8"), "broke": ((), "u1"), "sigma_before": ((3,), "f8"),
     "stress": ((3, 2, 2), "f8"), "energy": ((), "f8"), "n_broken": ((2,), "i4"),
     "n_intact": ((2,), "i4"), "relaxations": ((), "i4"), "fire_steps": ((), "i4"),
-    "converged": ((), "u1"), "bracket": ((), "f8"), "wall_s": ((), "f8"),
+    "converged": ((), "u1"), "bracket": ((), "f8"), "n_over": ((), "i4"),
+    "wall_s": ((), "f8"),
 }
 BREAK_FIELDS = {"event": "i8", "bond": "i8", "kind": "i1", "ratio": "f8"}
 
@@ -43,12 +48,37 @@ class RunFileError(ValueError):
     """A run file that cannot be read or resumed."""
 
 
-def _create(path, net, protocol, spec=None):
+def _snapshot_name(x: float) -> str:
+    return f"eps_{x:.6g}"
+
+
+def _new_snapshot(f, name, n, b):
+    g = f.create_group(f"snapshots/{name}")
+    g.create_dataset("valid", data=np.array([0], "u1"))
+    g.create_dataset("event", data=np.array([-1], "i8"))
+    g.create_dataset("eps", data=np.zeros(1))
+    g.create_dataset("sigma", data=np.zeros(1))
+    g.create_dataset("positions", shape=(n, 2), dtype="f8")
+    g.create_dataset("intact", shape=(b,), dtype="u1")
+    return g
+
+
+def _put_snapshot(g, event, eps, sigma, positions, intact):
+    g["valid"][0] = 0
+    g["positions"][...] = np.asarray(positions)
+    g["intact"][...] = np.asarray(intact)
+    g["event"][0], g["eps"][0], g["sigma"][0] = event, eps, sigma
+    g["valid"][0] = 1
+
+
+def _create(path, net, protocol, spec=None, snapshot_strains=()):
     f = h5py.File(path, "w", libver="latest")
     write_network_group(f.create_group("network"), net, spec)
     run = f.create_group("run")
     run.attrs["schema"] = SCHEMA
     run.attrs["protocol"] = json.dumps(spec_dict(protocol))
+    run.attrs["snapshot_strains"] = json.dumps([float(x) for x in snapshot_strains])
+    run.attrs["dtype"] = str(np.dtype(net.positions.dtype))
     for k, v in provenance().items():
         run.attrs[k] = v
     ev = f.create_group("events")
@@ -66,12 +96,9 @@ def _create(path, net, protocol, spec=None):
         g.create_dataset("positions", shape=(n, 2), dtype="f8")
         g.create_dataset("intact", shape=(net.n_bonds,), dtype="u1")
         g.create_dataset("break_ratio", shape=(net.n_bonds,), dtype="f8")
-    g = f.create_group("snapshots/peak")  # the equilibrium of largest stress so far
-    g.create_dataset("valid", data=np.array([0], "u1"))
-    g.create_dataset("eps", data=np.zeros(1))
-    g.create_dataset("sigma", data=np.zeros(1))
-    g.create_dataset("positions", shape=(n, 2), dtype="f8")
-    g.create_dataset("intact", shape=(net.n_bonds,), dtype="u1")
+        g.create_dataset("velocity", shape=(n, 2), dtype="f8")
+    for name in ["peak", "end"] + [_snapshot_name(x) for x in snapshot_strains]:
+        _new_snapshot(f, name, n, net.n_bonds)
     return f
 
 
@@ -79,12 +106,17 @@ class RunWriter:
     """Append events and breaks to a run file and checkpoint the state (see module docstring).
 
     Use as a context manager; ``write(state, event, wall_s)`` after every event; the state is
-    checkpointed every ``checkpoint_every`` events and on close.
+    checkpointed every ``checkpoint_every`` events and on close. ``finish()`` stores the ``end``
+    snapshot. ``snapshot_strains``: strains at which to keep a snapshot (the first event at or
+    beyond each).
     """
 
-    def __init__(self, path, net, protocol, spec=None, checkpoint_every: int = 20, _file=None):
+    def __init__(self, path, net, protocol, spec=None, checkpoint_every: int = 20, _file=None,
+                 snapshot_strains=()):
         self.path = path
-        self.f = _file if _file is not None else _create(path, net, protocol, spec)
+        self.f = _file if _file is not None else _create(path, net, protocol, spec,
+                                                         snapshot_strains)
+        self.targets = json.loads(self.f["run"].attrs.get("snapshot_strains", "[]"))
         self.f.swmr_mode = True
         self.every = checkpoint_every
         self.n = self.f["events/eps"].shape[0]
@@ -121,14 +153,15 @@ class RunWriter:
         self.pending += 1
         self._state = state
         sig = float(np.asarray(event.stress)[0, 1, 1])
+        snap = (self.n - 1, float(event.eps), sig, state.positions, state.network.intact)
         if sig > self.peak:
             self.peak = sig
-            g = self.f["snapshots/peak"]
-            g["valid"][0] = 0
-            g["positions"][...] = np.asarray(state.positions)
-            g["intact"][...] = np.asarray(state.network.intact)
-            g["eps"][0], g["sigma"][0] = float(event.eps), sig
-            g["valid"][0] = 1
+            _put_snapshot(self.f["snapshots/peak"], *snap)
+        for x in self.targets:
+            g = self.f[f"snapshots/{_snapshot_name(x)}"]
+            if float(event.eps) >= x and not int(g["valid"][0]):
+                _put_snapshot(g, *snap)
+        self._last = snap
         if self.pending >= self.every:
             self.checkpoint()
 
@@ -141,12 +174,18 @@ class RunWriter:
         g["positions"][...] = np.asarray(self._state.positions)
         g["intact"][...] = np.asarray(self._state.network.intact)
         g["break_ratio"][...] = np.asarray(self._state.break_ratio)
+        g["velocity"][...] = np.asarray(self._state.velocity)
         g["eps"][0] = float(self._state.eps)
         self.f.flush()
         g["n_events"][0] = self.n
         self.f.flush()
         self.slot = 1 - self.slot
         self.pending = 0
+
+    def finish(self):
+        """Store the ``end`` snapshot (the last event's state)."""
+        if getattr(self, "_last", None) is not None:
+            _put_snapshot(self.f["snapshots/end"], *self._last)
 
     def close(self):
         self.checkpoint()
@@ -171,13 +210,17 @@ def read_run(path) -> dict:
             raise RunFileError(f"{path}: not a dnet_jax run file")
         net = read_network_group(f["network"])
         out = {"network": net, "protocol": json.loads(f["run"].attrs["protocol"]),
+               "dtype": str(f["run"].attrs.get("dtype", "float64")),
                "spec": json.loads(f["network"].attrs.get("spec", "{}")),
                "events": {k: f["events"][k][()] for k in FIELDS},
                "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
-        g = f["snapshots/peak"]
-        out["peak"] = ({"eps": float(g["eps"][0]), "sigma": float(g["sigma"][0]),
-                        "positions": g["positions"][()], "intact": g["intact"][()].astype(bool)}
-                       if int(g["valid"][0]) else None)
+        out["snapshot_strains"] = json.loads(f["run"].attrs.get("snapshot_strains", "[]"))
+        out["snapshots"] = {
+            name: {"event": int(g["event"][0]), "eps": float(g["eps"][0]),
+                   "sigma": float(g["sigma"][0]), "positions": g["positions"][()],
+                   "intact": g["intact"][()].astype(bool)}
+            for name, g in f["snapshots"].items() if int(g["valid"][0])}
+        out["peak"] = out["snapshots"].get("peak")
         best = -1
         for slot in ("0", "1"):
             g = f[f"checkpoint/{slot}"]
@@ -187,17 +230,9 @@ def read_run(path) -> dict:
                 out["checkpoint"] = {"n_events": k, "eps": float(g["eps"][0]),
                                      "positions": g["positions"][()],
                                      "intact": g["intact"][()].astype(bool),
-                                     "break_ratio": g["break_ratio"][()]}
+                                     "break_ratio": g["break_ratio"][()],
+                                     "velocity": g["velocity"][()]}
     return out
-
-
-def _peak_upto(run, k):
-    """The peak snapshot if it belongs to the first ``k`` events (else none: it is rebuilt)."""
-    peak = run["peak"]
-    if peak is None or k == 0:
-        return None
-    sig = run["events"]["stress"][:k, 0, 1, 1]
-    return peak if np.isclose(np.max(sig), peak["sigma"], rtol=0, atol=0) else None
 
 
 def resume(path, protocol_cls):
@@ -215,9 +250,10 @@ def resume(path, protocol_cls):
     k = cp["n_events"]
     protocol = protocol_cls(**run["protocol"])
     net = run["network"]
+    dtype = run["dtype"]
     breaks_keep = run["breaks"]["event"] < k
     with atomic_path(path) as tmp:  # the rebuilt file replaces the old one atomically
-        f = _create(tmp, net, protocol, None)
+        f = _create(tmp, net, protocol, None, run["snapshot_strains"])
         f["network"].attrs["spec"] = json.dumps(run["spec"])
         for name in FIELDS:
             d = f["events"][name]
@@ -232,18 +268,19 @@ def resume(path, protocol_cls):
         g["positions"][...] = cp["positions"]
         g["intact"][...] = cp["intact"]
         g["break_ratio"][...] = cp["break_ratio"]
+        g["velocity"][...] = cp["velocity"]
         g["eps"][0] = cp["eps"]
         g["n_events"][0] = k
-        peak = _peak_upto(run, k)
-        if peak is not None:
-            g = f["snapshots/peak"]
-            g["positions"][...] = peak["positions"]
-            g["intact"][...] = peak["intact"]
-            g["eps"][0], g["sigma"][0], g["valid"][0] = peak["eps"], peak["sigma"], 1
+        for name, snap in run["snapshots"].items():  # those of the kept events
+            if name != "end" and snap["event"] < k:
+                _put_snapshot(f[f"snapshots/{name}"], snap["event"], snap["eps"], snap["sigma"],
+                              snap["positions"], snap["intact"])
         f.close()
-    state_net = net.with_intact(jnp.asarray(cp["intact"]))
-    state = StretchState(state_net, jnp.asarray(cp["positions"]), jnp.asarray(cp["eps"]),
-                         jnp.zeros((), bool), jnp.asarray(cp["break_ratio"]))
+    run_net = net.astype(jnp.dtype(dtype))
+    state = StretchState(run_net.with_intact(jnp.asarray(cp["intact"])),
+                         *(jnp.asarray(cp[k], dtype) for k in ("positions", "eps")),
+                         jnp.zeros((), bool),
+                         *(jnp.asarray(cp[k], dtype) for k in ("break_ratio", "velocity")))
     writer = RunWriter(path, net, protocol, _file=h5py.File(path, "r+", libver="latest"))
     writer._prev_intact = cp["intact"]
     writer._state = state
@@ -251,15 +288,21 @@ def resume(path, protocol_cls):
     if k and writer.peak == -np.inf:
         # The stored peak lay in the dropped tail: the recomputed tail will reach it again.
         writer.peak = float(np.max(run["events"]["stress"][:k, 0, 1, 1]))
+    if k:
+        writer._last = (k - 1, float(run["events"]["eps"][k - 1]),
+                        float(run["events"]["stress"][k - 1, 0, 1, 1]), cp["positions"],
+                        cp["intact"])
     return writer, state, protocol
 
 
 def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, callback=None,
-                    _resume: bool = False):
+                    snapshot_strains=(), _resume: bool = False):
     """Run the stretch protocol, writing every event to the run file at ``path``.
 
-    With ``_resume`` (see :func:`resume_file`) the run continues from the file's checkpoint.
-    Returns the final state.
+    The run uses the dtype of ``net`` (float64 by default; ``net.astype(jnp.float32)`` for
+    float32), which is recorded and kept on resume. ``snapshot_strains``: strains at which to
+    keep a snapshot besides the peak and the end. With ``_resume`` (see :func:`resume_file`)
+    the run continues from the file's checkpoint. Returns the final state.
     """
     from .scenes.stretch import initial_state, stretch
 
@@ -267,7 +310,8 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
         writer, state, protocol = resume(path, type(protocol))
         history = events_of(read_run(path))
     else:
-        writer = RunWriter(path, net, protocol, spec, checkpoint_every)
+        writer = RunWriter(path, net, protocol, spec, checkpoint_every,
+                           snapshot_strains=snapshot_strains)
         state, history = initial_state(net), []
     writer.every = checkpoint_every
 
@@ -277,7 +321,8 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
             callback(st, ev, wall)
 
     with writer:
-        state, _ = stretch(net, protocol, state, callback=record, history=history)
+        state, _ = stretch(state.network, protocol, state, callback=record, history=history)
+        writer.finish()
     return state
 
 

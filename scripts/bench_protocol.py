@@ -2,12 +2,17 @@
 
 A fixed small double network (M = 3, mu_m = 0.2, lam_m = 3) and the single sacrificial network of
 the same seed are stretched to failure under the strict protocol (d_eps 1e-3, force_tol 1e-6,
-root_tol 1e-8, quasistatic cascade) and under each variant. Reported per variant: wall time as a
-ratio to the strict run measured in the same process, and the errors in eps*, Sigma*, G, f and
-in the stress-strain curve (max |Sigma - Sigma_strict| / Sigma*_strict on the strict strains up to
-the earlier of the two failure strains).
+root_tol 1e-8, bisection, affine warm start, quasistatic cascade) and under each variant.
 
-    python scripts/bench_protocol.py [--n 24] [--seed 0] [-o out/bench_protocol.json]
+Reported per variant: wall time as a ratio to the strict run measured in the same process;
+relaxations and FIRE steps; the errors in eps*, Sigma*, G and f relative to the strict run; the
+mean and largest cascade; and two curve errors, max |Sigma - Sigma_ref| / Sigma*_ref over the
+reference's strains up to the earlier failure strain, against the strict run (``curve``) and
+against a converged reference (force_tol 1e-10, ``vs conv``), which shows how far the strict
+protocol itself is from the exact quasistatic path.
+
+    python scripts/bench_protocol.py [--n 24] [--seed 0] [--networks double single-s]
+        [--variants strict fast ...] [--max-strain 3] [-o out/bench_protocol.json]
 """
 
 from __future__ import annotations
@@ -20,22 +25,30 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from _bench import write_json  # noqa: E402
+from _bench import machine, write_json  # noqa: E402
 from dnet_jax import analysis, generate  # noqa: E402
-from dnet_jax.scenes import StretchProtocol, stretch  # noqa: E402
-from dnet_jax.scenes.stretch import advance_jit, initial_state  # noqa: E402
+from dnet_jax.scenes import stretch  # noqa: E402
+from dnet_jax.scenes.stretch import PRESETS, advance_jit, initial_state, preset  # noqa: E402
 
-VARIANTS = {
-    "strict": {},
-    "d_eps=2e-3": {"d_eps": 2e-3},
-    "d_eps=5e-3": {"d_eps": 5e-3},
-    "force_tol=1e-5": {"force_tol": 1e-5},
-    "force_tol=1e-7": {"force_tol": 1e-7},
-    "root_tol=1e-6": {"root_tol": 1e-6},
-    "cascade=all": {"cascade": "all"},
-    "cascade=overdamped": {"cascade": "overdamped"},
+CONVERGED = {"force_tol": 1e-10, "root_method": "secant", "warm_start": "extrapolate"}
+VARIANTS = {  # name -> (protocol overrides, dtype)
+    "strict": ({}, "float64"),
+    "converged (force_tol=1e-10)": (CONVERGED, "float64"),
+    "d_eps=2e-3": ({"d_eps": 2e-3}, "float64"),
+    "d_eps=5e-3": ({"d_eps": 5e-3}, "float64"),
+    "force_tol=1e-5": ({"force_tol": 1e-5}, "float64"),
+    "force_tol=1e-7": ({"force_tol": 1e-7}, "float64"),
+    "force_tol=1e-8": ({"force_tol": 1e-8}, "float64"),
+    "root_tol=1e-6": ({"root_tol": 1e-6}, "float64"),
+    "root_method=secant": ({"root_method": "secant"}, "float64"),
+    "warm_start=extrapolate": ({"warm_start": "extrapolate"}, "float64"),
+    "cascade=all": ({"cascade": "all"}, "float64"),
+    "cascade=overdamped": ({"cascade": "overdamped"}, "float64"),
+    "float32 (force/root_tol=1e-5)": ({"force_tol": 1e-5, "root_tol": 1e-5}, "float32"),
+    **{f"preset {k}": (v, "float64") for k, v in PRESETS.items() if k != "strict"},
 }
 
 
@@ -50,45 +63,71 @@ def run(net, proto):
     return wall, analysis.failure(events, n0), c["eps"], c["sigma"][:, 0], events
 
 
+def curve_error(ref, eps, sig, fail):
+    """max |Sigma(eps) - Sigma_ref(eps)| / Sigma*_ref on the reference's strains up to the
+    earlier failure strain (the variant's curve interpolated linearly between its events)."""
+    r_eps, r_sig, r_fail = ref
+    sel = r_eps <= min(fail["eps_star"], r_fail["eps_star"])
+    if not sel.any():
+        return float("nan")
+    return float(np.max(np.abs(np.interp(r_eps[sel], eps, sig) - r_sig[sel]))
+                 / r_fail["sigma_star"])
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=24)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-strain", type=float, default=3.0)
+    p.add_argument("--networks", nargs="+", default=["double", "single-s"])
+    p.add_argument("--variants", nargs="+", default=list(VARIANTS),
+                   help="names from VARIANTS (strict always runs first, as the baseline)")
     p.add_argument("-o", "--output", default="out/bench_protocol.json")
     args = p.parse_args(argv)
+    names = ["strict"] + [v for v in args.variants if v != "strict"]
+    if "converged (force_tol=1e-10)" not in names:
+        names.insert(1, "converged (force_tol=1e-10)")
     rows = []
-    for network in ("double", "single-s"):
+    for network in args.networks:
         net, _ = generate.build(generate.NetworkSpec(network=network, n_matrix=args.n**2, M=3.0,
                                                      mu_m=0.2, lam_m=3.0, seed=args.seed))
-        ref = None
-        for name, kw in VARIANTS.items():
-            proto = StretchProtocol(max_strain=args.max_strain, **kw)
-            wall, fail, eps, sig, events = run(net, proto)
-            row = {"network": network, "variant": name, "wall_s": wall,
+        ref = conv = None
+        for name in names:
+            kw, dtype = VARIANTS[name]
+            proto = preset("strict", max_strain=args.max_strain, **kw)
+            wall, fail, eps, sig, events = run(net.astype(jnp.dtype(dtype)), proto)
+            sizes = np.asarray(fail["cascade_sizes"])
+            row = {"network": network, "variant": name, "wall_s": wall, "events": len(events),
                    "relaxations": int(sum(int(e.relaxations) for e in events)),
                    "fire_steps": int(sum(int(e.fire_steps) for e in events)),
+                   "converged": all(bool(e.converged) for e in events),
+                   "mean_cascade": float(sizes.mean()) if sizes.size else 0.0,
+                   "max_cascade": int(sizes.max()) if sizes.size else 0,
                    **{k: fail[k] for k in ("eps_star", "sigma_star", "G", "f")}}
             if ref is None:
-                ref = (wall, fail, eps, sig)
-            r_wall, r_fail, r_eps, r_sig = ref
-            row["time_ratio"] = wall / r_wall
+                ref = (eps, sig, fail, wall)
+            if name.startswith("converged"):
+                conv = (eps, sig, fail)
+            row["time_ratio"] = wall / ref[3]
             for k in ("eps_star", "sigma_star", "G", "f"):
-                row[f"err_{k}"] = (abs(fail[k] - r_fail[k]) / abs(r_fail[k])
-                                   if r_fail[k] else abs(fail[k]))
-            upto = min(fail["eps_star"], r_fail["eps_star"])
-            sel = r_eps <= upto
-            row["err_curve"] = float(np.max(np.abs(np.interp(r_eps[sel], eps, sig) - r_sig[sel]))
-                                     / r_fail["sigma_star"]) if sel.any() else float("nan")
+                row[f"err_{k}"] = (abs(fail[k] - ref[2][k]) / abs(ref[2][k])
+                                   if ref[2][k] else abs(fail[k]))
+            row["err_curve"] = curve_error(ref[:3], eps, sig, fail)
+            row["err_curve_conv"] = curve_error(conv, eps, sig, fail) if conv else float("nan")
             rows.append(row)
             print(json.dumps(row), flush=True)
-    write_json(args.output, {"N_M": args.n**2, "seed": args.seed, "rows": rows})
-    print(f"\n{'network':>8} {'variant':>20} {'time s':>7} {'x strict':>8} {'eps*':>7} "
-          f"{'err eps*':>8} {'err S*':>8} {'err G':>8} {'err f':>8} {'err curve':>9}")
+    write_json(args.output, {"N_M": args.n**2, "seed": args.seed, "max_strain": args.max_strain,
+                             "rows": rows})
+    print(f"\nN_M = {args.n}^2, seed {args.seed}; {machine()}")
+    print("| network | variant | time s | x strict | relax. | FIRE steps | eps* | err eps* | "
+          "err Sigma* | err G | err f | cascades mean/max | curve | vs conv |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"{r['network']:>8} {r['variant']:>20} {r['wall_s']:>7.1f} {r['time_ratio']:>8.2f} "
-              f"{r['eps_star']:>7.4f} {r['err_eps_star']:>8.1e} {r['err_sigma_star']:>8.1e} "
-              f"{r['err_G']:>8.1e} {r['err_f']:>8.1e} {r['err_curve']:>9.1e}")
+        print(f"| {r['network']} | {r['variant']} | {r['wall_s']:.1f} | {r['time_ratio']:.2f} | "
+              f"{r['relaxations']} | {r['fire_steps']:.2e} | {r['eps_star']:.4f} | "
+              f"{r['err_eps_star']:.1e} | {r['err_sigma_star']:.1e} | {r['err_G']:.1e} | "
+              f"{r['err_f']:.1e} | {r['mean_cascade']:.2f}/{r['max_cascade']} | "
+              f"{r['err_curve']:.1e} | {r['err_curve_conv']:.1e} |")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,9 @@ import numpy as np
 from dnet_jax import runfile
 from dnet_jax.scenes import StretchProtocol
 
-PROTO = dict(d_eps=5e-3, force_tol=1e-7, max_strain=0.6)
+# secant root finding and extrapolated warm starts: the checkpoint must carry the velocity
+PROTO = dict(d_eps=5e-3, force_tol=1e-7, max_strain=0.6, root_method="secant",
+             warm_start="extrapolate")
 
 CHILD = textwrap.dedent("""
     import os, signal, sys
@@ -25,7 +27,7 @@ CHILD = textwrap.dedent("""
         if k[0] == kill_at:
             os.kill(os.getpid(), signal.SIGKILL)
     runfile.stretch_to_file(net, StretchProtocol(**{proto}), sys.argv[1], checkpoint_every=7,
-                            callback=cb)
+                            callback=cb, snapshot_strains=[0.3, 0.5])
 """).replace("{proto}", repr(PROTO))
 
 
@@ -37,7 +39,8 @@ def _run_child(path, kill_at):
 
 def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net):
     full = tmp_path / "full.h5"
-    runfile.stretch_to_file(double_net, StretchProtocol(**PROTO), str(full), checkpoint_every=7)
+    runfile.stretch_to_file(double_net, StretchProtocol(**PROTO), str(full), checkpoint_every=7,
+                            snapshot_strains=[0.3, 0.5])
     ref = runfile.read_run(str(full))
     n_ref = ref["events"]["eps"].shape[0]
     assert n_ref > 60 and ref["breaks"]["bond"].size > 0
@@ -55,9 +58,14 @@ def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net):
         assert np.array_equal(back["events"][k], ref["events"][k]), k
     for k in runfile.BREAK_FIELDS:
         assert np.array_equal(back["breaks"][k], ref["breaks"][k], equal_nan=True), k
-    # the final checkpoint is the final state
+    # the final checkpoint is the final state; the snapshots are the uninterrupted run's
     assert back["checkpoint"]["n_events"] == n_ref
     assert np.array_equal(back["checkpoint"]["intact"], ref["checkpoint"]["intact"])
+    assert sorted(back["snapshots"]) == sorted(ref["snapshots"]) == [
+        "end", "eps_0.3", "eps_0.5", "peak"]
+    for name, snap in ref["snapshots"].items():
+        for k in ("event", "eps", "sigma", "positions", "intact"):
+            assert np.array_equal(back["snapshots"][name][k], snap[k]), (name, k)
 
 
 def test_foreign_file_is_refused(tmp_path):
@@ -79,3 +87,21 @@ def test_peak_snapshot_is_the_stress_maximum(tmp_path, double_net):
     assert run["peak"]["sigma"] == sig[i] and run["peak"]["eps"] == run["events"]["eps"][i]
     n_intact = run["events"]["n_intact"][i].sum()
     assert int(run["peak"]["intact"].sum()) == n_intact
+
+
+def test_snapshots_at_requested_strains_and_float32(tmp_path, double_net):
+    """A snapshot is the first event at or past its strain; a float32 run records its dtype
+    and its snapshots are float32 states."""
+    import jax.numpy as jnp
+    p = tmp_path / "run32.h5"
+    proto = StretchProtocol(d_eps=5e-3, force_tol=1e-5, root_tol=1e-5, max_strain=0.3)
+    runfile.stretch_to_file(double_net.astype(jnp.float32), proto, str(p),
+                            snapshot_strains=[0.1, 0.2])
+    run = runfile.read_run(str(p))
+    assert run["dtype"] == "float32"
+    eps = run["events"]["eps"]
+    for x in (0.1, 0.2):
+        snap = run["snapshots"][f"eps_{x:g}"]
+        assert snap["event"] == int(np.argmax(eps >= x)) and snap["eps"] == eps[snap["event"]]
+    assert run["snapshots"]["end"]["event"] == eps.size - 1
+    assert run["events"]["converged"].all()

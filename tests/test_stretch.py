@@ -43,6 +43,85 @@ def test_bisection_isolates_a_single_break_to_root_tol():
     assert not bool(state.network.intact[2]) and bool(state.network.intact[4])
 
 
+def test_secant_isolates_the_same_break_in_fewer_trials():
+    """On the chain every bond's strain is eps, so strain / lam is linear in eps and the
+    per-bond secant predicts the crossing exactly: two probes close the bracket from both
+    sides (bisection needs log2(d_eps / root_tol) ~ 20)."""
+    net = chain(lam=(0.1, 0.1, 0.055, 0.1, 0.055001, 0.1))
+    proto = StretchProtocol(d_eps=1e-2, force_tol=1e-9, max_strain=0.2, root_method="secant")
+    state, events = stretch(net, proto)
+    broke = [e for e in events if bool(e.broke)]
+    assert len(broke) == 1
+    ev = broke[0]
+    assert 0.055 < float(ev.eps) <= 0.055 + proto.root_tol
+    assert 0 < float(ev.bracket) <= proto.root_tol and int(ev.n_over) == 1
+    assert int(ev.relaxations) <= 1 + 3 + 1  # trial step, <= 3 probes, one cascade round
+    assert not bool(state.network.intact[2]) and bool(state.network.intact[4])
+
+
+def _check_equilibria(net, proto):
+    """Run ``proto`` and check every recorded equilibrium: relaxed below ``force_tol``, no
+    intact bond over threshold; every root finding left exactly one bond over within
+    ``root_tol``. Returns the events."""
+    from dnet_jax.relax import force_norms
+    seen = []
+
+    def check(state, ev, wall):
+        box = energy.strained_box(net.box, state.eps)
+        assert not bool(breaking.over_threshold(state.network, state.positions, box).any())
+        f = energy.real_forces(state.network, state.positions, box)
+        assert float(force_norms(state.network, f)[0]) < proto.force_tol
+        if float(ev.bracket) > 0:
+            assert int(ev.n_over) == 1 and float(ev.bracket) <= proto.root_tol
+        seen.append(ev)
+
+    _, events = stretch(net, proto, callback=check)
+    assert len(seen) == len(events) and all(bool(e.converged) for e in events)
+    return events
+
+
+@pytest.mark.parametrize("knobs, max_strain", [
+    ({"root_method": "secant"}, 0.8),
+    ({"root_method": "secant", "warm_start": "extrapolate"}, 0.57)])
+def test_faster_knobs_keep_the_protocol_and_its_breaks(double_net, knobs, max_strain):
+    """The strict protocol and the faster root finding and warm start satisfy the protocol's
+    invariants at every event, and find the same breaks at the same strains (to the force
+    tolerance's effect on the bond strains) in the same order, with fewer relaxations or FIRE
+    steps. (The warm start is compared to eps = 0.575: near 0.582 this network has two
+    local minima at the same strain, and a different start can select the other one, which
+    moves the next break by 1e-3.)"""
+    proto = StretchProtocol(d_eps=1e-2, force_tol=1e-9, max_strain=max_strain, **knobs)
+    events = _check_equilibria(double_net, proto)
+    ref = _check_equilibria(double_net, StretchProtocol(d_eps=1e-2, force_tol=1e-9,
+                                                        max_strain=max_strain))
+    breaks = lambda evs: [(float(e.eps), np.asarray(e.n_broken).tolist()) for e in evs
+                          if bool(e.broke)]
+    a, b = breaks(events), breaks(ref)
+    assert len(a) == len(b) >= 7 and sum(int(e.bracket > 0) for e in events) >= 3
+    for (ea, na), (eb, nb) in zip(a, b):
+        assert abs(ea - eb) < 1e-6 and na == nb
+    total = lambda evs, k: sum(int(getattr(e, k)) for e in evs)
+    assert total(events, "relaxations") < 0.7 * total(ref, "relaxations")
+    if knobs.get("warm_start") == "extrapolate":
+        assert total(events, "fire_steps") < 0.7 * total(ref, "fire_steps")
+
+
+def test_float32_refuses_a_root_tol_below_its_resolution(double_net):
+    from dnet_jax.scenes.stretch import check_precision, preset
+    with pytest.raises(ValueError, match="root_tol"):
+        check_precision(StretchProtocol(), jnp.float32)
+    check_precision(StretchProtocol(), jnp.float64)
+    with pytest.raises(ValueError, match="root_tol"):
+        stretch(double_net.astype(jnp.float32), StretchProtocol(max_strain=0.01))
+    with pytest.raises(ValueError, match="preset"):
+        preset("fastest")
+    assert preset("strict") == StretchProtocol()
+    from dnet_jax.cli import PRESET_NAMES
+    from dnet_jax.scenes.stretch import PRESETS
+    assert sorted(PRESET_NAMES) == sorted(PRESETS)
+    assert preset("fast", d_eps=2e-3).d_eps == 2e-3
+
+
 def test_double_network_events_are_consistent(double_net):
     proto = StretchProtocol(d_eps=5e-3, force_tol=1e-7, max_strain=0.6)
     state, events = stretch(double_net, proto)
@@ -73,6 +152,12 @@ def test_bad_protocol_settings():
         StretchProtocol(root_tol=1.0)
     with pytest.raises(ValueError, match="force_tol"):
         StretchProtocol(force_tol=0.5)
+    with pytest.raises(ValueError, match="root_method"):
+        StretchProtocol(root_method="newton")
+    with pytest.raises(ValueError, match="warm_start"):
+        StretchProtocol(warm_start="cubic")
+    with pytest.raises(ValueError, match="max_fire_steps"):
+        StretchProtocol(max_fire_steps=0)
 
 
 def test_failure_analysis_of_the_chain():

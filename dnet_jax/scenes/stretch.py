@@ -3,12 +3,14 @@
 Each call of :func:`advance` (pure, jitted, vmappable) moves a `StretchState` to its next
 recorded equilibrium:
 
-1. Trial step ``eps + d_eps`` (an affine change of box; fractional positions are the warm start),
-   relaxed with FIRE from the last accepted state to rms force ``< force_tol``.
+1. Trial step ``eps + d_eps`` (an affine change of box; fractional positions are the warm start,
+   optionally extrapolated along the last step's non-affine velocity), relaxed with FIRE to rms
+   force ``< force_tol``.
 2. No bond over threshold: accept the step. Exactly one: break it at that strain. More than one:
-   bisect the step (each trial relaxed from the last accepted state) on "any bond over
-   threshold" until the bracket is below ``root_tol`` in strain, which locates the first
-   crossing; if two bonds still cross within it, the most strained breaks first.
+   shrink the bracket [last accepted strain, trial strain] on "any bond over threshold" until
+   it is below ``root_tol`` in strain (by bisection, or by a safeguarded secant on each bond's
+   ``strain / lam``), which locates the first crossing; if two bonds still cross within it,
+   the most strained breaks first.
 3. The cascade runs to completion by the protocol's rule (``breaking.CASCADE_RULES``; the
    default is the paper's quasistatic rule).
 4. The new equilibrium is recorded in an `Event`.
@@ -27,10 +29,14 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ..breaking import CASCADE_RULES, over_threshold
+from ..breaking import CASCADE_RULES, load_ratio
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
 from ..relax import FireSettings, relax
+
+
+ROOT_METHODS = ("bisect", "secant")
+WARM_STARTS = ("affine", "extrapolate")
 
 
 class StretchProtocol(eqx.Module):
@@ -46,6 +52,15 @@ class StretchProtocol(eqx.Module):
         cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
             ``"all"`` (break every over-threshold bond, relax, repeat: faster) or
             ``"overdamped"`` (overdamped dynamics after the first break: the authors' code).
+        root_method: ``"bisect"`` (plain bisection) or ``"secant"`` (per-bond linear
+            interpolation of ``strain / lam`` between the bracket ends, probing just either side
+            of the predicted first crossing, with a bisection step whenever two probes fail to
+            halve the bracket). Both stop at the same ``root_tol``.
+        warm_start: ``"affine"`` (each relaxation starts from the last accepted state, strained
+            affinely) or ``"extrapolate"`` (a trial step starts from the last plain step's
+            non-affine velocity ``ds/deps`` times the step; a root-finding probe starts from the
+            linear interpolation between its bracket ends). Same tolerances, fewer FIRE steps.
+        max_root_trials: limit on root-finding probes per event (reported as non-convergence).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -55,6 +70,9 @@ class StretchProtocol(eqx.Module):
     stop_fraction: float = eqx.field(static=True, default=1e-3)
     max_fire_steps: int = eqx.field(static=True, default=200_000)
     cascade: str = eqx.field(static=True, default="quasistatic")
+    root_method: str = eqx.field(static=True, default="bisect")
+    warm_start: str = eqx.field(static=True, default="affine")
+    max_root_trials: int = eqx.field(static=True, default=200)
 
     def __check_init__(self):
         checks = [
@@ -67,6 +85,14 @@ class StretchProtocol(eqx.Module):
              f"stop_fraction must lie in [0, 1), got {self.stop_fraction}"),
             (self.cascade in CASCADE_RULES,
              f"cascade must be one of {sorted(CASCADE_RULES)}, got {self.cascade!r}"),
+            (self.root_method in ROOT_METHODS,
+             f"root_method must be one of {list(ROOT_METHODS)}, got {self.root_method!r}"),
+            (self.warm_start in WARM_STARTS,
+             f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}"),
+            (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
+             f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
+            (isinstance(self.max_root_trials, int) and self.max_root_trials >= 1,
+             f"max_root_trials must be an integer >= 1, got {self.max_root_trials}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -77,17 +103,43 @@ class StretchProtocol(eqx.Module):
         return FireSettings(force_tol=self.force_tol, max_steps=self.max_fire_steps)
 
 
+PRESETS = {
+    "strict": {},
+    "fast": {"root_method": "secant", "warm_start": "extrapolate"},
+    "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate"},
+}
+"""Named protocol settings (overrides of the strict defaults); see :func:`preset`.
+
+* ``strict``: the paper's protocol (``shared/MODEL.md``).
+* ``fast``: the strict tolerances with the secant root finding and extrapolated warm starts:
+  about 2.3x faster than strict at N_M = 48^2 (README, ``scripts/bench_protocol.py``), with
+  errors against a converged reference of the same size as strict's own.
+* ``accurate``: force tolerance 1e-8 with the same speed-ups: agrees with a force-tolerance
+  1e-10 reference to about 1e-7 in stress, at about the strict protocol's cost.
+"""
+
+
+def preset(name: str = "strict", **overrides) -> StretchProtocol:
+    """The protocol of a named preset (``PRESETS``), with any field overridden."""
+    if name not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
+    return StretchProtocol(**{**PRESETS[name], **overrides})
+
+
 class StretchState(eqx.Module):
     """Where a stretch run stands: the network (with its intact mask), the relaxed fractional
     positions ``(n, 2)``, the strain of that equilibrium, and whether the run has stopped (a
     stopped member of a vmapped batch takes zero-length steps that cost a few force
-    evaluations and change nothing)."""
+    evaluations and change nothing), each bond's ``strain / lam`` when it broke (NaN while
+    intact) and the non-affine velocity ``ds/deps`` ``(n, 2)`` of the last plain step (zero after
+    a break; used by ``warm_start="extrapolate"``)."""
 
     network: Network
     positions: Float[Array, "n 2"]
     eps: Float[Array, ""]
     done: Bool[Array, ""]
     break_ratio: Float[Array, " b"]
+    velocity: Float[Array, "n 2"]
 
 
 class Event(eqx.Module):
@@ -104,7 +156,9 @@ class Event(eqx.Module):
         relaxations: FIRE relaxations used (trial step, bisection trials, cascade rounds).
         fire_steps: FIRE steps used in total.
         converged: every relaxation of the event met ``force_tol``.
-        bracket: width of the final strain bracket of the bisection (0 if none was needed).
+        bracket: width of the final strain bracket of the root finding (0 if none was needed).
+        n_over: bonds over threshold at ``eps`` before the cascade (1 after a root finding
+            that isolated a single break; 0 for a plain step).
     """
 
     eps: Float[Array, ""]
@@ -118,6 +172,7 @@ class Event(eqx.Module):
     fire_steps: Int[Array, ""]
     converged: Bool[Array, ""]
     bracket: Float[Array, ""]
+    n_over: Int[Array, ""]
 
 
 def _sigma(net, s, box):
@@ -125,39 +180,69 @@ def _sigma(net, s, box):
     return jnp.stack([st["total"], st["sacrificial"], st["matrix"]])
 
 
+def _wrap(d):
+    """Minimum-image difference of fractional positions."""
+    return d - jnp.round(d)
+
+
 def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     """Move to the next recorded equilibrium. Returns ``(new_state, event)``. Pure and jittable.
     """
     net, s_acc, eps0 = state.network, state.positions, state.eps
     fire = protocol.fire
+    extrapolate = protocol.warm_start == "extrapolate"
+    secant = protocol.root_method == "secant"
+    q_acc = load_ratio(net, s_acc, strained_box(net.box, eps0))
 
-    def trial(eps):
+    def trial(eps, start):
         box = strained_box(net.box, eps)
-        r = relax(net, box, s_acc, fire)
-        return r, jnp.sum(over_threshold(net, r.positions, box))
+        r = relax(net, box, jnp.mod(start, 1.0), fire)
+        q = load_ratio(net, r.positions, box)
+        return r, q, jnp.sum(q > 1.0)
 
-    eps_hi = eps0 + jnp.where(state.done, 0.0, protocol.d_eps)
-    r_hi, n_hi = trial(eps_hi)
+    dtype = s_acc.dtype
+    step = jnp.where(state.done, 0.0, protocol.d_eps).astype(dtype)
+    start = s_acc + state.velocity * step if extrapolate else s_acc
+    r_hi, q_hi, n_hi = trial(eps0 + step, start)
 
-    # Bisection on "some bond over threshold" (lo has none, hi has some), run only when the full
-    # step puts more than one bond over: it locates the first crossing to root_tol in strain.
+    # Root finding on "some bond over threshold" (lo has none, hi has some), run only when the
+    # full step puts more than one bond over: it locates the first crossing to root_tol.
     bisect = n_hi > 1
+    delta = protocol.root_tol / 3.0
 
     def cond(c):
-        lo, hi, r, n, k, ok = c
-        return bisect & (hi - lo > protocol.root_tol)
+        lo, hi = c[0], c[1]
+        k = c[7]
+        return bisect & (hi - lo > protocol.root_tol) & (k < protocol.max_root_trials)
 
     def body(c):
-        lo, hi, r, n, k, ok = c
-        mid = 0.5 * (lo + hi)
-        r_mid, n_mid = trial(mid)
-        none = n_mid == 0
-        r = jax.tree_util.tree_map(lambda a, b: jnp.where(none, a, b), r, r_mid)
-        return (jnp.where(none, mid, lo), jnp.where(none, hi, mid), r,
-                jnp.where(none, n, n_mid), k + 1, ok & r_mid.converged)
+        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps = c
+        if secant:
+            # Per-bond linear interpolation of strain / lam between the bracket ends; the first
+            # predicted crossing, shifted by delta to the side that the last probe did not
+            # move, so that the bracket closes from both sides (else bisect: see w_ref).
+            t = jnp.where(q > 1.0, (1.0 - q_lo) / jnp.maximum(q - q_lo, 1e-300), jnp.inf)
+            x = lo + jnp.clip(jnp.min(t), 0.0, 1.0) * (hi - lo) + sign * delta
+            x = jnp.clip(x, lo + delta, hi - delta)
+            p = jnp.where(j >= 2, 0.5 * (lo + hi), x)
+        else:
+            p = 0.5 * (lo + hi)
+        start = (s_lo + (p - lo) / (hi - lo) * _wrap(r.positions - s_lo)) if extrapolate \
+            else s_acc
+        r_p, q_p, n_p = trial(p, start)
+        none = n_p == 0
+        pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(none, u, v), a, b)
+        lo, hi = jnp.where(none, p, lo), jnp.where(none, hi, p)
+        s_lo, q_lo = pick(r_p.positions, s_lo), pick(q_p, q_lo)
+        r, q, n = pick(r, r_p), pick(q, q_p), jnp.where(none, n, n_p)
+        halved = hi - lo <= 0.5 * w_ref
+        return (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
+                jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
+                jnp.where(halved, 0, j + 1), steps + r_p.steps)
 
-    lo, eps_hi, r_hi, n_hi, k, ok = jax.lax.while_loop(
-        cond, body, (eps0, eps_hi, r_hi, n_hi, jnp.zeros((), jnp.int32), r_hi.converged))
+    init = (eps0, eps0 + step, s_acc, q_acc, r_hi, q_hi, n_hi, jnp.zeros((), jnp.int32),
+            r_hi.converged, -jnp.ones((), dtype), step, jnp.zeros((), jnp.int32), r_hi.steps)
+    lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps = jax.lax.while_loop(cond, body, init)
     bracket = jnp.where(k > 0, eps_hi - lo, 0.0)
     box = strained_box(net.box, eps_hi)
     sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
@@ -165,17 +250,28 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     # The cascade (a no-op when nothing is over threshold).
     c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, fire,
                                         break_ratio=state.break_ratio)
+    broke = n_hi > 0
+    # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
+    cascade_relax = broke.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
     new = c.network
     kind = new.kind
     n_intact = jnp.stack([jnp.sum(new.active & (kind == SACRIFICIAL)),
                           jnp.sum(new.active & (kind == MATRIX))]).astype(jnp.int32)
     event = Event(
-        eps=eps_hi, broke=n_hi > 0, sigma_before=sigma_before,
+        eps=eps_hi, broke=broke, sigma_before=sigma_before,
         stress=_sigma(new, c.relax.positions, box), energy=c.relax.energy,
         n_broken=c.n_broken, n_intact=n_intact,
-        relaxations=1 + k + c.rounds, fire_steps=r_hi.steps + c.fire_steps,
-        converged=ok & c.completed, bracket=bracket)
-    return StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio), event
+        relaxations=1 + k + cascade_relax, fire_steps=steps + c.fire_steps,
+        converged=ok & c.completed & ((eps_hi - lo <= protocol.root_tol) | ~bisect),
+        bracket=bracket, n_over=n_hi.astype(jnp.int32))
+    # Non-affine velocity ds/deps of a plain step, for the next warm start; zero after a break
+    # (the break changes the response), unchanged for a stopped member.
+    velocity = jnp.where(state.done, state.velocity,
+                         jnp.where(broke, 0.0, _wrap(c.relax.positions - s_acc)
+                                   / jnp.where(step > 0, step, 1.0)))
+    new_state = StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio,
+                             velocity)
+    return new_state, event
 
 
 advance_jit = jax.jit(advance)
@@ -184,7 +280,8 @@ advance_jit = jax.jit(advance)
 def initial_state(net: Network, eps: float = 0.0) -> StretchState:
     """A stretch state at strain ``eps`` from the network's own (relaxed) positions."""
     return StretchState(net, net.positions, jnp.asarray(eps, net.positions.dtype),
-                        jnp.zeros((), bool), jnp.full(net.l0.shape, jnp.nan, net.l0.dtype))
+                        jnp.zeros((), bool), jnp.full(net.l0.shape, jnp.nan, net.l0.dtype),
+                        jnp.zeros_like(net.positions))
 
 
 def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=None,
@@ -204,8 +301,10 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
         ``(state, events)``: the final state and the list of `Event` records (host arrays).
     """
     state = initial_state(net) if state is None else state
+    check_precision(protocol, state.positions.dtype)
     events = [] if history is None else list(history)
-    if events and should_stop(events, protocol):
+    rule = StopRule(protocol, events)
+    if rule.stop:
         return state, events
     while True:
         t = time.perf_counter()
@@ -214,20 +313,45 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
         events.append(ev)
         if callback is not None:
             callback(state, ev, time.perf_counter() - t)
-        if should_stop(events, protocol):
+        if rule.update(ev):
             break
     return eqx.tree_at(lambda s: s.done, state, jnp.ones((), bool)), events
 
 
+def check_precision(protocol: StretchProtocol, dtype) -> None:
+    """Raise if ``root_tol`` is below the strain resolution of ``dtype`` at ``max_strain``
+    (float32 resolves about 1e-7 in strain at eps ~ 1; a tighter bracket cannot close)."""
+    resolution = 8 * float(jnp.finfo(dtype).eps) * max(1.0, protocol.max_strain)
+    if protocol.root_tol < resolution:
+        raise ValueError(f"root_tol = {protocol.root_tol:g} is below the strain resolution of "
+                         f"{jnp.dtype(dtype).name} up to max_strain = {protocol.max_strain:g}; "
+                         f"use root_tol >= {resolution:.1g}")
+
+
+class StopRule:
+    """The stop rule, fed one event at a time (constant cost per event): stop at ``max_strain``,
+    or once the stress has fallen below ``stop_fraction`` of its peak after at least one break.
+    """
+
+    def __init__(self, protocol: StretchProtocol, events=()):
+        self.protocol = protocol
+        self.peak, self.broke, self.stop = -float("inf"), False, False
+        for e in events:
+            self.update(e)
+
+    def update(self, event) -> bool:
+        sig = float(event.stress[0, 1, 1])
+        self.peak = max(self.peak, sig)
+        self.broke = self.broke or bool(event.broke)
+        p = self.protocol
+        self.stop = (float(event.eps) >= p.max_strain or (
+            self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak))
+        return self.stop
+
+
 def should_stop(events, protocol: StretchProtocol) -> bool:
-    """Stop rule on a member's host-side event list: ``max_strain`` reached, or the stress has
-    fallen below ``stop_fraction`` of its peak after at least one break."""
-    last = events[-1]
-    if float(last.eps) >= protocol.max_strain:
-        return True
-    peak = max(float(e.stress[0, 1, 1]) for e in events)
-    broke = any(bool(e.broke) for e in events)
-    return broke and peak > 0 and float(last.stress[0, 1, 1]) < protocol.stop_fraction * peak
+    """The stop rule on a whole event list (see `StopRule`)."""
+    return StopRule(protocol, events).stop
 
 
 advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))
@@ -240,16 +364,18 @@ def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol()):
 
     Returns ``(states, histories)``: the batched final state and one event list per member.
     """
+    check_precision(protocol, nets.positions.dtype)
     b = nets.positions.shape[0]
     state = jax.vmap(initial_state)(nets)
     histories = [[] for _ in range(b)]
     done = [False] * b
+    rules = [StopRule(protocol) for _ in range(b)]
     while not all(done):
         state, ev = advance_batch(state, protocol)
         ev = jax.device_get(ev)
         for i in range(b):
             if not done[i]:
                 histories[i].append(jax.tree_util.tree_map(lambda x: x[i], ev))
-                done[i] = should_stop(histories[i], protocol)
+                done[i] = rules[i].update(histories[i][-1])
         state = eqx.tree_at(lambda s: s.done, state, jnp.asarray(done))
     return state, histories
