@@ -1,7 +1,8 @@
 """Failure observables of a stretch run (``shared/MODEL.md``), from its list of events.
 
-* ``G``: the initial slope ``Sigma_yy / eps`` over the elastic events before the first break
-  (a least-squares line through the origin over events with ``eps <= g_strain``).
+* ``G``: the initial slope of ``Sigma_yy(eps)``: a least-squares fit ``G eps + b eps**2`` over
+  the elastic events before the first break with ``eps <= g_strain`` (so that it does not
+  depend on the strain step; a line through the origin when there are fewer than 3 points).
 * ``eps_star``, ``sigma_star``: strain and value of the maximum of ``Sigma_yy(eps)``.
 * ``eps_drop10``: first strain after the peak where the stress is below 10 % of ``sigma_star``.
 * ``f``: fraction of the sacrificial bonds broken at ``eps_star``.
@@ -40,11 +41,15 @@ def failure(events, n_intact0, g_strain: float = 0.01) -> dict:
         raise ValueError("no events: nothing to analyse")
     first_break = int(np.argmax(c["broke"])) if c["broke"].any() else eps.size
     elastic = np.arange(eps.size) < first_break
-    sel = elastic & (eps <= g_strain)
+    sel = elastic & (eps <= g_strain) & (eps > 0)
     if not sel.any():
         sel = np.zeros(eps.size, bool)
-        sel[0] = True
-    G = float(np.sum(eps[sel] * sig[sel]) / np.sum(eps[sel] ** 2))
+        sel[np.argmax(eps > 0)] = True
+    if sel.sum() >= 3:  # Sigma = G eps + b eps^2: the slope at eps = 0, independent of d_eps
+        G = float(np.linalg.lstsq(np.stack([eps[sel], eps[sel] ** 2], axis=1), sig[sel],
+                                  rcond=None)[0][0])
+    else:
+        G = float(np.sum(eps[sel] * sig[sel]) / np.sum(eps[sel] ** 2))
     i = int(np.argmax(sig))
     after = np.flatnonzero((np.arange(eps.size) > i) & (sig < 0.1 * sig[i]))
     n0 = np.asarray(n_intact0, float)
@@ -107,3 +112,21 @@ def percolates(net, positions=None, kind=None, axis: int = 1) -> bool:
             parent[rj] = ri
             offset[rj] = offset[i] + d - offset[j]
     return False
+
+
+def localisation(net, positions, bonds, axis: int = 1) -> float:
+    """How localised a set of bonds is along ``axis`` (1 = y, the stretch direction), in [0, 1].
+
+    ``R = |mean_b exp(2 pi i y_b)|`` over the fractional midpoints ``y_b`` of the selected bonds
+    (``bonds``: a boolean mask ``(b,)``): near 1 for breaks lying on one line across the
+    stretch (a crack), about ``1 / sqrt(n)`` for ``n`` breaks spread uniformly (diffuse damage).
+    NaN for an empty selection.
+    """
+    s = np.asarray(positions)
+    b = np.asarray(net.bonds)[np.asarray(bonds, bool)]
+    if b.shape[0] == 0:
+        return float("nan")
+    d = s[b[:, 1], axis] - s[b[:, 0], axis]
+    d -= np.round(d)
+    mid = s[b[:, 0], axis] + 0.5 * d
+    return float(np.abs(np.mean(np.exp(2j * np.pi * mid))))

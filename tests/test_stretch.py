@@ -166,7 +166,9 @@ def test_failure_analysis_of_the_chain():
     state, events = stretch(net, PROTO)
     out = analysis.failure(events, (6, 0))
     # elastic slope of the chain: Sigma_yy = eps (1 + eps) / 6, so G -> 1/6 (+ O(eps))
-    assert abs(out["G"] - 1 / 6 * 1.01) < 1e-3
+    assert abs(out["G"] - 1 / 6 * 1.01) < 1e-3  # one elastic point: Sigma / eps
+    # with >= 3 points the fit G eps + b eps^2 is exact for this curve
+    assert abs(analysis.failure(events, (6, 0), g_strain=0.05)["G"] - 1 / 6) < 1e-9
     assert abs(out["eps_star"] - 0.05) < 1e-12  # last equilibrium before the break
     np.testing.assert_allclose(out["sigma_star"], 6 * 0.05 * 1.05 / 36, rtol=1e-9)
     assert out["eps_drop10"] == pytest.approx(0.06)
@@ -174,6 +176,17 @@ def test_failure_analysis_of_the_chain():
     assert out["f"] == 0.0 and out["broken_at_end"] == [1, 0]
     assert out["cascade_sizes"] == [1]
     np.testing.assert_allclose(out["cascade_stress_drops"], [6 * 0.06 * 1.06 / 36], rtol=1e-6)
+
+
+def test_initial_slope_equals_the_linear_response_modulus(double_net):
+    """G from the stretch curve (fit over eps <= 0.01) against the exact linear-response
+    modulus: they differ by the force tolerance's stress error (~1e-6 here) and the O(eps^2)
+    term the quadratic fit leaves (~1e-5 of G)."""
+    from dnet_jax import analysis, response
+    _, events = stretch(double_net, StretchProtocol(d_eps=1e-3, force_tol=1e-10,
+                                                    max_strain=0.01))
+    G = analysis.failure(events, (1, 1))["G"]
+    assert abs(G / float(response.moduli(double_net).G) - 1) < 1e-4
 
 
 def test_vmapped_batch_equals_separate_runs(double_net):
