@@ -298,7 +298,7 @@ def _summary(path, wall_s) -> dict:
 def cmd_stretch(args) -> int:
     from .scenes.stretch import check_precision, preset
     given = {k: getattr(args, k) for k in ("d_eps", "force_tol", "root_tol", "root_method",
-                                           "cascade", "max_strain", "warm_start")
+                                           "cascade", "max_strain", "warm_start", "max_skip")
              if getattr(args, k) is not None}
     try:
         protocol = preset(args.preset, **given)
@@ -425,6 +425,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="how the first crossing is bracketed (strict: bisect)")
     st.add_argument("--warm-start", choices=["affine", "extrapolate"], default=None,
                     help="start of each relaxation (strict: affine)")
+    st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
+                    help="largest number of strain steps one relaxation may jump while no bond "
+                         "is predicted to cross (strict: 1)")
     st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
                     help="stop at this strain (default 3)")
     st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,

@@ -34,6 +34,7 @@ from dnet_jax.scenes import stretch  # noqa: E402
 from dnet_jax.scenes.stretch import PRESETS, advance_jit, initial_state, preset  # noqa: E402
 
 CONVERGED = {"force_tol": 1e-10, "root_method": "secant", "warm_start": "extrapolate"}
+# (each of its events is a strict-grid equilibrium: no max_skip, so its curve is fully sampled)
 VARIANTS = {  # name -> (protocol overrides, dtype)
     "strict": ({}, "float64"),
     "converged (force_tol=1e-10)": (CONVERGED, "float64"),
@@ -45,6 +46,8 @@ VARIANTS = {  # name -> (protocol overrides, dtype)
     "root_tol=1e-6": ({"root_tol": 1e-6}, "float64"),
     "root_method=secant": ({"root_method": "secant"}, "float64"),
     "warm_start=extrapolate": ({"warm_start": "extrapolate"}, "float64"),
+    "max_skip=50": ({"max_skip": 50}, "float64"),
+    "secant+extrapolate": ({"root_method": "secant", "warm_start": "extrapolate"}, "float64"),
     "cascade=all": ({"cascade": "all"}, "float64"),
     "cascade=overdamped": ({"cascade": "overdamped"}, "float64"),
     "float32 (force/root_tol=1e-5)": ({"force_tol": 1e-5, "root_tol": 1e-5}, "float32"),

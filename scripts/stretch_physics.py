@@ -22,6 +22,7 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+import equinox as eqx  # noqa: E402
 import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
@@ -60,7 +61,8 @@ def one_run(network, n, seed, protocol, out):
         out_row[f"percolates_{name}"] = (analysis.percolates(
             net.with_intact(intact), snap["positions"], kind=SACRIFICIAL) if n0[0] else None)
         broken_s = np.asarray(net.active) & ~intact & (kind == SACRIFICIAL)
-        out_row[f"localisation_{name}"] = analysis.localisation(net, snap["positions"], broken_s)
+        # where in the material (zero-strain positions: a broken-off piece relaxes and moves)
+        out_row[f"localisation_{name}"] = analysis.localisation(net, net.positions, broken_s)
         out_row[f"n_broken_s_{name}"] = int(broken_s.sum())
     return out_row, run
 
@@ -78,15 +80,22 @@ def figures(runs, out):
     fig.tight_layout()
     fig.savefig(os.path.join(out, "stress_strain.png"), dpi=110)
     plt.close(fig)
-    fig, axes = plt.subplots(1, 3, figsize=(15, 5.6))
-    for ax, (network, name) in zip(axes, [("single-s", "end"), ("double", "peak"),
-                                          ("double", "end")]):
+    fig, axes = plt.subplots(1, 4, figsize=(16, 6), gridspec_kw={"width_ratios": [1, 1, 1, 0.5]})
+    panels = [("single-s", "end", False), ("single-s", "end", True), ("double", "peak", True),
+              ("double", "peak", False)]
+    for ax, (network, name, damage) in zip(axes, panels):
         run = runs[network]
         snap = run["snapshots"][name]
-        net = run["network"]
-        plot.network(net.with_intact(snap["intact"]), snap["positions"],
-                     strained_box(net.box, snap["eps"]), ax=ax)
-        ax.set_title(f"{network}, {name}: eps = {snap['eps']:.3f}")
+        net = run["network"].with_intact(snap["intact"])
+        if damage:  # the sacrificial network at zero strain: intact red, broken grey
+            sac = eqx.tree_at(lambda n: n.bond_valid, net,
+                              net.bond_valid & (net.kind == SACRIFICIAL))
+            plot.network(sac, ax=ax, show_broken=True)
+            ax.set_title(f"{network}: sacrificial bonds broken\nat {name} "
+                         f"(eps = {snap['eps']:.3f}), zero-strain positions", fontsize=9)
+        else:
+            plot.network(net, snap["positions"], strained_box(net.box, snap["eps"]), ax=ax)
+            ax.set_title(f"{network}, {name}: eps = {snap['eps']:.3f}", fontsize=9)
     fig.tight_layout()
     fig.savefig(os.path.join(out, "snapshots.png"), dpi=110)
     plt.close(fig)

@@ -82,7 +82,8 @@ def _check_equilibria(net, proto):
 
 @pytest.mark.parametrize("knobs, max_strain", [
     ({"root_method": "secant"}, 0.8),
-    ({"root_method": "secant", "warm_start": "extrapolate"}, 0.57)])
+    ({"root_method": "secant", "warm_start": "extrapolate"}, 0.57),
+    ({"root_method": "secant", "warm_start": "extrapolate", "max_skip": 20}, 0.57)])
 def test_faster_knobs_keep_the_protocol_and_its_breaks(double_net, knobs, max_strain):
     """The strict protocol and the faster root finding and warm start satisfy the protocol's
     invariants at every event, and find the same breaks at the same strains (to the force
@@ -104,6 +105,9 @@ def test_faster_knobs_keep_the_protocol_and_its_breaks(double_net, knobs, max_st
     assert total(events, "relaxations") < 0.7 * total(ref, "relaxations")
     if knobs.get("warm_start") == "extrapolate":
         assert total(events, "fire_steps") < 0.7 * total(ref, "fire_steps")
+    if knobs.get("max_skip", 1) > 1:  # jumps over the elastic stretches: fewer events
+        assert len(events) < 0.5 * len(ref)
+        assert total(events, "relaxations") < 0.5 * total(ref, "relaxations")
 
 
 def test_float32_refuses_a_root_tol_below_its_resolution(double_net):

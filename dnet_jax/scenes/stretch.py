@@ -36,6 +36,9 @@ from ..relax import FireSettings, relax
 
 
 ROOT_METHODS = ("bisect", "secant")
+DENSE_STRAIN = 0.01
+"""Below this strain every step is relaxed and recorded even with ``max_skip > 1``: the initial
+slope ``G`` is fitted there (``analysis.failure``'s ``g_strain``)."""
 WARM_STARTS = ("affine", "extrapolate")
 
 
@@ -61,6 +64,12 @@ class StretchProtocol(eqx.Module):
             non-affine velocity ``ds/deps`` times the step; a root-finding probe starts from the
             linear interpolation between its bracket ends). Same tolerances, fewer FIRE steps.
         max_root_trials: limit on root-finding probes per event (reported as non-convergence).
+        max_skip: largest number of strain steps one relaxation may jump over while no bond is
+            predicted to cross (to half the predicted distance; 1: every step is relaxed and
+            recorded, the strict protocol). Breaks happen at the same grid strains as with 1: a
+            jump that puts a bond over is searched back on the grid. Fewer relaxations, and
+            fewer recorded equilibria on the elastic stretches between breaks (not below
+            ``DENSE_STRAIN``).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -73,6 +82,7 @@ class StretchProtocol(eqx.Module):
     root_method: str = eqx.field(static=True, default="bisect")
     warm_start: str = eqx.field(static=True, default="affine")
     max_root_trials: int = eqx.field(static=True, default=200)
+    max_skip: int = eqx.field(static=True, default=1)
 
     def __check_init__(self):
         checks = [
@@ -91,6 +101,8 @@ class StretchProtocol(eqx.Module):
              f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}"),
             (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
              f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
+            (isinstance(self.max_skip, int) and self.max_skip >= 1,
+             f"max_skip must be an integer >= 1, got {self.max_skip}"),
             (isinstance(self.max_root_trials, int) and self.max_root_trials >= 1,
              f"max_root_trials must be an integer >= 1, got {self.max_root_trials}"),
         ]
@@ -105,17 +117,19 @@ class StretchProtocol(eqx.Module):
 
 PRESETS = {
     "strict": {},
-    "fast": {"root_method": "secant", "warm_start": "extrapolate"},
-    "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate"},
+    "fast": {"root_method": "secant", "warm_start": "extrapolate", "max_skip": 50},
+    "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate",
+                 "max_skip": 50},
 }
-"""Named protocol settings (overrides of the strict defaults); see :func:`preset`.
+"""Named protocol settings (overrides of the strict defaults); see :func:`preset`. Speed and
+error of each against the strict protocol and a converged reference are in the README
+(``scripts/bench_protocol.py``).
 
 * ``strict``: the paper's protocol (``shared/MODEL.md``).
-* ``fast``: the strict tolerances with the secant root finding and extrapolated warm starts:
-  about 2.3x faster than strict at N_M = 48^2 (README, ``scripts/bench_protocol.py``), with
-  errors against a converged reference of the same size as strict's own.
-* ``accurate``: force tolerance 1e-8 with the same speed-ups: agrees with a force-tolerance
-  1e-10 reference to about 1e-7 in stress, at about the strict protocol's cost.
+* ``fast``: the strict tolerances with the three speed-ups that keep them (secant root
+  finding, extrapolated warm starts, jumps of up to 50 steps over elastic stretches).
+* ``accurate``: force tolerance 1e-8 with the same speed-ups: converged to about 1e-7 in stress
+  against a force-tolerance 1e-10 reference, at or below the strict protocol's cost.
 """
 
 
@@ -201,32 +215,62 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         return r, q, jnp.sum(q > 1.0)
 
     dtype = s_acc.dtype
-    step = jnp.where(state.done, 0.0, protocol.d_eps).astype(dtype)
+    d = protocol.d_eps
+    if protocol.max_skip > 1:
+        # Jump m grid steps at once, to at most half the predicted strain at which the first
+        # bond would cross (each bond's strain / lam extrapolated linearly from the last step).
+        q1 = load_ratio(net, s_acc + state.velocity * d, strained_box(net.box, eps0 + d))
+        dq = (q1 - q_acc) / d
+        dist = jnp.where(jnp.isfinite(q_acc) & (dq > 0), (1.0 - q_acc) / dq, jnp.inf)
+        m_left = jnp.maximum(jnp.ceil((protocol.max_strain - eps0) / d - 1e-6), 1.0)
+        m = jnp.clip(jnp.floor(0.5 * jnp.min(dist) / d), 1.0,
+                     jnp.minimum(float(protocol.max_skip), m_left))
+        m = jnp.where(eps0 < DENSE_STRAIN, 1.0, m)  # the elastic branch that G is fitted on
+    else:
+        m = 1.0
+    step = jnp.where(state.done, 0.0, m * d).astype(dtype)
     start = s_acc + state.velocity * step if extrapolate else s_acc
     r_hi, q_hi, n_hi = trial(eps0 + step, start)
 
-    # Root finding on "some bond over threshold" (lo has none, hi has some), run only when the
-    # full step puts more than one bond over: it locates the first crossing to root_tol.
-    bisect = n_hi > 1
+    # Root finding on "some bond over threshold" (lo has none, hi has some). While the bracket
+    # spans several grid steps (after a jump), probes lie on the grid and find the first step
+    # that puts a bond over; if that step puts more than one over, the crossing is located to
+    # root_tol. Without jumps this is exactly the strict protocol's rule.
     delta = protocol.root_tol / 3.0
 
+    def sub_step(lo, hi, n, need):
+        """Whether the crossing must be located below the grid: once a one-step bracket has
+        more than one bond over, until the bracket is below root_tol."""
+        return need | ((hi - lo < 1.5 * d) & (n > 1))
+
+    def left(lo, hi, n, need):
+        grid = (hi - lo > 1.5 * d) & (n > 0)
+        return grid | (sub_step(lo, hi, n, need) & (hi - lo > protocol.root_tol))
+
     def cond(c):
-        lo, hi = c[0], c[1]
-        k = c[7]
-        return bisect & (hi - lo > protocol.root_tol) & (k < protocol.max_root_trials)
+        lo, hi, n, k, need = c[0], c[1], c[6], c[7], c[13]
+        return left(lo, hi, n, need) & (k < protocol.max_root_trials)
 
     def body(c):
-        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps = c
+        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps, need = c
+        need = sub_step(lo, hi, n, need)
         if secant:
             # Per-bond linear interpolation of strain / lam between the bracket ends; the first
             # predicted crossing, shifted by delta to the side that the last probe did not
             # move, so that the bracket closes from both sides (else bisect: see w_ref).
             t = jnp.where(q > 1.0, (1.0 - q_lo) / jnp.maximum(q - q_lo, 1e-300), jnp.inf)
-            x = lo + jnp.clip(jnp.min(t), 0.0, 1.0) * (hi - lo) + sign * delta
-            x = jnp.clip(x, lo + delta, hi - delta)
-            p = jnp.where(j >= 2, 0.5 * (lo + hi), x)
+            x0 = lo + jnp.clip(jnp.min(t), 0.0, 1.0) * (hi - lo)
+            x0 = jnp.where(j >= 2, 0.5 * (lo + hi), x0)
+            x = jnp.clip(x0 + sign * delta, lo + delta, hi - delta)
+            p = jnp.where(j >= 2, x0, x)
         else:
-            p = 0.5 * (lo + hi)
+            x0 = p = 0.5 * (lo + hi)
+        # on the grid while the bracket spans several steps: the grid point on the side of x0
+        # that the last probe did not move
+        n_steps = jnp.round((hi - lo) / d)
+        g = (x0 - lo) / d
+        g = jnp.clip(jnp.where(sign < 0, jnp.floor(g), jnp.ceil(g)), 1.0, n_steps - 1.0)
+        p = jnp.where(hi - lo > 1.5 * d, lo + g * d, p)
         start = (s_lo + (p - lo) / (hi - lo) * _wrap(r.positions - s_lo)) if extrapolate \
             else s_acc
         r_p, q_p, n_p = trial(p, start)
@@ -238,12 +282,15 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         halved = hi - lo <= 0.5 * w_ref
         return (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
                 jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
-                jnp.where(halved, 0, j + 1), steps + r_p.steps)
+                jnp.where(halved, 0, j + 1), steps + r_p.steps, need)
 
     init = (eps0, eps0 + step, s_acc, q_acc, r_hi, q_hi, n_hi, jnp.zeros((), jnp.int32),
-            r_hi.converged, -jnp.ones((), dtype), step, jnp.zeros((), jnp.int32), r_hi.steps)
-    lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps = jax.lax.while_loop(cond, body, init)
-    bracket = jnp.where(k > 0, eps_hi - lo, 0.0)
+            r_hi.converged, -jnp.ones((), dtype), step, jnp.zeros((), jnp.int32), r_hi.steps,
+            jnp.zeros((), bool))
+    lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps, need = jax.lax.while_loop(
+        cond, body, init)
+    unfinished = left(lo, eps_hi, n_hi, need)
+    bracket = jnp.where((k > 0) & (eps_hi - lo < 0.5 * d), eps_hi - lo, 0.0)
     box = strained_box(net.box, eps_hi)
     sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
 
@@ -262,7 +309,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         stress=_sigma(new, c.relax.positions, box), energy=c.relax.energy,
         n_broken=c.n_broken, n_intact=n_intact,
         relaxations=1 + k + cascade_relax, fire_steps=steps + c.fire_steps,
-        converged=ok & c.completed & ((eps_hi - lo <= protocol.root_tol) | ~bisect),
+        converged=ok & c.completed & ~unfinished,
         bracket=bracket, n_over=n_hi.astype(jnp.int32))
     # Non-affine velocity ds/deps of a plain step, for the next warm start; zero after a break
     # (the break changes the response), unchanged for a stopped member.
