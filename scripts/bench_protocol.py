@@ -7,7 +7,7 @@ root_tol 1e-8, bisection, affine warm start, quasistatic cascade) and under each
 Reported per variant: wall time as a ratio to the strict run measured in the same process;
 relaxations and FIRE steps; the errors in eps*, Sigma*, G and f relative to the strict run; the
 mean and largest cascade; and two curve errors, max |Sigma - Sigma_ref| / Sigma*_ref over the
-reference's strains up to the earlier failure strain, against the strict run (``curve``) and
+sparser curve's strains up to the earlier failure strain, against the strict run (``curve``) and
 against a converged reference (force_tol 1e-10, ``vs conv``), which shows how far the strict
 protocol itself is from the exact quasistatic path.
 
@@ -67,13 +67,16 @@ def run(net, proto):
 
 
 def curve_error(ref, eps, sig, fail):
-    """max |Sigma(eps) - Sigma_ref(eps)| / Sigma*_ref on the reference's strains up to the
-    earlier failure strain (the variant's curve interpolated linearly between its events)."""
+    """max |Sigma(eps) - Sigma_ref(eps)| / Sigma*_ref up to the earlier failure strain, on the
+    strains of the sparser curve with the denser one interpolated linearly between its events
+    (a run with ``max_skip > 1`` records few points on the elastic stretches; interpolating it
+    would measure the interpolation, not the run)."""
     r_eps, r_sig, r_fail = ref
-    sel = r_eps <= min(fail["eps_star"], r_fail["eps_star"])
+    (a_eps, a_sig), (b_eps, b_sig) = sorted([(r_eps, r_sig), (eps, sig)], key=lambda c: c[0].size)
+    sel = a_eps <= min(fail["eps_star"], r_fail["eps_star"])
     if not sel.any():
         return float("nan")
-    return float(np.max(np.abs(np.interp(r_eps[sel], eps, sig) - r_sig[sel]))
+    return float(np.max(np.abs(np.interp(a_eps[sel], b_eps, b_sig) - a_sig[sel]))
                  / r_fail["sigma_star"])
 
 
@@ -101,6 +104,7 @@ def main(argv=None):
             wall, fail, eps, sig, events = run(net.astype(jnp.dtype(dtype)), proto)
             sizes = np.asarray(fail["cascade_sizes"])
             row = {"network": network, "variant": name, "wall_s": wall, "events": len(events),
+                   "break_events": fail["n_cascades"],
                    "relaxations": int(sum(int(e.relaxations) for e in events)),
                    "fire_steps": int(sum(int(e.fire_steps) for e in events)),
                    "converged": all(bool(e.converged) for e in events),

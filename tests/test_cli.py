@@ -118,3 +118,29 @@ def test_stretch_json_plots_and_resume(net_file, tmp_path, capsys):
     assert again["events"] == out["events"] and again["eps_star"] == out["eps_star"]
     assert main(["stretch", "--d-eps", "-1", "-o", str(tmp_path / "bad.h5")]) == 2
     assert not (tmp_path / "bad.h5").exists()
+
+
+def test_stretch_preset_options_and_snapshots(net_file, tmp_path, capsys):
+    """A preset with an override, a requested snapshot; the file records the settings used.
+    Bad combinations exit with status 2 and write nothing."""
+    from dnet_jax import runfile
+    run = tmp_path / "fast.h5"
+    capsys.readouterr()
+    assert main(["stretch", str(net_file), "--preset", "fast", "--d-eps", "5e-3",
+                 "--max-strain", "0.3", "--snapshot-strain", "0.1", "-o", str(run),
+                 "--json"]) == 0
+    out = _json(capsys)
+    assert out["all_converged"] and any(p.endswith("_eps_0.1.png") for p in out["plots"])
+    r = runfile.read_run(str(run))
+    assert r["protocol"]["max_skip"] == 50 and r["protocol"]["d_eps"] == 5e-3
+    assert r["protocol"]["root_method"] == "secant" and r["dtype"] == "float64"
+    assert r["snapshots"]["eps_0.1"]["eps"] >= 0.1
+    bad = tmp_path / "bad.h5"
+    for args in (["--dtype", "float32"],                       # root_tol 1e-8 below float32
+                 ["--snapshot-strain", "5", "--max-strain", "1"],
+                 ["--preset", "fastest"], ["--max-skip", "0"]):
+        assert main(["stretch", str(net_file), "-o", str(bad)] + args) == 2, args
+        assert not bad.exists()
+    assert main(["stretch", "--resume", str(run), "--preset", "fast"]) == 2
+    err = capsys.readouterr().err
+    assert "root_tol" in err and "--resume" in err

@@ -205,15 +205,21 @@ def test_vmapped_batch_equals_separate_runs(double_net):
     make = lambda m: double_net.with_params(mu=jnp.where(double_net.kind == MATRIX, m,
                                                          double_net.mu))
     batch = jax.vmap(make)(mu_m)
-    _, histories = stretch_batch(batch, proto)
+    states, histories = stretch_batch(batch, proto)
+    _, uncompacted = stretch_batch(batch, proto, compact=False)
+    assert [len(h) for h in uncompacted] == [len(h) for h in histories]
+    assert len({len(h) for h in histories}) > 1  # members stop at different events
     n_breaks = []
     for i, m in enumerate(mu_m):
-        _, single = stretch(make(m), proto)
+        s_single, single = stretch(make(m), proto)
         assert len(single) == len(histories[i])
         for a, b in zip(single, histories[i]):
             assert float(a.eps) == pytest.approx(float(b.eps), abs=1e-12)
             assert np.asarray(a.n_broken).tolist() == np.asarray(b.n_broken).tolist()
             np.testing.assert_allclose(b.stress, a.stress, rtol=1e-7, atol=1e-12)
+        final = jax.tree_util.tree_map(lambda x: x[i], states)  # the final states, in order
+        np.testing.assert_array_equal(final.network.intact, s_single.network.intact)
+        assert float(final.eps) == pytest.approx(float(s_single.eps), abs=1e-12)
         n_breaks.append(sum(int(np.sum(e.n_broken)) for e in single))
     assert sum(n_breaks) > 0
 

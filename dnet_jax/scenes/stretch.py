@@ -5,7 +5,8 @@ recorded equilibrium:
 
 1. Trial step ``eps + d_eps`` (an affine change of box; fractional positions are the warm start,
    optionally extrapolated along the last step's non-affine velocity), relaxed with FIRE to rms
-   force ``< force_tol``.
+   force ``< force_tol``. With ``max_skip > 1`` the trial may jump several steps while no bond
+   is predicted to cross; a jump that puts a bond over is searched back on the strain grid.
 2. No bond over threshold: accept the step. Exactly one: break it at that strain. More than one:
    shrink the bracket [last accepted strain, trial strain] on "any bond over threshold" until
    it is below ``root_tol`` in strain (by bisection, or by a safeguarded secant on each bond's
@@ -15,7 +16,8 @@ recorded equilibrium:
    default is the paper's quasistatic rule).
 4. The new equilibrium is recorded in an `Event`.
 
-The host loop :func:`stretch` calls :func:`advance` until the stress has fallen below
+The settings, presets and stop rule live in `scenes.protocol` (re-exported here). The host
+loop :func:`stretch` calls :func:`advance` until the stress has fallen below
 ``stop_fraction`` of its peak, or ``max_strain`` is reached. The mask changes between
 minimisations; no shape changes and nothing recompiles.
 """
@@ -32,112 +34,9 @@ from jaxtyping import Array, Bool, Float, Int
 from ..breaking import CASCADE_RULES, load_ratio
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
-from ..relax import FireSettings, relax
-
-
-ROOT_METHODS = ("bisect", "secant")
-DENSE_STRAIN = 0.01
-"""Below this strain every step is relaxed and recorded even with ``max_skip > 1``: the initial
-slope ``G`` is fitted there (``analysis.failure``'s ``g_strain``)."""
-WARM_STARTS = ("affine", "extrapolate")
-
-
-class StretchProtocol(eqx.Module):
-    """Settings of the quasistatic protocol; the defaults are the strict paper protocol.
-
-    Attributes:
-        d_eps: strain step.
-        force_tol: rms node force at which a relaxation stops.
-        root_tol: strain resolution of the bisection that isolates a single break.
-        max_strain: stop at this strain.
-        stop_fraction: stop once the stress after the peak falls below this fraction of it.
-        max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
-        cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
-            ``"all"`` (break every over-threshold bond, relax, repeat: faster) or
-            ``"overdamped"`` (overdamped dynamics after the first break: the authors' code).
-        root_method: ``"bisect"`` (plain bisection) or ``"secant"`` (per-bond linear
-            interpolation of ``strain / lam`` between the bracket ends, probing just either side
-            of the predicted first crossing, with a bisection step whenever two probes fail to
-            halve the bracket). Both stop at the same ``root_tol``.
-        warm_start: ``"affine"`` (each relaxation starts from the last accepted state, strained
-            affinely) or ``"extrapolate"`` (a trial step starts from the last plain step's
-            non-affine velocity ``ds/deps`` times the step; a root-finding probe starts from the
-            linear interpolation between its bracket ends). Same tolerances, fewer FIRE steps.
-        max_root_trials: limit on root-finding probes per event (reported as non-convergence).
-        max_skip: largest number of strain steps one relaxation may jump over while no bond is
-            predicted to cross (to half the predicted distance; 1: every step is relaxed and
-            recorded, the strict protocol). Breaks happen at the same grid strains as with 1: a
-            jump that puts a bond over is searched back on the grid. Fewer relaxations, and
-            fewer recorded equilibria on the elastic stretches between breaks (not below
-            ``DENSE_STRAIN``).
-    """
-
-    d_eps: float = eqx.field(static=True, default=1e-3)
-    force_tol: float = eqx.field(static=True, default=1e-6)
-    root_tol: float = eqx.field(static=True, default=1e-8)
-    max_strain: float = eqx.field(static=True, default=3.0)
-    stop_fraction: float = eqx.field(static=True, default=1e-3)
-    max_fire_steps: int = eqx.field(static=True, default=200_000)
-    cascade: str = eqx.field(static=True, default="quasistatic")
-    root_method: str = eqx.field(static=True, default="bisect")
-    warm_start: str = eqx.field(static=True, default="affine")
-    max_root_trials: int = eqx.field(static=True, default=200)
-    max_skip: int = eqx.field(static=True, default=1)
-
-    def __check_init__(self):
-        checks = [
-            (0 < self.d_eps <= 0.1, f"d_eps must lie in (0, 0.1], got {self.d_eps}"),
-            (0 < self.force_tol < 1e-2, f"force_tol must lie in (0, 1e-2), got {self.force_tol}"),
-            (0 < self.root_tol < self.d_eps,
-             f"root_tol must lie in (0, d_eps = {self.d_eps}), got {self.root_tol}"),
-            (self.max_strain > 0, f"max_strain must be > 0, got {self.max_strain}"),
-            (0 <= self.stop_fraction < 1,
-             f"stop_fraction must lie in [0, 1), got {self.stop_fraction}"),
-            (self.cascade in CASCADE_RULES,
-             f"cascade must be one of {sorted(CASCADE_RULES)}, got {self.cascade!r}"),
-            (self.root_method in ROOT_METHODS,
-             f"root_method must be one of {list(ROOT_METHODS)}, got {self.root_method!r}"),
-            (self.warm_start in WARM_STARTS,
-             f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}"),
-            (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
-             f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
-            (isinstance(self.max_skip, int) and self.max_skip >= 1,
-             f"max_skip must be an integer >= 1, got {self.max_skip}"),
-            (isinstance(self.max_root_trials, int) and self.max_root_trials >= 1,
-             f"max_root_trials must be an integer >= 1, got {self.max_root_trials}"),
-        ]
-        for ok, msg in checks:
-            if not ok:
-                raise ValueError(msg)
-
-    @property
-    def fire(self) -> FireSettings:
-        return FireSettings(force_tol=self.force_tol, max_steps=self.max_fire_steps)
-
-
-PRESETS = {
-    "strict": {},
-    "fast": {"root_method": "secant", "warm_start": "extrapolate", "max_skip": 50},
-    "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate",
-                 "max_skip": 50},
-}
-"""Named protocol settings (overrides of the strict defaults); see :func:`preset`. Speed and
-error of each against the strict protocol and a converged reference are in the README
-(``scripts/bench_protocol.py``).
-
-* ``strict``: the paper's protocol (``shared/MODEL.md``).
-* ``fast``: the strict tolerances with the three speed-ups that keep them (secant root
-  finding, extrapolated warm starts, jumps of up to 50 steps over elastic stretches).
-* ``accurate``: force tolerance 1e-8 with the same speed-ups: converged to about 1e-7 in stress
-  against a force-tolerance 1e-10 reference, at or below the strict protocol's cost.
-"""
-
-
-def preset(name: str = "strict", **overrides) -> StretchProtocol:
-    """The protocol of a named preset (``PRESETS``), with any field overridden."""
-    if name not in PRESETS:
-        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
-    return StretchProtocol(**{**PRESETS[name], **overrides})
+from ..relax import relax
+from .protocol import (DENSE_STRAIN, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
+                       StretchProtocol, check_precision, preset, should_stop)
 
 
 class StretchState(eqx.Module):
@@ -365,64 +264,46 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
     return eqx.tree_at(lambda s: s.done, state, jnp.ones((), bool)), events
 
 
-def check_precision(protocol: StretchProtocol, dtype) -> None:
-    """Raise if ``root_tol`` is below the strain resolution of ``dtype`` at ``max_strain``
-    (float32 resolves about 1e-7 in strain at eps ~ 1; a tighter bracket cannot close)."""
-    resolution = 8 * float(jnp.finfo(dtype).eps) * max(1.0, protocol.max_strain)
-    if protocol.root_tol < resolution:
-        raise ValueError(f"root_tol = {protocol.root_tol:g} is below the strain resolution of "
-                         f"{jnp.dtype(dtype).name} up to max_strain = {protocol.max_strain:g}; "
-                         f"use root_tol >= {resolution:.1g}")
-
-
-class StopRule:
-    """The stop rule, fed one event at a time (constant cost per event): stop at ``max_strain``,
-    or once the stress has fallen below ``stop_fraction`` of its peak after at least one break.
-    """
-
-    def __init__(self, protocol: StretchProtocol, events=()):
-        self.protocol = protocol
-        self.peak, self.broke, self.stop = -float("inf"), False, False
-        for e in events:
-            self.update(e)
-
-    def update(self, event) -> bool:
-        sig = float(event.stress[0, 1, 1])
-        self.peak = max(self.peak, sig)
-        self.broke = self.broke or bool(event.broke)
-        p = self.protocol
-        self.stop = (float(event.eps) >= p.max_strain or (
-            self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak))
-        return self.stop
-
-
-def should_stop(events, protocol: StretchProtocol) -> bool:
-    """The stop rule on a whole event list (see `StopRule`)."""
-    return StopRule(protocol, events).stop
-
-
 advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))
 
 
-def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol()):
+def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol(),
+                  compact: bool = True):
     """Stretch a batch of networks (stacked along axis 0, e.g. by `network.stack` or by
     ``jax.vmap``-style parameter sets) with one vmapped event per call; each member follows
     its own events and stops by its own rule.
 
-    Returns ``(states, histories)``: the batched final state and one event list per member.
+    A vmapped ``while_loop`` iterates until its slowest member is done, and a stopped member
+    still rides along (zero-length steps). With ``compact`` the batch is cut down to its
+    running members whenever at most half of it is still running, so finished members stop
+    costing work; that recompiles ``advance_batch`` at most ``log2(batch)`` times.
+
+    Returns ``(states, histories)``: the batched final state (all members, in input order) and
+    one event list per member.
     """
     check_precision(protocol, nets.positions.dtype)
     b = nets.positions.shape[0]
-    state = jax.vmap(initial_state)(nets)
+    final = jax.vmap(initial_state)(nets)
+    state, members = final, list(range(b))  # the running batch and its members' indices
     histories = [[] for _ in range(b)]
     done = [False] * b
     rules = [StopRule(protocol) for _ in range(b)]
+    take = lambda tree, idx: jax.tree_util.tree_map(lambda x: x[jnp.asarray(idx)], tree)
+
+    def store(final, state, members):
+        return jax.tree_util.tree_map(lambda f, x: f.at[jnp.asarray(members)].set(x),
+                                      final, state)
+
     while not all(done):
         state, ev = advance_batch(state, protocol)
         ev = jax.device_get(ev)
-        for i in range(b):
+        for j, i in enumerate(members):
             if not done[i]:
-                histories[i].append(jax.tree_util.tree_map(lambda x: x[i], ev))
+                histories[i].append(jax.tree_util.tree_map(lambda x: x[j], ev))
                 done[i] = rules[i].update(histories[i][-1])
-        state = eqx.tree_at(lambda s: s.done, state, jnp.asarray(done))
-    return state, histories
+        state = eqx.tree_at(lambda s: s.done, state, jnp.asarray([done[i] for i in members]))
+        running = [j for j, i in enumerate(members) if not done[i]]
+        if compact and running and 2 * len(running) <= len(members):
+            final = store(final, state, members)
+            state, members = take(state, running), [members[j] for j in running]
+    return store(final, state, members), histories

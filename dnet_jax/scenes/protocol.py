@@ -1,0 +1,158 @@
+"""Settings of the stretch-to-failure protocol: the strict defaults, the knobs that trade speed
+for accuracy, named presets, and the stop rule.
+
+The strict protocol (``shared/MODEL.md``) steps the strain by ``d_eps``, relaxes to rms force
+``force_tol``, locates a multiple crossing to ``root_tol`` in strain and runs cascades by the
+quasistatic rule. The other knobs keep those tolerances and save work: ``root_method="secant"``
+(fewer root-finding probes), ``warm_start="extrapolate"`` (fewer FIRE steps per relaxation),
+``max_skip`` (fewer relaxations on elastic stretches). Settings are static pytree fields: a
+change recompiles, a new network does not. They are saved with every run file.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ..breaking import CASCADE_RULES
+from ..relax import FireSettings
+
+ROOT_METHODS = ("bisect", "secant")
+DENSE_STRAIN = 0.01
+"""Below this strain every step is relaxed and recorded even with ``max_skip > 1``: the initial
+slope ``G`` is fitted there (``analysis.failure``'s ``g_strain``)."""
+WARM_STARTS = ("affine", "extrapolate")
+
+
+class StretchProtocol(eqx.Module):
+    """Settings of the quasistatic protocol; the defaults are the strict paper protocol.
+
+    Attributes:
+        d_eps: strain step.
+        force_tol: rms node force at which a relaxation stops.
+        root_tol: strain resolution of the bisection that isolates a single break.
+        max_strain: stop at this strain.
+        stop_fraction: stop once the stress after the peak falls below this fraction of it.
+        max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
+        cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
+            ``"all"`` (break every over-threshold bond, relax, repeat: faster) or
+            ``"overdamped"`` (overdamped dynamics after the first break: the authors' code).
+        root_method: ``"bisect"`` (plain bisection) or ``"secant"`` (per-bond linear
+            interpolation of ``strain / lam`` between the bracket ends, probing just either side
+            of the predicted first crossing, with a bisection step whenever two probes fail to
+            halve the bracket). Both stop at the same ``root_tol``.
+        warm_start: ``"affine"`` (each relaxation starts from the last accepted state, strained
+            affinely) or ``"extrapolate"`` (a trial step starts from the last plain step's
+            non-affine velocity ``ds/deps`` times the step; a root-finding probe starts from the
+            linear interpolation between its bracket ends). Same tolerances, fewer FIRE steps.
+        max_root_trials: limit on root-finding probes per event (reported as non-convergence).
+        max_skip: largest number of strain steps one relaxation may jump over while no bond is
+            predicted to cross (to half the predicted distance; 1: every step is relaxed and
+            recorded, the strict protocol). Breaks happen at the same grid strains as with 1: a
+            jump that puts a bond over is searched back on the grid. Fewer relaxations, and
+            fewer recorded equilibria on the elastic stretches between breaks (not below
+            ``DENSE_STRAIN``).
+    """
+
+    d_eps: float = eqx.field(static=True, default=1e-3)
+    force_tol: float = eqx.field(static=True, default=1e-6)
+    root_tol: float = eqx.field(static=True, default=1e-8)
+    max_strain: float = eqx.field(static=True, default=3.0)
+    stop_fraction: float = eqx.field(static=True, default=1e-3)
+    max_fire_steps: int = eqx.field(static=True, default=200_000)
+    cascade: str = eqx.field(static=True, default="quasistatic")
+    root_method: str = eqx.field(static=True, default="bisect")
+    warm_start: str = eqx.field(static=True, default="affine")
+    max_root_trials: int = eqx.field(static=True, default=200)
+    max_skip: int = eqx.field(static=True, default=1)
+
+    def __check_init__(self):
+        checks = [
+            (0 < self.d_eps <= 0.1, f"d_eps must lie in (0, 0.1], got {self.d_eps}"),
+            (0 < self.force_tol < 1e-2, f"force_tol must lie in (0, 1e-2), got {self.force_tol}"),
+            (0 < self.root_tol < self.d_eps,
+             f"root_tol must lie in (0, d_eps = {self.d_eps}), got {self.root_tol}"),
+            (self.max_strain > 0, f"max_strain must be > 0, got {self.max_strain}"),
+            (0 <= self.stop_fraction < 1,
+             f"stop_fraction must lie in [0, 1), got {self.stop_fraction}"),
+            (self.cascade in CASCADE_RULES,
+             f"cascade must be one of {sorted(CASCADE_RULES)}, got {self.cascade!r}"),
+            (self.root_method in ROOT_METHODS,
+             f"root_method must be one of {list(ROOT_METHODS)}, got {self.root_method!r}"),
+            (self.warm_start in WARM_STARTS,
+             f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}"),
+            (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
+             f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
+            (isinstance(self.max_skip, int) and self.max_skip >= 1,
+             f"max_skip must be an integer >= 1, got {self.max_skip}"),
+            (isinstance(self.max_root_trials, int) and self.max_root_trials >= 1,
+             f"max_root_trials must be an integer >= 1, got {self.max_root_trials}"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(msg)
+
+    @property
+    def fire(self) -> FireSettings:
+        return FireSettings(force_tol=self.force_tol, max_steps=self.max_fire_steps)
+
+
+PRESETS = {
+    "strict": {},
+    "fast": {"root_method": "secant", "warm_start": "extrapolate", "max_skip": 50},
+    "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate"},
+}
+"""Named protocol settings (overrides of the strict defaults); see :func:`preset`. Speed and
+error of each against the strict protocol and a converged reference are in the README
+(``scripts/bench_protocol.py``).
+
+* ``strict``: the paper's protocol (``shared/MODEL.md``).
+* ``fast``: the strict tolerances with the three speed-ups that keep them (secant root
+  finding, extrapolated warm starts, jumps of up to 50 steps over elastic stretches).
+* ``accurate``: force tolerance 1e-8 with the secant and the warm start, every step relaxed
+  (no jumps: a jump can land on the other branch where the network has two equilibria at one
+  strain): the path agrees with a force-tolerance 1e-10 reference to about 1e-7 in stress.
+"""
+
+
+def preset(name: str = "strict", **overrides) -> StretchProtocol:
+    """The protocol of a named preset (``PRESETS``), with any field overridden."""
+    if name not in PRESETS:
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
+    return StretchProtocol(**{**PRESETS[name], **overrides})
+
+
+def check_precision(protocol: StretchProtocol, dtype) -> None:
+    """Raise if ``root_tol`` is below the strain resolution of ``dtype`` at ``max_strain``
+    (float32 resolves about 1e-7 in strain at eps ~ 1; a tighter bracket cannot close)."""
+    resolution = 8 * float(jnp.finfo(dtype).eps) * max(1.0, protocol.max_strain)
+    if protocol.root_tol < resolution:
+        raise ValueError(f"root_tol = {protocol.root_tol:g} is below the strain resolution of "
+                         f"{jnp.dtype(dtype).name} up to max_strain = {protocol.max_strain:g}; "
+                         f"use root_tol >= {resolution:.1g}")
+
+
+class StopRule:
+    """The stop rule, fed one event at a time (constant cost per event): stop at ``max_strain``,
+    or once the stress has fallen below ``stop_fraction`` of its peak after at least one break.
+    """
+
+    def __init__(self, protocol: StretchProtocol, events=()):
+        self.protocol = protocol
+        self.peak, self.broke, self.stop = -float("inf"), False, False
+        for e in events:
+            self.update(e)
+
+    def update(self, event) -> bool:
+        sig = float(event.stress[0, 1, 1])
+        self.peak = max(self.peak, sig)
+        self.broke = self.broke or bool(event.broke)
+        p = self.protocol
+        self.stop = (float(event.eps) >= p.max_strain or (
+            self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak))
+        return self.stop
+
+
+def should_stop(events, protocol: StretchProtocol) -> bool:
+    """The stop rule on a whole event list (see `StopRule`)."""
+    return StopRule(protocol, events).stop
