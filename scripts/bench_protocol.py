@@ -12,7 +12,10 @@ against a converged reference (force_tol 1e-10, ``vs conv``), which shows how fa
 protocol itself is from the exact quasistatic path.
 
     python scripts/bench_protocol.py [--n 24] [--seed 0] [--networks double single-s]
-        [--variants strict fast ...] [--max-strain 3] [-o out/bench_protocol.json]
+        [--variants strict "preset fast" ...] [--max-strain 3] [--no-converged]
+        [-o out/bench_protocol.json]
+
+Prefix with ``taskset -c 0`` to measure on one core.
 """
 
 from __future__ import annotations
@@ -88,10 +91,12 @@ def main(argv=None):
     p.add_argument("--networks", nargs="+", default=["double", "single-s"])
     p.add_argument("--variants", nargs="+", default=list(VARIANTS),
                    help="names from VARIANTS (strict always runs first, as the baseline)")
+    p.add_argument("--no-converged", action="store_true",
+                   help="skip the converged reference run (no 'vs conv' column)")
     p.add_argument("-o", "--output", default="out/bench_protocol.json")
     args = p.parse_args(argv)
     names = ["strict"] + [v for v in args.variants if v != "strict"]
-    if "converged (force_tol=1e-10)" not in names:
+    if "converged (force_tol=1e-10)" not in names and not args.no_converged:
         names.insert(1, "converged (force_tol=1e-10)")
     rows = []
     for network in args.networks:
