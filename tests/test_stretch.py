@@ -75,8 +75,28 @@ def _check_equilibria(net, proto):
             assert int(ev.n_over) == 1 and float(ev.bracket) <= proto.root_tol
         seen.append(ev)
 
-    _, events = stretch(net, proto, callback=check)
+    masks = []
+    _, events = stretch(net, proto, callback=lambda st, ev, w: (check(st, ev, w),
+                                                                masks.append(st.network.intact)))
     assert len(seen) == len(events) and all(bool(e.converged) for e in events)
+    # broken bonds stay broken
+    for a, b in zip(masks, masks[1:]):
+        assert not bool(jnp.any(b & ~a))
+    # stress is continuous between events: the slope of a step (to the next equilibrium, or to
+    # the state just before a break) changes smoothly, bounded by twice the last plain step's
+    # slope plus the initial modulus; at a break the stress can only drop from sigma_before
+    eps = np.array([0.0] + [float(e.eps) for e in events])
+    sig = np.array([0.0] + [float(e.stress[0, 1, 1]) for e in events])
+    G0 = sig[1] / eps[1]
+    last = G0
+    for k, e in enumerate(events, start=1):
+        before = float(e.sigma_before[0]) if bool(e.broke) else sig[k]
+        step_slope = (before - sig[k - 1]) / (eps[k] - eps[k - 1])
+        assert abs(step_slope) <= 2 * abs(last) + G0, (k, step_slope, last)
+        if bool(e.broke):
+            assert sig[k] <= before + 1e-12
+        else:
+            last = step_slope
     return events
 
 
