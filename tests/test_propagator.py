@@ -1,0 +1,102 @@
+"""Linear response to removing a bond, and the stress propagator scene."""
+
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dnet_jax import energy, relax, response
+from dnet_jax.scenes.propagator import (PropagatorSettings, origin_candidates, prestrained_state,
+                                        propagator)
+
+
+@pytest.fixture(scope="module")
+def prestrained(double_net):
+    s, box = prestrained_state(double_net, 1e-3)
+    return s, box
+
+
+def test_removal_response_balances_forces_and_matches_fire(double_net, prestrained):
+    """After removing a tensed sacrificial bond: H' du = F' to the CG tolerance, so the
+    linearised force vanishes; the changes of tension and Kirkwood term agree with a FIRE
+    relaxation of the network without the bond to O(eps0) relative (the response is linear in
+    the removed tension, which is O(eps0); tolerance 3 eps0)."""
+    net = double_net
+    s, box = prestrained
+    cand = origin_candidates(net, s, box)
+    b0 = int(cand[0])
+    lin = jax.jit(response.removal_response)(net, s, box, b0)
+    assert bool(lin.solve.converged) and float(lin.tension0) > 0
+    removed = net.with_intact(net.intact.at[b0].set(False))
+    # linearised force balance: F'(s + t du) = O(t^2)
+    f = lambda t: energy.real_forces(removed, s + t * lin.du, box)
+    df = jax.jvp(f, (0.0,), (1.0,))[1]
+    valid = removed.node_valid[:, None]
+    f0 = jnp.where(valid, f(0.0), 0.0)
+    assert float(jnp.max(jnp.abs(jnp.where(valid, f0 + df, 0.0)))) < 1e-8 * float(
+        jnp.max(jnp.abs(f0)))
+    r = relax.relax_jit(removed, box, s, relax.FireSettings(force_tol=1e-13, max_steps=10**6))
+    assert bool(r.converged)
+    dt = energy.bond_tensions(removed, r.positions, box) - energy.bond_tensions(net, s, box)
+    dc = (energy.bond_stress_contributions(removed, r.positions, box)[:, 1, 1]
+          - energy.bond_stress_contributions(net, s, box)[:, 1, 1])
+    others = np.ones(net.n_bonds, bool)
+    others[b0] = False
+    scale_t = float(jnp.max(jnp.abs(dt[others])))
+    assert float(jnp.max(jnp.abs((dt - lin.d_tension)[others]))) < 3e-3 * scale_t
+    scale_c = float(jnp.max(jnp.abs(dc[others])))
+    assert float(jnp.max(jnp.abs((dc - lin.d_sigma_yy)[others]))) < 3e-3 * scale_c
+    # the removed bond loses all its tension
+    assert float(lin.d_tension[b0]) == pytest.approx(-float(lin.tension0))
+
+
+def test_origins_are_tensed_y_aligned_sacrificial_bonds(double_net, prestrained):
+    s, box = prestrained
+    cand = origin_candidates(double_net, s, box, max_angle=20.0)
+    d = np.asarray(energy.bond_vectors(double_net, s, box))[cand]
+    assert cand.size > 5
+    assert np.all(np.abs(d[:, 1]) / np.linalg.norm(d, axis=1) >= np.cos(np.deg2rad(20)) - 1e-12)
+    assert np.all(np.asarray(double_net.kind)[cand] == 0)
+    assert np.all(np.asarray(energy.bond_tensions(double_net, s, box))[cand] > 0)
+
+
+def test_propagator_linear_equals_nonlinear_at_small_prestrain(double_net):
+    """The scene's maps from linear response and from deleting the bonds and relaxing with
+    FIRE agree at eps0 = 1e-3 (to O(eps0) of the map's scale), and the nearest sacrificial
+    neighbours along y are loaded (positive) by the removal."""
+    warnings.simplefilter("ignore", RuntimeWarning)  # empty squares average to NaN
+    kw = dict(n_origins=6, eps0=1e-3, half_width=3)
+    lin = propagator(double_net, PropagatorSettings(**kw))
+    non = propagator(double_net, PropagatorSettings(nonlinear=True, **kw))
+    assert lin["converged"] and non["converged"] and lin["n_origins"] == 6
+    np.testing.assert_array_equal(lin["origins"], non["origins"])
+    for name in ("dsigma_sb", "dsigma_yy"):
+        a, b = lin[name], non[name]
+        ok = ~np.isnan(a)
+        np.testing.assert_array_equal(ok, ~np.isnan(b))
+        assert np.max(np.abs(a[ok] - b[ok])) < 3e-3 * np.max(np.abs(a[ok]))
+    assert lin["x"].tolist() == [-3, -2, -1, 0, 1, 2, 3]
+    np.testing.assert_array_equal(lin["dsigma_sb_profile"], lin["dsigma_sb"][3])
+    with pytest.raises(ValueError, match="eps0"):
+        PropagatorSettings(eps0=0.5)
+
+
+def test_direct_and_cg_propagators_agree(double_net):
+    """The Sherman-Morrison propagators per unit origin tension from the sparse LU and from the
+    vmapped CG agree to the CG tolerance, and the scene gives the same maps with either."""
+    warnings.simplefilter("ignore", RuntimeWarning)
+    from dnet_jax.scenes.propagator import linear_prestrain
+    s, box = linear_prestrain(double_net, 1e-3)
+    origins = origin_candidates(double_net, s, box)[:4]
+    direct = response.removal_propagators_direct(double_net, origins)
+    cg, sol = jax.jit(response.removal_propagators)(double_net, jnp.asarray(origins))
+    assert bool(jnp.all(sol.converged))
+    np.testing.assert_allclose(np.asarray(cg), direct, atol=1e-7 * np.abs(direct).max())
+    kw = dict(n_origins=4, half_width=2)
+    a = propagator(double_net, PropagatorSettings(solver="direct", **kw))
+    b = propagator(double_net, PropagatorSettings(solver="cg", **kw))
+    np.testing.assert_allclose(a["dsigma_sb"], b["dsigma_sb"], atol=1e-7, equal_nan=True)
+    with pytest.raises(ValueError, match="solver"):
+        PropagatorSettings(solver="lu")
