@@ -324,6 +324,16 @@ def removal_response(net: Network, positions, box, bond,
                            d_tension=dt.at[bond].set(-t0), tension0=t0, solve=sol)
 
 
+def _bond_frame(net: Network, positions, box):
+    """``(e, l, k, i, j)``: unit bond vectors ``(b, 2)``, lengths, spring constants of active
+    bonds (0 for the others) and end-node indices."""
+    d = bond_vectors(net, positions, box)
+    l = jnp.linalg.norm(d, axis=-1)
+    e = d / jnp.where(l > 0, l, 1.0)[:, None]
+    k = jnp.where(net.active, spring_constants(net), 0.0)
+    return e, l, k, net.bonds[:, 0], net.bonds[:, 1]
+
+
 def stiffness_hvp(net: Network, positions, box):
     """``v -> K v`` with the stiffness part of the Hessian, ``sum_b k_b e_b e_b^T`` over active
     bonds, assembled explicitly (cheaper than autodiff for many right-hand sides).
@@ -331,11 +341,7 @@ def stiffness_hvp(net: Network, positions, box):
     At a stress-free state (a generated network at zero strain) this *is* the Hessian; under
     tension the full Hessian adds ``T_b / l_b (I - e_b e_b^T)``, which is ``O(strain)``.
     """
-    d = bond_vectors(net, positions, box)
-    l = jnp.linalg.norm(d, axis=-1)
-    e = d / jnp.where(l > 0, l, 1.0)[:, None]
-    k = jnp.where(net.active, spring_constants(net), 0.0)
-    i, j = net.bonds[:, 0], net.bonds[:, 1]
+    e, _, k, i, j = _bond_frame(net, positions, box)
     n = positions.shape[0]
 
     def apply(v):
@@ -360,11 +366,7 @@ def removal_propagators(net: Network, origins, settings: CGSettings = CGSettings
     ``T0``, shape ``(o, b)`` (the origin's own is -1), and the batched `LinearSolve`.
     """
     s, box = net.positions, net.box
-    d = bond_vectors(net, s, box)
-    l = jnp.linalg.norm(d, axis=-1)
-    e = d / jnp.where(l > 0, l, 1.0)[:, None]
-    k = jnp.where(net.active, spring_constants(net), 0.0)
-    i, j = net.bonds[:, 0], net.bonds[:, 1]
+    e, _, k, i, j = _bond_frame(net, s, box)
     n = s.shape[0]
     hvp = stiffness_hvp(net, s, box)
     pre = block_jacobi(net, s, box)
@@ -389,12 +391,8 @@ def stiffness_matrix(net: Network, positions=None, box=None):
 
     s = net.positions if positions is None else positions
     box = net.box if box is None else box
-    d = np.asarray(bond_vectors(net, s, box))
-    l = np.linalg.norm(d, axis=1)
-    e = d / np.where(l > 0, l, 1.0)[:, None]
-    k = np.where(np.asarray(net.active), np.asarray(spring_constants(net)), 0.0)
+    e, _, k, i, j = (np.asarray(x) for x in _bond_frame(net, s, box))
     blocks = k[:, None, None] * e[:, :, None] * e[:, None, :]  # (b, 2, 2)
-    i, j = np.asarray(net.bonds[:, 0]), np.asarray(net.bonds[:, 1])
     rows, cols, vals = [], [], []
     for a, b, sign in ((i, i, 1.0), (j, j, 1.0), (i, j, -1.0), (j, i, -1.0)):
         for p in range(2):
@@ -425,11 +423,7 @@ def removal_propagators_direct(net: Network, origins, regularisation: float = 1e
     K = stiffness_matrix(net)
     shift = regularisation * float(K.diagonal().mean())
     lu = splu((K + shift * sp.identity(K.shape[0], format="csc")).tocsc())
-    d = np.asarray(bond_vectors(net, net.positions, net.box))
-    l = np.linalg.norm(d, axis=1)
-    e = d / np.where(l > 0, l, 1.0)[:, None]
-    k = np.where(np.asarray(net.active), np.asarray(spring_constants(net)), 0.0)
-    i, j = np.asarray(net.bonds[:, 0]), np.asarray(net.bonds[:, 1])
+    e, _, k, i, j = (np.asarray(x) for x in _bond_frame(net, net.positions, net.box))
     n = net.positions.shape[0]
     Q = np.zeros((n, 2, origins.size))
     cols = np.arange(origins.size)
