@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import energy, relax, response
+from dnet_jax import bond_removal, energy, relax
 from dnet_jax.scenes.propagator import (PropagatorSettings, origin_candidates, prestrained_state,
                                         propagator)
 
@@ -27,7 +27,7 @@ def test_removal_response_balances_forces_and_matches_fire(double_net, prestrain
     s, box = prestrained
     cand = origin_candidates(net, s, box)
     b0 = int(cand[0])
-    lin = jax.jit(response.removal_response)(net, s, box, b0)
+    lin = jax.jit(bond_removal.removal_response)(net, s, box, b0)
     assert bool(lin.solve.converged) and float(lin.tension0) > 0
     removed = net.with_intact(net.intact.at[b0].set(False))
     # linearised force balance: F'(s + t du) = O(t^2)
@@ -90,8 +90,8 @@ def test_direct_and_cg_propagators_agree(double_net):
     from dnet_jax.scenes.propagator import linear_prestrain
     s, box = linear_prestrain(double_net, 1e-3)
     origins = origin_candidates(double_net, s, box)[:4]
-    direct = response.removal_propagators_direct(double_net, origins)
-    cg, sol = jax.jit(response.removal_propagators)(double_net, jnp.asarray(origins))
+    direct = bond_removal.removal_propagators_direct(double_net, origins)
+    cg, sol = jax.jit(bond_removal.removal_propagators)(double_net, jnp.asarray(origins))
     assert bool(jnp.all(sol.converged))
     np.testing.assert_allclose(np.asarray(cg), direct, atol=1e-7 * np.abs(direct).max())
     kw = dict(n_origins=4, half_width=2)

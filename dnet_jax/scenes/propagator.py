@@ -30,8 +30,8 @@ from ..energy import (area, bond_stress_contributions, bond_tensions, bond_vecto
                       strained_box)
 from ..network import SACRIFICIAL, Network
 from ..relax import FireSettings, relax
-from ..response import (CGSettings, affine_force, newton_polish, removal_propagators,
-                        removal_propagators_direct, stiffness_matrix, strain_response)
+from ..bond_removal import removal_propagators, removal_propagators_direct, stiffness_matrix
+from ..response import CGSettings, affine_force, newton_polish, strain_response
 
 
 class PropagatorSettings(eqx.Module):
