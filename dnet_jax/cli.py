@@ -1,4 +1,4 @@
-"""The ``dnet`` command line: generate, info, modulus, convert, stretch, plot.
+"""The ``dnet`` command line: generate, info, modulus, convert, stretch, propagator, plot.
 
 Each subcommand parses and checks its arguments, builds a spec, calls the library and writes
 its output atomically. Bad arguments give a one-line error naming the parameter and the allowed
@@ -365,6 +365,47 @@ def cmd_stretch(args) -> int:
     return 0
 
 
+def cmd_propagator(args) -> int:
+    from .scenes.propagator import PropagatorSettings
+    try:
+        settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,
+                                      max_angle=args.max_angle, half_width=args.half_width,
+                                      seed=args.seed, nonlinear=args.nonlinear,
+                                      solver=args.solver)
+    except ValueError as e:
+        raise UsageError(str(e))
+    if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
+        raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
+    _setup_jax()
+    import warnings
+
+    from .scenes.propagator import propagator, write_propagator
+    net, _ = _read(args.network_file)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # empty squares average to NaN
+        try:
+            res = propagator(net, settings)
+        except ValueError as e:
+            raise UsageError(str(e))
+    wall = time.perf_counter() - t0
+    write_propagator(args.output, res, settings, source=os.path.abspath(args.network_file))
+    out = {"x": res["x"].tolist(), "dsigma_sb": res["dsigma_sb_profile"].tolist(),
+           "dsigma_sb_sem": res["dsigma_sb_profile_sem"].tolist(),
+           "dsigma_yy": res["dsigma_yy_profile"].tolist(),
+           "dsigma_yy_sem": res["dsigma_yy_profile_sem"].tolist(),
+           "n_origins": res["n_origins"], "converged": res["converged"], "wall_s": wall,
+           "output": args.output}
+    h = len(res["x"]) // 2
+    lines = [f"n_origins = {res['n_origins']}, wall_s = {wall:.1f}, wrote {args.output}",
+             "x  dsigma_sb  dsigma_yy (y = 0 row, per unit origin sigma_sb)"]
+    lines += [f"{x:+.0f}  {a:+.4f}  {b:+.4f}" for x, a, b in
+              zip(res["x"][h - 3:h + 4], res["dsigma_sb_profile"][h - 3:h + 4],
+                  res["dsigma_yy_profile"][h - 3:h + 4])]
+    _emit(args, out, lines)
+    return 0
+
+
 def _generation_options(p, default_n):
     p.add_argument("--network", choices=["double", "single-s", "single-m"], default="double")
     p.add_argument("--n-matrix", type=_int("--n-matrix"), default=default_n,
@@ -441,6 +482,22 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("-o", "--output", default="run.h5")
     st.add_argument("--json", action="store_true")
     st.set_defaults(func=cmd_stretch)
+
+    pr = sub.add_parser("propagator", help="stress propagator of one broken sacrificial bond")
+    pr.add_argument("network_file")
+    pr.add_argument("-o", "--output", default="prop.h5")
+    pr.add_argument("--n-origins", type=_int("--n-origins"), default=200)
+    pr.add_argument("--eps0", type=_float("--eps0"), default=1e-3,
+                    help="pre-strain (for the origin choice and --nonlinear)")
+    pr.add_argument("--max-angle", type=_float("--max-angle"), default=20.0,
+                    help="largest angle of an origin bond to the y axis, degrees")
+    pr.add_argument("--half-width", type=_int("--half-width"), default=6)
+    pr.add_argument("--seed", type=_int("--seed"), default=0, help="seed of the origin draw")
+    pr.add_argument("--nonlinear", action="store_true",
+                    help="delete each origin and relax with FIRE instead of linear response")
+    pr.add_argument("--solver", choices=["direct", "cg"], default="direct")
+    pr.add_argument("--json", action="store_true")
+    pr.set_defaults(func=cmd_propagator)
 
     pl = sub.add_parser("plot", help="draw a network, or a run's curves and snapshots")
     pl.add_argument("network_file")

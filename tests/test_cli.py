@@ -144,3 +144,23 @@ def test_stretch_preset_options_and_snapshots(net_file, tmp_path, capsys):
     assert main(["stretch", "--resume", str(run), "--preset", "fast"]) == 2
     err = capsys.readouterr().err
     assert "root_tol" in err and "--resume" in err
+
+
+def test_propagator_command(net_file, tmp_path, capsys):
+    import h5py
+    import numpy as np
+    out = tmp_path / "prop.h5"
+    capsys.readouterr()
+    assert main(["propagator", str(net_file), "--n-origins", "5", "--half-width", "3",
+                 "-o", str(out), "--json"]) == 0
+    res = _json(capsys)
+    assert res["x"] == [-3, -2, -1, 0, 1, 2, 3] and res["n_origins"] == 5 and res["converged"]
+    for k in ("dsigma_sb", "dsigma_yy", "dsigma_sb_sem", "dsigma_yy_sem"):
+        assert len(res[k]) == 7
+    with h5py.File(out, "r") as f:
+        assert f.attrs["schema"] == "dnet_jax.propagator/1"
+        assert f["dsigma_sb"].shape == (7, 7) and f["origins"].shape == (5,)
+        np.testing.assert_allclose(f["dsigma_sb_profile"][()], res["dsigma_sb"])
+    bad = tmp_path / "bad.h5"
+    assert main(["propagator", str(net_file), "--eps0", "1", "-o", str(bad)]) == 2
+    assert not bad.exists()

@@ -214,3 +214,37 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
         out[name], out[f"{name}_sem"] = mean, sem
         out[f"{name}_profile"], out[f"{name}_profile_sem"] = mean[h], sem[h]
     return out
+
+
+SCHEMA = "dnet_jax.propagator/1"
+
+
+def settings_dict(settings: PropagatorSettings) -> dict:
+    """The settings as a JSON-able dict (the CG settings flattened with a ``cg_`` prefix)."""
+    out = {k: getattr(settings, k) for k in settings.__dataclass_fields__ if k != "cg"}
+    out.update({f"cg_{k}": getattr(settings.cg, k) for k in settings.cg.__dataclass_fields__})
+    return out
+
+
+def write_propagator(path: str, result: dict, settings: PropagatorSettings, source: str = ""):
+    """Write a :func:`propagator` result to HDF5 (schema ``dnet_jax.propagator/1``): the maps,
+    their standard errors, the y = 0 profiles, the origin bonds, the settings and provenance.
+    Written to a temporary file and renamed, so no half-written file is ever left."""
+    import json
+
+    import h5py
+
+    from ..io import atomic_path, provenance
+
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = SCHEMA
+            f.attrs["settings"] = json.dumps(settings_dict(settings))
+            f.attrs["source"] = source
+            for k, v in provenance().items():
+                f.attrs[k] = v
+            for k, v in result.items():
+                if isinstance(v, np.ndarray):
+                    f.create_dataset(k, data=v)
+                else:
+                    f.attrs[k] = v
