@@ -100,12 +100,17 @@ def test_modulus_of_a_loaded_off_equilibrium_binv2(net_file, tmp_path, capsys):
     assert abs(a["G_D"] / b["G_D"] - 1) < 1e-8
 
 
+def _ok_json(capsys, args):
+    """Run ``dnet ARGS --json``, check the exit status, return the printed object."""
+    capsys.readouterr()
+    assert main(args + ["--json"]) == 0
+    return _json(capsys)
+
+
 def test_stretch_json_plots_and_resume(net_file, tmp_path, capsys):
     run = tmp_path / "run.h5"
-    capsys.readouterr()
-    assert main(["stretch", str(net_file), "--d-eps", "5e-3", "--max-strain", "0.5",
-                 "-o", str(run), "--json"]) == 0
-    out = _json(capsys)
+    out = _ok_json(capsys, ["stretch", str(net_file), "--d-eps", "5e-3", "--max-strain", "0.5",
+                            "-o", str(run)])
     for k in ("eps_star", "sigma_star", "G", "f", "first_break_strain", "percolates_peak",
               "broken_sacrificial", "broken_matrix", "wall_s", "relaxations", "fire_steps"):
         assert k in out
@@ -150,10 +155,8 @@ def test_propagator_command(net_file, tmp_path, capsys):
     import h5py
     import numpy as np
     out = tmp_path / "prop.h5"
-    capsys.readouterr()
-    assert main(["propagator", str(net_file), "--n-origins", "5", "--half-width", "3",
-                 "-o", str(out), "--json"]) == 0
-    res = _json(capsys)
+    res = _ok_json(capsys, ["propagator", str(net_file), "--n-origins", "5", "--half-width", "3",
+                            "-o", str(out)])
     assert res["x"] == [-3, -2, -1, 0, 1, 2, 3] and res["n_origins"] == 5 and res["converged"]
     for k in ("dsigma_sb", "dsigma_yy", "dsigma_sb_sem", "dsigma_yy_sem"):
         assert len(res[k]) == 7
