@@ -99,3 +99,33 @@ def cascade_sizes(sizes, ax=None):
     ax.set_xlabel("cascade size (bonds)")
     ax.set_ylabel("count")
     return ax
+
+
+def propagator_map(x, values, ax=None, label=r"$\delta\sigma_{sb} / \sigma_{sb}^{0}$"):
+    """A propagator map (paper Fig. 3a-d): ``values[y, x]`` on origin-centred unit squares
+    with centres ``x`` (the same along y), diverging colours centred on zero; empty squares
+    blank."""
+    ax = _axes(ax)
+    v = np.asarray(values, float)
+    x = np.asarray(x, float)
+    lim = np.nanmax(np.abs(v)) if np.isfinite(v).any() else 1.0
+    half = 0.5 * (x[1] - x[0]) if x.size > 1 else 0.5
+    im = ax.imshow(v, origin="lower", cmap="RdBu_r", vmin=-lim, vmax=lim,
+                   extent=(x[0] - half, x[-1] + half, x[0] - half, x[-1] + half))
+    ax.figure.colorbar(im, ax=ax, label=label)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    return ax
+
+
+def propagator_profile(x, values, sem=None, ax=None, label=None):
+    """A propagator profile along x at y = 0 (paper Fig. 3e, f), with standard-error bars."""
+    ax = _axes(ax)
+    ax.errorbar(np.asarray(x), np.asarray(values), yerr=None if sem is None else np.asarray(sem),
+                marker="o", ms=4, capsize=2, label=label)
+    ax.axhline(0.0, color="0.6", lw=0.8)
+    ax.set_xlabel("x (sacrificial bond lengths)")
+    ax.set_ylabel(r"$\delta\sigma_{sb} / \sigma_{sb}^{0}$ at $y = 0$")
+    if label is not None:
+        ax.legend(frameon=False)
+    return ax

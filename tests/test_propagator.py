@@ -100,3 +100,19 @@ def test_direct_and_cg_propagators_agree(double_net):
     np.testing.assert_allclose(a["dsigma_sb"], b["dsigma_sb"], atol=1e-7, equal_nan=True)
     with pytest.raises(ValueError, match="solver"):
         PropagatorSettings(solver="lu")
+
+
+def test_propagator_plots(double_net):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dnet_jax import plot
+    warnings.simplefilter("ignore", RuntimeWarning)
+    r = propagator(double_net, PropagatorSettings(n_origins=4, half_width=2))
+    ax = plot.propagator_map(r["x"], r["dsigma_sb"])
+    assert ax.images and ax.images[0].get_array().shape == (5, 5)
+    ax = plot.propagator_profile(r["x"], r["dsigma_sb_profile"], r["dsigma_sb_profile_sem"],
+                                 label="M = 3")
+    assert len(ax.lines) >= 1
+    plt.close("all")
