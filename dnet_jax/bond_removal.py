@@ -156,24 +156,30 @@ def stiffness_matrix(net: Network, positions=None, box=None):
                          shape=(n, n))
 
 
-def removal_propagators_direct(net: Network, origins, regularisation: float = 1e-10):
-    """:func:`removal_propagators` by one sparse LU factorisation (SciPy) instead of CG.
-
-    The zero modes (translations, rattlers, padding) are lifted by adding ``regularisation``
-    times the mean diagonal; the right-hand sides (dipoles on well-connected sacrificial nodes,
-    summing to zero) have no component along them, so this changes the answer by about
-    ``regularisation``. Host-side and not differentiable; the CG version is the one to jit,
-    vmap and differentiate. Returns the change of every bond's tension per unit ``T0``,
-    shape ``(o, b)``, as a NumPy array.
-    """
-    import numpy as np
+def stiffness_lu(net: Network, regularisation: float = 1e-10):
+    """Sparse LU factorisation (SciPy ``splu``) of the stress-free stiffness matrix plus
+    ``regularisation`` times its mean diagonal, which lifts the zero modes (translations,
+    rattlers, padding). Right-hand sides orthogonal to them (dipoles on well-connected nodes,
+    affine forces) change by about ``regularisation``. One factorisation serves every solve
+    with the same network (:func:`removal_propagators_direct`, the strain response)."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
-    origins = np.asarray(origins)
     K = stiffness_matrix(net)
     shift = regularisation * float(K.diagonal().mean())
-    lu = splu((K + shift * sp.identity(K.shape[0], format="csc")).tocsc())
+    return splu((K + shift * sp.identity(K.shape[0], format="csc")).tocsc())
+
+
+def removal_propagators_direct(net: Network, origins, lu=None):
+    """:func:`removal_propagators` by one sparse LU factorisation (:func:`stiffness_lu`, or
+    ``lu`` if given) instead of CG. Host-side and not differentiable; the CG version is the one
+    to jit, vmap and differentiate. Returns the change of every bond's tension per unit
+    ``T0``, shape ``(o, b)``, as a NumPy array.
+    """
+    import numpy as np
+
+    origins = np.asarray(origins)
+    lu = stiffness_lu(net) if lu is None else lu
     e, _, k, i, j = (np.asarray(x) for x in _bond_frame(net, net.positions, net.box))
     n = net.positions.shape[0]
     Q = np.zeros((n, 2, origins.size))

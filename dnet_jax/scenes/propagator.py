@@ -30,7 +30,7 @@ from ..energy import (area, bond_stress_contributions, bond_tensions, bond_vecto
                       strained_box)
 from ..network import SACRIFICIAL, Network
 from ..relax import FireSettings, relax
-from ..bond_removal import removal_propagators, removal_propagators_direct, stiffness_matrix
+from ..bond_removal import removal_propagators, removal_propagators_direct, stiffness_lu
 from ..response import CGSettings, affine_force, newton_polish, strain_response
 
 
@@ -106,26 +106,22 @@ def _displaced(net, u):
     return net.positions + jnp.linalg.solve(net.box, jnp.asarray(u).T).T
 
 
-def linear_prestrain_direct(net: Network, eps0: float):
-    """:func:`linear_prestrain` with a sparse direct solve (host-side, SciPy)."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import spsolve
-
-    K = stiffness_matrix(net)
-    shift = 1e-10 * float(K.diagonal().mean())
-    b = np.asarray(affine_force(net)).reshape(-1)
-    du = spsolve((K + shift * sp.identity(K.shape[0], format="csc")).tocsc(), b)
+def linear_prestrain_direct(net: Network, eps0: float, lu=None):
+    """:func:`linear_prestrain` with the sparse factorisation ``lu`` of the stress-free
+    stiffness matrix (`bond_removal.stiffness_lu`; host-side)."""
+    lu = stiffness_lu(net) if lu is None else lu
+    du = lu.solve(np.asarray(affine_force(net)).reshape(-1))
     return _displaced(net, eps0 * du.reshape(-1, 2)), strained_box(net.box, eps0)
 
 
-def _changes_linear(net, origins, settings):
+def _changes_linear(net, origins, settings, lu=None):
     """Normalised changes ``(o, b)`` of sigma_sb and of the per-bond ``T l e_y^2`` in the
     eps0 -> 0 limit: one batched CG with the common stress-free Hessian."""
     d = np.asarray(bond_vectors(net, net.positions, net.box))
     l = np.linalg.norm(d, axis=1)
     ey2 = (d[:, 1] / np.where(l > 0, l, 1.0)) ** 2
     if settings.solver == "direct":
-        dt, ok = removal_propagators_direct(net, origins), True
+        dt, ok = removal_propagators_direct(net, origins, lu), True
     else:
         solve = jax.jit(lambda o: removal_propagators(net, o, settings.cg))
         dts, oks = [], []
@@ -169,15 +165,16 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
     errors over origins, the ``y = 0`` profiles, ``n_origins``, ``origins`` (bond indices),
     ``converged`` and the settings' values.
     """
-    s, box = (linear_prestrain_direct(net, settings.eps0) if settings.solver == "direct"
+    lu = stiffness_lu(net) if settings.solver == "direct" else None
+    s, box = (linear_prestrain_direct(net, settings.eps0, lu) if lu is not None
               else linear_prestrain(net, settings.eps0, settings.cg))
     cand = origin_candidates(net, s, box, settings.max_angle)
     if cand.size == 0:
         raise ValueError("no origin bond: no tensed sacrificial bond within max_angle of y")
     rng = np.random.default_rng(settings.seed)
     origins = np.sort(rng.choice(cand, size=min(settings.n_origins, cand.size), replace=False))
-    run = _changes_nonlinear if settings.nonlinear else _changes_linear
-    dc, dt, converged = run(net, origins, settings)  # normalised by the origin's sigma_sb
+    dc, dt, converged = (_changes_nonlinear(net, origins, settings) if settings.nonlinear
+                         else _changes_linear(net, origins, settings, lu))  # normalised by the origin's sigma_sb
     # bond midpoints relative to each origin's midpoint, real units, minimum image
     sf = np.asarray(s)
     b = np.asarray(net.bonds)
