@@ -120,14 +120,8 @@ def block_jacobi(net: Network, positions, box) -> Float[Array, "n 2 2"]:
     return jnp.where(regular[:, None, None], inv, jnp.where((tr > 0)[:, None, None], pinv, 0.0))
 
 
-def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolve:
-    """Preconditioned conjugate gradients for ``H x = b`` with ``H`` symmetric PSD.
-
-    Args:
-        hvp: ``v -> H v`` on arrays shaped like ``b``.
-        b: right-hand side, shape ``(n, 2)``.
-        precond: inverse diagonal blocks, shape ``(n, 2, 2)``.
-    """
+def _pcg(hvp, b, precond, settings: CGSettings):
+    """The plain preconditioned CG iteration; returns ``(x, iterations, relative residual)``."""
     apply_p = lambda r: jnp.einsum("nij,nj->ni", precond, r)
     dot = lambda a, c: jnp.vdot(a, c)
     b_norm = jnp.sqrt(dot(b, b))
@@ -156,6 +150,32 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
 
     x, r, _, _, _, k = jax.lax.while_loop(cond, body, init)
     res = jnp.sqrt(dot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)
+    return x, k, res
+
+
+def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolve:
+    """Preconditioned conjugate gradients for ``H x = b`` with ``H`` symmetric PSD.
+
+    Differentiable: the solve is a ``jax.lax.custom_linear_solve`` (symmetric), so ``x`` has
+    exact forward- and reverse-mode derivatives with respect to ``b`` and to everything the
+    Hessian-vector product ``hvp`` closes over (bond stiffnesses, positions, box), by the
+    implicit function theorem: the backward pass is one more CG solve with the same ``H``,
+    never an unrolled loop. ``iterations``, ``residual`` and ``converged`` describe the
+    forward solve.
+
+    Args:
+        hvp: ``v -> H v`` on arrays shaped like ``b``.
+        b: right-hand side, shape ``(n, 2)``.
+        precond: inverse diagonal blocks, shape ``(n, 2, 2)`` (it only speeds CG up, so it
+            carries no derivative).
+    """
+    precond = jax.lax.stop_gradient(precond)
+
+    def solve(matvec, rhs):
+        x, k, res = _pcg(matvec, rhs, precond, settings)
+        return x, (k, res)
+
+    x, (k, res) = jax.lax.custom_linear_solve(hvp, b, solve, symmetric=True, has_aux=True)
     return LinearSolve(x=x, iterations=k, residual=res, converged=res <= settings.rtol)
 
 

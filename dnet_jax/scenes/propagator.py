@@ -155,8 +155,36 @@ def _changes_nonlinear(net, origins, settings):
             all(bool(r[2]) for r in res))
 
 
-def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()) -> dict:
+def _squares(net: Network, positions, box, origins, half_width: int):
+    """Grid-square indices ``(ix, iy)``, shape ``(o, b)`` each, of every bond's midpoint
+    relative to each origin's midpoint (minimum image, real units, squares of side 1,
+    ``0 .. 2 half_width``; the origin's square is ``(half_width, half_width)``)."""
+    sf = np.asarray(positions)
+    b = np.asarray(net.bonds)
+    d = sf[b[:, 1]] - sf[b[:, 0]]
+    mid = sf[b[:, 0]] + 0.5 * (d - np.round(d))
+    rel = mid[None, :, :] - mid[np.asarray(origins)][:, None, :]
+    rel = (rel - np.round(rel)) @ np.asarray(box).T
+    return (np.rint(rel[..., 0]).astype(int) + half_width,
+            np.rint(rel[..., 1]).astype(int) + half_width)
+
+
+def choose_origins(net: Network, positions, box, settings: PropagatorSettings) -> np.ndarray:
+    """``settings.n_origins`` origin bonds drawn (seeded, without replacement, sorted) from
+    :func:`origin_candidates` at the pre-strained state ``(positions, box)``."""
+    cand = origin_candidates(net, positions, box, settings.max_angle)
+    if cand.size == 0:
+        raise ValueError("no origin bond: no tensed sacrificial bond within max_angle of y")
+    rng = np.random.default_rng(settings.seed)
+    return np.sort(rng.choice(cand, size=min(settings.n_origins, cand.size), replace=False))
+
+
+def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings(),
+               origins=None) -> dict:
     """Measure the stress propagator of ``net`` (a relaxed network at zero strain).
+
+    ``origins`` (bond indices) overrides the seeded draw, e.g. to reuse the same origin bonds
+    for networks that differ only in their stiffnesses (a paired comparison).
 
     Returns a dict of host arrays: ``x`` (square centres, ``(w,)``, ``w = 2 half_width + 1``),
     ``dsigma_yy`` (per-bond ``T l e_y**2``) and ``dsigma_sb`` maps ``(w, w)`` indexed ``[y, x]``
@@ -168,24 +196,14 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
     lu = stiffness_lu(net) if settings.solver == "direct" else None
     s, box = (linear_prestrain_direct(net, settings.eps0, lu) if lu is not None
               else linear_prestrain(net, settings.eps0, settings.cg))
-    cand = origin_candidates(net, s, box, settings.max_angle)
-    if cand.size == 0:
-        raise ValueError("no origin bond: no tensed sacrificial bond within max_angle of y")
-    rng = np.random.default_rng(settings.seed)
-    origins = np.sort(rng.choice(cand, size=min(settings.n_origins, cand.size), replace=False))
+    if origins is None:
+        origins = choose_origins(net, s, box, settings)
+    origins = np.sort(np.asarray(origins, int))
     dc, dt, converged = (_changes_nonlinear(net, origins, settings) if settings.nonlinear
                          else _changes_linear(net, origins, settings, lu))  # normalised by the origin's sigma_sb
-    # bond midpoints relative to each origin's midpoint, real units, minimum image
-    sf = np.asarray(s)
-    b = np.asarray(net.bonds)
-    d = sf[b[:, 1]] - sf[b[:, 0]]
-    mid = sf[b[:, 0]] + 0.5 * (d - np.round(d))
-    rel = mid[None, :, :] - mid[origins][:, None, :]
-    rel = (rel - np.round(rel)) @ np.asarray(box).T
     h = settings.half_width
     w = 2 * h + 1
-    ix = np.rint(rel[..., 0]).astype(int) + h
-    iy = np.rint(rel[..., 1]).astype(int) + h
+    ix, iy = _squares(net, s, box, origins, h)
     inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < w)
     active = np.asarray(net.active)
     not_origin = np.ones((len(origins), net.n_bonds), bool)

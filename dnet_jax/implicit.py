@@ -1,0 +1,141 @@
+"""Implicit differentiation of relaxed states: gradients without unrolling FIRE.
+
+A relaxed network sits at a root of the force balance
+
+    F(s; theta) = dE/dr (s; theta) = 0,
+
+where ``theta`` is every continuous parameter the energy sees: bond stiffnesses ``mu`` (per bond,
+so ``mu_m``, ``mu_s`` or any spatial field), rest lengths and the box, hence the strain ``eps``.
+By the implicit function theorem the relaxed positions move with ``theta`` as
+
+    H ds*/dtheta = - dF/dtheta,       H = dF/ds   (the Hessian),
+
+so a derivative of anything computed from the relaxed state costs one linear solve with ``H``
+(a CG with Hessian-vector products), whatever FIRE did to get there. :func:`equilibrium` is
+``jax.lax.custom_root`` with FIRE (plus Newton polishing to round-off) as the forward solver and
+that CG, itself a ``custom_linear_solve``, as the tangent solver: ``jax.grad``, ``jax.jvp`` and
+``jax.vmap`` all work, and the linear-response functions (``response.moduli``,
+``bond_removal.removal_propagators``) are differentiable the same way.
+
+Convention: as everywhere in this package (``energy.real_forces``), a tangent of the fractional
+positions is a *real* displacement, so downstream quantities must be computed through the
+package's bond vectors (``space.transform``); ``jax.grad`` of a plain function of the fractional
+array ``s*`` itself would be off by the box.
+
+Zero modes (translations, rattlers) are harmless: the right-hand sides are internal forces or
+derivatives of translation-invariant bond quantities, which have no component along them.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from .energy import real_forces, strained_box, stress_yy
+from .network import MATRIX, SACRIFICIAL, Network
+from .relax import FireSettings, force_norms, relax
+from .response import CGSettings, block_jacobi, cg_solve, hvp_fn
+
+
+class EquilibriumSettings(eqx.Module):
+    """How :func:`equilibrium` finds the root and solves its tangent systems.
+
+    Attributes:
+        fire: FIRE settings of the forward relaxation (tight: gradients are only as good as
+            the force balance they start from).
+        newton_steps: Newton steps after FIRE (each one CG solve), which take the force from
+            ``fire.force_tol`` to round-off; a step is kept only if it lowers the rms force.
+        cg: CG settings of the Newton steps and of the tangent (gradient) solves.
+    """
+
+    fire: FireSettings = FireSettings(force_tol=1e-10, max_steps=1_000_000)
+    newton_steps: int = eqx.field(static=True, default=3)
+    cg: CGSettings = CGSettings(rtol=1e-10)
+
+    def __check_init__(self):
+        if not (isinstance(self.newton_steps, int) and self.newton_steps >= 0):
+            raise ValueError(f"newton_steps must be an integer >= 0, got {self.newton_steps}")
+
+
+def newton_refine(net: Network, positions, box, steps: int = 3,
+                  cg: CGSettings = CGSettings(rtol=1e-10)):
+    """Jittable Newton polishing of a near-equilibrium: ``steps`` solves ``H du = F``; a step
+    is kept only if it lowers the rms force. Returns ``(positions, rms_force)``."""
+    valid = net.node_valid[:, None]
+
+    def rms_of(s):
+        return force_norms(net, real_forces(net, s, box))[0]
+
+    def step(_, carry):
+        s, rms = carry
+        f = jnp.where(valid, real_forces(net, s, box), 0.0)
+        f = jnp.where(valid, f - jnp.sum(f, 0) / jnp.maximum(jnp.sum(valid), 1), 0.0)
+        sol = cg_solve(hvp_fn(net, s, box), f, block_jacobi(net, s, box), cg)
+        trial = s + jnp.linalg.solve(box, sol.x.T).T
+        rms_trial = rms_of(trial)
+        better = rms_trial < rms
+        return jnp.where(better, trial, s), jnp.where(better, rms_trial, rms)
+
+    return jax.lax.fori_loop(0, steps, step, (positions, rms_of(positions)))
+
+
+def equilibrium(net: Network, box, positions=None,
+                settings: EquilibriumSettings = EquilibriumSettings()):
+    """Relaxed fractional positions ``s*`` of ``net`` in ``box``, differentiable in ``net``'s
+    floating-point parameters and in ``box`` by the implicit function theorem.
+
+    Args:
+        net: the network (its intact mask is fixed: a derivative at fixed mask).
+        box: the box, shape ``(2, 2)``, e.g. ``strained_box(net.box, eps)`` with ``eps`` traced.
+        positions: start of the relaxation (default ``net.positions``); carries no derivative.
+        settings: forward and tangent solver settings.
+
+    Returns:
+        ``(positions, rms_force)``: shape ``(n, 2)`` and the rms force left after polishing
+        (check it: a gradient at a state that is not force-balanced is not the gradient of
+        anything). Tangents of ``positions`` are real displacements (module docstring).
+    """
+    s0 = net.positions if positions is None else positions
+    s0 = jax.lax.stop_gradient(s0)
+    valid = net.node_valid[:, None]
+    frozen_net, frozen_box = jax.lax.stop_gradient((net, box))
+    precond = block_jacobi(frozen_net, s0, frozen_box)
+
+    def residual(s):
+        return jnp.where(valid, -real_forces(net, s, box), 0.0)
+
+    def solve(_, guess):
+        r = relax(frozen_net, frozen_box, guess, settings.fire)
+        s, rms = newton_refine(frozen_net, r.positions, frozen_box, settings.newton_steps,
+                               settings.cg)
+        return s, rms
+
+    def tangent_solve(linear, rhs):
+        return cg_solve(linear, rhs, precond, settings.cg).x
+
+    return jax.lax.custom_root(residual, s0, solve, tangent_solve, has_aux=True)
+
+
+def with_stiffness(net: Network, mu_m=None, mu_s=None, field=None) -> Network:
+    """``net`` with matrix stiffness ``mu_m``, sacrificial stiffness ``mu_s`` and/or a
+    per-bond multiplicative ``field`` (shape ``(b,)``, applied on top): a differentiable
+    parametrisation for design studies (``mu_s = 1`` is the stress unit)."""
+    mu = net.mu
+    if mu_m is not None:
+        mu = jnp.where(net.kind == MATRIX, mu_m, mu)
+    if mu_s is not None:
+        mu = jnp.where(net.kind == SACRIFICIAL, mu_s, mu)
+    if field is not None:
+        mu = mu * field
+    return net.with_params(mu=mu)
+
+
+def relaxed_stress(net: Network, eps, positions=None,
+                   settings: EquilibriumSettings = EquilibriumSettings()):
+    """``Sigma_yy`` (total, sacrificial, matrix; shape ``(3,)``) of ``net`` relaxed at strain
+    ``eps`` with its current intact mask; differentiable in ``eps`` and in ``net``'s
+    parameters. Returns ``(sigma, rms_force)``."""
+    box = strained_box(net.box, eps)
+    s, rms = equilibrium(net, box, positions, settings)
+    return stress_yy(net, s, box), rms
