@@ -130,3 +130,28 @@ def localisation(net, positions, bonds, axis: int = 1) -> float:
     d -= np.round(d)
     mid = s[b[:, 0], axis] + 0.5 * d
     return float(np.abs(np.mean(np.exp(2j * np.pi * mid))))
+
+
+def decay_exponent(x, values, sem=None, x_max: float | None = None, min_snr: float = 2.0) -> dict:
+    """Power-law decay ``P ~ a |x|**-p`` of a y = 0 propagator profile (Eshelby: ``p = 2``).
+
+    The profile is folded over ``+-x`` (``plot.folded_profile``); points with ``|x| >= 1``, at
+    most ``x_max``, positive and at least ``min_snr`` standard errors from zero enter a
+    least-squares fit of ``log P`` against ``log |x|``, weighted by ``P / sem``. Returns
+    ``p``, its standard error ``p_err`` (from the weights), ``a`` and the ``|x|`` used.
+    """
+    from .plot import folded_profile
+
+    r, v, s = folded_profile(x, values, sem)
+    s = np.where(s > 0, s, np.abs(v) * 1e-3 + 1e-300)
+    keep = (v > 0) & (v >= min_snr * s)
+    if x_max is not None:
+        keep &= r <= x_max
+    if keep.sum() < 2:
+        return {"p": float("nan"), "p_err": float("nan"), "a": float("nan"), "x": r[keep].tolist()}
+    lx, ly, w = np.log(r[keep]), np.log(v[keep]), v[keep] / s[keep]
+    A = np.stack([np.ones_like(lx), -lx], 1) * w[:, None]
+    coef, *_ = np.linalg.lstsq(A, ly * w, rcond=None)
+    cov = np.linalg.inv(A.T @ A)
+    return {"p": float(coef[1]), "p_err": float(np.sqrt(cov[1, 1])), "a": float(np.exp(coef[0])),
+            "x": r[keep].tolist()}

@@ -129,3 +129,46 @@ def propagator_profile(x, values, sem=None, ax=None, label=None):
     if label is not None:
         ax.legend(frameon=False)
     return ax
+
+
+def folded_profile(x, values, sem=None):
+    """Mean of a y = 0 profile over ``+x`` and ``-x`` for ``x >= 1``: ``(|x|, value, sem)``."""
+    x = np.asarray(x, float)
+    v = np.asarray(values, float)
+    s = np.zeros_like(v) if sem is None else np.asarray(sem, float)
+    pos = x >= 1
+    mirror = np.array([int(np.argmin(np.abs(x + xi))) for xi in x[pos]])
+    return x[pos], 0.5 * (v[pos] + v[mirror]), 0.5 * np.sqrt(s[pos] ** 2 + s[mirror] ** 2)
+
+
+def propagator_decay(x, values, sem=None, ax=None, label=None, guide=True):
+    """The decay of a propagator profile with distance (log-log), folded over ``+-x``, with the
+    Eshelby ``x**-2`` form through the ``|x| = 1`` point as a guide; non-positive points are
+    left out of the log axes."""
+    ax = _axes(ax)
+    r, v, s = folded_profile(x, values, sem)
+    keep = v > 0
+    line = ax.errorbar(r[keep], v[keep], yerr=s[keep], marker="o", ms=4, capsize=2, label=label)
+    if guide and keep.any():
+        ax.plot(r, v[keep][0] * (r / r[keep][0]) ** -2.0, "--", lw=0.8,
+                color=line[0].get_color(), alpha=0.6)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("|x| (sacrificial bond lengths)")
+    ax.set_ylabel(r"$\delta\sigma_{sb} / \sigma_{sb}^{0}$ at $y = 0$")
+    if label is not None:
+        ax.legend(frameon=False)
+    return ax
+
+
+def modulus_ratio(param, ratio, sem=None, ax=None, xlabel="M", label=None):
+    """``G_S / G_D`` against a parameter (paper Fig. 4e, f), with standard-error bars."""
+    ax = _axes(ax)
+    ax.errorbar(np.asarray(param), np.asarray(ratio), yerr=None if sem is None else sem,
+                marker="o", ms=5, capsize=2, color="k", label=label)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(r"$G_S / G_D$")
+    ax.set_ylim(bottom=0)
+    if label is not None:
+        ax.legend(frameon=False)
+    return ax

@@ -116,3 +116,44 @@ def test_propagator_plots(double_net):
                                  label="M = 3")
     assert len(ax.lines) >= 1
     plt.close("all")
+
+
+def test_decay_exponent_recovers_a_power_law():
+    """An exact |x|^-2 profile (with a sign flip beyond |x| = 5 that the fit must skip) gives
+    p = 2; the folded profile averages +x and -x."""
+    from dnet_jax import analysis, plot
+
+    x = np.arange(-6, 7, dtype=float)
+    v = np.where(x == 0, 1.0, 0.3 * np.abs(np.where(x == 0, 1, x)) ** -2.0)
+    v[np.abs(x) == 6] = -0.01
+    fit = analysis.decay_exponent(x, v, np.full_like(v, 1e-4))
+    assert fit["x"] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    np.testing.assert_allclose([fit["p"], fit["a"]], [2.0, 0.3], rtol=1e-10)
+    r, folded, _ = plot.folded_profile(x, v + 0.01 * x)  # odd part cancels
+    np.testing.assert_allclose(folded[:5], 0.3 * r[:5] ** -2.0, rtol=1e-12)
+
+
+def test_paired_origins(double_net):
+    """Reusing origins across mu_m: the same bonds, and a stiffer matrix takes more load."""
+    from dnet_jax import implicit
+
+    st = PropagatorSettings(n_origins=15, half_width=2)
+    base = propagator(double_net, st)
+    stiff = propagator(implicit.with_stiffness(double_net, mu_m=1.0), st, origins=base["origins"])
+    np.testing.assert_array_equal(base["origins"], stiff["origins"])
+    assert stiff["dsigma_sb_profile"][1] < base["dsigma_sb_profile"][1]
+    assert stiff["dsigma_sb_profile"][3] < base["dsigma_sb_profile"][3]
+
+
+def test_decay_and_ratio_plots():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dnet_jax import plot
+
+    x = np.arange(-3, 4, dtype=float)
+    ax = plot.propagator_decay(x, 0.2 / np.maximum(np.abs(x), 1) ** 2, np.full(7, 1e-3),
+                               label="test")
+    assert ax.get_xscale() == "log" and len(ax.lines) >= 1
+    ax = plot.modulus_ratio([2, 3, 4], [0.8, 0.7, 0.6], [0.01, 0.01, 0.01])
+    assert ax.get_ylabel() == "$G_S / G_D$"

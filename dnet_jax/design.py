@@ -1,0 +1,188 @@
+"""Stiffness-versus-toughness design of the matrix network by gradient descent (optax).
+
+The paper's design goals for a double network are (i) stiffness inherited from the sacrificial
+network, ``G_D ~ G_S``, i.e. a large sacrificial share ``G_S / G_D`` of the modulus (Fig. 4e, f),
+and (ii) toughness, which it traces to a small stress propagator between sacrificial neighbours.
+A stiffer matrix helps (ii) and hurts (i): that is the trade-off. (At fixed ``mu_s`` the absolute
+``G_D`` *rises* with matrix stiffness, so "maximise G_D" alone has no trade-off; the share is the
+paper's measure of (i).)
+
+The design variables set every matrix bond's stiffness,
+
+    mu_b = exp(log_mu_m + sum_k w_k phi_k(b)),
+
+with ``log_mu_m`` a uniform level and ``w`` the weights of local structural features
+``phi`` (:func:`matrix_features`: does the bond touch a sacrificial node; how y-aligned it is).
+With ``w = 0`` this is the paper's uniform ``mu_m``; with features it is a spatial field that
+depends on local structure only, so a design found on one network applies to any other (and is
+verified on fresh seeds, not on the network it was fitted to).
+
+For each bound ``A_max`` on the toughness surrogate (``surrogate.neighbour_amplitude``), Adam
+minimises ``-G_S/G_D + penalty * log(A / A_max)**2``. The objectives conflict, so the bound is
+active at the optimum; imposing it as an equality penalty (log: scale-free) converges far better
+than a one-sided penalty, whose huge early gradients stall Adam's step size once feasible. Both terms are linear-response
+quantities with implicit gradients (CG solves), so a step costs a few batched CG solves and no
+FIRE.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from .energy import bond_vectors
+from .network import MATRIX, Network
+from .response import CGSettings, moduli
+from .surrogate import NeighbourWeights, neighbour_amplitude
+
+FEATURES = ("touches_sacrificial", "y_alignment")
+
+
+def matrix_features(net: Network) -> Float[Array, "b 2"]:
+    """Structural features of each bond, shape ``(b, 2)`` (zero for sacrificial bonds):
+    1 if a matrix bond has an end on a sacrificial node (else 0), and ``e_y**2 - 1/2`` of its
+    rest direction (+1/2 along the stretch, -1/2 across it)."""
+    b = np.asarray(net.bonds)
+    in_s = np.asarray(net.in_sacrificial)
+    d = np.asarray(bond_vectors(net, net.positions, net.box))
+    ey2 = d[:, 1] ** 2 / np.maximum(np.sum(d**2, 1), 1e-300)
+    m = np.asarray(net.kind) == MATRIX
+    phi = np.stack([(in_s[b[:, 0]] | in_s[b[:, 1]]).astype(float), ey2 - 0.5], 1)
+    return jnp.asarray(np.where(m[:, None], phi, 0.0), net.mu.dtype)
+
+
+class Design(eqx.Module):
+    """Matrix stiffness design: ``mu_b = exp(log_mu_m + features_b . weights)`` on matrix bonds.
+
+    Attributes:
+        log_mu_m: log of the uniform matrix stiffness (``mu_s = 1`` is the unit).
+        weights: feature weights, shape ``(2,)`` (see :data:`FEATURES`); zeros: uniform matrix.
+    """
+
+    log_mu_m: Float[Array, ""]
+    weights: Float[Array, " 2"]
+
+    @staticmethod
+    def uniform(mu_m: float) -> "Design":
+        return Design(jnp.log(jnp.asarray(mu_m, float)), jnp.zeros(len(FEATURES)))
+
+    def apply(self, net: Network, features=None) -> Network:
+        """``net`` with this design's matrix stiffnesses (differentiable in the design)."""
+        phi = matrix_features(net) if features is None else features
+        mu = jnp.exp(self.log_mu_m + phi @ self.weights)
+        return net.with_params(mu=jnp.where(net.kind == MATRIX, mu, net.mu))
+
+    def as_dict(self) -> dict:
+        out = {"mu_m": float(jnp.exp(self.log_mu_m))}
+        out.update({f"w_{k}": float(w) for k, w in zip(FEATURES, self.weights)})
+        return out
+
+
+class Objectives(eqx.Module):
+    """The two design objectives of a network and the modulus behind the first.
+
+    Attributes:
+        share: ``G_S / G_D``, the sacrificial share of the modulus (larger: stiffness (i)).
+        amplitude: the toughness surrogate ``A`` (smaller: toughness (ii)).
+        G_D: the double network's modulus (stress units).
+        converged: every CG solve behind them converged.
+    """
+
+    share: Float[Array, ""]
+    amplitude: Float[Array, ""]
+    G_D: Float[Array, ""]
+    converged: Array
+
+
+def objectives(net: Network, setup: NeighbourWeights,
+               cg: CGSettings = CGSettings(rtol=1e-10)) -> Objectives:
+    """Both objectives of ``net`` by linear response (differentiable in its stiffnesses)."""
+    m = moduli(net, settings=cg)
+    a, ok = neighbour_amplitude(net, setup, cg)
+    return Objectives(share=m.G_sacrificial / m.G, amplitude=a, G_D=m.G,
+                      converged=ok & m.solve.converged)
+
+
+class DesignSettings(eqx.Module):
+    """Optimiser settings: Adam steps and rate (on the log-stiffness variables), the penalty
+    weight of the surrogate bound, whether the feature weights move (``field``) or only the
+    uniform level, the allowed ``mu`` range, and the CG tolerance (1e-8: the objectives to
+    ~1e-8, ample for an optimiser; the final objectives are re-evaluated with it too)."""
+
+    steps: int = eqx.field(static=True, default=120)
+    learning_rate: float = eqx.field(static=True, default=0.05)
+    penalty: float = eqx.field(static=True, default=20.0)
+    field: bool = eqx.field(static=True, default=True)
+    mu_range: tuple = eqx.field(static=True, default=(1e-3, 1e2))
+    cg: CGSettings = CGSettings(rtol=1e-8)
+
+    def __check_init__(self):
+        if self.steps < 1 or self.learning_rate <= 0 or self.penalty <= 0:
+            raise ValueError("steps must be >= 1 and learning_rate, penalty > 0")
+        if not (0 < self.mu_range[0] < self.mu_range[1]):
+            raise ValueError(f"mu_range must satisfy 0 < low < high, got {self.mu_range}")
+
+
+def optimise(net: Network, setup: NeighbourWeights, amplitude_max: float,
+             start: Design | None = None, settings: DesignSettings = DesignSettings()):
+    """Maximise ``G_S / G_D`` subject to ``A = amplitude_max`` (the bound, active at the
+    optimum; penalty ``settings.penalty * log(A / A_max)**2``) with optax Adam.
+
+    Returns ``(design, objectives, history)``; ``history`` is a list of per-step dicts
+    (``share``, ``amplitude``, ``loss``). The log-stiffnesses are clipped so that every matrix
+    bond stays within ``settings.mu_range``.
+    """
+    import optax
+
+    if not amplitude_max > 0:
+        raise ValueError(f"amplitude_max must be > 0, got {amplitude_max}")
+    phi = matrix_features(net)
+    design = Design.uniform(0.2) if start is None else start
+    lo, hi = np.log(settings.mu_range[0]), np.log(settings.mu_range[1])
+
+    def loss_fn(d):
+        if not settings.field:
+            d = eqx.tree_at(lambda x: x.weights, d, jax.lax.stop_gradient(d.weights))
+        ob = objectives(d.apply(net, phi), setup, settings.cg)
+        return -ob.share + settings.penalty * jnp.log(ob.amplitude / amplitude_max) ** 2, ob
+
+    opt = optax.adam(settings.learning_rate)
+
+    @jax.jit
+    def step(d, state):
+        (loss, ob), g = jax.value_and_grad(loss_fn, has_aux=True)(d)
+        updates, state = opt.update(g, state, d)
+        d = optax.apply_updates(d, updates)
+        # keep every matrix stiffness in range: clip the level, then the field's spread
+        spread = jnp.abs(phi) @ jnp.abs(d.weights)
+        level = jnp.clip(d.log_mu_m, lo, hi)
+        w = d.weights * jnp.minimum(1.0, (hi - lo) / 2 / jnp.maximum(jnp.max(spread), 1e-12))
+        return Design(level, w), state, loss, ob
+
+    state = opt.init(design)
+    history = []
+    for _ in range(settings.steps):
+        design, state, loss, ob = step(design, state)
+        history.append({"loss": float(loss), "share": float(ob.share),
+                        "amplitude": float(ob.amplitude)})
+    final = jax.jit(lambda d: objectives(d.apply(net, phi), setup, settings.cg))(design)
+    return design, final, history
+
+
+def pareto_front(net: Network, setup: NeighbourWeights, bounds,
+                 settings: DesignSettings = DesignSettings()) -> list[dict]:
+    """:func:`optimise` for each surrogate bound in ``bounds``, each from the previous
+    optimum (a continuation along the front). Returns one dict per bound: the bound, the
+    design (``mu_m`` and feature weights), ``share``, ``amplitude``, ``G_D``, ``converged``."""
+    rows, start = [], None
+    for bound in sorted(bounds, reverse=True):
+        design, ob, hist = optimise(net, setup, float(bound), start, settings)
+        rows.append({"bound": float(bound), **design.as_dict(), "share": float(ob.share),
+                     "amplitude": float(ob.amplitude), "G_D": float(ob.G_D),
+                     "converged": bool(ob.converged), "final_loss": hist[-1]["loss"],
+                     "design": design})
+        start = design
+    return rows
