@@ -47,6 +47,9 @@ class FireSettings(eqx.Module):
         n_min, f_inc, f_dec, alpha_start, f_alpha: the usual FIRE constants (Bitzek et al.).
         force_scale: internal force scaling that keeps jax-md's 1e-6 regularisation negligible
             (trajectory-neutral; see the module docstring).
+        stable_dt: cap the time step below the velocity-Verlet stability limit of the
+            network's stiffest mode (:func:`stability_mass`); without it a stiff matrix
+            (``mu_m`` of 1 and more) at large strain makes FIRE oscillate without converging.
     """
 
     force_tol: float = eqx.field(static=True, default=1e-6)
@@ -59,6 +62,7 @@ class FireSettings(eqx.Module):
     alpha_start: float = eqx.field(static=True, default=0.1)
     f_alpha: float = eqx.field(static=True, default=0.99)
     force_scale: float = eqx.field(static=True, default=1e6)
+    stable_dt: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
         if not (0 < self.force_tol < 1):
@@ -100,6 +104,35 @@ def force_norms(net: Network, forces) -> tuple[Array, Array]:
     f2 = jnp.where(net.node_valid, jnp.sum(forces**2, axis=-1), 0.0)
     n = jnp.maximum(jnp.sum(net.node_valid), 1)
     return jnp.sqrt(jnp.sum(f2) / n), jnp.sqrt(jnp.max(f2))
+
+
+def stability_mass(net: Network, positions, box, dt_max: float):
+    """FIRE node mass that keeps ``dt_max`` inside the velocity-Verlet stability limit.
+
+    MD with mass ``m`` and step ``dt`` follows the same trajectory as mass 1 and step
+    ``dt / sqrt(m)`` (FIRE's velocity mixing is scale-free), so a mass is a time-step cap
+    without touching jax-md's FIRE. The limit is ``dt < 2 / sqrt(lambda_max)``; Gershgorin's
+    bound ``lambda_max <= max_i 2 sum_{b at i} (k_b + |T_b| / l_b)`` over each node's bonds
+    gives ``m = max(1, (dt_max sqrt(lambda_bound) / (2 c))**2)``. The bound overestimates
+    ``lambda_max`` (by about 1.5x on generated networks), and ``c = 1.2`` uses part of that
+    slack: it is the smallest value at which the default networks (``mu_m = 0.2``, up to
+    ``eps = 2``) keep ``m = 1``, so their runs are unchanged, while ``mu_m = 1`` gets ``m`` of
+    about 1.3 at rest and 2.4 at ``eps = 2`` (where ``dt_max = 0.4`` made FIRE oscillate).
+    """
+    from .energy import bond_vectors, spring_constants
+
+    d = bond_vectors(net, positions, box)
+    l = jnp.linalg.norm(d, axis=-1)
+    k = spring_constants(net)
+    t = jnp.abs(k * (l - net.l0)) / jnp.where(l > 0, l, 1.0)
+    row = 2.0 * (k + t)
+    n = positions.shape[0]
+    bound = jnp.max(jax.ops.segment_sum(row, net.bonds[:, 0], n)
+                    + jax.ops.segment_sum(row, net.bonds[:, 1], n))
+    return jnp.maximum(1.0, (dt_max * jnp.sqrt(bound) / (2.0 * _STABILITY_SLACK)) ** 2)
+
+
+_STABILITY_SLACK = 1.2
 
 
 def fire_minimizer(force_fn, shift_fn, settings: FireSettings):
@@ -153,7 +186,9 @@ def relax(net: Network, box, positions=None, settings: FireSettings = FireSettin
         state, step = carry
         return apply(state), step + 1
 
-    state0 = init(s0)
+    mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
+            else jnp.ones((), s0.dtype))
+    state0 = init(s0, mass=mass)
     state, steps = jax.lax.while_loop(cond, body, (state0, jnp.zeros((), jnp.int32)))
     f_rms, f_max = force_norms(net, unscale(state.force))
     return RelaxResult(

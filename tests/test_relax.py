@@ -104,3 +104,23 @@ def test_bad_settings_raise():
         relax.FireSettings(force_tol=-1.0)
     with pytest.raises(ValueError, match="max_steps"):
         relax.FireSettings(max_steps=0)
+
+
+def test_stiff_matrix_at_large_strain_needs_the_stable_time_step(double_net):
+    """mu_m = 1 at eps = 1: the default dt_max = 0.4 is past the Verlet limit of the stiffest
+    modes, and FIRE oscillates (about 2e4 steps here); the stability mass caps the step and
+    it converges in a few hundred. Default networks (mu_m = 0.2) keep mass 1."""
+    from dnet_jax import implicit
+
+    stiff = implicit.with_stiffness(double_net, mu_m=1.0)
+    box = energy.strained_box(stiff.box, 1.0)
+    fast = relax.relax_jit(stiff, box, None, relax.FireSettings(force_tol=1e-8, max_steps=5000))
+    slow = relax.relax_jit(stiff, box, None, relax.FireSettings(force_tol=1e-8, max_steps=5000,
+                                                                stable_dt=False))
+    assert bool(fast.converged) and int(fast.steps) < 1000
+    assert not bool(slow.converged)
+    assert float(relax.stability_mass(stiff, stiff.positions, box, 0.4)) > 1.5
+    for eps in (0.0, 2.0):
+        m = relax.stability_mass(double_net, double_net.positions,
+                                 energy.strained_box(double_net.box, eps), 0.4)
+        assert float(m) == 1.0
