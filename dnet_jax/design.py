@@ -112,8 +112,8 @@ class DesignSettings(eqx.Module):
     uniform level, the allowed ``mu`` range, and the CG tolerance (1e-8: the objectives to
     ~1e-8, ample for an optimiser; the final objectives are re-evaluated with it too)."""
 
-    steps: int = eqx.field(static=True, default=120)
-    learning_rate: float = eqx.field(static=True, default=0.05)
+    steps: int = eqx.field(static=True, default=100)
+    learning_rate: float = eqx.field(static=True, default=0.1)
     penalty: float = eqx.field(static=True, default=20.0)
     field: bool = eqx.field(static=True, default=True)
     mu_range: tuple = eqx.field(static=True, default=(1e-3, 1e2))
@@ -149,7 +149,8 @@ def optimise(net: Network, setup: NeighbourWeights, amplitude_max: float,
         ob = objectives(d.apply(net, phi), setup, settings.cg)
         return -ob.share + settings.penalty * jnp.log(ob.amplitude / amplitude_max) ** 2, ob
 
-    opt = optax.adam(settings.learning_rate)
+    # cosine decay to 5 % of the rate: large early steps, then a settled optimum
+    opt = optax.adam(optax.cosine_decay_schedule(settings.learning_rate, settings.steps, 0.05))
 
     @jax.jit
     def step(d, state):

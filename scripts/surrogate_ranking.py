@@ -49,13 +49,22 @@ def main(argv=None):
     p.add_argument("--mu-m", type=float, nargs="+", default=[0.05, 0.1, 0.2, 0.5, 1.0])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--preset", default="fast")
-    p.add_argument("--stop-fraction", type=float, default=0.1,
-                   help="stop once the stress is below this fraction of its peak (eps* is found)")
+    p.add_argument("--stop-fraction", type=float, default=0.5,
+                   help="stop once the stress is below this fraction of its peak: eps* is then found, and a stiff matrix's post-failure remnant, where FIRE converges slowly, is not run")
     p.add_argument("--n-origins", type=int, default=200)
     p.add_argument("-o", "--output", default="out/surrogate_ranking.json")
     p.add_argument("--figure", default="docs/surrogate_ranking.png")
+    p.add_argument("--replot", action="store_true", help="only redraw the figure from --output")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore", RuntimeWarning)
+    if args.replot:
+        import json
+
+        with open(args.output) as f:
+            saved = json.load(f)
+        args.M = sorted({r["M"] for r in saved["rows"]})
+        args.mu_m = sorted({r["mu_m"] for r in saved["rows"]})
+        return figure(saved["rows"], args, saved)
     protocol = preset(args.preset, stop_fraction=args.stop_fraction)
     objectives = jax.jit(design.objectives)
     rows = []
@@ -101,12 +110,20 @@ def main(argv=None):
     print("within fixed mu_m (M varies):",
           {k: round(v, 3) for k, v in out["within_fixed_mu_m"].items()})
     write_json(args.output, {"N_M": args.n**2, "preset": args.preset, "rows": rows, **out})
+    figure(rows, args, out)
+
+
+def figure(rows, args, out):
+    import os
 
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    A = np.array([r["A"] for r in rows])
+    eps = np.array([r["eps_star"] for r in rows])
+    os.makedirs(os.path.dirname(os.path.abspath(args.figure)), exist_ok=True)
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     for M, marker in zip(args.M, "osD^v"):
         sel = np.array([r["M"] == M for r in rows])
