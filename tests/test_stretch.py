@@ -268,3 +268,27 @@ def test_unknown_cascade_rule_is_refused():
     with pytest.raises(ValueError, match="cascade"):
         StretchProtocol(cascade="avalanche")
     assert StretchProtocol(cascade="all").cascade == "all"
+
+
+def test_stop_rule_stops_a_stalled_run():
+    """Past a break, ``max_unconverged`` consecutive unconverged events stop the run; before
+    any break, or when convergence returns in between, they do not."""
+    from types import SimpleNamespace
+
+    from dnet_jax.scenes.protocol import StopRule, StretchProtocol
+
+    def ev(eps, broke, converged, sigma=1.0):
+        return SimpleNamespace(eps=eps, broke=broke, converged=converged,
+                               stress=np.full((3, 2, 2), sigma))
+
+    rule = StopRule(StretchProtocol(max_unconverged=3))
+    assert not any(rule.update(ev(0.1 * i, False, False)) for i in range(5))  # no break yet
+    assert not rule.update(ev(0.6, True, True))
+    assert not rule.update(ev(0.7, False, False)) and not rule.update(ev(0.8, False, False))
+    assert not rule.update(ev(0.9, False, True))  # converged again: the count restarts
+    assert not rule.update(ev(1.0, False, False)) and not rule.update(ev(1.1, False, False))
+    assert rule.update(ev(1.2, False, False))
+    off = StopRule(StretchProtocol(max_unconverged=0), [ev(0.6, True, True)])
+    assert not any(off.update(ev(1.0 + 0.1 * i, False, False)) for i in range(5))
+    with pytest.raises(ValueError, match="max_unconverged"):
+        StretchProtocol(max_unconverged=-1)

@@ -34,6 +34,10 @@ class StretchProtocol(eqx.Module):
         max_strain: stop at this strain.
         stop_fraction: stop once the stress after the peak falls below this fraction of it.
         max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
+        max_unconverged: stop after this many consecutive events, after the first break, whose
+            relaxations did not converge (0: never). Past a large cascade a nearly broken
+            network can creep with no equilibrium in reach: FIRE stalls at the step limit while
+            the strain advances by ``root_tol`` per event, and the run would crawl on.
         cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
             ``"all"`` (break every over-threshold bond, relax, repeat: faster) or
             ``"overdamped"`` (overdamped dynamics after the first break: the authors' code).
@@ -60,6 +64,7 @@ class StretchProtocol(eqx.Module):
     max_strain: float = eqx.field(static=True, default=3.0)
     stop_fraction: float = eqx.field(static=True, default=1e-3)
     max_fire_steps: int = eqx.field(static=True, default=200_000)
+    max_unconverged: int = eqx.field(static=True, default=3)
     cascade: str = eqx.field(static=True, default="quasistatic")
     root_method: str = eqx.field(static=True, default="bisect")
     warm_start: str = eqx.field(static=True, default="affine")
@@ -83,6 +88,8 @@ class StretchProtocol(eqx.Module):
              f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}"),
             (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
              f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
+            (isinstance(self.max_unconverged, int) and self.max_unconverged >= 0,
+             f"max_unconverged must be an integer >= 0, got {self.max_unconverged}"),
             (isinstance(self.max_skip, int) and self.max_skip >= 1,
              f"max_skip must be an integer >= 1, got {self.max_skip}"),
             (isinstance(self.max_root_trials, int) and self.max_root_trials >= 1,
@@ -134,12 +141,14 @@ def check_precision(protocol: StretchProtocol, dtype) -> None:
 
 class StopRule:
     """The stop rule, fed one event at a time (constant cost per event): stop at ``max_strain``,
-    or once the stress has fallen below ``stop_fraction`` of its peak after at least one break.
+    once the stress has fallen below ``stop_fraction`` of its peak after at least one break, or
+    after ``max_unconverged`` consecutive unconverged events after the first break.
     """
 
     def __init__(self, protocol: StretchProtocol, events=()):
         self.protocol = protocol
         self.peak, self.broke, self.stop = -float("inf"), False, False
+        self.unconverged = 0
         for e in events:
             self.update(e)
 
@@ -148,7 +157,9 @@ class StopRule:
         self.peak = max(self.peak, sig)
         self.broke = self.broke or bool(event.broke)
         p = self.protocol
-        self.stop = (float(event.eps) >= p.max_strain or (
+        self.unconverged = 0 if bool(event.converged) else self.unconverged + 1
+        stalled = self.broke and p.max_unconverged > 0 and self.unconverged >= p.max_unconverged
+        self.stop = (float(event.eps) >= p.max_strain or stalled or (
             self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak))
         return self.stop
 
