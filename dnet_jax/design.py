@@ -126,6 +126,41 @@ class DesignSettings(eqx.Module):
             raise ValueError(f"mu_range must satisfy 0 < low < high, got {self.mu_range}")
 
 
+def _optimizer(settings: DesignSettings):
+    import optax
+
+    # cosine decay to 5 % of the rate: large early steps, then a settled optimum
+    return optax.adam(optax.cosine_decay_schedule(settings.learning_rate, settings.steps, 0.05))
+
+
+def _loss(d: Design, net, setup, phi, amplitude_max, settings: DesignSettings):
+    if not settings.field:
+        d = eqx.tree_at(lambda x: x.weights, d, jax.lax.stop_gradient(d.weights))
+    ob = objectives(d.apply(net, phi), setup, settings.cg)
+    return -ob.share + settings.penalty * jnp.log(ob.amplitude / amplitude_max) ** 2, ob
+
+
+@eqx.filter_jit
+def _step(d: Design, state, net, setup, phi, amplitude_max, settings: DesignSettings):
+    """One Adam step (compiled once per network shape and settings; the bound is traced)."""
+    import optax
+
+    (loss, ob), g = jax.value_and_grad(_loss, has_aux=True)(d, net, setup, phi, amplitude_max,
+                                                            settings)
+    updates, state = _optimizer(settings).update(g, state, d)
+    d = optax.apply_updates(d, updates)
+    # keep every matrix stiffness in range: clip the level, then the field's spread
+    lo, hi = np.log(settings.mu_range[0]), np.log(settings.mu_range[1])
+    spread = jnp.abs(phi) @ jnp.abs(d.weights)
+    level = jnp.clip(d.log_mu_m, lo, hi)
+    w = d.weights * jnp.minimum(1.0, (hi - lo) / 2 / jnp.maximum(jnp.max(spread), 1e-12))
+    return Design(level, w), state, loss, ob
+
+
+_objectives_jit = eqx.filter_jit(lambda d, net, setup, phi, cg: objectives(d.apply(net, phi),
+                                                                            setup, cg))
+
+
 def optimise(net: Network, setup: NeighbourWeights, amplitude_max: float,
              start: Design | None = None, settings: DesignSettings = DesignSettings()):
     """Maximise ``G_S / G_D`` subject to ``A = amplitude_max`` (the bound, active at the
@@ -135,41 +170,20 @@ def optimise(net: Network, setup: NeighbourWeights, amplitude_max: float,
     (``share``, ``amplitude``, ``loss``). The log-stiffnesses are clipped so that every matrix
     bond stays within ``settings.mu_range``.
     """
-    import optax
-
     if not amplitude_max > 0:
         raise ValueError(f"amplitude_max must be > 0, got {amplitude_max}")
     phi = matrix_features(net)
     design = Design.uniform(0.2) if start is None else start
-    lo, hi = np.log(settings.mu_range[0]), np.log(settings.mu_range[1])
-
-    def loss_fn(d):
-        if not settings.field:
-            d = eqx.tree_at(lambda x: x.weights, d, jax.lax.stop_gradient(d.weights))
-        ob = objectives(d.apply(net, phi), setup, settings.cg)
-        return -ob.share + settings.penalty * jnp.log(ob.amplitude / amplitude_max) ** 2, ob
-
-    # cosine decay to 5 % of the rate: large early steps, then a settled optimum
-    opt = optax.adam(optax.cosine_decay_schedule(settings.learning_rate, settings.steps, 0.05))
-
-    @jax.jit
-    def step(d, state):
-        (loss, ob), g = jax.value_and_grad(loss_fn, has_aux=True)(d)
-        updates, state = opt.update(g, state, d)
-        d = optax.apply_updates(d, updates)
-        # keep every matrix stiffness in range: clip the level, then the field's spread
-        spread = jnp.abs(phi) @ jnp.abs(d.weights)
-        level = jnp.clip(d.log_mu_m, lo, hi)
-        w = d.weights * jnp.minimum(1.0, (hi - lo) / 2 / jnp.maximum(jnp.max(spread), 1e-12))
-        return Design(level, w), state, loss, ob
-
-    state = opt.init(design)
+    design = Design(jnp.asarray(design.log_mu_m, net.mu.dtype),
+                    jnp.asarray(design.weights, net.mu.dtype))
+    bound = jnp.asarray(amplitude_max, net.mu.dtype)
+    state = _optimizer(settings).init(design)
     history = []
     for _ in range(settings.steps):
-        design, state, loss, ob = step(design, state)
+        design, state, loss, ob = _step(design, state, net, setup, phi, bound, settings)
         history.append({"loss": float(loss), "share": float(ob.share),
                         "amplitude": float(ob.amplitude)})
-    final = jax.jit(lambda d: objectives(d.apply(net, phi), setup, settings.cg))(design)
+    final = _objectives_jit(design, net, setup, phi, settings.cg)
     return design, final, history
 
 
