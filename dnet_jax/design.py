@@ -1,24 +1,27 @@
 """Stiffness-versus-toughness design of the matrix network by gradient descent (optax).
 
 The paper's design goals for a double network are (i) stiffness inherited from the sacrificial
-network, ``G_D ~ G_S``, i.e. a large sacrificial share ``G_S / G_D`` of the modulus (Fig. 4e, f),
-and (ii) toughness, which it traces to a small stress propagator between sacrificial neighbours.
-A stiffer matrix helps (ii) and hurts (i): that is the trade-off. (At fixed ``mu_s`` the absolute
-``G_D`` *rises* with matrix stiffness, so "maximise G_D" alone has no trade-off; the share is the
-paper's measure of (i).)
+network, "significantly greater than that of the matrix" (``G_D = 3.11 G_M`` at its compromise):
+a large stiffness gain ``G_D / G_M_alone`` over the matrix network alone; and (ii) toughness,
+which it traces to a small stress propagator between sacrificial neighbours. A stiffer matrix
+helps (ii) and hurts (i): that is the trade-off. (At fixed ``mu_s`` the absolute ``G_D`` *rises*
+with matrix stiffness, so "maximise G_D" alone has no trade-off. The sacrificial share
+``G_S / G_D`` of Fig. 4e, f is reported but not optimised: a non-uniform matrix can make the
+matrix part of the slope negative and the share exceed 1, which an optimiser exploits.)
 
 The design variables set every matrix bond's stiffness,
 
     mu_b = exp(log_mu_m + sum_k w_k phi_k(b)),
 
-with ``log_mu_m`` a uniform level and ``w`` the weights of local structural features
-``phi`` (:func:`matrix_features`: does the bond touch a sacrificial node; how y-aligned it is).
+with ``log_mu_m`` a uniform level and ``w`` the weights of local, isotropic structural
+features ``phi`` (:func:`matrix_features`: does the bond touch a sacrificial node; its rest
+length).
 With ``w = 0`` this is the paper's uniform ``mu_m``; with features it is a spatial field that
 depends on local structure only, so a design found on one network applies to any other (and is
 verified on fresh seeds, not on the network it was fitted to).
 
 For each bound ``A_max`` on the toughness surrogate (``surrogate.neighbour_amplitude``), Adam
-minimises ``-G_S/G_D + penalty * log(A / A_max)**2``. The objectives conflict, so the bound is
+minimises ``-log(G_D / G_M_alone) + penalty * log(A / A_max)**2``. The objectives conflict, so the bound is
 active at the optimum; imposing it as an equality penalty (log: scale-free) converges far better
 than a one-sided penalty, whose huge early gradients stall Adam's step size once feasible. Both terms are linear-response
 quantities with implicit gradients (CG solves), so a step costs a few batched CG solves and no
@@ -33,24 +36,29 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from .energy import bond_vectors
 from .network import MATRIX, Network
 from .response import CGSettings, moduli
 from .surrogate import NeighbourWeights, neighbour_amplitude
 
-FEATURES = ("touches_sacrificial", "y_alignment")
+FEATURES = ("touches_sacrificial", "rest_length")
 
 
 def matrix_features(net: Network) -> Float[Array, "b 2"]:
-    """Structural features of each bond, shape ``(b, 2)`` (zero for sacrificial bonds):
-    1 if a matrix bond has an end on a sacrificial node (else 0), and ``e_y**2 - 1/2`` of its
-    rest direction (+1/2 along the stretch, -1/2 across it)."""
+    """Structural features of each bond, shape ``(b, 2)`` (zero for sacrificial bonds): 1 if
+    a matrix bond has an end on a sacrificial node (else 0), and its rest length relative to
+    the mean matrix rest length, ``l0 / <l0> - 1``.
+
+    Both are isotropic on purpose. An orientation feature (how y-aligned a bond is) lets the
+    optimiser make the matrix soft along the stretch only: the matrix alone then has almost
+    no modulus in that one direction and any stiffness ratio blows up (observed: gains of
+    -160 to +130 on verification networks), a design that is not stiffer in any useful sense.
+    """
     b = np.asarray(net.bonds)
     in_s = np.asarray(net.in_sacrificial)
-    d = np.asarray(bond_vectors(net, net.positions, net.box))
-    ey2 = d[:, 1] ** 2 / np.maximum(np.sum(d**2, 1), 1e-300)
     m = np.asarray(net.kind) == MATRIX
-    phi = np.stack([(in_s[b[:, 0]] | in_s[b[:, 1]]).astype(float), ey2 - 0.5], 1)
+    l0 = np.asarray(net.l0)
+    rel = l0 / (l0[m].mean() if m.any() else 1.0) - 1.0
+    phi = np.stack([(in_s[b[:, 0]] | in_s[b[:, 1]]).astype(float), rel], 1)
     return jnp.asarray(np.where(m[:, None], phi, 0.0), net.mu.dtype)
 
 
@@ -82,18 +90,24 @@ class Design(eqx.Module):
 
 
 class Objectives(eqx.Module):
-    """The two design objectives of a network and the modulus behind the first.
+    """The two design objectives of a network and the moduli behind the first.
 
     Attributes:
-        share: ``G_S / G_D``, the sacrificial share of the modulus (larger: stiffness (i)).
+        gain: ``G_D / G_M_alone``, the stiffness gained over the matrix network alone (the
+            paper's ``G_D = 3.11 G_M`` at its compromise; larger: stiffness (i)).
         amplitude: the toughness surrogate ``A`` (smaller: toughness (ii)).
-        G_D: the double network's modulus (stress units).
+        share: ``G_S / G_D``, the sacrificial share of the double network's modulus (Fig. 4e,
+            f); reported, not optimised: with a non-uniform matrix the matrix part of the slope
+            can turn negative and the share exceed 1.
+        G_D, G_M_alone: the double network's and the matrix network's moduli (stress units).
         converged: every CG solve behind them converged.
     """
 
-    share: Float[Array, ""]
+    gain: Float[Array, ""]
     amplitude: Float[Array, ""]
+    share: Float[Array, ""]
     G_D: Float[Array, ""]
+    G_M_alone: Float[Array, ""]
     converged: Array
 
 
@@ -101,15 +115,19 @@ def objectives(net: Network, setup: NeighbourWeights,
                cg: CGSettings = CGSettings(rtol=1e-10)) -> Objectives:
     """Both objectives of ``net`` by linear response (differentiable in its stiffnesses)."""
     m = moduli(net, settings=cg)
+    alone = moduli(net.only_kind(MATRIX), settings=cg)
     a, ok = neighbour_amplitude(net, setup, cg)
-    return Objectives(share=m.G_sacrificial / m.G, amplitude=a, G_D=m.G,
-                      converged=ok & m.solve.converged)
+    return Objectives(gain=m.G / alone.G, amplitude=a, share=m.G_sacrificial / m.G, G_D=m.G,
+                      G_M_alone=alone.G,
+                      converged=ok & m.solve.converged & alone.solve.converged)
 
 
 class DesignSettings(eqx.Module):
     """Optimiser settings: Adam steps and rate (on the log-stiffness variables), the penalty
     weight of the surrogate bound, whether the feature weights move (``field``) or only the
-    uniform level, the allowed ``mu`` range, and the CG tolerance (1e-8: the objectives to
+    uniform level, the allowed range of the level, the largest log-factor ``max_spread`` by
+    which the field may move one bond from the level (ln 10: within a decade), and the CG
+    tolerance (1e-8: the objectives to
     ~1e-8, ample for an optimiser; the final objectives are re-evaluated with it too)."""
 
     steps: int = eqx.field(static=True, default=100)
@@ -117,6 +135,7 @@ class DesignSettings(eqx.Module):
     penalty: float = eqx.field(static=True, default=20.0)
     field: bool = eqx.field(static=True, default=True)
     mu_range: tuple = eqx.field(static=True, default=(1e-3, 1e2))
+    max_spread: float = eqx.field(static=True, default=float(np.log(10.0)))
     cg: CGSettings = CGSettings(rtol=1e-8)
 
     def __check_init__(self):
@@ -137,7 +156,7 @@ def _loss(d: Design, net, setup, phi, amplitude_max, settings: DesignSettings):
     if not settings.field:
         d = eqx.tree_at(lambda x: x.weights, d, jax.lax.stop_gradient(d.weights))
     ob = objectives(d.apply(net, phi), setup, settings.cg)
-    return -ob.share + settings.penalty * jnp.log(ob.amplitude / amplitude_max) ** 2, ob
+    return -jnp.log(ob.gain) + settings.penalty * jnp.log(ob.amplitude / amplitude_max) ** 2, ob
 
 
 @eqx.filter_jit
@@ -153,7 +172,7 @@ def _step(d: Design, state, net, setup, phi, amplitude_max, settings: DesignSett
     lo, hi = np.log(settings.mu_range[0]), np.log(settings.mu_range[1])
     spread = jnp.abs(phi) @ jnp.abs(d.weights)
     level = jnp.clip(d.log_mu_m, lo, hi)
-    w = d.weights * jnp.minimum(1.0, (hi - lo) / 2 / jnp.maximum(jnp.max(spread), 1e-12))
+    w = d.weights * jnp.minimum(1.0, settings.max_spread / jnp.maximum(jnp.max(spread), 1e-12))
     return Design(level, w), state, loss, ob
 
 
@@ -163,12 +182,13 @@ _objectives_jit = eqx.filter_jit(lambda d, net, setup, phi, cg: objectives(d.app
 
 def optimise(net: Network, setup: NeighbourWeights, amplitude_max: float,
              start: Design | None = None, settings: DesignSettings = DesignSettings()):
-    """Maximise ``G_S / G_D`` subject to ``A = amplitude_max`` (the bound, active at the
-    optimum; penalty ``settings.penalty * log(A / A_max)**2``) with optax Adam.
+    """Maximise the stiffness gain ``G_D / G_M_alone`` subject to ``A = amplitude_max`` (the
+    bound, active at the optimum) with optax Adam: the loss is
+    ``-log(gain) + settings.penalty * log(A / A_max)**2``.
 
     Returns ``(design, objectives, history)``; ``history`` is a list of per-step dicts
-    (``share``, ``amplitude``, ``loss``). The log-stiffnesses are clipped so that every matrix
-    bond stays within ``settings.mu_range``.
+    (``gain``, ``share``, ``amplitude``, ``loss``). The level is clipped to
+    ``settings.mu_range`` and the field to ``settings.max_spread``.
     """
     if not amplitude_max > 0:
         raise ValueError(f"amplitude_max must be > 0, got {amplitude_max}")
@@ -181,7 +201,7 @@ def optimise(net: Network, setup: NeighbourWeights, amplitude_max: float,
     history = []
     for _ in range(settings.steps):
         design, state, loss, ob = _step(design, state, net, setup, phi, bound, settings)
-        history.append({"loss": float(loss), "share": float(ob.share),
+        history.append({"loss": float(loss), "gain": float(ob.gain), "share": float(ob.share),
                         "amplitude": float(ob.amplitude)})
     final = _objectives_jit(design, net, setup, phi, settings.cg)
     return design, final, history
@@ -191,12 +211,14 @@ def pareto_front(net: Network, setup: NeighbourWeights, bounds,
                  settings: DesignSettings = DesignSettings()) -> list[dict]:
     """:func:`optimise` for each surrogate bound in ``bounds``, each from the previous
     optimum (a continuation along the front). Returns one dict per bound: the bound, the
-    design (``mu_m`` and feature weights), ``share``, ``amplitude``, ``G_D``, ``converged``."""
+    design (``mu_m`` and feature weights), ``gain``, ``share``, ``amplitude``, ``G_D``,
+    ``G_M_alone``, ``converged``."""
     rows, start = [], None
     for bound in sorted(bounds, reverse=True):
         design, ob, hist = optimise(net, setup, float(bound), start, settings)
-        rows.append({"bound": float(bound), **design.as_dict(), "share": float(ob.share),
-                     "amplitude": float(ob.amplitude), "G_D": float(ob.G_D),
+        rows.append({"bound": float(bound), **design.as_dict(), "gain": float(ob.gain),
+                     "share": float(ob.share), "amplitude": float(ob.amplitude),
+                     "G_D": float(ob.G_D), "G_M_alone": float(ob.G_M_alone),
                      "converged": bool(ob.converged), "final_loss": hist[-1]["loss"],
                      "design": design})
         start = design

@@ -174,16 +174,17 @@ def modulus_ratio(param, ratio, sem=None, ax=None, xlabel="M", label=None):
     return ax
 
 
-def design_front(amplitude, share, ax=None, label=None, style="o"):
-    """A stiffness-versus-toughness front: the sacrificial share ``G_S/G_D`` (up: stiffer
-    like the sacrificial network) against the surrogate ``A`` (left: less stress propagated,
-    tougher). ``style`` is a matplotlib format string."""
+def design_front(amplitude, stiffness, ax=None, label=None, style="o",
+                 ylabel=r"stiffness gain $G_D / G_M^{alone}$"):
+    """A stiffness-versus-toughness front: a stiffness objective (default the gain
+    ``G_D / G_M_alone``; up: stiffer than the matrix) against the surrogate ``A`` (left: less
+    stress propagated, tougher). ``style`` is a matplotlib format string."""
     ax = _axes(ax)
     a = np.asarray(amplitude)
     order = np.argsort(a) if style == "-" else np.arange(a.size)
-    ax.plot(a[order], np.asarray(share)[order], style, label=label)
+    ax.plot(a[order], np.asarray(stiffness)[order], style, label=label)
     ax.set_xlabel("toughness surrogate A (propagator at x = ±1; lower is tougher)")
-    ax.set_ylabel(r"$G_S / G_D$")
+    ax.set_ylabel(ylabel)
     if label is not None:
         ax.legend(frameon=False)
     return ax

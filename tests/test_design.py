@@ -22,7 +22,8 @@ def test_features_and_uniform_design(double_net):
     assert np.all(phi[kind == SACRIFICIAL] == 0)
     m = kind == MATRIX
     assert set(np.unique(phi[m, 0])) <= {0.0, 1.0} and 0 < phi[m, 0].mean() < 1
-    assert np.all(np.abs(phi[m, 1]) <= 0.5 + 1e-12)
+    np.testing.assert_allclose(phi[m, 1].mean(), 0.0, atol=1e-12)
+    assert np.all(phi[m, 1] > -1)
     # the uniform design at the generated mu_m is the generated network
     same = design.Design.uniform(0.2).apply(double_net)
     np.testing.assert_allclose(same.mu, double_net.mu, rtol=1e-14)
@@ -34,11 +35,13 @@ def test_features_and_uniform_design(double_net):
 
 def test_uniform_optimum_is_the_inverse_of_the_front(double_net, setup):
     """With only mu_m free the front is one curve, so the constrained optimum is the mu_m at
-    which A equals the bound; Adam must find it (to 3 %) from mu_m = 0.2."""
+    which A equals the bound; Adam must find it (to 3 %) from mu_m = 0.2. (A stiff penalty:
+    the default one balances the gain against the bound a few per cent off it.)"""
     target = design.Design.uniform(0.3)
     bound = float(design.objectives(target.apply(double_net), setup).amplitude)
     d, ob, hist = design.optimise(double_net, setup, bound,
-                                  settings=design.DesignSettings(steps=60, field=False))
+                                  settings=design.DesignSettings(steps=60, field=False,
+                                                                 penalty=500.0))
     assert bool(ob.converged)
     np.testing.assert_allclose(float(jnp.exp(d.log_mu_m)), 0.3, rtol=0.03)
     np.testing.assert_allclose(float(ob.amplitude), bound, rtol=0.03)
@@ -47,13 +50,21 @@ def test_uniform_optimum_is_the_inverse_of_the_front(double_net, setup):
         design.optimise(double_net, setup, -1.0)
 
 
-def test_share_gradient(double_net, setup):
-    def share(log_mu):
-        return design.objectives(design.Design(log_mu, jnp.zeros(2)).apply(double_net),
-                                 setup).share
+def test_objective_gradients(double_net, setup):
+    """The stiffness gain G_D/G_M_alone and the share G_S/G_D against central differences in
+    the level and in a feature weight; both fall as the matrix stiffens."""
+    def objs(log_mu, w):
+        ob = design.objectives(design.Design(log_mu, jnp.array([w, 0.0])).apply(double_net),
+                               setup)
+        return jnp.stack([ob.gain, ob.share])
 
-    g = jax.grad(share)(jnp.log(0.2))
+    jac = jax.jacrev(objs, argnums=(0, 1))(jnp.log(0.2), 0.0)
     h = 1e-5
-    fd = (share(jnp.log(0.2) + h) - share(jnp.log(0.2) - h)) / (2 * h)
-    np.testing.assert_allclose(g, fd, rtol=1e-5)
-    assert float(g) < 0  # a stiffer matrix lowers the sacrificial share
+    fd_level = (objs(jnp.log(0.2) + h, 0.0) - objs(jnp.log(0.2) - h, 0.0)) / (2 * h)
+    fd_w = (objs(jnp.log(0.2), h) - objs(jnp.log(0.2), -h)) / (2 * h)
+    np.testing.assert_allclose(jac[0], fd_level, rtol=1e-5)
+    np.testing.assert_allclose(jac[1], fd_w, rtol=1e-5)
+    assert np.all(np.asarray(jac[0]) < 0)
+    ob = design.objectives(double_net, setup)
+    np.testing.assert_allclose(ob.gain, ob.G_D / ob.G_M_alone, rtol=1e-14)
+    assert 1.0 < float(ob.gain) < 10.0
