@@ -87,7 +87,6 @@ def main(argv=None):
     for row in sorted(rows, key=lambda r: (order[r["case"]], r["value"], r["seed"])):
         groups.setdefault((row["case"], row["value"]), []).append(row)
     summary = []
-    single = np.mean([r["at_pm1"] for r in groups[("single", 0.0)]])
     print(f"\nN_M = {args.n}^2, {len(args.seeds)} seeds; P = dsigma_sb profile at y = 0")
     print("| network | P(x = +-1) | ratio to single | decay exponent p (x = 1..6) | G_S/G_D |")
     print("|---|---|---|---|---|")
