@@ -58,10 +58,11 @@ def test_objective_gradients(double_net, setup):
                                setup)
         return jnp.stack([ob.gain, ob.share])
 
-    jac = jax.jacrev(objs, argnums=(0, 1))(jnp.log(0.2), 0.0)
+    jac = jax.jit(jax.jacrev(objs, argnums=(0, 1)))(jnp.log(0.2), 0.0)
+    f = jax.jit(objs)
     h = 1e-5
-    fd_level = (objs(jnp.log(0.2) + h, 0.0) - objs(jnp.log(0.2) - h, 0.0)) / (2 * h)
-    fd_w = (objs(jnp.log(0.2), h) - objs(jnp.log(0.2), -h)) / (2 * h)
+    fd_level = (f(jnp.log(0.2) + h, 0.0) - f(jnp.log(0.2) - h, 0.0)) / (2 * h)
+    fd_w = (f(jnp.log(0.2), h) - f(jnp.log(0.2), -h)) / (2 * h)
     np.testing.assert_allclose(jac[0], fd_level, rtol=1e-5)
     np.testing.assert_allclose(jac[1], fd_w, rtol=1e-5)
     assert np.all(np.asarray(jac[0]) < 0)
