@@ -12,8 +12,9 @@ By the implicit function theorem the relaxed positions move with ``theta`` as
 
 so a derivative of anything computed from the relaxed state costs one linear solve with ``H``
 (a CG with Hessian-vector products), whatever FIRE did to get there. :func:`equilibrium` is
-``jax.lax.custom_root`` with FIRE (plus Newton polishing to round-off) as the forward solver and
-that CG, itself a ``custom_linear_solve``, as the tangent solver: ``jax.grad``, ``jax.jvp`` and
+``jax.lax.custom_root`` with FIRE (plus Newton polishing to round-off,
+``response.newton_refine``) as the forward solver and that CG, itself a
+``custom_linear_solve``, as the tangent solver: ``jax.grad``, ``jax.jvp`` and
 ``jax.vmap`` all work, and the linear-response functions (``response.moduli``,
 ``bond_removal.removal_propagators``) are differentiable the same way.
 
@@ -34,8 +35,8 @@ import jax.numpy as jnp
 
 from .energy import real_forces, strained_box, stress_yy
 from .network import MATRIX, SACRIFICIAL, Network
-from .relax import FireSettings, force_norms, relax
-from .response import CGSettings, block_jacobi, cg_solve, hvp_fn
+from .relax import FireSettings, relax
+from .response import CGSettings, block_jacobi, cg_solve, newton_refine
 
 
 class EquilibriumSettings(eqx.Module):
@@ -56,28 +57,6 @@ class EquilibriumSettings(eqx.Module):
     def __check_init__(self):
         if not (isinstance(self.newton_steps, int) and self.newton_steps >= 0):
             raise ValueError(f"newton_steps must be an integer >= 0, got {self.newton_steps}")
-
-
-def newton_refine(net: Network, positions, box, steps: int = 3,
-                  cg: CGSettings = CGSettings(rtol=1e-10)):
-    """Jittable Newton polishing of a near-equilibrium: ``steps`` solves ``H du = F``; a step
-    is kept only if it lowers the rms force. Returns ``(positions, rms_force)``."""
-    valid = net.node_valid[:, None]
-
-    def rms_of(s):
-        return force_norms(net, real_forces(net, s, box))[0]
-
-    def step(_, carry):
-        s, rms = carry
-        f = jnp.where(valid, real_forces(net, s, box), 0.0)
-        f = jnp.where(valid, f - jnp.sum(f, 0) / jnp.maximum(jnp.sum(valid), 1), 0.0)
-        sol = cg_solve(hvp_fn(net, s, box), f, block_jacobi(net, s, box), cg)
-        trial = s + jnp.linalg.solve(box, sol.x.T).T
-        rms_trial = rms_of(trial)
-        better = rms_trial < rms
-        return jnp.where(better, trial, s), jnp.where(better, rms_trial, rms)
-
-    return jax.lax.fori_loop(0, steps, step, (positions, rms_of(positions)))
 
 
 def equilibrium(net: Network, box, positions=None,

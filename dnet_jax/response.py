@@ -179,42 +179,49 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
     return LinearSolve(x=x, iterations=k, residual=res, converged=res <= settings.rtol)
 
 
-def newton_polish(net: Network, positions, box, iterations: int = 5,
+def newton_refine(net: Network, positions, box, steps: int = 3,
                   settings: CGSettings = CGSettings(rtol=1e-6)):
-    """Refine a near-equilibrium by Newton steps ``H du = F`` (CG), to round-off force level.
+    """Refine a near-equilibrium by ``steps`` Newton steps ``H du = F`` (one CG each).
 
-    FIRE's rms-force stop leaves a residual force; linear response assumes exact force balance.
-    Starting from a FIRE state, a few Newton steps (each one CG solve) bring the rms force down to
-    round-off, so moduli of loaded or pre-stressed networks are exact to the CG tolerance.
-
-    Each step is an inexact Newton step (CG to ``settings.rtol``, 1e-6 by default): the force
-    falls by about that factor per step. The force's round-off component along the global
+    FIRE's rms-force stop leaves a residual force; linear response and implicit gradients
+    assume exact force balance. Starting from a FIRE state, a few Newton steps bring the rms
+    force down to round-off, so moduli of loaded or pre-stressed networks are exact to the CG
+    tolerance. Each step is an inexact Newton step (CG to ``settings.rtol``): the force falls
+    by about that factor per step. The force's round-off component along the global
     translation is projected out first; at a force of 1e-10 it would otherwise sit above a
-    relative CG tolerance and CG would chase a zero mode.
+    relative CG tolerance and CG would chase a zero mode. A step is kept only if it lowers the
+    rms force (at round-off level the right-hand side is noise along the zero modes).
 
-    Returns ``(positions, rms_force)``: at most ``iterations`` steps, each kept only if it
-    lowers the rms force.
+    Jit-compatible (``steps`` and ``settings`` static). Returns ``(positions, rms_force)``.
     """
     from .energy import real_forces
     from .relax import force_norms
 
+    valid = net.node_valid[:, None]
+
     def rms_of(x):
         return force_norms(net, real_forces(net, x, box))[0]
 
-    # Host-side loop (not a hot path): a step is kept only if it lowers the force, since at
-    # round-off level the right-hand side is noise with components along the zero modes.
-    s, rms = positions, rms_of(positions)
-    for _ in range(iterations):
-        valid = net.node_valid[:, None]
+    def step(_, carry):
+        s, rms = carry
         f = jnp.where(valid, real_forces(net, s, box), 0.0)
         f = jnp.where(valid, f - jnp.sum(f, 0) / jnp.maximum(jnp.sum(valid), 1), 0.0)
         sol = cg_solve(hvp_fn(net, s, box), f, block_jacobi(net, s, box), settings)
         trial = s + jnp.linalg.solve(box, sol.x.T).T
         rms_trial = rms_of(trial)
-        if not bool(rms_trial < rms):
-            break
-        s, rms = trial, rms_trial
-    return s, rms
+        better = rms_trial < rms
+        return jnp.where(better, trial, s), jnp.where(better, rms_trial, rms)
+
+    return jax.lax.fori_loop(0, steps, step, (positions, rms_of(positions)))
+
+
+_newton_refine_jit = jax.jit(newton_refine, static_argnums=(3, 4))
+
+
+def newton_polish(net: Network, positions, box, iterations: int = 5,
+                  settings: CGSettings = CGSettings(rtol=1e-6)):
+    """:func:`newton_refine`, jitted, with 5 steps by default (for host-side callers)."""
+    return _newton_refine_jit(net, positions, box, iterations, settings)
 
 
 def affine_force(net: Network, positions=None, eps0=0.0) -> Float[Array, "n 2"]:
