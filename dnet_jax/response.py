@@ -243,12 +243,7 @@ def strain_response(net: Network, positions=None, eps0=0.0,
     positions at zero strain, where a generated network is exactly stress-free).
     """
     s_star = net.positions if positions is None else positions
-    f = _energy_of(net, s_star, eps0)
-    zero_u = jnp.zeros_like(s_star)
-    grad_u = jax.grad(f, argnums=0)
-    # b = -d/d(d) grad_u f at (0, 0): the force that an affine strain step puts on each node.
-    b = -jax.jvp(lambda d: grad_u(zero_u, d), (jnp.zeros(()),), (jnp.ones(()),))[1]
-    b = jnp.where(net.node_valid[:, None], b, 0.0)
+    b = affine_force(net, s_star, eps0)
     box = strained_box(net.box, eps0)
     return cg_solve(hvp_fn(net, s_star, box), b, block_jacobi(net, s_star, box), settings)
 

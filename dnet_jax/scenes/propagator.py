@@ -12,8 +12,9 @@ bond midpoints are binned into origin-centred squares of side 1 (the typical sac
 length), averaged over the bonds in each square and then over origins.
 
 By default the response is linear, in the limit ``eps0 -> 0``: the stress-free Hessian is
-shared by all origins and Sherman-Morrison turns each removal into one solve with it
-(`response.removal_propagators`, a CG vmapped over right-hand sides). ``nonlinear=True``
+shared by all origins and Sherman-Morrison turns each removal into one solve with it: one sparse
+LU factorisation (`bond_removal.removal_propagators_direct`, the default) or a CG vmapped over
+right-hand sides (`bond_removal.removal_propagators`, differentiable). ``nonlinear=True``
 deletes each origin at ``eps0`` and relaxes with FIRE instead; it agrees to ``O(eps0)`` and is
 the check on the linear answer. Origins are chosen from the linear state at ``eps0`` in both
 modes, so the two use the same bonds.
@@ -116,7 +117,7 @@ def linear_prestrain_direct(net: Network, eps0: float, lu=None):
 
 def _changes_linear(net, origins, settings, lu=None):
     """Normalised changes ``(o, b)`` of sigma_sb and of the per-bond ``T l e_y^2`` in the
-    eps0 -> 0 limit: one batched CG with the common stress-free Hessian."""
+    eps0 -> 0 limit: solves with the common stress-free Hessian (sparse LU or batched CG)."""
     d = np.asarray(bond_vectors(net, net.positions, net.box))
     l = np.linalg.norm(d, axis=1)
     ey2 = (d[:, 1] / np.where(l > 0, l, 1.0)) ** 2
@@ -213,12 +214,11 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
            "origins": origins, "converged": converged}
     for name, val, sel in (("dsigma_yy", dc, active), ("dsigma_sb", dt, active & sac)):
         use = inside & sel[None, :] & not_origin
-        norm = val
         per = np.full((len(origins), w, w), np.nan)
         for o in range(len(origins)):  # host-side binning (an analysis, O(origins x bonds))
             u = use[o]
             cell = iy[o, u] * w + ix[o, u]
-            sums = np.bincount(cell, weights=norm[o, u], minlength=w * w)
+            sums = np.bincount(cell, weights=val[o, u], minlength=w * w)
             counts = np.bincount(cell, minlength=w * w)
             with np.errstate(invalid="ignore", divide="ignore"):
                 per[o] = (sums / counts).reshape(w, w)
