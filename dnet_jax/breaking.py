@@ -23,7 +23,10 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .energy import bond_strains, real_forces, total_energy
 from .network import SACRIFICIAL, Network
-from .relax import FireSettings, RelaxResult, force_norms, relax
+from .relax import FireSettings, RelaxResult, force_norms, relax_result
+
+Minimiser = object
+"""Any minimiser settings object (see the interface in :mod:`dnet_jax.relax`)."""
 
 
 def load_ratio(net: Network, positions, box) -> Float[Array, " b"]:
@@ -55,7 +58,8 @@ class CascadeResult(eqx.Module):
         relax: the last relaxation (positions, energy, forces, converged).
         n_broken: bonds broken in this cascade, ``(2,)``: sacrificial, matrix.
         rounds: break-and-relax rounds.
-        fire_steps: FIRE steps summed over the rounds.
+        fire_steps: minimiser steps (FIRE steps or Newton iterations) summed over the rounds.
+        solves, factorizations: sparse solves and factorisations (Newton; 0 for FIRE).
         completed: True when no intact bond is over threshold and every relaxation converged
             (False if ``max_rounds`` ran out or a relaxation did not converge).
         break_ratio: ``strain / lam`` of each bond when it broke (NaN if it has not), ``(b,)``.
@@ -68,74 +72,91 @@ class CascadeResult(eqx.Module):
     fire_steps: Int[Array, ""]
     completed: Bool[Array, ""]
     break_ratio: Float[Array, " b"]
+    solves: Int[Array, ""]
+    factorizations: Int[Array, ""]
 
 
-def quasistatic_cascade(net: Network, positions, box, settings: FireSettings = FireSettings(),
-                        max_rounds: int = 1_000_000, break_ratio=None) -> CascadeResult:
+def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
+                        max_rounds: int = 1_000_000, break_ratio=None, warm=None
+                        ) -> CascadeResult:
     """Break the most strained over-threshold bond and relax, until none is over threshold.
 
-    ``positions`` should be a relaxed state in ``box``; ``break_ratio`` (``(b,)``, NaN for
-    unbroken bonds) is carried over from earlier cascades. Jit-compatible and vmappable.
+    ``positions`` should be a relaxed state in ``box``; ``settings`` is any minimiser
+    (`relax.FireSettings`, `newton.NewtonSettings`); ``warm`` what it starts from (its
+    ``prepare``; made here when ``None``); ``break_ratio`` (``(b,)``, NaN for unbroken bonds)
+    is carried over from earlier cascades. Jit-compatible and vmappable.
     """
-    r0 = relax(net, box, positions, settings)
+    warm = settings.prepare(net, positions, box) if warm is None else warm
+    r0, warm = settings.relax_warm(net, box, positions, warm)
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
 
     def cond(c):
-        n, r, _, k, _, ok, _ = c
+        n, r, _, k, _, ok, _, _, _ = c
         return most_strained(n, r.positions, box)[1] & (k < max_rounds) & ok
 
     def body(c):
-        n, r, broken, k, steps, ok, ratios = c
+        n, r, broken, k, steps, ok, ratios, warm, work = c
         i, _, ratio = most_strained(n, r.positions, box)
         n = n.with_intact(n.intact.at[i].set(False))
         broken = broken.at[jnp.where(n.kind[i] == SACRIFICIAL, 0, 1)].add(1)
-        r = relax(n, box, r.positions, settings)
-        return n, r, broken, k + 1, steps + r.steps, ok & r.converged, ratios.at[i].set(ratio)
+        r, warm = settings.relax_warm(n, box, r.positions, warm)
+        return (n, r, broken, k + 1, steps + r.steps, ok & r.converged, ratios.at[i].set(ratio),
+                warm, work + _work(r))
 
     init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
-            ratios0)
-    n, r, broken, k, steps, ok, ratios = jax.lax.while_loop(cond, body, init)
+            ratios0, warm, _work(r0))
+    n, r, broken, k, steps, ok, ratios, _, work = jax.lax.while_loop(cond, body, init)
     done = ok & ~most_strained(n, r.positions, box)[1]
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
-                         completed=done, break_ratio=ratios)
+                         completed=done, break_ratio=ratios, solves=work[0],
+                         factorizations=work[1])
 
 
-def all_cascade(net: Network, positions, box, settings: FireSettings = FireSettings(),
-                max_rounds: int = 1_000_000, break_ratio=None) -> CascadeResult:
+def _work(r: RelaxResult):
+    """``(solves, factorizations)`` of a relaxation as one int32 array."""
+    return jnp.stack([r.solves, r.factorizations]).astype(jnp.int32)
+
+
+def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
+                max_rounds: int = 1_000_000, break_ratio=None, warm=None) -> CascadeResult:
     """The faster ``all`` rule: break every over-threshold bond at once, relax, repeat.
 
     Fewer relaxations than the quasistatic rule, at the price of breaking bonds that the
-    quasistatic rule would have unloaded first (it can only break more). Same result type.
+    quasistatic rule would have unloaded first (it can only break more). Same arguments and
+    result type as :func:`quasistatic_cascade`.
     """
-    r0 = relax(net, box, positions, settings)
+    warm = settings.prepare(net, positions, box) if warm is None else warm
+    r0, warm = settings.relax_warm(net, box, positions, warm)
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
 
     def cond(c):
-        n, r, _, k, _, ok, _ = c
+        n, r, _, k, _, ok, _, _, _ = c
         return jnp.any(over_threshold(n, r.positions, box)) & (k < max_rounds) & ok
 
     def body(c):
-        n, r, broken, k, steps, ok, ratios = c
+        n, r, broken, k, steps, ok, ratios, warm, work = c
         ratio = load_ratio(n, r.positions, box)
         over = ratio > 1.0
         n = n.with_intact(n.intact & ~over)
         broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
-        r = relax(n, box, r.positions, settings)
+        r, warm = settings.relax_warm(n, box, r.positions, warm)
         return (n, r, broken, k + 1, steps + r.steps, ok & r.converged,
-                jnp.where(over, ratio, ratios))
+                jnp.where(over, ratio, ratios), warm, work + _work(r))
 
     init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
-            ratios0)
-    n, r, broken, k, steps, ok, ratios = jax.lax.while_loop(cond, body, init)
+            ratios0, warm, _work(r0))
+    n, r, broken, k, steps, ok, ratios, _, work = jax.lax.while_loop(cond, body, init)
     done = ok & ~jnp.any(over_threshold(n, r.positions, box))
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
-                         completed=done, break_ratio=ratios)
+                         completed=done, break_ratio=ratios, solves=work[0],
+                         factorizations=work[1])
 
 
-def overdamped_cascade(net: Network, positions, box, settings: FireSettings = FireSettings(),
-                       max_rounds: int = 1_000_000, break_ratio=None, atol: float = 1e-3,
-                       dt_reset: float = 1e-4, max_steps: int = 2_000_000) -> CascadeResult:
+def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
+                       max_rounds: int = 1_000_000, break_ratio=None, warm=None,
+                       atol: float = 1e-3, dt_reset: float = 1e-4, max_steps: int = 2_000_000
+                       ) -> CascadeResult:
     """The rule of the authors' own code: after the first break, overdamped dynamics.
 
     The most strained over-threshold bond breaks; then ``dr/dt = F`` (drag 1) is integrated with
@@ -192,11 +213,11 @@ def overdamped_cascade(net: Network, positions, box, settings: FireSettings = Fi
             jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), ratios0)
     n, s, f, dt, broken, k, evals, ratios = jax.lax.while_loop(cond, body, init)
     rms, fmax = force_norms(n, f)
-    r = RelaxResult(positions=s, energy=total_energy(n, s, box), rms_force=rms, max_force=fmax,
-                    steps=evals, converged=rms < tol)
+    r = relax_result(s, total_energy(n, s, box), rms, fmax, evals, rms < tol)
     done = r.converged & ~jnp.any(over_threshold(n, s, box))
+    zero = jnp.zeros((), jnp.int32)
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=evals,
-                         completed=done, break_ratio=ratios)
+                         completed=done, break_ratio=ratios, solves=zero, factorizations=zero)
 
 
 CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade,

@@ -17,7 +17,7 @@ import time
 
 
 # The names of scenes.stretch.PRESETS (not imported here, so that --help stays fast).
-PRESET_NAMES = ("strict", "fast", "accurate")
+PRESET_NAMES = ("strict", "fast", "accurate", "newton")
 
 
 class UsageError(Exception):
@@ -287,7 +287,9 @@ def _summary(path, wall_s) -> dict:
             out[f"percolates_{name}"] = analysis.percolates(
                 net.with_intact(snap["intact"]), snap["positions"], kind=SACRIFICIAL)
     out.update(wall_s=wall_s, events=int(ev["eps"].size), relaxations=int(ev["relaxations"].sum()),
-               fire_steps=int(ev["fire_steps"].sum()),
+               fire_steps=int(ev["fire_steps"].sum()), solves=int(ev["solves"].sum()),
+               factorizations=int(ev["factorizations"].sum()),
+               psd_retries=int(ev["psd_retry"].sum()),
                all_converged=bool(ev["converged"].all()),
                broken_sacrificial=out["broken_at_end"][0], broken_matrix=out["broken_at_end"][1])
     for k in ("cascade_sizes", "cascade_sizes_by_kind", "cascade_strains", "cascade_stress_drops"):
@@ -298,7 +300,8 @@ def _summary(path, wall_s) -> dict:
 def cmd_stretch(args) -> int:
     from .scenes.stretch import check_precision, preset
     given = {k: getattr(args, k) for k in ("d_eps", "force_tol", "root_tol", "root_method",
-                                           "cascade", "max_strain", "warm_start", "max_skip")
+                                           "cascade", "max_strain", "warm_start", "max_skip",
+                                           "minimiser", "locate", "factor")
              if getattr(args, k) is not None}
     try:
         protocol = preset(args.preset, **given)
@@ -473,6 +476,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="stop at this strain (default 3)")
     st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
                     help="cascade rule (strict: quasistatic)")
+    st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
+                    help="relaxation engine (strict: fire; newton: sparse Cholesky-"
+                         "preconditioned Newton, float64 CPU)")
+    st.add_argument("--locate", choices=["multiple", "every"], default=None,
+                    help="which crossings are located to --root-tol (strict: multiple, the "
+                         "paper's wording; every: each first crossing, as the authors' code)")
+    st.add_argument("--factor", choices=["exact", "tensile"], default=None,
+                    help="Newton: factorise the exact tangent (default) or its tensile part")
     st.add_argument("--dtype", choices=["float64", "float32"], default="float64")
     st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
                     metavar="EPS", help="also keep a snapshot at this strain (repeatable)")

@@ -20,12 +20,25 @@ Two details of jax-md's FIRE matter here and are handled:
   ``c`` and the time steps by ``1 / sqrt(c)``; ``FireSettings.force_scale`` (default 1e6) does
   that so the regularisation is negligible.
 
+**The minimiser interface.** Every minimiser is a settings object (an ``eqx.Module`` with a
+``force_tol``) with three methods, so that cascades, the stretch protocol and every scene take
+*a minimiser*, never a particular one:
+
+* ``relax(net, box, positions=None) -> RelaxResult``: one relaxation;
+* ``prepare(net, positions, box) -> warm``: what a chain of relaxations starts from (nothing
+  for FIRE; the tangent's sparse factor for Newton, :class:`dnet_jax.newton.NewtonSettings`);
+* ``relax_warm(net, box, positions, warm) -> (RelaxResult, warm)``: a relaxation in a chain.
+
+`FireSettings` is the FIRE minimiser (this module); it runs everywhere, GPUs included.
+
 jax-md stores FIRE's constants at the smallest float type that holds them (``util.static_cast``:
 ``f_alpha = 0.99`` becomes float16 0.9897, ``f_inc = 1.1`` becomes 1.0996); that changes the
 FIRE constants in the third digit, not the minimum it converges to.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import equinox as eqx
 import jax
@@ -78,17 +91,39 @@ class FireSettings(eqx.Module):
         if not self.force_scale > 0:
             raise ValueError("force_scale must be > 0")
 
+    def relax(self, net: Network, box, positions=None) -> "RelaxResult":
+        """The minimiser interface: relax ``net`` in ``box`` by FIRE (see :func:`relax`)."""
+        return relax(net, box, positions, self)
+
+    def with_tolerance(self, force_tol: float) -> "FireSettings":
+        """The same settings with another force tolerance."""
+        return dataclasses.replace(self, force_tol=force_tol)
+
+    def prepare(self, net: Network, positions, box):
+        """What the next relaxations start from (nothing for FIRE; a factor for Newton)."""
+        return None
+
+    def relax_warm(self, net: Network, box, positions, warm):
+        """Relax, carrying ``warm`` along (unused by FIRE); returns ``(RelaxResult, warm)``."""
+        return relax(net, box, positions, self), warm
+
 
 class RelaxResult(eqx.Module):
-    """Outcome of a relaxation.
+    """Outcome of a relaxation, whichever minimiser ran it (FIRE or Newton).
 
     Attributes:
         positions: relaxed fractional positions, shape ``(n, 2)``.
         energy: spring energy at ``positions``.
         rms_force: rms real-space node force over valid nodes.
         max_force: largest node force magnitude.
-        steps: FIRE steps taken.
+        steps: iterations taken: FIRE steps, or Newton iterations plus the FIRE steps of a
+            fallback.
         converged: ``rms_force < force_tol``.
+        solves: sparse triangular solves (factor applications; 0 for FIRE).
+        factorizations: sparse Cholesky factorisations (0 for FIRE).
+        fallback: Newton gave up (step limit or no descent) and FIRE finished the relaxation.
+        indefinite: Newton iterations whose tangent showed negative curvature (an unstable
+            state, a saddle or a snap-through on the way).
     """
 
     positions: Float[Array, "n 2"]
@@ -97,6 +132,20 @@ class RelaxResult(eqx.Module):
     max_force: Float[Array, ""]
     steps: Int[Array, ""]
     converged: Bool[Array, ""]
+    solves: Int[Array, ""]
+    factorizations: Int[Array, ""]
+    fallback: Bool[Array, ""]
+    indefinite: Int[Array, ""]
+
+
+def relax_result(positions, energy, rms_force, max_force, steps, converged, solves=0,
+                 factorizations=0, fallback=False, indefinite=0) -> RelaxResult:
+    """A `RelaxResult` with the solver counters as int32/bool arrays (zero for FIRE)."""
+    i32 = lambda x: jnp.asarray(x, jnp.int32)
+    return RelaxResult(positions=positions, energy=energy, rms_force=rms_force,
+                       max_force=max_force, steps=i32(steps), converged=jnp.asarray(converged),
+                       solves=i32(solves), factorizations=i32(factorizations),
+                       fallback=jnp.asarray(fallback), indefinite=i32(indefinite))
 
 
 def force_norms(net: Network, forces) -> tuple[Array, Array]:
@@ -191,14 +240,8 @@ def relax(net: Network, box, positions=None, settings: FireSettings = FireSettin
     state0 = init(s0, mass=mass)
     state, steps = jax.lax.while_loop(cond, body, (state0, jnp.zeros((), jnp.int32)))
     f_rms, f_max = force_norms(net, unscale(state.force))
-    return RelaxResult(
-        positions=state.position,
-        energy=total_energy(net, state.position, box),
-        rms_force=f_rms,
-        max_force=f_max,
-        steps=steps,
-        converged=f_rms < tol,
-    )
+    return relax_result(state.position, total_energy(net, state.position, box), f_rms, f_max,
+                        steps, f_rms < tol)
 
 
 relax_jit = jax.jit(relax)

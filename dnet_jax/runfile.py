@@ -39,8 +39,11 @@ FIELDS = {
     "stress": ((3, 2, 2), "f8"), "energy": ((), "f8"), "n_broken": ((2,), "i4"),
     "n_intact": ((2,), "i4"), "relaxations": ((), "i4"), "fire_steps": ((), "i4"),
     "converged": ((), "u1"), "bracket": ((), "f8"), "n_over": ((), "i4"),
+    "solves": ((), "i4"), "factorizations": ((), "i4"), "psd_retry": ((), "u1"),
     "wall_s": ((), "f8"),
 }
+ADDED_FIELDS = ("solves", "factorizations", "psd_retry")
+"""Fields added after the first files were written; a file without them reads as zeros."""
 BREAK_FIELDS = {"event": "i8", "bond": "i8", "kind": "i1", "ratio": "f8"}
 
 
@@ -212,7 +215,7 @@ def read_run(path) -> dict:
         out = {"network": net, "protocol": json.loads(f["run"].attrs["protocol"]),
                "dtype": str(f["run"].attrs.get("dtype", "float64")),
                "spec": json.loads(f["network"].attrs.get("spec", "{}")),
-               "events": {k: f["events"][k][()] for k in FIELDS},
+               "events": _read_events(f["events"]),
                "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
         out["snapshot_strains"] = json.loads(f["run"].attrs.get("snapshot_strains", "[]"))
         out["snapshots"] = {
@@ -233,6 +236,12 @@ def read_run(path) -> dict:
                                      "break_ratio": g["break_ratio"][()],
                                      "velocity": g["velocity"][()]}
     return out
+
+
+def _read_events(group) -> dict:
+    n = group["eps"].shape[0]
+    return {k: group[k][()] if k in group else np.zeros((n,) + FIELDS[k][0], FIELDS[k][1])
+            for k in FIELDS}
 
 
 def resume(path, protocol_cls):

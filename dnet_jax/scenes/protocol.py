@@ -11,6 +11,8 @@ change recompiles, a new network does not. They are saved with every run file.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -18,6 +20,9 @@ from ..breaking import CASCADE_RULES
 from ..relax import FireSettings
 
 ROOT_METHODS = ("bisect", "secant")
+MINIMISERS = ("fire", "newton")
+LOCATES = ("multiple", "every")
+FACTORS = ("exact", "tensile")
 DENSE_STRAIN = 0.01
 """Below this strain every step is relaxed and recorded even with ``max_skip > 1``: the initial
 slope ``G`` is fitted there (``analysis.failure``'s ``g_strain``)."""
@@ -56,6 +61,20 @@ class StretchProtocol(eqx.Module):
             jump that puts a bond over is searched back on the grid. Fewer relaxations, and
             fewer recorded equilibria on the elastic stretches between breaks (not below
             ``DENSE_STRAIN``).
+        minimiser: ``"fire"`` (jax-md FIRE: runs everywhere, GPUs included) or ``"newton"``
+            (:mod:`dnet_jax.newton`: sparse Cholesky-preconditioned Newton, float64 CPU; one
+            factor per event reused by every relaxation of it, and the exact strain tangent
+            ``ds/deps`` as the warm start and the crossing prediction).
+        locate: ``"multiple"`` (the paper's wording: a single bond over threshold breaks at the
+            grid strain where it was found, so its break strain carries an error of up to
+            ``d_eps``; only several bonds over are resolved to ``root_tol``) or ``"every"``
+            (every first crossing is located to ``root_tol``, as the authors' code does: break
+            strains do not depend on ``d_eps``; a step ends at the predicted crossing when it
+            comes before the next grid strain).
+        factor: Newton only: ``"exact"`` factorises the exact tangent (an event at which CHOLMOD
+            rejects it as not positive definite is recomputed with ``"tensile"`` and flagged
+            ``psd_retry``); ``"tensile"`` factorises its tensile part only (never rejected,
+            more CG iterations).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -70,6 +89,9 @@ class StretchProtocol(eqx.Module):
     warm_start: str = eqx.field(static=True, default="affine")
     max_root_trials: int = eqx.field(static=True, default=200)
     max_skip: int = eqx.field(static=True, default=1)
+    minimiser: str = eqx.field(static=True, default="fire")
+    locate: str = eqx.field(static=True, default="multiple")
+    factor: str = eqx.field(static=True, default="exact")
 
     def __check_init__(self):
         checks = [
@@ -86,6 +108,12 @@ class StretchProtocol(eqx.Module):
              f"root_method must be one of {list(ROOT_METHODS)}, got {self.root_method!r}"),
             (self.warm_start in WARM_STARTS,
              f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}"),
+            (self.minimiser in MINIMISERS,
+             f"minimiser must be one of {list(MINIMISERS)}, got {self.minimiser!r}"),
+            (self.locate in LOCATES,
+             f"locate must be one of {list(LOCATES)}, got {self.locate!r}"),
+            (self.factor in FACTORS,
+             f"factor must be one of {list(FACTORS)}, got {self.factor!r}"),
             (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
              f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
             (isinstance(self.max_unconverged, int) and self.max_unconverged >= 0,
@@ -103,11 +131,30 @@ class StretchProtocol(eqx.Module):
     def fire(self) -> FireSettings:
         return FireSettings(force_tol=self.force_tol, max_steps=self.max_fire_steps)
 
+    @property
+    def relaxer(self):
+        """The minimiser settings object of this protocol (`FireSettings` or
+        `newton.NewtonSettings`, same force tolerance; FIRE's step limit also bounds a Newton
+        relaxation's FIRE fallback)."""
+        if self.minimiser == "fire":
+            return self.fire
+        from ..newton import NewtonSettings
+
+        return NewtonSettings(force_tol=self.force_tol, fallback_steps=self.max_fire_steps,
+                              compression=1.0 if self.factor == "exact" else 0.0)
+
+    def replace(self, **changes) -> "StretchProtocol":
+        """A copy with some fields changed (checked like a new protocol)."""
+        return dataclasses.replace(self, **changes)
+
 
 PRESETS = {
     "strict": {},
     "fast": {"root_method": "secant", "warm_start": "extrapolate", "max_skip": 50},
-    "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate"},
+    "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate",
+                 "locate": "every"},
+    "newton": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate",
+               "locate": "every", "minimiser": "newton", "max_skip": 10},
 }
 """Named protocol settings (overrides of the strict defaults); see :func:`preset`. Speed and
 error of each against the strict protocol and a converged reference are in the README
@@ -118,7 +165,10 @@ error of each against the strict protocol and a converged reference are in the R
   finding, extrapolated warm starts, jumps of up to 50 steps over elastic stretches).
 * ``accurate``: force tolerance 1e-8 with the secant and the warm start, every step relaxed
   (no jumps: a jump can land on the other branch where the network has two equilibria at one
-  strain): the path agrees with a force-tolerance 1e-10 reference to about 1e-7 in stress.
+  strain), every crossing located to ``root_tol`` (``locate="every"``): the path agrees with a
+  force-tolerance 1e-10 reference to about 1e-7 in stress.
+* ``newton``: the accurate tolerances on the Newton minimiser, with jumps of up to 10 steps
+  (predicted by the exact strain tangent) over elastic stretches.
 """
 
 
@@ -131,7 +181,11 @@ def preset(name: str = "strict", **overrides) -> StretchProtocol:
 
 def check_precision(protocol: StretchProtocol, dtype) -> None:
     """Raise if ``root_tol`` is below the strain resolution of ``dtype`` at ``max_strain``
-    (float32 resolves about 1e-7 in strain at eps ~ 1; a tighter bracket cannot close)."""
+    (float32 resolves about 1e-7 in strain at eps ~ 1; a tighter bracket cannot close), or if
+    the Newton minimiser is asked for in another precision than float64."""
+    if protocol.minimiser == "newton" and jnp.dtype(dtype) != jnp.float64:
+        raise ValueError(f"minimiser 'newton' needs float64 (CHOLMOD is double precision), "
+                         f"got {jnp.dtype(dtype).name}; use minimiser 'fire'")
     resolution = 8 * float(jnp.finfo(dtype).eps) * max(1.0, protocol.max_strain)
     if protocol.root_tol < resolution:
         raise ValueError(f"root_tol = {protocol.root_tol:g} is below the strain resolution of "

@@ -34,7 +34,6 @@ from jaxtyping import Array, Bool, Float, Int
 from ..breaking import CASCADE_RULES, load_ratio
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
-from ..relax import relax
 from .protocol import (DENSE_STRAIN, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
                        StretchProtocol, check_precision, preset, should_stop)
 
@@ -66,12 +65,16 @@ class Event(eqx.Module):
         energy: spring energy after the event.
         n_broken: bonds broken in this event, ``(2,)``: sacrificial, matrix.
         n_intact: intact bonds after the event, ``(2,)``: sacrificial, matrix.
-        relaxations: FIRE relaxations used (trial step, bisection trials, cascade rounds).
-        fire_steps: FIRE steps used in total.
+        relaxations: relaxations used (trial step, root-finding probes, cascade rounds).
+        fire_steps: minimiser steps used in total (FIRE steps, or Newton iterations plus the
+            FIRE steps of any fallback).
         converged: every relaxation of the event met ``force_tol``.
         bracket: width of the final strain bracket of the root finding (0 if none was needed).
         n_over: bonds over threshold at ``eps`` before the cascade (1 after a root finding
             that isolated a single break; 0 for a plain step).
+        solves, factorizations: sparse solves and Cholesky factorisations (Newton; 0 for FIRE).
+        psd_retry: Newton only: CHOLMOD rejected the exact tangent somewhere in the event, which
+            was recomputed with the tensile-part factor (:func:`advance_host`).
     """
 
     eps: Float[Array, ""]
@@ -86,6 +89,9 @@ class Event(eqx.Module):
     converged: Bool[Array, ""]
     bracket: Float[Array, ""]
     n_over: Int[Array, ""]
+    solves: Int[Array, ""]
+    factorizations: Int[Array, ""]
+    psd_retry: Bool[Array, ""]
 
 
 def _sigma(net, s, box):
@@ -98,49 +104,78 @@ def _wrap(d):
     return d - jnp.round(d)
 
 
+def _strain_tangent(net, s_acc, eps0, warm, relaxer):
+    """Newton only: the exact non-affine velocity ``ds/deps`` (fractional, ``(n, 2)``) of the
+    equilibrium ``s_acc`` at ``eps0``, by one solve with the event's factor; zero where the
+    solve fails (an unstable state: no linear response)."""
+    from ..newton import solve
+    from ..response import affine_force
+
+    box = strained_box(net.box, eps0)
+    u, _, ok = solve(net, s_acc, box, affine_force(net, s_acc, eps0), warm, relaxer, rtol=1e-8)
+    return jnp.where(ok, u @ jnp.linalg.inv(box).T, 0.0)
+
+
 def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     """Move to the next recorded equilibrium. Returns ``(new_state, event)``. Pure and jittable.
     """
     net, s_acc, eps0 = state.network, state.positions, state.eps
-    fire = protocol.fire
+    relaxer = protocol.relaxer
+    newton = protocol.minimiser == "newton"
+    every = protocol.locate == "every"
     extrapolate = protocol.warm_start == "extrapolate"
     secant = protocol.root_method == "secant"
-    q_acc = load_ratio(net, s_acc, strained_box(net.box, eps0))
+    box0 = strained_box(net.box, eps0)
+    q_acc = load_ratio(net, s_acc, box0)
+    # One start for the whole event (Newton: the factor of the tangent at this equilibrium,
+    # which every relaxation of the event reuses as long as it preconditions well).
+    warm0 = relaxer.prepare(net, s_acc, box0)
+    velocity = _strain_tangent(net, s_acc, eps0, warm0, relaxer) if newton else state.velocity
 
-    def trial(eps, start):
+    def trial(eps, start, warm):
         box = strained_box(net.box, eps)
-        r = relax(net, box, jnp.mod(start, 1.0), fire)
+        r, warm = relaxer.relax_warm(net, box, jnp.mod(start, 1.0), warm)
         q = load_ratio(net, r.positions, box)
-        return r, q, jnp.sum(q > 1.0)
+        return r, q, jnp.sum(q > 1.0), warm
 
     dtype = s_acc.dtype
     d = protocol.d_eps
-    if protocol.max_skip > 1:
-        # Jump m grid steps at once, to at most half the predicted strain at which the first
-        # bond would cross (each bond's strain / lam extrapolated linearly from the last step).
-        q1 = load_ratio(net, s_acc + state.velocity * d, strained_box(net.box, eps0 + d))
+    delta = protocol.root_tol / 3.0
+    m_left = jnp.maximum(jnp.ceil((protocol.max_strain - eps0) / d - 1e-6), 1.0)
+    if protocol.max_skip > 1 or every:
+        # Each bond's strain / lam extrapolated linearly from the last step (Newton: along the
+        # exact tangent): the predicted strain distance to the first crossing.
+        q1 = load_ratio(net, s_acc + velocity * d, strained_box(net.box, eps0 + d))
         dq = (q1 - q_acc) / d
-        dist = jnp.where(jnp.isfinite(q_acc) & (dq > 0), (1.0 - q_acc) / dq, jnp.inf)
-        m_left = jnp.maximum(jnp.ceil((protocol.max_strain - eps0) / d - 1e-6), 1.0)
-        m = jnp.clip(jnp.floor(0.5 * jnp.min(dist) / d), 1.0,
-                     jnp.minimum(float(protocol.max_skip), m_left))
+        dist = jnp.min(jnp.where(jnp.isfinite(q_acc) & (dq > 0), (1.0 - q_acc) / dq, jnp.inf))
+    else:
+        dist = jnp.inf
+    if protocol.max_skip > 1:
+        # Jump m grid steps at once, to at most half the predicted distance to the first
+        # crossing (Newton: the grid step before it).
+        reach = dist if newton else 0.5 * dist
+        m = jnp.clip(jnp.floor(reach / d), 1.0, jnp.minimum(float(protocol.max_skip), m_left))
         m = jnp.where(eps0 < DENSE_STRAIN, 1.0, m)  # the elastic branch that G is fitted on
     else:
         m = 1.0
-    step = jnp.where(state.done, 0.0, m * d).astype(dtype)
-    start = s_acc + state.velocity * step if extrapolate else s_acc
-    r_hi, q_hi, n_hi = trial(eps0 + step, start)
+    step = m * d
+    if every and (newton or extrapolate):
+        # A crossing predicted before the next grid strain: step just past it instead.
+        step = jnp.where(dist + delta < step, dist + delta, step)
+    step = jnp.where(state.done, 0.0, step).astype(dtype)
+    start = s_acc + velocity * step if (extrapolate or newton) else s_acc
+    r_hi, q_hi, n_hi, warm = trial(eps0 + step, start, warm0)
 
     # Root finding on "some bond over threshold" (lo has none, hi has some). While the bracket
     # spans several grid steps (after a jump), probes lie on the grid and find the first step
-    # that puts a bond over; if that step puts more than one over, the crossing is located to
-    # root_tol. Without jumps this is exactly the strict protocol's rule.
-    delta = protocol.root_tol / 3.0
+    # that puts a bond over; if that step puts more than one over (locate="every": any), the
+    # crossing is located to root_tol. Without jumps this is exactly the strict protocol's rule.
 
     def sub_step(lo, hi, n, need):
         """Whether the crossing must be located below the grid: once a one-step bracket has
-        more than one bond over, until the bracket is below root_tol."""
-        return need | ((hi - lo < 1.5 * d) & (n > 1))
+        more than one bond over (any, with locate="every"), until the bracket is below
+        root_tol."""
+        return need | ((hi - lo < 1.5 * d) & (n > (0 if every else 1)))
 
     def left(lo, hi, n, need):
         grid = (hi - lo > 1.5 * d) & (n > 0)
@@ -151,7 +186,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         return left(lo, hi, n, need) & (k < protocol.max_root_trials)
 
     def body(c):
-        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps, need = c
+        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps, need, warm, work = c
         need = sub_step(lo, hi, n, need)
         if secant:
             # Per-bond linear interpolation of strain / lam between the bracket ends; the first
@@ -172,7 +207,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         p = jnp.where(hi - lo > 1.5 * d, lo + g * d, p)
         start = (s_lo + (p - lo) / (hi - lo) * _wrap(r.positions - s_lo)) if extrapolate \
             else s_acc
-        r_p, q_p, n_p = trial(p, start)
+        r_p, q_p, n_p, warm = trial(p, start, warm)
         none = n_p == 0
         pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(none, u, v), a, b)
         lo, hi = jnp.where(none, p, lo), jnp.where(none, hi, p)
@@ -181,22 +216,22 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         halved = hi - lo <= 0.5 * w_ref
         return (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
                 jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
-                jnp.where(halved, 0, j + 1), steps + r_p.steps, need)
+                jnp.where(halved, 0, j + 1), steps + r_p.steps, need, warm, work + _work(r_p))
 
     init = (eps0, eps0 + step, s_acc, q_acc, r_hi, q_hi, n_hi, jnp.zeros((), jnp.int32),
             r_hi.converged, -jnp.ones((), dtype), step, jnp.zeros((), jnp.int32), r_hi.steps,
-            jnp.zeros((), bool))
-    lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps, need = jax.lax.while_loop(
-        cond, body, init)
+            jnp.zeros((), bool), warm, _work(r_hi))
+    (lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps, need, warm,
+     work) = jax.lax.while_loop(cond, body, init)
     unfinished = left(lo, eps_hi, n_hi, need)
     bracket = jnp.where((k > 0) & (eps_hi - lo < 0.5 * d), eps_hi - lo, 0.0)
     box = strained_box(net.box, eps_hi)
     sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
 
     # The cascade (a no-op when nothing is over threshold).
-    c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, fire,
-                                        break_ratio=state.break_ratio)
     broke = n_hi > 0
+    c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, relaxer,
+                                        break_ratio=state.break_ratio, warm=warm)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
     cascade_relax = broke.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
     new = c.network
@@ -209,7 +244,9 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         n_broken=c.n_broken, n_intact=n_intact,
         relaxations=1 + k + cascade_relax, fire_steps=steps + c.fire_steps,
         converged=ok & c.completed & ~unfinished,
-        bracket=bracket, n_over=n_hi.astype(jnp.int32))
+        bracket=bracket, n_over=n_hi.astype(jnp.int32),
+        solves=work[0] + c.solves, factorizations=work[1] + c.factorizations
+        + (1 if newton else 0), psd_retry=jnp.zeros((), bool))
     # Non-affine velocity ds/deps of a plain step, for the next warm start; zero after a break
     # (the break changes the response), unchanged for a stopped member.
     velocity = jnp.where(state.done, state.velocity,
@@ -218,6 +255,32 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     new_state = StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio,
                              velocity)
     return new_state, event
+
+
+def _work(r):
+    """``(solves, factorizations)`` of a relaxation as one int32 array."""
+    return jnp.stack([r.solves, r.factorizations]).astype(jnp.int32)
+
+
+def _not_positive_definite(err: Exception) -> bool:
+    return "not positive definite" in str(err)
+
+
+def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False):
+    """:func:`advance_jit` (or :data:`advance_batch`) with the Newton minimiser's one host-side
+    safeguard: CHOLMOD rejects a tangent that is not positive definite by raising, which no
+    jitted code can catch, so an event whose exact tangent is refused is recomputed from the
+    same state with the tensile-part factor (``factor="tensile"``, positive definite by
+    construction) and flagged ``psd_retry``."""
+    step = advance_batch if batched else advance_jit
+    try:  # the FFI's error surfaces when the result is materialised: block inside the try
+        return jax.block_until_ready(step(state, protocol))
+    except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
+        if protocol.minimiser != "newton" or protocol.factor != "exact" \
+                or not _not_positive_definite(err):
+            raise
+    new, ev = step(state, protocol.replace(factor="tensile"))
+    return new, eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
 
 
 advance_jit = jax.jit(advance)
@@ -254,7 +317,7 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
         return state, events
     while True:
         t = time.perf_counter()
-        state, ev = advance_jit(state, protocol)
+        state, ev = advance_host(state, protocol)
         ev = jax.device_get(ev)
         events.append(ev)
         if callback is not None:
@@ -295,7 +358,7 @@ def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol(),
                                       final, state)
 
     while not all(done):
-        state, ev = advance_batch(state, protocol)
+        state, ev = advance_host(state, protocol, batched=True)
         ev = jax.device_get(ev)
         for j, i in enumerate(members):
             if not done[i]:

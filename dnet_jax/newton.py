@@ -1,0 +1,351 @@
+"""Newton relaxation on sparse direct solves: the fast minimiser on CPUs.
+
+FIRE needs hundreds of force evaluations per relaxation, more the larger the network. A spring
+network's tangent stiffness ``K`` (the Hessian, :mod:`dnet_jax.tangent`) is sparse with a pattern
+that never changes, so Newton's method ``K du = F`` converges in a few iterations where each
+costs a sparse solve. Three things make it robust here:
+
+* **A factor that always exists.** ``K`` is indefinite wherever compressed bonds (negative
+  geometric stiffness) or an unstable state make it so, and a Cholesky factorisation of it would
+  fail. The factorised matrix is the tensile part ``K+`` (compressed bonds' geometric term
+  dropped, :func:`tangent.tangent_values` with ``psd=True``) plus a small diagonal shift
+  (``shift`` times the mean diagonal), which is positive definite by construction: the zero
+  modes (global translation, rattlers, parts that came loose after breaks) get the shift, on
+  which no force acts. It is used as the preconditioner of conjugate gradients on the *exact*
+  Hessian (Hessian-vector products), so the Newton step is exact to ``cg_rtol`` and the factor
+  can be reused across iterations while it preconditions well: it is refactorised only when a
+  solve needs more than ``refactor_after`` CG iterations.
+* **Negative curvature is detected, never factorised.** When CG meets a direction with
+  ``p.K p <= 0`` the state is unstable along it (a saddle, a snap-through). The step then goes
+  along that direction, downhill, to the trust radius, and the iteration is counted in
+  ``RelaxResult.indefinite``.
+* **A globalised step.** Each step is capped at ``max_displacement`` (largest node move, length
+  units) and backtracked until the energy falls (Armijo), or, at round-off level of the energy,
+  until the rms force falls. If Newton runs out of iterations or finds no descent, FIRE finishes
+  the relaxation from where Newton stopped (``fallback``), and the result says so.
+
+The sparse Cholesky factorisation is CHOLMOD through ``sparsax`` (an XLA FFI call, so it runs
+inside ``jit`` and ``lax.while_loop``; the symbolic analysis of the pattern is cached). It is
+float64 only. A factor is an opaque token valid inside one jitted computation.
+
+Examples:
+    >>> import jax
+    >>> jax.config.update("jax_enable_x64", True)
+    >>> import dnet_jax as dn
+    >>> from tests.conftest import triangular_lattice
+    >>> net = triangular_lattice()
+    >>> box = dn.energy.strained_box(net.box, 0.01)
+    >>> res = dn.NewtonSettings(force_tol=1e-12).relax(net, box)
+    >>> bool(res.converged), int(res.steps) <= 3
+    (True, True)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from . import tangent
+from .energy import total_energy
+from .network import Network
+from .relax import FireSettings, RelaxResult, force_norms, relax as fire_relax, relax_result
+
+
+class NewtonSettings(eqx.Module):
+    """Settings of the Newton relaxer (static: a change recompiles, a new network does not).
+
+    Attributes:
+        force_tol: stop when the rms node force is below this (as for FIRE).
+        max_iter: Newton iterations before giving up (then FIRE takes over if ``fallback``).
+        cg_rtol: relative residual of each inexact Newton solve (the force falls by about this
+            factor per iteration near the minimum).
+        max_cg: CG iterations per Newton step.
+        refactor_after: refactorise the preconditioner at the new state when a solve took
+            more CG iterations than this (or met negative curvature, or did not converge).
+        max_displacement: trust radius, the largest node displacement of one step (length
+            units; the sacrificial bond length is about 1).
+        shift: diagonal shift of the factorised matrix, relative to its mean diagonal.
+        compression: weight of the compressed bonds' negative geometric stiffness in the
+            factor that :meth:`prepare` takes at an equilibrium: 1 (default) factorises the
+            exact tangent, positive definite at a stable equilibrium but rejected by CHOLMOD
+            at an unstable one (the stretch protocol then reruns the event with :meth:`safe`);
+            0 factorises the tensile part only, positive definite at every state, a weaker
+            preconditioner (3 to 5 times more CG iterations at eps = 0.3 to 1, measured at
+            N_M = 64^2). Factors taken inside a relaxation (at its start when none is given,
+            and every refactorisation) are always of the tensile part, so :func:`relax` never
+            meets a rejection.
+        line_search: largest number of step halvings.
+        fallback: finish by FIRE when Newton fails.
+        fallback_steps: FIRE step limit of the fallback.
+    """
+
+    force_tol: float = eqx.field(static=True, default=1e-6)
+    max_iter: int = eqx.field(static=True, default=100)
+    cg_rtol: float = eqx.field(static=True, default=1e-4)
+    max_cg: int = eqx.field(static=True, default=200)
+    refactor_after: int = eqx.field(static=True, default=12)
+    max_displacement: float = eqx.field(static=True, default=0.1)
+    shift: float = eqx.field(static=True, default=1e-8)
+    compression: float = eqx.field(static=True, default=1.0)
+    line_search: int = eqx.field(static=True, default=30)
+    fallback: bool = eqx.field(static=True, default=True)
+    fallback_steps: int = eqx.field(static=True, default=200_000)
+
+    def __check_init__(self):
+        checks = [
+            (0 < self.force_tol < 1, f"force_tol must lie in (0, 1), got {self.force_tol}"),
+            (isinstance(self.max_iter, int) and self.max_iter >= 1,
+             f"max_iter must be an integer >= 1, got {self.max_iter}"),
+            (0 < self.cg_rtol < 1, f"cg_rtol must lie in (0, 1), got {self.cg_rtol}"),
+            (isinstance(self.max_cg, int) and self.max_cg >= 1,
+             f"max_cg must be an integer >= 1, got {self.max_cg}"),
+            (isinstance(self.refactor_after, int) and self.refactor_after >= 1,
+             f"refactor_after must be an integer >= 1, got {self.refactor_after}"),
+            (self.max_displacement > 0,
+             f"max_displacement must be > 0, got {self.max_displacement}"),
+            (0 < self.shift < 1e-2, f"shift must lie in (0, 1e-2), got {self.shift}"),
+            (isinstance(self.line_search, int) and self.line_search >= 1,
+             f"line_search must be an integer >= 1, got {self.line_search}"),
+        ]
+        for ok, msg in checks:
+            if not ok:
+                raise ValueError(msg)
+
+    @property
+    def fire(self) -> FireSettings:
+        """The FIRE settings of the fallback (same force tolerance)."""
+        return FireSettings(force_tol=self.force_tol, max_steps=self.fallback_steps)
+
+    def relax(self, net: Network, box, positions=None) -> RelaxResult:
+        """The minimiser interface: relax ``net`` in ``box`` by Newton (see :func:`relax`)."""
+        return relax(net, box, positions, self)
+
+    def with_tolerance(self, force_tol: float) -> "NewtonSettings":
+        """The same settings with another force tolerance."""
+        return dataclasses.replace(self, force_tol=force_tol)
+
+    def prepare(self, net: Network, positions, box):
+        """What the next relaxations start from: a factor of the tangent at ``positions``."""
+        return factorise(net, positions, box, self.shift, self.compression)
+
+    def relax_warm(self, net: Network, box, positions, warm):
+        """Relax from ``warm`` (from :meth:`prepare` or the last relaxation, same jitted
+        computation); returns ``(RelaxResult, warm)``."""
+        return relax_warm(net, box, positions, warm, self)
+
+    def safe(self) -> "NewtonSettings":
+        """The same settings factorising only the tensile part (never rejected by CHOLMOD)."""
+        return dataclasses.replace(self, compression=0.0)
+
+
+def factorise(net: Network, positions, box, shift: float = 1e-8, compression: float = 0.0):
+    """CHOLMOD factor of ``K+ + shift * mean(diag) * I`` at ``positions`` (a sparsax token).
+
+    Positive definite for every state and every mask (module docstring). Valid inside the
+    jitted computation that made it.
+    """
+    import sparsax
+
+    if positions.dtype != jnp.float64:
+        raise ValueError("the Newton minimiser needs float64 (CHOLMOD is double precision); "
+                         f"got {positions.dtype}")
+    rows, cols = tangent.coo_pattern(net)
+    diag = tangent.diagonal(net, positions, box, psd=True)
+    valid = jnp.repeat(net.node_valid, 2)
+    scale = jnp.sum(jnp.where(valid, diag, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
+    scale = jnp.where(scale > 0, scale, 1.0)
+    vals = tangent.tangent_values(net, positions, box, shift=shift * scale,
+                                  compression=compression)
+    return sparsax.factor(rows, cols, vals, 2 * net.n_nodes)
+
+
+def apply_factor(token, r):
+    """``(K+ + shift)^-1 r`` for ``r`` of shape ``(n, 2)``."""
+    import sparsax
+
+    return sparsax.solve_factor(token, r.reshape(-1)).reshape(r.shape)
+
+
+def _pcg(hvp, b, precond, rtol: float, max_it: int):
+    """CG on ``H x = b`` preconditioned by ``precond``, stopping at negative curvature.
+
+    Returns ``(x, p, iterations, negative, converged)``: on negative curvature ``x`` is the
+    last iterate before it (a descent direction, or zero) and ``p`` the direction found.
+    """
+    dot = jnp.vdot
+    b_norm = jnp.sqrt(dot(b, b))
+    target = rtol * b_norm
+    z0 = precond(b)
+    init = (jnp.zeros_like(b), b, z0, dot(b, z0), jnp.zeros((), jnp.int32),
+            jnp.zeros((), bool), b_norm <= target)
+
+    def cond(c):
+        *_, k, neg, conv = c
+        return ~neg & ~conv & (k < max_it)
+
+    def body(c):
+        x, r, p, rz, k, _, _ = c
+        hp = hvp(p)
+        php = dot(p, hp)
+        neg = php <= 0.0
+        alpha = rz / jnp.where(neg, 1.0, php)
+        x_new, r_new = x + alpha * p, r - alpha * hp
+        z = precond(r_new)
+        rz_new = dot(r_new, z)
+        p_new = z + rz_new / jnp.where(rz != 0, rz, 1.0) * p
+        conv = jnp.sqrt(dot(r_new, r_new)) <= target
+        keep = lambda old, new: jnp.where(neg, old, new)
+        return (keep(x, x_new), keep(r, r_new), keep(p, p_new), keep(rz, rz_new), k + 1, neg,
+                ~neg & conv)
+
+    x, _, p, _, k, neg, conv = jax.lax.while_loop(cond, body, init)
+    return x, p, k, neg, conv
+
+
+def relax(net: Network, box, positions=None, settings: NewtonSettings = NewtonSettings()
+          ) -> RelaxResult:
+    """Minimise the spring energy over node positions at fixed ``box`` by Newton's method.
+
+    Args:
+        net: network; its ``positions`` are the start unless ``positions`` is given.
+        box: current box, shape ``(2, 2)``.
+        positions: optional fractional start positions, shape ``(n, 2)``, float64.
+        settings: Newton settings.
+
+    Returns:
+        A `RelaxResult`: ``steps`` counts Newton iterations (plus FIRE steps of a fallback),
+        ``solves`` and ``factorizations`` the sparse work, ``indefinite`` the iterations that
+        met negative curvature, ``fallback`` whether FIRE had to finish. Jit-compatible.
+    """
+    return relax_warm(net, box, positions, None, settings)[0]
+
+
+def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = NewtonSettings()):
+    """:func:`relax` starting from a given factor (a token from :func:`factorise` made in the
+    same jitted computation, e.g. at the last equilibrium; ``None``: factorise at the start).
+
+    Returns ``(RelaxResult, factor)``: the factor in use at the end, for the next relaxation.
+    """
+    s0 = net.positions if positions is None else positions
+    valid = net.node_valid[:, None]
+    n_valid = jnp.maximum(jnp.sum(net.node_valid), 1)
+    box_inv = jnp.linalg.inv(box)
+    tol = jnp.asarray(settings.force_tol, s0.dtype)
+    radius = settings.max_displacement
+
+    def project(u):
+        """Zero on padding nodes, no net translation (a zero mode of every periodic network)."""
+        u = jnp.where(valid, u, 0.0)
+        return jnp.where(valid, u - jnp.sum(u, 0) / n_valid, 0.0)
+
+    def evaluate(s):
+        e, g = jax.value_and_grad(lambda x: total_energy(net, x, box))(s)
+        f = jnp.where(valid, -g, 0.0)
+        return e, f, force_norms(net, f)[0]
+
+    def safe_factor_at(s):
+        return factorise(net, s, box, settings.shift, 0.0)
+
+    def line_search(s, e, f, rms, d):
+        fd = jnp.vdot(f, d)
+        d_max = jnp.sqrt(jnp.max(jnp.sum(d**2, axis=-1)))
+        alpha0 = jnp.minimum(1.0, radius / jnp.where(d_max > 0, d_max, 1.0))
+        slack = 1e-13 * (1.0 + jnp.abs(e))
+
+        def trial(alpha):
+            s_t = s + alpha * (d @ box_inv.T)
+            return (s_t,) + evaluate(s_t)
+
+        def cond(c):
+            _, tries, ok, *_ = c
+            return ~ok & (tries < settings.line_search)
+
+        def body(c):
+            alpha, tries, _, *_ = c
+            alpha = jnp.where(tries == 0, alpha, 0.5 * alpha)
+            s_t, e_t, f_t, rms_t = trial(alpha)
+            ok = (e_t <= e - 1e-4 * alpha * fd) | ((e_t <= e + slack) & (rms_t < rms))
+            return alpha, tries + 1, ok & jnp.isfinite(e_t), s_t, e_t, f_t, rms_t
+
+        init = (alpha0, jnp.zeros((), jnp.int32), jnp.zeros((), bool), s, e, f, rms)
+        _, _, ok, s_t, e_t, f_t, rms_t = jax.lax.while_loop(cond, body, init)
+        pick = lambda new, old: jnp.where(ok, new, old)
+        return ok, pick(s_t, s), pick(e_t, e), pick(f_t, f), pick(rms_t, rms)
+
+    def cond(c):
+        s, e, f, rms, it, tok, solves, facts, indef, stalled = c
+        return (rms >= tol) & (it < settings.max_iter) & ~stalled
+
+    def body(c):
+        s, e, f, rms, it, tok, solves, facts, indef, _ = c
+        precond = lambda r: project(apply_factor(tok, r))
+        hvp = jax.linearize(lambda x: jax.grad(lambda y: total_energy(net, y, box))(x), s)[1]
+        b = project(f)
+        x, p, k, neg, conv = _pcg(lambda v: project(hvp(v)), b, precond, settings.cg_rtol,
+                                  settings.max_cg)
+        # Negative curvature: add the direction found, downhill, out to the trust radius.
+        p_max = jnp.sqrt(jnp.max(jnp.sum(p**2, axis=-1)))
+        p_down = jnp.where(jnp.vdot(b, p) < 0, -p, p) * radius / jnp.where(p_max > 0, p_max, 1.0)
+        d = jnp.where(neg, x + p_down, x)
+        # Not a descent direction (should not happen): the preconditioned force is one.
+        d = jnp.where(jnp.vdot(b, d) > 0, d, precond(b))
+        ok, s_new, e_new, f_new, rms_new = line_search(s, e, f, rms, d)
+        # Refactorise where the factor no longer preconditions well, with the tensile part
+        # (away from an equilibrium the exact tangent may be indefinite).
+        refactor = ok & ((k > settings.refactor_after) | neg | ~conv)
+        tok = jax.lax.cond(refactor, safe_factor_at, lambda _: tok, s_new)
+        return (s_new, e_new, f_new, rms_new, it + 1, tok, solves + k + 1,
+                facts + refactor.astype(jnp.int32), indef + neg.astype(jnp.int32), ~ok)
+
+    e0, f0, rms0 = evaluate(s0)
+    zero = jnp.zeros((), jnp.int32)
+    if factor is None:
+        need = rms0 >= tol
+        tok0 = jax.lax.cond(need, safe_factor_at, lambda s: jnp.zeros((2,), jnp.int64), s0)
+        facts0 = need.astype(jnp.int32)
+    else:
+        tok0, facts0 = factor, zero
+    init = (s0, e0, f0, rms0, zero, tok0, zero, facts0, zero, jnp.zeros((), bool))
+    s, e, f, rms, it, tok, solves, facts, indef, _ = jax.lax.while_loop(cond, body, init)
+
+    newton_ok = rms < tol
+    if settings.fallback:
+        def finish(s):
+            r = fire_relax(net, box, s, settings.fire)
+            return r.positions, r.energy, r.rms_force, r.steps
+
+        s, e, rms, fire_steps = jax.lax.cond(newton_ok, lambda s: (s, e, rms, zero), finish, s)
+        f = jnp.where(valid, -jax.grad(lambda x: total_energy(net, x, box))(s), 0.0)
+    else:
+        fire_steps = zero
+    _, f_max = force_norms(net, f)
+    return relax_result(s, e, rms, f_max, it + fire_steps, rms < tol, solves, facts,
+                        ~newton_ok, indef), tok
+
+
+def solve(net: Network, positions, box, b, factor, settings: NewtonSettings = NewtonSettings(),
+          rtol: float = 1e-10):
+    """``K x = b`` with the exact Hessian at ``positions`` by CG preconditioned with ``factor``.
+
+    ``b`` and ``x`` have shape ``(n, 2)`` (forces and real displacements); the net translation
+    is projected out of both. Returns ``(x, iterations, converged)``; negative curvature
+    (an unstable state, where the linear response is not defined) reports ``converged =
+    False``.
+    """
+    valid = net.node_valid[:, None]
+    n_valid = jnp.maximum(jnp.sum(net.node_valid), 1)
+
+    def project(u):
+        u = jnp.where(valid, u, 0.0)
+        return jnp.where(valid, u - jnp.sum(u, 0) / n_valid, 0.0)
+
+    hvp = jax.linearize(lambda x: jax.grad(lambda y: total_energy(net, y, box))(x), positions)[1]
+    x, _, k, neg, conv = _pcg(lambda v: project(hvp(v)), project(b),
+                              lambda r: project(apply_factor(factor, r)), rtol, settings.max_cg)
+    return x, k, conv & ~neg
+
+
+relax_jit = jax.jit(relax)
