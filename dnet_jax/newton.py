@@ -16,9 +16,9 @@ costs a sparse solve. Three things make it robust here:
   can be reused across iterations while it preconditions well: it is refactorised only when a
   solve needs more than ``refactor_after`` CG iterations.
 * **Negative curvature is detected, never factorised.** When CG meets a direction with
-  ``p.K p <= 0`` the state is unstable along it (a saddle, a snap-through). The step then goes
-  along that direction, downhill, to the trust radius, and the iteration is counted in
-  ``RelaxResult.indefinite``.
+  ``p.K p <= 0`` the state is unstable along it (a saddle, a snap-through). The step then adds
+  that direction, downhill, as long as a preconditioned force step, and the iteration is
+  counted in ``RelaxResult.indefinite``.
 * **A globalised step.** Each step is capped at ``max_displacement`` (largest node move, length
   units) and backtracked until the energy falls (Armijo), or, at round-off level of the energy,
   until the rms force falls. If Newton runs out of iterations or finds no descent, FIRE finishes
@@ -43,6 +43,7 @@ Examples:
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import equinox as eqx
 import jax
@@ -60,8 +61,9 @@ class NewtonSettings(eqx.Module):
     Attributes:
         force_tol: stop when the rms node force is below this (as for FIRE).
         max_iter: Newton iterations before giving up (then FIRE takes over if ``fallback``).
-        cg_rtol: relative residual of each inexact Newton solve (the force falls by about this
-            factor per iteration near the minimum).
+        cg_rtol: tightest relative residual of an inexact Newton solve; each solve asks for
+            what brings the force to a third of ``force_tol`` in one step, between this and
+            0.1 (Eisenstat-Walker-like forcing).
         max_cg: CG iterations per Newton step.
         refactor_after: refactorise the preconditioner at the new state when a solve took
             more CG iterations than this (or met negative curvature, or did not converge).
@@ -141,6 +143,32 @@ class NewtonSettings(eqx.Module):
         return dataclasses.replace(self, compression=0.0)
 
 
+FACTOR_MEMORY_MB = 2048
+"""Resident memory above which :func:`release_factors` frees CHOLMOD's factors."""
+
+
+def release_factors(limit_mb: float = FACTOR_MEMORY_MB) -> bool:
+    """Free every CHOLMOD factor (``sparsax.clear_cache``) once the process holds more than
+    ``limit_mb`` of resident memory; returns whether it did. Host side, between jitted calls.
+
+    sparsax keeps the numeric factor behind every token it has handed out (a token holds a
+    strong reference), so a long run would accumulate one factor per factorisation (about
+    7 MB each at N_M = 64^2). Clearing also drops the cached symbolic analysis, which the
+    next factorisation redoes (one ordering), so it is done only when memory calls for it.
+    """
+    import sparsax
+
+    try:
+        with open("/proc/self/statm") as f:
+            rss_mb = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):  # not Linux: clear every time
+        rss_mb = float("inf")
+    if rss_mb > limit_mb:
+        sparsax.clear_cache()
+        return True
+    return False
+
+
 def factorise(net: Network, positions, box, shift: float = 1e-8, compression: float = 0.0):
     """CHOLMOD factor of ``K+ + shift * mean(diag) * I`` at ``positions`` (a sparsax token).
 
@@ -169,7 +197,7 @@ def apply_factor(token, r):
     return sparsax.solve_factor(token, r.reshape(-1)).reshape(r.shape)
 
 
-def _pcg(hvp, b, precond, rtol: float, max_it: int):
+def _pcg(hvp, b, precond, rtol, max_it: int):
     """CG on ``H x = b`` preconditioned by ``precond``, stopping at negative curvature.
 
     Returns ``(x, p, iterations, negative, converged)``: on negative curvature ``x`` is the
@@ -284,14 +312,22 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         precond = lambda r: project(apply_factor(tok, r))
         hvp = jax.linearize(lambda x: jax.grad(lambda y: total_energy(net, y, box))(x), s)[1]
         b = project(f)
-        x, p, k, neg, conv = _pcg(lambda v: project(hvp(v)), b, precond, settings.cg_rtol,
-                                  settings.max_cg)
-        # Negative curvature: add the direction found, downhill, out to the trust radius.
-        p_max = jnp.sqrt(jnp.max(jnp.sum(p**2, axis=-1)))
-        p_down = jnp.where(jnp.vdot(b, p) < 0, -p, p) * radius / jnp.where(p_max > 0, p_max, 1.0)
-        d = jnp.where(neg, x + p_down, x)
+        # Inexact Newton: a solve accurate enough to reach the tolerance in this step (a
+        # residual of a third of it), never looser than 0.1 nor tighter than cg_rtol.
+        rtol = jnp.clip(0.3 * tol / jnp.maximum(rms, 1e-300), settings.cg_rtol, 0.1)
+        x, p, k, neg, conv = _pcg(lambda v: project(hvp(v)), b, precond, rtol, settings.max_cg)
+        # Negative curvature: the last CG iterate (or the preconditioned force, a descent
+        # direction), plus the direction found, downhill, as long as the preconditioned force
+        # step (at least 1e-4, so that a saddle is left; at most the trust radius). A longer
+        # push could hop into another basin than the one FIRE's damped dynamics reaches.
+        g = precond(b)
+        norm = lambda v: jnp.sqrt(jnp.max(jnp.sum(v**2, axis=-1)))
+        reach = jnp.clip(norm(g), 1e-4, radius)
+        p_max = norm(p)
+        p_down = jnp.where(jnp.vdot(b, p) < 0, -p, p) * reach / jnp.where(p_max > 0, p_max, 1.0)
+        d = jnp.where(neg, jnp.where(k > 0, x, g) + p_down, x)
         # Not a descent direction (should not happen): the preconditioned force is one.
-        d = jnp.where(jnp.vdot(b, d) > 0, d, precond(b))
+        d = jnp.where(jnp.vdot(b, d) > 0, d, g)
         ok, s_new, e_new, f_new, rms_new = line_search(s, e, f, rms, d)
         # Refactorise where the factor no longer preconditions well, with the tensile part
         # (away from an equilibrium the exact tangent may be indefinite).

@@ -26,12 +26,14 @@ def loaded(double_net):
     bonds are compressed (negative geometric stiffness)."""
     box = energy.strained_box(double_net.box, 0.3)
     r = fire_jit(double_net, box, None, TIGHT_FIRE)
-    kick = 2e-3 * jax.random.normal(jax.random.PRNGKey(0), r.positions.shape)
-    return box, r.positions, r.positions + kick
+    kick = jax.random.normal(jax.random.PRNGKey(0), r.positions.shape)
+    # 2e-3 makes the exact tangent indefinite; 5e-4 stays in the basin of the equilibrium
+    # (from 2e-3 Newton and FIRE's damped dynamics reach two different minima, both valid)
+    return box, r.positions, r.positions + 2e-3 * kick, r.positions + 5e-4 * kick
 
 
 def test_tangent_equals_hessian(double_net, loaded):
-    box, _, s = loaded
+    box, _, s, _ = loaded
     net = double_net.with_intact(double_net.intact.at[:5].set(False))  # broken bonds too
     n2 = 2 * net.n_nodes
     h = jax.hessian(lambda x: energy.total_energy(net, x, box))(s).reshape(n2, n2)
@@ -58,7 +60,7 @@ warm_jit = jax.jit(newton.relax_warm, static_argnums=4)
 def test_newton_matches_fire(double_net, loaded, exact):
     """From a strain step off an equilibrium (with the exact or the tensile factor of that
     equilibrium) and from a random kick (factorising the tensile part at the start)."""
-    box, s_eq, s_kicked = loaded
+    box, s_eq, _, s_kicked = loaded
     box1 = energy.strained_box(double_net.box, 0.301)
     settings = newton.NewtonSettings(force_tol=1e-10, compression=1.0 if exact else 0.0)
     factor = jax.jit(settings.prepare)(double_net, s_eq, box)
@@ -77,7 +79,7 @@ def test_newton_matches_fire(double_net, loaded, exact):
 def test_newton_after_a_break_and_zero_modes(double_net, loaded):
     """Removing the most strained bond, and isolating a node entirely (a zero mode with no
     force on it), still converge to FIRE's equilibrium; the translation stays fixed."""
-    box, s_eq, _ = loaded
+    box, s_eq, _, _ = loaded
     q = breaking.load_ratio(double_net, s_eq, box)
     i = int(jnp.argmax(q))
     node = int(double_net.bonds[0, 0])

@@ -1,11 +1,13 @@
 """Run files: incremental writing, kill -9, resume to the same history bit for bit."""
 
+import json
 import os
 import subprocess
 import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 from dnet_jax import runfile
 from dnet_jax.scenes import StretchProtocol
@@ -13,9 +15,12 @@ from dnet_jax.scenes import StretchProtocol
 # secant root finding and extrapolated warm starts: the checkpoint must carry the velocity
 PROTO = dict(d_eps=5e-3, force_tol=1e-7, max_strain=0.6, root_method="secant",
              warm_start="extrapolate")
+# the Newton engine: each event starts from a factor of its own equilibrium, so a resumed run
+# repeats the same solves bit for bit
+PROTO_NEWTON = dict(PROTO, minimiser="newton", locate="every")
 
 CHILD = textwrap.dedent("""
-    import os, signal, sys
+    import json, os, signal, sys
     import jax
     jax.config.update("jax_enable_x64", True)
     from dnet_jax import generate, runfile
@@ -26,27 +31,29 @@ CHILD = textwrap.dedent("""
         k[0] += 1
         if k[0] == kill_at:
             os.kill(os.getpid(), signal.SIGKILL)
-    runfile.stretch_to_file(net, StretchProtocol(**{proto}), sys.argv[1], checkpoint_every=7,
-                            callback=cb, snapshot_strains=[0.3, 0.5])
-""").replace("{proto}", repr(PROTO))
+    runfile.stretch_to_file(net, StretchProtocol(**json.loads(sys.argv[3])), sys.argv[1],
+                            checkpoint_every=7, callback=cb, snapshot_strains=[0.3, 0.5])
+""")
 
 
-def _run_child(path, kill_at):
+def _run_child(path, kill_at, proto):
     env = dict(os.environ)
-    return subprocess.run([sys.executable, "-c", CHILD, str(path), str(kill_at)], env=env,
-                          capture_output=True, text=True, timeout=600)
+    return subprocess.run([sys.executable, "-c", CHILD, str(path), str(kill_at),
+                           json.dumps(proto)], env=env, capture_output=True, text=True,
+                          timeout=600)
 
 
-def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net):
+@pytest.mark.parametrize("proto", [PROTO, PROTO_NEWTON], ids=["fire", "newton"])
+def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net, proto):
     full = tmp_path / "full.h5"
-    runfile.stretch_to_file(double_net, StretchProtocol(**PROTO), str(full), checkpoint_every=7,
+    runfile.stretch_to_file(double_net, StretchProtocol(**proto), str(full), checkpoint_every=7,
                             snapshot_strains=[0.3, 0.5])
     ref = runfile.read_run(str(full))
     n_ref = ref["events"]["eps"].shape[0]
     assert n_ref > 60 and ref["breaks"]["bond"].size > 0
 
     killed = tmp_path / "killed.h5"
-    p = _run_child(killed, kill_at=53)
+    p = _run_child(killed, kill_at=53, proto=proto)
     assert p.returncode == -9, p.stderr[-2000:]
     part = runfile.read_run(str(killed))  # readable after kill -9
     assert 0 < part["checkpoint"]["n_events"] <= part["events"]["eps"].shape[0] <= 53

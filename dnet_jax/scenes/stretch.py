@@ -112,7 +112,7 @@ def _strain_tangent(net, s_acc, eps0, warm, relaxer):
     from ..response import affine_force
 
     box = strained_box(net.box, eps0)
-    u, _, ok = solve(net, s_acc, box, affine_force(net, s_acc, eps0), warm, relaxer, rtol=1e-8)
+    u, _, ok = solve(net, s_acc, box, affine_force(net, s_acc, eps0), warm, relaxer, rtol=1e-5)
     return jnp.where(ok, u @ jnp.linalg.inv(box).T, 0.0)
 
 
@@ -273,13 +273,17 @@ def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool =
     same state with the tensile-part factor (``factor="tensile"``, positive definite by
     construction) and flagged ``psd_retry``."""
     step = advance_batch if batched else advance_jit
+    if protocol.minimiser != "newton":
+        return step(state, protocol)
+    from ..newton import release_factors
+
+    release_factors()
     try:  # the FFI's error surfaces when the result is materialised: block inside the try
         return jax.block_until_ready(step(state, protocol))
     except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
-        if protocol.minimiser != "newton" or protocol.factor != "exact" \
-                or not _not_positive_definite(err):
+        if protocol.factor != "exact" or not _not_positive_definite(err):
             raise
-    new, ev = step(state, protocol.replace(factor="tensile"))
+    new, ev = jax.block_until_ready(step(state, protocol.replace(factor="tensile")))
     return new, eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
 
 

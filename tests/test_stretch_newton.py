@@ -1,0 +1,110 @@
+"""The stretch protocol on the Newton engine, and ``locate="every"``.
+
+Tolerances: the runs relax to an rms force of 1e-9, which moves bond strains, hence break
+strains, by about 1e-8 between two minimisers; root_tol is 1e-8. Break strains of two runs
+are therefore compared to 1e-6 (as the FIRE knob tests do), and a located crossing to within
+``root_tol`` of its analytic value.
+"""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dnet_jax.scenes import StretchProtocol, stretch
+from dnet_jax.scenes.stretch import advance_host, initial_state
+
+from test_breaking import chain
+from test_newton import snap_through
+from test_stretch import _check_equilibria
+
+BASE = dict(d_eps=1e-2, force_tol=1e-9, root_method="secant", locate="every")
+
+
+def breaks(events):
+    return [(float(e.eps), np.asarray(e.n_broken).tolist()) for e in events if bool(e.broke)]
+
+
+def test_predicted_crossing_on_the_chain():
+    """A lone crossing is located to root_tol under locate="every" (at the grid strain 0.06
+    under "multiple"), by bisection with FIRE and by the tangent's prediction with Newton,
+    which needs no grid step: it steps straight to the predicted crossing."""
+    net = chain(lam=(0.1, 0.1, 0.055, 0.1, 0.1, 0.1))
+    runs = {}
+    for name, knobs in {"fire-bisect": dict(root_method="bisect"),
+                        "newton": dict(minimiser="newton")}.items():
+        proto = StretchProtocol(**{**BASE, **knobs, "max_strain": 0.2})
+        _, events = stretch(net, proto)
+        (ev,) = [e for e in events if bool(e.broke)]
+        assert 0.055 < float(ev.eps) <= 0.055 + proto.root_tol
+        runs[name] = ev
+    assert abs(float(runs["newton"].eps) - float(runs["fire-bisect"].eps)) < 1e-8
+    assert int(runs["newton"].relaxations) <= 4 < int(runs["fire-bisect"].relaxations)
+    literal = StretchProtocol(**{**BASE, "locate": "multiple", "max_strain": 0.2})
+    _, events = stretch(net, literal)
+    assert abs(float([e for e in events if bool(e.broke)][0].eps) - 0.06) < 1e-12
+
+
+@pytest.fixture(scope="module")
+def newton_events(double_net):
+    proto = StretchProtocol(**BASE, minimiser="newton", max_strain=0.8)
+    return _check_equilibria(double_net, proto)
+
+
+def test_newton_breaks_the_same_bonds_as_fire(double_net, newton_events):
+    """Same protocol settings, FIRE and Newton: the same breaks, in the same order, at the same
+    strains; every Newton equilibrium satisfies the protocol's invariants (force below
+    tolerance, no intact bond over threshold, a single bond over at every located crossing),
+    with few factorisations per event."""
+    fire = _check_equilibria(double_net, StretchProtocol(**BASE, max_strain=0.8))
+    a, b = breaks(newton_events), breaks(fire)
+    assert len(a) == len(b) >= 7
+    for (ea, na), (eb, nb) in zip(a, b):
+        assert abs(ea - eb) < 1e-6 and na == nb
+    total = lambda evs, k: sum(int(getattr(e, k)) for e in evs)
+    assert total(newton_events, "factorizations") <= 3 * len(newton_events)
+    assert total(fire, "solves") == 0 and total(newton_events, "solves") > 0
+
+
+def test_locate_every_does_not_depend_on_d_eps(double_net, newton_events):
+    """With every crossing located, two strain steps give the same break strains."""
+    proto = StretchProtocol(**{**BASE, "d_eps": 4e-3}, minimiser="newton", max_strain=0.8)
+    other = stretch(double_net, proto)[1]
+    a, b = breaks(other), breaks(newton_events)
+    assert len(a) == len(b) >= 7
+    for (ea, na), (eb, nb) in zip(a, b):
+        assert abs(ea - eb) < 1e-6 and na == nb
+
+
+def test_rejected_exact_tangent_is_recomputed_and_flagged():
+    """At the straight (saddle) state of the snap-through truss the exact tangent is not
+    positive definite: CHOLMOD rejects it, the event is recomputed with the tensile factor,
+    reaches the buckled equilibrium and says so (psd_retry); nothing is NaN."""
+    net = snap_through()
+    state = initial_state(net)
+    state = state.__class__(state.network, state.positions.at[1, 1].add(1e-9), state.eps,
+                            state.done, state.break_ratio, state.velocity)
+    proto = StretchProtocol(d_eps=1e-3, force_tol=1e-10, max_strain=0.01, minimiser="newton")
+    new, ev = advance_host(state, proto)
+    assert bool(ev.psd_retry) and bool(ev.converged)
+    assert bool(jnp.all(jnp.isfinite(new.positions)))
+    assert abs(float(new.positions[1, 1] - state.positions[1, 1])) > 1e-3  # it buckled
+    with pytest.raises(Exception, match="not positive definite"):
+        _raw(state, proto)
+
+
+def _raw(state, proto):
+    """The jitted event without the host safeguard raises CHOLMOD's error."""
+    import jax
+
+    from dnet_jax.scenes.stretch import advance_jit
+    return jax.block_until_ready(advance_jit(state, proto))
+
+
+def test_newton_settings_errors(double_net):
+    with pytest.raises(ValueError, match="minimiser"):
+        StretchProtocol(minimiser="lbfgs")
+    with pytest.raises(ValueError, match="locate"):
+        StretchProtocol(locate="some")
+    with pytest.raises(ValueError, match="float64"):
+        stretch(double_net.astype(jnp.float32),
+                StretchProtocol(minimiser="newton", force_tol=1e-5, root_tol=1e-5))
