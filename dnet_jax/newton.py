@@ -77,8 +77,13 @@ class NewtonSettings(eqx.Module):
             0 factorises the tensile part only, positive definite at every state, a weaker
             preconditioner (3 to 5 times more CG iterations at eps = 0.3 to 1, measured at
             N_M = 64^2). Factors taken inside a relaxation (at its start when none is given,
-            and every refactorisation) are always of the tensile part, so :func:`relax` never
-            meets a rejection.
+            and every refactorisation) are of the tensile part, so :func:`relax` never meets a
+            rejection, unless ``refactor_exact``.
+        refactor_exact: refactorise inside a relaxation with ``compression`` too, and only where
+            the last CG solve met no negative curvature (while it does, the old factor stays).
+            Fewer CG iterations; CHOLMOD may then reject a state that is unstable along a
+            direction CG did not explore, which the stretch protocol handles by recomputing
+            the event with a safer factor.
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
@@ -88,10 +93,11 @@ class NewtonSettings(eqx.Module):
     max_iter: int = eqx.field(static=True, default=100)
     cg_rtol: float = eqx.field(static=True, default=1e-4)
     max_cg: int = eqx.field(static=True, default=200)
-    refactor_after: int = eqx.field(static=True, default=12)
-    max_displacement: float = eqx.field(static=True, default=0.1)
+    refactor_after: int = eqx.field(static=True, default=30)
+    max_displacement: float = eqx.field(static=True, default=0.3)
     shift: float = eqx.field(static=True, default=1e-8)
     compression: float = eqx.field(static=True, default=1.0)
+    refactor_exact: bool = eqx.field(static=True, default=False)
     line_search: int = eqx.field(static=True, default=30)
     fallback: bool = eqx.field(static=True, default=True)
     fallback_steps: int = eqx.field(static=True, default=200_000)
@@ -274,6 +280,9 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         f = jnp.where(valid, -g, 0.0)
         return e, f, force_norms(net, f)[0]
 
+    def exact_factor_at(s):
+        return factorise(net, s, box, settings.shift, settings.compression)
+
     def safe_factor_at(s):
         return factorise(net, s, box, settings.shift, 0.0)
 
@@ -332,7 +341,13 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         # Refactorise where the factor no longer preconditions well, with the tensile part
         # (away from an equilibrium the exact tangent may be indefinite).
         refactor = ok & ((k > settings.refactor_after) | neg | ~conv)
-        tok = jax.lax.cond(refactor, safe_factor_at, lambda _: tok, s_new)
+        if settings.refactor_exact:
+            # The exact tangent, and only where CG saw no negative curvature; while the state
+            # is unstable the old factor stays (a tensile factor would precondition worse).
+            refactor = refactor & ~neg
+            tok = jax.lax.cond(refactor, exact_factor_at, lambda _: tok, s_new)
+        else:
+            tok = jax.lax.cond(refactor, safe_factor_at, lambda _: tok, s_new)
         return (s_new, e_new, f_new, rms_new, it + 1, tok, solves + k + 1,
                 facts + refactor.astype(jnp.int32), indef + neg.astype(jnp.int32), ~ok)
 

@@ -3,10 +3,10 @@
 For each size N_M a double network (M = 3, mu_m = 0.2, lam_m = 3, the given seed; or a network
 file) is stretched to ``--max-strain`` under each variant. Each variant runs in its own process
 (so its peak memory is its own); compilation is excluded: the process first runs one event of
-every protocol it will use (the Newton variants also the tensile-factor retry) and then times
+every protocol it will use (the Newton variants also the safer-factor retries) and then times
 the whole stretch. Reported per variant: wall time and its ratio to the first variant measured
 in the same run, events and break events, relaxations, minimiser steps, sparse solves and
-factorisations per break event, events recomputed with the tensile factor, peak resident memory,
+factorisations per break event, events recomputed with a safer factor, peak resident memory,
 eps*, Sigma*, f, and their differences from the reference variant (``--reference``, default the
 second one, FIRE with every crossing located).
 
@@ -32,7 +32,7 @@ VARIANTS = {  # name -> (preset, overrides)
     "fire accurate (locate=every)": ("accurate", {}),
     "newton, every step": ("newton", {"max_skip": 1}),
     "newton (preset)": ("newton", {}),
-    "newton, max_skip=50": ("newton", {"max_skip": 50}),
+    "newton, max_skip=10": ("newton", {"max_skip": 10}),
     "fire strict": ("strict", {}),
     "newton strict tolerances": ("strict", {"minimiser": "newton"}),
 }
@@ -63,8 +63,10 @@ def one(args):
     protocol = preset(name, max_strain=args.max_strain, **overrides)
     state0 = initial_state(net)
     t = time.perf_counter()
-    warm = [protocol] + ([protocol.replace(factor="tensile")]
-                         if protocol.minimiser == "newton" else [])
+    from dnet_jax.scenes.protocol import FACTORS
+
+    safer = FACTORS[FACTORS.index(protocol.factor):] if protocol.minimiser == "newton" else []
+    warm = [protocol] + [protocol.replace(factor=f) for f in safer[1:]]
     for p in warm:
         jax.block_until_ready(advance_jit(state0, p))
     compile_s = time.perf_counter() - t

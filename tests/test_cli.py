@@ -151,6 +151,27 @@ def test_stretch_preset_options_and_snapshots(net_file, tmp_path, capsys):
     assert "root_tol" in err and "--resume" in err
 
 
+def test_stretch_on_the_newton_engine(net_file, tmp_path, capsys):
+    """--minimiser newton --locate every (the acceptance check's combination): the settings
+    are saved, the summary counts the sparse work; newton with float32 exits 2, writing
+    nothing."""
+    from dnet_jax import runfile
+    run = tmp_path / "newton.h5"
+    capsys.readouterr()
+    assert main(["stretch", str(net_file), "--minimiser", "newton", "--locate", "every",
+                 "--d-eps", "5e-3", "--max-strain", "0.3", "--no-plots", "-o", str(run),
+                 "--json"]) == 0
+    out = _json(capsys)
+    assert out["all_converged"] and out["solves"] > 0 and out["factorizations"] > 0
+    r = runfile.read_run(str(run))
+    assert r["protocol"]["minimiser"] == "newton" and r["protocol"]["locate"] == "every"
+    assert r["events"]["solves"].sum() == out["solves"]
+    bad = tmp_path / "bad.h5"
+    assert main(["stretch", str(net_file), "--preset", "newton", "--dtype", "float32",
+                 "--force-tol", "1e-5", "--root-tol", "1e-5", "-o", str(bad)]) == 2
+    assert not bad.exists() and "float64" in capsys.readouterr().err
+
+
 def test_propagator_command(net_file, tmp_path, capsys):
     import h5py
     import numpy as np

@@ -22,7 +22,7 @@ from ..relax import FireSettings
 ROOT_METHODS = ("bisect", "secant")
 MINIMISERS = ("fire", "newton")
 LOCATES = ("multiple", "every")
-FACTORS = ("exact", "tensile")
+FACTORS = ("exact", "equilibrium", "tensile")
 DENSE_STRAIN = 0.01
 """Below this strain every step is relaxed and recorded even with ``max_skip > 1``: the initial
 slope ``G`` is fitted there (``analysis.failure``'s ``g_strain``)."""
@@ -71,10 +71,13 @@ class StretchProtocol(eqx.Module):
             (every first crossing is located to ``root_tol``, as the authors' code does: break
             strains do not depend on ``d_eps``; a step ends at the predicted crossing when it
             comes before the next grid strain).
-        factor: Newton only: ``"exact"`` factorises the exact tangent (an event at which CHOLMOD
-            rejects it as not positive definite is recomputed with ``"tensile"`` and flagged
-            ``psd_retry``); ``"tensile"`` factorises its tensile part only (never rejected,
-            more CG iterations).
+        factor: Newton only, which tangent is factorised: ``"exact"`` the exact tangent at the
+            event's equilibrium and at every refactorisation where CG saw no negative
+            curvature; ``"equilibrium"`` the exact tangent at the event's equilibrium only, the
+            tensile part (compressed bonds' geometric term dropped, positive definite at every
+            state) at refactorisations; ``"tensile"`` the tensile part always (never rejected,
+            the most CG iterations). An event at which CHOLMOD rejects a factor as not positive
+            definite is recomputed with the next safer choice and flagged ``psd_retry``.
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -141,7 +144,8 @@ class StretchProtocol(eqx.Module):
         from ..newton import NewtonSettings
 
         return NewtonSettings(force_tol=self.force_tol, fallback_steps=self.max_fire_steps,
-                              compression=1.0 if self.factor == "exact" else 0.0)
+                              compression=0.0 if self.factor == "tensile" else 1.0,
+                              refactor_exact=self.factor == "exact")
 
     def replace(self, **changes) -> "StretchProtocol":
         """A copy with some fields changed (checked like a new protocol)."""
@@ -154,7 +158,7 @@ PRESETS = {
     "accurate": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate",
                  "locate": "every"},
     "newton": {"force_tol": 1e-8, "root_method": "secant", "warm_start": "extrapolate",
-               "locate": "every", "minimiser": "newton", "max_skip": 10},
+               "locate": "every", "minimiser": "newton", "max_skip": 50},
 }
 """Named protocol settings (overrides of the strict defaults); see :func:`preset`. Speed and
 error of each against the strict protocol and a converged reference are in the README
@@ -167,8 +171,10 @@ error of each against the strict protocol and a converged reference are in the R
   (no jumps: a jump can land on the other branch where the network has two equilibria at one
   strain), every crossing located to ``root_tol`` (``locate="every"``): the path agrees with a
   force-tolerance 1e-10 reference to about 1e-7 in stress.
-* ``newton``: the accurate tolerances on the Newton minimiser, with jumps of up to 10 steps
-  (predicted by the exact strain tangent) over elastic stretches.
+* ``newton``: the accurate tolerances on the Newton minimiser, with jumps of up to 50 steps
+  over elastic stretches, to the grid strain before the crossing that the exact strain tangent
+  predicts (every step relaxed and jumps of 10 or 50 gave the same breaks to 1e-11 at
+  N_M = 48^2, docs/engine.md).
 """
 
 

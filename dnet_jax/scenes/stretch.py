@@ -34,7 +34,7 @@ from jaxtyping import Array, Bool, Float, Int
 from ..breaking import CASCADE_RULES, load_ratio
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
-from .protocol import (DENSE_STRAIN, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
+from .protocol import (DENSE_STRAIN, FACTORS, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
                        StretchProtocol, check_precision, preset, should_stop)
 
 
@@ -269,22 +269,27 @@ def _not_positive_definite(err: Exception) -> bool:
 def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False):
     """:func:`advance_jit` (or :data:`advance_batch`) with the Newton minimiser's one host-side
     safeguard: CHOLMOD rejects a tangent that is not positive definite by raising, which no
-    jitted code can catch, so an event whose exact tangent is refused is recomputed from the
-    same state with the tensile-part factor (``factor="tensile"``, positive definite by
-    construction) and flagged ``psd_retry``."""
+    jitted code can catch, so an event at which a factor is refused is recomputed from the same
+    state with the next safer ``factor`` (``"exact"`` -> ``"equilibrium"`` -> ``"tensile"``,
+    the last positive definite by construction) and flagged ``psd_retry``. Also frees
+    CHOLMOD's factors when memory calls for it (`newton.release_factors`)."""
     step = advance_batch if batched else advance_jit
     if protocol.minimiser != "newton":
         return step(state, protocol)
     from ..newton import release_factors
 
     release_factors()
-    try:  # the FFI's error surfaces when the result is materialised: block inside the try
-        return jax.block_until_ready(step(state, protocol))
-    except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
-        if protocol.factor != "exact" or not _not_positive_definite(err):
-            raise
-    new, ev = jax.block_until_ready(step(state, protocol.replace(factor="tensile")))
-    return new, eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
+    order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
+    for k, factor in enumerate(order):
+        try:  # the FFI's error surfaces when the result is materialised: block inside the try
+            new, ev = jax.block_until_ready(step(state, protocol.replace(factor=factor)))
+        except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
+            if factor == order[-1] or not _not_positive_definite(err):
+                raise
+            continue
+        if k:
+            ev = eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
+        return new, ev
 
 
 advance_jit = jax.jit(advance)
