@@ -101,10 +101,10 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
         broken = broken.at[jnp.where(n.kind[i] == SACRIFICIAL, 0, 1)].add(1)
         r, warm = settings.relax_warm(n, box, r.positions, warm)
         return (n, r, broken, k + 1, steps + r.steps, ok & r.converged, ratios.at[i].set(ratio),
-                warm, work + _work(r))
+                warm, work + work_counts(r))
 
     init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
-            ratios0, warm, _work(r0))
+            ratios0, warm, work_counts(r0))
     n, r, broken, k, steps, ok, ratios, _, work = jax.lax.while_loop(cond, body, init)
     done = ok & ~most_strained(n, r.positions, box)[1]
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
@@ -112,7 +112,7 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
                          factorizations=work[1])
 
 
-def _work(r: RelaxResult):
+def work_counts(r: RelaxResult):
     """``(solves, factorizations)`` of a relaxation as one int32 array."""
     return jnp.stack([r.solves, r.factorizations]).astype(jnp.int32)
 
@@ -142,10 +142,10 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
         r, warm = settings.relax_warm(n, box, r.positions, warm)
         return (n, r, broken, k + 1, steps + r.steps, ok & r.converged,
-                jnp.where(over, ratio, ratios), warm, work + _work(r))
+                jnp.where(over, ratio, ratios), warm, work + work_counts(r))
 
     init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
-            ratios0, warm, _work(r0))
+            ratios0, warm, work_counts(r0))
     n, r, broken, k, steps, ok, ratios, _, work = jax.lax.while_loop(cond, body, init)
     done = ok & ~jnp.any(over_threshold(n, r.positions, box))
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,

@@ -29,15 +29,21 @@ inside ``jit`` and ``lax.while_loop``; the symbolic analysis of the pattern is c
 float64 only. A factor is an opaque token valid inside one jitted computation.
 
 Examples:
-    >>> import jax
+    A periodic chain of 4 springs along y (rest length 1, thresholds far away) with its middle
+    node displaced: Newton brings it back to the uniform state in a few iterations.
+
+    >>> import jax, numpy as np
     >>> jax.config.update("jax_enable_x64", True)
     >>> import dnet_jax as dn
-    >>> from tests.conftest import triangular_lattice
-    >>> net = triangular_lattice()
-    >>> box = dn.energy.strained_box(net.box, 0.01)
+    >>> pos = np.array([[0.5, 0.125], [0.5, 0.3], [0.5, 0.625], [0.5, 0.875]])
+    >>> net = dn.network.make_network(pos, 4 * np.eye(2), [[0, 1], [1, 2], [2, 3], [3, 0]],
+    ...                               1.0, 1.0, 10.0, 0)
+    >>> box = dn.energy.strained_box(net.box, 0.1)
     >>> res = dn.NewtonSettings(force_tol=1e-12).relax(net, box)
-    >>> bool(res.converged), int(res.steps) <= 3
-    (True, True)
+    >>> bool(res.converged), int(res.steps) <= 5, int(res.factorizations) >= 1
+    (True, True, True)
+    >>> np.round(np.asarray(dn.energy.bond_strains(net, res.positions, box)), 6)
+    array([0.1, 0.1, 0.1, 0.1])
 """
 
 from __future__ import annotations
@@ -84,6 +90,9 @@ class NewtonSettings(eqx.Module):
             Fewer CG iterations; CHOLMOD may then reject a state that is unstable along a
             direction CG did not explore, which the stretch protocol handles by recomputing
             the event with a safer factor.
+        refactor_shift: the relative shift of those exact refactorisations: a larger one
+            keeps slightly unstable states positive definite, at the price of a weaker
+            preconditioner on the softest modes.
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
@@ -98,6 +107,7 @@ class NewtonSettings(eqx.Module):
     shift: float = eqx.field(static=True, default=1e-8)
     compression: float = eqx.field(static=True, default=1.0)
     refactor_exact: bool = eqx.field(static=True, default=False)
+    refactor_shift: float = eqx.field(static=True, default=1e-8)
     line_search: int = eqx.field(static=True, default=30)
     fallback: bool = eqx.field(static=True, default=True)
     fallback_steps: int = eqx.field(static=True, default=200_000)
@@ -147,6 +157,27 @@ class NewtonSettings(eqx.Module):
     def safe(self) -> "NewtonSettings":
         """The same settings factorising only the tensile part (never rejected by CHOLMOD)."""
         return dataclasses.replace(self, compression=0.0)
+
+
+CHOLMOD_MODES = ("simplicial", "supernodal", "auto")
+_cholmod_mode = {"current": "auto"}
+
+
+def use_cholmod(mode: str = "simplicial") -> None:
+    """Choose CHOLMOD's factorisation kind for this process (host side, before jitted calls).
+
+    ``"simplicial"`` solves 2.6 to 2.9 times faster than ``"supernodal"`` at N_M = 48^2 and
+    64^2 and factorises 1.5 times slower (``scripts/bench_solvers.py``); the Newton engine does
+    about 50 solves per factorisation, so simplicial is its default. sparsax's setting is
+    global and clears its cache, so it is changed only when it differs.
+    """
+    import sparsax
+
+    if mode not in CHOLMOD_MODES:
+        raise ValueError(f"cholmod must be one of {list(CHOLMOD_MODES)}, got {mode!r}")
+    if _cholmod_mode["current"] != mode:
+        sparsax.set_options(supernodal=mode)
+        _cholmod_mode["current"] = mode
 
 
 FACTOR_MEMORY_MB = 2048
@@ -201,6 +232,19 @@ def apply_factor(token, r):
     import sparsax
 
     return sparsax.solve_factor(token, r.reshape(-1)).reshape(r.shape)
+
+
+def _projector(net: Network):
+    """``u -> u`` with zeros on padding nodes and no net translation (a zero mode of every
+    periodic network), for arrays of shape ``(n, 2)``."""
+    valid = net.node_valid[:, None]
+    n_valid = jnp.maximum(jnp.sum(net.node_valid), 1)
+
+    def project(u):
+        u = jnp.where(valid, u, 0.0)
+        return jnp.where(valid, u - jnp.sum(u, 0) / n_valid, 0.0)
+
+    return project
 
 
 def _pcg(hvp, b, precond, rtol, max_it: int):
@@ -265,15 +309,10 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
     """
     s0 = net.positions if positions is None else positions
     valid = net.node_valid[:, None]
-    n_valid = jnp.maximum(jnp.sum(net.node_valid), 1)
     box_inv = jnp.linalg.inv(box)
     tol = jnp.asarray(settings.force_tol, s0.dtype)
     radius = settings.max_displacement
-
-    def project(u):
-        """Zero on padding nodes, no net translation (a zero mode of every periodic network)."""
-        u = jnp.where(valid, u, 0.0)
-        return jnp.where(valid, u - jnp.sum(u, 0) / n_valid, 0.0)
+    project = _projector(net)
 
     def evaluate(s):
         e, g = jax.value_and_grad(lambda x: total_energy(net, x, box))(s)
@@ -281,7 +320,7 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         return e, f, force_norms(net, f)[0]
 
     def exact_factor_at(s):
-        return factorise(net, s, box, settings.shift, settings.compression)
+        return factorise(net, s, box, settings.refactor_shift, settings.compression)
 
     def safe_factor_at(s):
         return factorise(net, s, box, settings.shift, 0.0)
@@ -386,13 +425,7 @@ def solve(net: Network, positions, box, b, factor, settings: NewtonSettings = Ne
     (an unstable state, where the linear response is not defined) reports ``converged =
     False``.
     """
-    valid = net.node_valid[:, None]
-    n_valid = jnp.maximum(jnp.sum(net.node_valid), 1)
-
-    def project(u):
-        u = jnp.where(valid, u, 0.0)
-        return jnp.where(valid, u - jnp.sum(u, 0) / n_valid, 0.0)
-
+    project = _projector(net)
     hvp = jax.linearize(lambda x: jax.grad(lambda y: total_energy(net, y, box))(x), positions)[1]
     x, _, k, neg, conv = _pcg(lambda v: project(hvp(v)), project(b),
                               lambda r: project(apply_factor(factor, r)), rtol, settings.max_cg)

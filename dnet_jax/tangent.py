@@ -32,8 +32,8 @@ Examples:
     >>> net = make_network([[0.1, 0.5], [0.4, 0.5]], np.eye(2) * 2.0, [[0, 1]], 0.5, 1.0, 0.5, 0)
     >>> rows, cols = coo_pattern(net)
     >>> vals = tangent_values(net, net.positions, net.box)
-    >>> dense(rows, cols, vals, 4)[0]          # k = mu / l0 = 2 along x, stretched by 20 %
-    Array([ 2.        ,  0.        , -2.        ,  0.        ], dtype=float64)
+    >>> np.asarray(dense(rows, cols, vals, 4)[0])   # k = mu / l0 = 2 along x
+    array([ 2.,  0., -2.,  0.])
 """
 
 from __future__ import annotations

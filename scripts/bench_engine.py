@@ -33,6 +33,7 @@ VARIANTS = {  # name -> (preset, overrides)
     "newton, every step": ("newton", {"max_skip": 1}),
     "newton (preset)": ("newton", {}),
     "newton, max_skip=10": ("newton", {"max_skip": 10}),
+    "newton, supernodal CHOLMOD": ("newton", {"cholmod": "supernodal"}),
     "fire strict": ("strict", {}),
     "newton strict tolerances": ("strict", {"minimiser": "newton"}),
 }
@@ -67,6 +68,10 @@ def one(args):
 
     safer = FACTORS[FACTORS.index(protocol.factor):] if protocol.minimiser == "newton" else []
     warm = [protocol] + [protocol.replace(factor=f) for f in safer[1:]]
+    if protocol.minimiser == "newton":
+        from dnet_jax.newton import use_cholmod
+
+        use_cholmod(protocol.cholmod)
     for p in warm:
         jax.block_until_ready(advance_jit(state0, p))
     compile_s = time.perf_counter() - t

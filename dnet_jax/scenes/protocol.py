@@ -78,6 +78,8 @@ class StretchProtocol(eqx.Module):
             state) at refactorisations; ``"tensile"`` the tensile part always (never rejected,
             the most CG iterations). An event at which CHOLMOD rejects a factor as not positive
             definite is recomputed with the next safer choice and flagged ``psd_retry``.
+        cholmod: Newton only: CHOLMOD's ``"simplicial"`` (default: faster solves) or
+            ``"supernodal"`` factorisation (`newton.use_cholmod`).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -95,6 +97,7 @@ class StretchProtocol(eqx.Module):
     minimiser: str = eqx.field(static=True, default="fire")
     locate: str = eqx.field(static=True, default="multiple")
     factor: str = eqx.field(static=True, default="exact")
+    cholmod: str = eqx.field(static=True, default="simplicial")
 
     def __check_init__(self):
         checks = [
@@ -115,6 +118,8 @@ class StretchProtocol(eqx.Module):
              f"minimiser must be one of {list(MINIMISERS)}, got {self.minimiser!r}"),
             (self.locate in LOCATES,
              f"locate must be one of {list(LOCATES)}, got {self.locate!r}"),
+            (self.cholmod in ("simplicial", "supernodal", "auto"),
+             f"cholmod must be simplicial, supernodal or auto, got {self.cholmod!r}"),
             (self.factor in FACTORS,
              f"factor must be one of {list(FACTORS)}, got {self.factor!r}"),
             (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,

@@ -4,14 +4,18 @@ Each call of :func:`advance` (pure, jitted, vmappable) moves a `StretchState` to
 recorded equilibrium:
 
 1. Trial step ``eps + d_eps`` (an affine change of box; fractional positions are the warm start,
-   optionally extrapolated along the last step's non-affine velocity), relaxed with FIRE to rms
-   force ``< force_tol``. With ``max_skip > 1`` the trial may jump several steps while no bond
-   is predicted to cross; a jump that puts a bond over is searched back on the strain grid.
-2. No bond over threshold: accept the step. Exactly one: break it at that strain. More than one:
-   shrink the bracket [last accepted strain, trial strain] on "any bond over threshold" until
-   it is below ``root_tol`` in strain (by bisection, or by a safeguarded secant on each bond's
-   ``strain / lam``), which locates the first crossing; if two bonds still cross within it,
-   the most strained breaks first.
+   optionally extrapolated along the last step's non-affine velocity), relaxed by the
+   protocol's minimiser (FIRE, or Newton: `relax`'s minimiser interface) to rms force
+   ``< force_tol``. With ``max_skip > 1`` the trial may jump several steps while no bond is
+   predicted to cross; a jump that puts a bond over is searched back on the strain grid. On the
+   Newton engine the event's first equilibrium is factorised once, and the exact strain tangent
+   ``ds/deps`` from that factor is the warm start and the crossing prediction.
+2. No bond over threshold: accept the step. Exactly one: break it at that strain
+   (``locate="multiple"``, the paper's wording) or locate its crossing (``locate="every"``).
+   More than one: shrink the bracket [last accepted strain, trial strain] on "any bond over
+   threshold" until it is below ``root_tol`` in strain (by bisection, or by a safeguarded
+   secant on each bond's ``strain / lam``), which locates the first crossing; if two bonds
+   still cross within it, the most strained breaks first.
 3. The cascade runs to completion by the protocol's rule (``breaking.CASCADE_RULES``; the
    default is the paper's quasistatic rule).
 4. The new equilibrium is recorded in an `Event`.
@@ -31,7 +35,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ..breaking import CASCADE_RULES, load_ratio
+from ..breaking import CASCADE_RULES, work_counts, load_ratio
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
 from .protocol import (DENSE_STRAIN, FACTORS, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
@@ -216,11 +220,11 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         halved = hi - lo <= 0.5 * w_ref
         return (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
                 jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
-                jnp.where(halved, 0, j + 1), steps + r_p.steps, need, warm, work + _work(r_p))
+                jnp.where(halved, 0, j + 1), steps + r_p.steps, need, warm, work + work_counts(r_p))
 
     init = (eps0, eps0 + step, s_acc, q_acc, r_hi, q_hi, n_hi, jnp.zeros((), jnp.int32),
             r_hi.converged, -jnp.ones((), dtype), step, jnp.zeros((), jnp.int32), r_hi.steps,
-            jnp.zeros((), bool), warm, _work(r_hi))
+            jnp.zeros((), bool), warm, work_counts(r_hi))
     (lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps, need, warm,
      work) = jax.lax.while_loop(cond, body, init)
     unfinished = left(lo, eps_hi, n_hi, need)
@@ -257,11 +261,6 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     return new_state, event
 
 
-def _work(r):
-    """``(solves, factorizations)`` of a relaxation as one int32 array."""
-    return jnp.stack([r.solves, r.factorizations]).astype(jnp.int32)
-
-
 def _not_positive_definite(err: Exception) -> bool:
     return "not positive definite" in str(err)
 
@@ -276,8 +275,9 @@ def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool =
     step = advance_batch if batched else advance_jit
     if protocol.minimiser != "newton":
         return step(state, protocol)
-    from ..newton import release_factors
+    from ..newton import release_factors, use_cholmod
 
+    use_cholmod(protocol.cholmod)
     release_factors()
     order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
     for k, factor in enumerate(order):

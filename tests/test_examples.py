@@ -1,0 +1,13 @@
+"""The ``Examples:`` sections of the modules' docstrings run as tests (doctest)."""
+
+import doctest
+
+import pytest
+
+from dnet_jax import newton, tangent
+
+
+@pytest.mark.parametrize("module", [tangent, newton], ids=lambda m: m.__name__)
+def test_docstring_examples(module):
+    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+    assert result.attempted > 0 and result.failed == 0
