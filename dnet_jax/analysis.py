@@ -1,4 +1,4 @@
-"""Failure observables of a stretch run (``shared/MODEL.md``), from its list of events.
+"""Failure observables of a stretch run (``docs/model.md``), from its list of events.
 
 * ``G``: the initial slope of ``Sigma_yy(eps)``: a least-squares fit ``G eps + b eps**2`` over
   the elastic events before the first break with ``eps <= g_strain`` (so that it does not

@@ -4,7 +4,7 @@ A bond breaks once its strain ``(l - l0) / l0`` exceeds its threshold ``lam`` (`
 ``lam_m``); compression never breaks a bond, and broken bonds stay broken. Breaking flips the
 ``intact`` mask, so shapes never change and jitted code never recompiles.
 
-The *quasistatic* cascade (the paper's rule, ``shared/MODEL.md`` step 3): while any intact bond
+The *quasistatic* cascade (the paper's rule, docs/model.md, protocol step 3): while any intact bond
 is over its threshold, break the most strained one (largest ``strain / lam``; ties go to the
 lowest index) and relax fully with FIRE. Everything runs inside one jitted ``lax.while_loop``.
 The *all* rule (:func:`all_cascade`) breaks every over-threshold bond at once before each
@@ -23,10 +23,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from .energy import bond_strains, real_forces, total_energy
 from .network import SACRIFICIAL, Network
-from .relax import FireSettings, RelaxResult, force_norms, relax_result
-
-Minimiser = object
-"""Any minimiser settings object (see the interface in :mod:`dnet_jax.relax`)."""
+from .relax import FireSettings, Minimiser, RelaxResult, force_norms, relax_result
 
 
 def load_ratio(net: Network, positions, box) -> Float[Array, " b"]:

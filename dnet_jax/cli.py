@@ -482,8 +482,9 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--locate", choices=["multiple", "every"], default=None,
                     help="which crossings are located to --root-tol (strict: multiple, the "
                          "paper's wording; every: each first crossing, as the authors' code)")
-    st.add_argument("--factor", choices=["exact", "tensile"], default=None,
-                    help="Newton: factorise the exact tangent (default) or its tensile part")
+    st.add_argument("--factor", choices=["exact", "equilibrium", "tensile"], default=None,
+                    help="Newton: which tangent is factorised (default exact; equilibrium: "
+                         "exact at equilibria only; tensile: its tensile part always)")
     st.add_argument("--dtype", choices=["float64", "float32"], default="float64")
     st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
                     metavar="EPS", help="also keep a snapshot at this strain (repeatable)")

@@ -1,6 +1,6 @@
 """Disk packings and the single and double spring networks built from them (Walker & Fielding).
 
-Recipe (``shared/MODEL.md``):
+Recipe (``docs/model.md``):
 
 1. ``N_S = round(N_M / M**2)``, made even; box side ``L = sqrt(N_S)`` (the length unit is about
    one sacrificial bond length).

@@ -48,7 +48,6 @@ Examples:
 
 from __future__ import annotations
 
-import dataclasses
 import os
 
 import equinox as eqx
@@ -79,7 +78,7 @@ class NewtonSettings(eqx.Module):
         compression: weight of the compressed bonds' negative geometric stiffness in the
             factor that :meth:`prepare` takes at an equilibrium: 1 (default) factorises the
             exact tangent, positive definite at a stable equilibrium but rejected by CHOLMOD
-            at an unstable one (the stretch protocol then reruns the event with :meth:`safe`);
+            at an unstable one (the stretch protocol then reruns the event with a safer factor);
             0 factorises the tensile part only, positive definite at every state, a weaker
             preconditioner (3 to 5 times more CG iterations at eps = 0.3 to 1, measured at
             N_M = 64^2). Factors taken inside a relaxation (at its start when none is given,
@@ -90,9 +89,6 @@ class NewtonSettings(eqx.Module):
             Fewer CG iterations; CHOLMOD may then reject a state that is unstable along a
             direction CG did not explore, which the stretch protocol handles by recomputing
             the event with a safer factor.
-        refactor_shift: the relative shift of those exact refactorisations: a larger one
-            keeps slightly unstable states positive definite, at the price of a weaker
-            preconditioner on the softest modes.
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
@@ -107,7 +103,6 @@ class NewtonSettings(eqx.Module):
     shift: float = eqx.field(static=True, default=1e-8)
     compression: float = eqx.field(static=True, default=1.0)
     refactor_exact: bool = eqx.field(static=True, default=False)
-    refactor_shift: float = eqx.field(static=True, default=1e-8)
     line_search: int = eqx.field(static=True, default=30)
     fallback: bool = eqx.field(static=True, default=True)
     fallback_steps: int = eqx.field(static=True, default=200_000)
@@ -141,10 +136,6 @@ class NewtonSettings(eqx.Module):
         """The minimiser interface: relax ``net`` in ``box`` by Newton (see :func:`relax`)."""
         return relax(net, box, positions, self)
 
-    def with_tolerance(self, force_tol: float) -> "NewtonSettings":
-        """The same settings with another force tolerance."""
-        return dataclasses.replace(self, force_tol=force_tol)
-
     def prepare(self, net: Network, positions, box):
         """What the next relaxations start from: a factor of the tangent at ``positions``."""
         return factorise(net, positions, box, self.shift, self.compression)
@@ -153,10 +144,6 @@ class NewtonSettings(eqx.Module):
         """Relax from ``warm`` (from :meth:`prepare` or the last relaxation, same jitted
         computation); returns ``(RelaxResult, warm)``."""
         return relax_warm(net, box, positions, warm, self)
-
-    def safe(self) -> "NewtonSettings":
-        """The same settings factorising only the tensile part (never rejected by CHOLMOD)."""
-        return dataclasses.replace(self, compression=0.0)
 
 
 CHOLMOD_MODES = ("simplicial", "supernodal", "auto")
@@ -247,6 +234,11 @@ def _projector(net: Network):
     return project
 
 
+def _hessian(net: Network, positions, box):
+    """``v -> H v`` at ``positions``, linearised once for the repeated products of a CG."""
+    return jax.linearize(jax.grad(lambda y: total_energy(net, y, box)), positions)[1]
+
+
 def _pcg(hvp, b, precond, rtol, max_it: int):
     """CG on ``H x = b`` preconditioned by ``precond``, stopping at negative curvature.
 
@@ -320,7 +312,7 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         return e, f, force_norms(net, f)[0]
 
     def exact_factor_at(s):
-        return factorise(net, s, box, settings.refactor_shift, settings.compression)
+        return factorise(net, s, box, settings.shift, settings.compression)
 
     def safe_factor_at(s):
         return factorise(net, s, box, settings.shift, 0.0)
@@ -358,7 +350,7 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
     def body(c):
         s, e, f, rms, it, tok, solves, facts, indef, _ = c
         precond = lambda r: project(apply_factor(tok, r))
-        hvp = jax.linearize(lambda x: jax.grad(lambda y: total_energy(net, y, box))(x), s)[1]
+        hvp = _hessian(net, s, box)
         b = project(f)
         # Inexact Newton: a solve accurate enough to reach the tolerance in this step (a
         # residual of a third of it), never looser than 0.1 nor tighter than cg_rtol.
@@ -402,16 +394,16 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
     s, e, f, rms, it, tok, solves, facts, indef, _ = jax.lax.while_loop(cond, body, init)
 
     newton_ok = rms < tol
+    f_max = force_norms(net, f)[1]
     if settings.fallback:
         def finish(s):
             r = fire_relax(net, box, s, settings.fire)
-            return r.positions, r.energy, r.rms_force, r.steps
+            return r.positions, r.energy, r.rms_force, r.max_force, r.steps
 
-        s, e, rms, fire_steps = jax.lax.cond(newton_ok, lambda s: (s, e, rms, zero), finish, s)
-        f = jnp.where(valid, -jax.grad(lambda x: total_energy(net, x, box))(s), 0.0)
+        s, e, rms, f_max, fire_steps = jax.lax.cond(
+            newton_ok, lambda s: (s, e, rms, f_max, zero), finish, s)
     else:
         fire_steps = zero
-    _, f_max = force_norms(net, f)
     return relax_result(s, e, rms, f_max, it + fire_steps, rms < tol, solves, facts,
                         ~newton_ok, indef), tok
 
@@ -426,7 +418,7 @@ def solve(net: Network, positions, box, b, factor, settings: NewtonSettings = Ne
     False``.
     """
     project = _projector(net)
-    hvp = jax.linearize(lambda x: jax.grad(lambda y: total_energy(net, y, box))(x), positions)[1]
+    hvp = _hessian(net, positions, box)
     x, _, k, neg, conv = _pcg(lambda v: project(hvp(v)), project(b),
                               lambda r: project(apply_factor(factor, r)), rtol, settings.max_cg)
     return x, k, conv & ~neg

@@ -38,7 +38,7 @@ FIRE constants in the third digit, not the minimum it converges to.
 
 from __future__ import annotations
 
-import dataclasses
+from typing import Protocol
 
 import equinox as eqx
 import jax
@@ -95,10 +95,6 @@ class FireSettings(eqx.Module):
         """The minimiser interface: relax ``net`` in ``box`` by FIRE (see :func:`relax`)."""
         return relax(net, box, positions, self)
 
-    def with_tolerance(self, force_tol: float) -> "FireSettings":
-        """The same settings with another force tolerance."""
-        return dataclasses.replace(self, force_tol=force_tol)
-
     def prepare(self, net: Network, positions, box):
         """What the next relaxations start from (nothing for FIRE; a factor for Newton)."""
         return None
@@ -106,6 +102,18 @@ class FireSettings(eqx.Module):
     def relax_warm(self, net: Network, box, positions, warm):
         """Relax, carrying ``warm`` along (unused by FIRE); returns ``(RelaxResult, warm)``."""
         return relax(net, box, positions, self), warm
+
+
+class Minimiser(Protocol):
+    """The minimiser interface (module docstring): `FireSettings`, `newton.NewtonSettings`."""
+
+    force_tol: float
+
+    def relax(self, net: Network, box, positions=None) -> "RelaxResult": ...
+
+    def prepare(self, net: Network, positions, box): ...
+
+    def relax_warm(self, net: Network, box, positions, warm): ...
 
 
 class RelaxResult(eqx.Module):

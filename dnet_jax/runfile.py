@@ -42,8 +42,6 @@ FIELDS = {
     "solves": ((), "i4"), "factorizations": ((), "i4"), "psd_retry": ((), "u1"),
     "wall_s": ((), "f8"),
 }
-ADDED_FIELDS = ("solves", "factorizations", "psd_retry")
-"""Fields added after the first files were written; a file without them reads as zeros."""
 BREAK_FIELDS = {"event": "i8", "bond": "i8", "kind": "i1", "ratio": "f8"}
 
 
@@ -239,6 +237,8 @@ def read_run(path) -> dict:
 
 
 def _read_events(group) -> dict:
+    """Every event field; one missing from an older file (solves, factorizations,
+    psd_retry) reads as zeros."""
     n = group["eps"].shape[0]
     return {k: group[k][()] if k in group else np.zeros((n,) + FIELDS[k][0], FIELDS[k][1])
             for k in FIELDS}

@@ -1,4 +1,4 @@
-"""The stress propagator (paper Fig. 3, ``shared/MODEL.md``): how the stress that one broken
+"""The stress propagator (paper Fig. 3, ``docs/model.md``): how the stress that one broken
 sacrificial bond carried is redistributed over the network.
 
 At a small pre-strain ``eps0`` (the linear regime) the network is relaxed to force balance.

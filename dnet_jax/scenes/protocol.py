@@ -1,7 +1,7 @@
 """Settings of the stretch-to-failure protocol: the strict defaults, the knobs that trade speed
 for accuracy, named presets, and the stop rule.
 
-The strict protocol (``shared/MODEL.md``) steps the strain by ``d_eps``, relaxes to rms force
+The strict protocol (``docs/model.md``) steps the strain by ``d_eps``, relaxes to rms force
 ``force_tol``, locates a multiple crossing to ``root_tol`` in strain and runs cascades by the
 quasistatic rule. The other knobs keep those tolerances and save work: ``root_method="secant"``
 (fewer root-finding probes), ``warm_start="extrapolate"`` (fewer FIRE steps per relaxation),
@@ -17,6 +17,7 @@ import equinox as eqx
 import jax.numpy as jnp
 
 from ..breaking import CASCADE_RULES
+from ..newton import CHOLMOD_MODES
 from ..relax import FireSettings
 
 ROOT_METHODS = ("bisect", "secant")
@@ -118,8 +119,8 @@ class StretchProtocol(eqx.Module):
              f"minimiser must be one of {list(MINIMISERS)}, got {self.minimiser!r}"),
             (self.locate in LOCATES,
              f"locate must be one of {list(LOCATES)}, got {self.locate!r}"),
-            (self.cholmod in ("simplicial", "supernodal", "auto"),
-             f"cholmod must be simplicial, supernodal or auto, got {self.cholmod!r}"),
+            (self.cholmod in CHOLMOD_MODES,
+             f"cholmod must be one of {list(CHOLMOD_MODES)}, got {self.cholmod!r}"),
             (self.factor in FACTORS,
              f"factor must be one of {list(FACTORS)}, got {self.factor!r}"),
             (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
@@ -169,7 +170,7 @@ PRESETS = {
 error of each against the strict protocol and a converged reference are in the README
 (``scripts/bench_protocol.py``).
 
-* ``strict``: the paper's protocol (``shared/MODEL.md``).
+* ``strict``: the paper's protocol (``docs/model.md``).
 * ``fast``: the strict tolerances with the three speed-ups that keep them (secant root
   finding, extrapolated warm starts, jumps of up to 50 steps over elastic stretches).
 * ``accurate``: force tolerance 1e-8 with the secant and the warm start, every step relaxed

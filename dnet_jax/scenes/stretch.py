@@ -1,4 +1,4 @@
-"""Quasistatic stretch to failure: the strict protocol of ``shared/MODEL.md``, one event per call.
+"""Quasistatic stretch to failure: the strict protocol of ``docs/model.md``, one event per call.
 
 Each call of :func:`advance` (pure, jitted, vmappable) moves a `StretchState` to its next
 recorded equilibrium:
@@ -77,8 +77,8 @@ class Event(eqx.Module):
         n_over: bonds over threshold at ``eps`` before the cascade (1 after a root finding
             that isolated a single break; 0 for a plain step).
         solves, factorizations: sparse solves and Cholesky factorisations (Newton; 0 for FIRE).
-        psd_retry: Newton only: CHOLMOD rejected the exact tangent somewhere in the event, which
-            was recomputed with the tensile-part factor (:func:`advance_host`).
+        psd_retry: Newton only: CHOLMOD rejected a factor somewhere in the event, which was
+            recomputed with a safer one (:func:`advance_host`).
     """
 
     eps: Float[Array, ""]
