@@ -60,6 +60,8 @@ class CascadeResult(eqx.Module):
         completed: True when no intact bond is over threshold and every relaxation converged
             (False if ``max_rounds`` ran out or a relaxation did not converge).
         break_ratio: ``strain / lam`` of each bond when it broke (NaN if it has not), ``(b,)``.
+        warm: what the minimiser ended with (its ``relax_warm`` state; None for FIRE), for
+            the relaxations that follow.
     """
 
     network: Network
@@ -71,6 +73,7 @@ class CascadeResult(eqx.Module):
     break_ratio: Float[Array, " b"]
     solves: Int[Array, ""]
     factorizations: Int[Array, ""]
+    warm: object = None
 
 
 def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
@@ -102,11 +105,11 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
 
     init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
             ratios0, warm, work_counts(r0))
-    n, r, broken, k, steps, ok, ratios, _, work = jax.lax.while_loop(cond, body, init)
+    n, r, broken, k, steps, ok, ratios, warm, work = jax.lax.while_loop(cond, body, init)
     done = ok & ~most_strained(n, r.positions, box)[1]
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
                          completed=done, break_ratio=ratios, solves=work[0],
-                         factorizations=work[1])
+                         factorizations=work[1], warm=warm)
 
 
 def work_counts(r: RelaxResult):
@@ -143,11 +146,11 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
 
     init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
             ratios0, warm, work_counts(r0))
-    n, r, broken, k, steps, ok, ratios, _, work = jax.lax.while_loop(cond, body, init)
+    n, r, broken, k, steps, ok, ratios, warm, work = jax.lax.while_loop(cond, body, init)
     done = ok & ~jnp.any(over_threshold(n, r.positions, box))
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
                          completed=done, break_ratio=ratios, solves=work[0],
-                         factorizations=work[1])
+                         factorizations=work[1], warm=warm)
 
 
 def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
@@ -214,7 +217,8 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     done = r.converged & ~jnp.any(over_threshold(n, s, box))
     zero = jnp.zeros((), jnp.int32)
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=evals,
-                         completed=done, break_ratio=ratios, solves=zero, factorizations=zero)
+                         completed=done, break_ratio=ratios, solves=zero, factorizations=zero,
+                         warm=warm)
 
 
 CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade,

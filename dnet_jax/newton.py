@@ -48,13 +48,12 @@ Examples:
 
 from __future__ import annotations
 
-import os
-
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from . import tangent
+from . import factor as fct
+from .factor import CHOLMOD_MODES, release_factors, use_cholmod  # noqa: F401 (re-exported)
 from .energy import total_energy
 from .network import Network
 from .relax import FireSettings, RelaxResult, force_norms, relax as fire_relax, relax_result
@@ -89,6 +88,16 @@ class NewtonSettings(eqx.Module):
             Fewer CG iterations; CHOLMOD may then reject a state that is unstable along a
             direction CG did not explore, which the stretch protocol handles by recomputing
             the event with a safer factor.
+        low_rank: Woodbury columns of the preconditioner (two per broken bond,
+            `dnet_jax.factor`): bonds broken since the factorisation are removed from it
+            without refactorising, as long as they fit; 0 leaves them in (the factor goes
+            stale and the refactorisation policy above takes over).
+        forcing: Eisenstat-Walker factor (0: off): a solve also stops at a relative residual
+            of ``forcing * (rms / rms_prev)^2`` (capped at 0.1), so that the steps of a slowly
+            converging phase (after a break, under the line search) are solved loosely.
+        renew_cg: an event of the stretch protocol that starts from the factor the last event
+            ended with keeps it if the solve for ``ds/deps`` took at most this many CG
+            iterations, and factorises afresh otherwise.
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
@@ -103,6 +112,9 @@ class NewtonSettings(eqx.Module):
     shift: float = eqx.field(static=True, default=1e-8)
     compression: float = eqx.field(static=True, default=1.0)
     refactor_exact: bool = eqx.field(static=True, default=False)
+    low_rank: int = eqx.field(static=True, default=16)
+    forcing: float = eqx.field(static=True, default=0.0)
+    renew_cg: int = eqx.field(static=True, default=5)
     line_search: int = eqx.field(static=True, default=30)
     fallback: bool = eqx.field(static=True, default=True)
     fallback_steps: int = eqx.field(static=True, default=200_000)
@@ -120,6 +132,10 @@ class NewtonSettings(eqx.Module):
             (self.max_displacement > 0,
              f"max_displacement must be > 0, got {self.max_displacement}"),
             (0 < self.shift < 1e-2, f"shift must lie in (0, 1e-2), got {self.shift}"),
+            (isinstance(self.low_rank, int) and self.low_rank >= 0,
+             f"low_rank must be an integer >= 0, got {self.low_rank}"),
+            (isinstance(self.renew_cg, int) and self.renew_cg >= 1,
+             f"renew_cg must be an integer >= 1, got {self.renew_cg}"),
             (isinstance(self.line_search, int) and self.line_search >= 1,
              f"line_search must be an integer >= 1, got {self.line_search}"),
         ]
@@ -138,87 +154,12 @@ class NewtonSettings(eqx.Module):
 
     def prepare(self, net: Network, positions, box):
         """What the next relaxations start from: a factor of the tangent at ``positions``."""
-        return factorise(net, positions, box, self.shift, self.compression)
+        return fct.build(net, positions, box, self.shift, self.compression, self.low_rank)
 
     def relax_warm(self, net: Network, box, positions, warm):
         """Relax from ``warm`` (from :meth:`prepare` or the last relaxation, same jitted
         computation); returns ``(RelaxResult, warm)``."""
         return relax_warm(net, box, positions, warm, self)
-
-
-CHOLMOD_MODES = ("simplicial", "supernodal", "auto")
-_cholmod_mode = {"current": "auto"}
-
-
-def use_cholmod(mode: str = "simplicial") -> None:
-    """Choose CHOLMOD's factorisation kind for this process (host side, before jitted calls).
-
-    ``"simplicial"`` solves 2.6 to 2.9 times faster than ``"supernodal"`` at N_M = 48^2 and
-    64^2 and factorises 1.5 times slower (``scripts/bench_solvers.py``); the Newton engine does
-    about 50 solves per factorisation, so simplicial is its default. sparsax's setting is
-    global and clears its cache, so it is changed only when it differs.
-    """
-    import sparsax
-
-    if mode not in CHOLMOD_MODES:
-        raise ValueError(f"cholmod must be one of {list(CHOLMOD_MODES)}, got {mode!r}")
-    if _cholmod_mode["current"] != mode:
-        sparsax.set_options(supernodal=mode)
-        _cholmod_mode["current"] = mode
-
-
-FACTOR_MEMORY_MB = 2048
-"""Resident memory above which :func:`release_factors` frees CHOLMOD's factors."""
-
-
-def release_factors(limit_mb: float = FACTOR_MEMORY_MB) -> bool:
-    """Free every CHOLMOD factor (``sparsax.clear_cache``) once the process holds more than
-    ``limit_mb`` of resident memory; returns whether it did. Host side, between jitted calls.
-
-    sparsax keeps the numeric factor behind every token it has handed out (a token holds a
-    strong reference), so a long run would accumulate one factor per factorisation (about
-    7 MB each at N_M = 64^2). Clearing also drops the cached symbolic analysis, which the
-    next factorisation redoes (one ordering), so it is done only when memory calls for it.
-    """
-    import sparsax
-
-    try:
-        with open("/proc/self/statm") as f:
-            rss_mb = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
-    except (OSError, ValueError, IndexError):  # not Linux: clear every time
-        rss_mb = float("inf")
-    if rss_mb > limit_mb:
-        sparsax.clear_cache()
-        return True
-    return False
-
-
-def factorise(net: Network, positions, box, shift: float = 1e-8, compression: float = 0.0):
-    """CHOLMOD factor of ``K+ + shift * mean(diag) * I`` at ``positions`` (a sparsax token).
-
-    Positive definite for every state and every mask (module docstring). Valid inside the
-    jitted computation that made it.
-    """
-    import sparsax
-
-    if positions.dtype != jnp.float64:
-        raise ValueError("the Newton minimiser needs float64 (CHOLMOD is double precision); "
-                         f"got {positions.dtype}")
-    rows, cols = tangent.coo_pattern(net)
-    diag = tangent.diagonal(net, positions, box, psd=True)
-    valid = jnp.repeat(net.node_valid, 2)
-    scale = jnp.sum(jnp.where(valid, diag, 0.0)) / jnp.maximum(jnp.sum(valid), 1)
-    scale = jnp.where(scale > 0, scale, 1.0)
-    vals = tangent.tangent_values(net, positions, box, shift=shift * scale,
-                                  compression=compression)
-    return sparsax.factor(rows, cols, vals, 2 * net.n_nodes)
-
-
-def apply_factor(token, r):
-    """``(K+ + shift)^-1 r`` for ``r`` of shape ``(n, 2)``."""
-    import sparsax
-
-    return sparsax.solve_factor(token, r.reshape(-1)).reshape(r.shape)
 
 
 def _projector(net: Network):
@@ -294,8 +235,10 @@ def relax(net: Network, box, positions=None, settings: NewtonSettings = NewtonSe
 
 
 def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = NewtonSettings()):
-    """:func:`relax` starting from a given factor (a token from :func:`factorise` made in the
-    same jitted computation, e.g. at the last equilibrium; ``None``: factorise at the start).
+    """:func:`relax` starting from a given preconditioner (a `factor.Preconditioner` made in
+    the same jitted computation, e.g. at the last equilibrium; ``None``: factorise at the
+    start). Bonds broken since it was made are removed from it by Woodbury columns
+    (`factor.remove_broken`); where they do not fit, it is refactorised at ``positions``.
 
     Returns ``(RelaxResult, factor)``: the factor in use at the end, for the next relaxation.
     """
@@ -312,10 +255,10 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         return e, f, force_norms(net, f)[0]
 
     def exact_factor_at(s):
-        return factorise(net, s, box, settings.shift, settings.compression)
+        return fct.build(net, s, box, settings.shift, settings.compression, settings.low_rank)
 
     def safe_factor_at(s):
-        return factorise(net, s, box, settings.shift, 0.0)
+        return fct.build(net, s, box, settings.shift, 0.0, settings.low_rank)
 
     def line_search(s, e, f, rms, d):
         fd = jnp.vdot(f, d)
@@ -344,17 +287,21 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         return ok, pick(s_t, s), pick(e_t, e), pick(f_t, f), pick(rms_t, rms)
 
     def cond(c):
-        s, e, f, rms, it, tok, solves, facts, indef, stalled = c
+        s, e, f, rms, it, tok, solves, facts, indef, stalled, _ = c
         return (rms >= tol) & (it < settings.max_iter) & ~stalled
 
     def body(c):
-        s, e, f, rms, it, tok, solves, facts, indef, _ = c
-        precond = lambda r: project(apply_factor(tok, r))
+        s, e, f, rms, it, tok, solves, facts, indef, _, rms_prev = c
+        precond = lambda r: project(fct.apply(tok, r))
         hvp = _hessian(net, s, box)
         b = project(f)
         # Inexact Newton: a solve accurate enough to reach the tolerance in this step (a
         # residual of a third of it), never looser than 0.1 nor tighter than cg_rtol.
-        rtol = jnp.clip(0.3 * tol / jnp.maximum(rms, 1e-300), settings.cg_rtol, 0.1)
+        # With ``forcing`` > 0 also no tighter than forcing * (rms / rms_prev)^2
+        # (Eisenstat & Walker's choice 2): loose solves while Newton converges slowly.
+        need = 0.3 * tol / jnp.maximum(rms, 1e-300)
+        ew = settings.forcing * (rms / jnp.maximum(rms_prev, 1e-300)) ** 2
+        rtol = jnp.clip(jnp.maximum(need, ew), settings.cg_rtol, 0.1)
         x, p, k, neg, conv = _pcg(lambda v: project(hvp(v)), b, precond, rtol, settings.max_cg)
         # Negative curvature: the last CG iterate (or the preconditioned force, a descent
         # direction), plus the direction found, downhill, as long as the preconditioned force
@@ -380,18 +327,23 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         else:
             tok = jax.lax.cond(refactor, safe_factor_at, lambda _: tok, s_new)
         return (s_new, e_new, f_new, rms_new, it + 1, tok, solves + k + 1,
-                facts + refactor.astype(jnp.int32), indef + neg.astype(jnp.int32), ~ok)
+                facts + refactor.astype(jnp.int32), indef + neg.astype(jnp.int32), ~ok, rms)
 
     e0, f0, rms0 = evaluate(s0)
     zero = jnp.zeros((), jnp.int32)
     if factor is None:
         need = rms0 >= tol
-        tok0 = jax.lax.cond(need, safe_factor_at, lambda s: jnp.zeros((2,), jnp.int64), s0)
-        facts0 = need.astype(jnp.int32)
+        tok0 = jax.lax.cond(need, safe_factor_at,
+                            lambda s: fct.empty(net, s, settings.low_rank), s0)
+        facts0, solves0 = need.astype(jnp.int32), zero
     else:
-        tok0, facts0 = factor, zero
-    init = (s0, e0, f0, rms0, zero, tok0, zero, facts0, zero, jnp.zeros((), bool))
-    s, e, f, rms, it, tok, solves, facts, indef, _ = jax.lax.while_loop(cond, body, init)
+        tok0, solves0, overflow = fct.remove_broken(factor, net, box)
+        refresh = overflow & (rms0 >= tol)
+        tok0 = jax.lax.cond(refresh, safe_factor_at, lambda _: tok0, s0)
+        facts0 = refresh.astype(jnp.int32)
+    init = (s0, e0, f0, rms0, zero, tok0, solves0, facts0, zero, jnp.zeros((), bool),
+            jnp.asarray(jnp.inf, rms0.dtype))
+    s, e, f, rms, it, tok, solves, facts, indef, *_ = jax.lax.while_loop(cond, body, init)
 
     newton_ok = rms < tol
     f_max = force_norms(net, f)[1]
@@ -420,7 +372,7 @@ def solve(net: Network, positions, box, b, factor, settings: NewtonSettings = Ne
     project = _projector(net)
     hvp = _hessian(net, positions, box)
     x, _, k, neg, conv = _pcg(lambda v: project(hvp(v)), project(b),
-                              lambda r: project(apply_factor(factor, r)), rtol, settings.max_cg)
+                              lambda r: project(fct.apply(factor, r)), rtol, settings.max_cg)
     return x, k, conv & ~neg
 
 

@@ -330,7 +330,8 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
             callback(st, ev, wall)
 
     with writer:
-        state, _ = stretch(state.network, protocol, state, callback=record, history=history)
+        state, _ = stretch(state.network, protocol, state, callback=record, history=history,
+                           renew_every=checkpoint_every)
         writer.finish()
     return state
 

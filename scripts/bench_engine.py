@@ -33,6 +33,13 @@ VARIANTS = {  # name -> (preset, overrides)
     "newton, every step": ("newton", {"max_skip": 1}),
     "newton (preset)": ("newton", {}),
     "newton, max_skip=10": ("newton", {"max_skip": 10}),
+    "newton, new factor every event": ("newton", {"_renew_every": 1}),
+    "newton, renew_cg=10": ("newton", {"renew_cg": 10}),
+    "newton, renew_cg=30": ("newton", {"renew_cg": 30}),
+    "newton, no Woodbury (low_rank=0)": ("newton", {"low_rank": 0}),
+    "newton, low_rank=32": ("newton", {"low_rank": 32}),
+    "newton, forcing=0.9": ("newton", {"forcing": 0.9}),
+    "newton, forcing=0.5": ("newton", {"forcing": 0.5}),
     "newton, supernodal CHOLMOD": ("newton", {"cholmod": "supernodal"}),
     "fire strict": ("strict", {}),
     "newton strict tolerances": ("strict", {"minimiser": "newton"}),
@@ -57,10 +64,12 @@ def one(args):
     import numpy as np
 
     import dnet_jax as dn
-    from dnet_jax.scenes.stretch import advance_jit, initial_state, preset, stretch
+    from dnet_jax.scenes.stretch import advance_host, initial_state, preset, stretch
 
     net, _ = dn.io.load_network(args.one_net)
     name, overrides = VARIANTS[args.one]
+    overrides = dict(overrides)
+    renew_every = overrides.pop("_renew_every", 20)
     protocol = preset(name, max_strain=args.max_strain, **overrides)
     state0 = initial_state(net)
     t = time.perf_counter()
@@ -73,11 +82,11 @@ def one(args):
 
         use_cholmod(protocol.cholmod)
     for p in warm:
-        jax.block_until_ready(advance_jit(state0, p))
+        jax.block_until_ready(advance_host(state0, p))
     compile_s = time.perf_counter() - t
-    t = time.perf_counter()
-    _, events = stretch(net, protocol)
-    wall = time.perf_counter() - t
+    t, c = time.perf_counter(), time.process_time()
+    _, events = stretch(net, protocol, renew_every=renew_every)
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
     n0 = (int(jnp.sum(net.active & (net.kind == 0))), int(jnp.sum(net.active & (net.kind == 1))))
     out = dn.analysis.failure(events, n_intact0=n0)
     tot = lambda k: int(sum(int(getattr(e, k)) for e in events))
@@ -85,7 +94,7 @@ def one(args):
     sig = np.array([float(e.stress[0, 1, 1]) for e in events])
     eps = np.array([float(e.eps) for e in events])
     print(json.dumps({
-        "variant": args.one, "protocol": dn.io.spec_dict(protocol), "wall_s": wall,
+        "variant": args.one, "protocol": dn.io.spec_dict(protocol), "wall_s": wall, "cpu_s": cpu,
         "compile_s": compile_s, "events": len(events), "break_events": breaks,
         "relaxations": tot("relaxations"), "steps": tot("fire_steps"), "solves": tot("solves"),
         "factorizations": tot("factorizations"), "psd_retry": tot("psd_retry"),
@@ -145,7 +154,7 @@ def main():
                 raise SystemExit(f"variant {v!r} failed at N_M = {n}^2")
             rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
             r = rows[-1]
-            print(f"N_M={n}^2 {v}: {r['wall_s']:.1f} s, {r['break_events']} break events, "
+            print(f"N_M={n}^2 {v}: {r['wall_s']:.1f} s (cpu {r['cpu_s']:.1f} s), {r['break_events']} break events, "
                   f"{r['relaxations_per_break']:.1f} relax/break, {r['solves_per_break']:.1f} "
                   f"solves/break, {r['factorizations_per_break']:.2f} factors/break, "
                   f"eps* {r['eps_star']:.8f} Sigma* {r['sigma_star']:.8f} f {r['f']:.6f}, "

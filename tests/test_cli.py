@@ -151,6 +151,7 @@ def test_stretch_preset_options_and_snapshots(net_file, tmp_path, capsys):
     assert "root_tol" in err and "--resume" in err
 
 
+@pytest.mark.slow
 def test_stretch_on_the_newton_engine(net_file, tmp_path, capsys):
     """--minimiser newton --locate every (the acceptance check's combination): the settings
     are saved, the summary counts the sparse work; newton with float32 exits 2, writing

@@ -33,6 +33,7 @@ def test_features_and_uniform_design(double_net):
     np.testing.assert_allclose(ratio[~m | (phi[:, 0] == 0)], 1.0, rtol=1e-14)
 
 
+@pytest.mark.slow
 def test_uniform_optimum_is_the_inverse_of_the_front(double_net, setup):
     """With only mu_m free the front is one curve, so the constrained optimum is the mu_m at
     which A equals the bound; Adam must find it (to 3 %) from mu_m = 0.2. (A stiff penalty:

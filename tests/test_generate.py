@@ -19,6 +19,7 @@ def test_same_seed_is_bitwise_identical(double_net):
         assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(double_net, f))), f
 
 
+@pytest.mark.slow
 def test_different_seed_differs(double_net):
     other = generate.build(generate.NetworkSpec(network="double", seed=12, **SMALL))[0]
     assert not np.array_equal(np.asarray(other.positions[:10]), np.asarray(double_net.positions[:10]))
@@ -97,6 +98,7 @@ def test_bad_input_names_the_parameter(kwargs, word):
         generate.NetworkSpec(**kwargs)
 
 
+@pytest.mark.slow
 def test_M_just_above_one_is_allowed():
     """1 < M < sqrt(2) gives N_S > N_M / 2: still a valid double network."""
     net, rep = generate.build(generate.NetworkSpec(network="double", n_matrix=400, M=1.2, seed=1))

@@ -34,6 +34,7 @@ def damaged(double_net):
     return double_net.with_intact(intact)
 
 
+@pytest.mark.slow
 def test_relaxed_stress_gradient(damaged):
     """d Sigma_yy / d(mu_m, mu_s, eps) at eps = 0.3 with a fixed, partly broken mask."""
     eps0 = 0.3
@@ -59,6 +60,7 @@ def test_relaxed_stress_gradient(damaged):
     np.testing.assert_allclose(grad[2], g.G, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_forward_mode_agrees(damaged):
     """custom_root gives the same tangent by jvp as by reverse mode."""
     start = relax.relax_jit(damaged, energy.strained_box(damaged.box, 0.1), None,

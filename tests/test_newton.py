@@ -142,3 +142,39 @@ def test_settings_errors():
     net = snap_through().astype(jnp.float32)
     with pytest.raises(ValueError, match="float64"):
         newton.relax(net, net.box)
+
+
+def test_woodbury_columns_remove_broken_bonds_from_the_factor(double_net, loaded):
+    """The factor taken before three bonds broke, corrected by their Woodbury columns, inverts
+    the tangent without them (same shift) to round-off; bonds beyond the free columns are
+    reported as an overflow and leave the preconditioner as it was."""
+    from dnet_jax import factor
+
+    box, s_eq, _, _ = loaded
+    q = breaking.load_ratio(double_net, s_eq, box)
+    cut = jnp.argsort(-q)[:3]
+    broken = double_net.with_intact(double_net.intact.at[cut].set(False))
+
+    @jax.jit
+    def corrected(net, broken, r):
+        pc = factor.build(net, s_eq, box, 1e-6, 1.0, rank=8)
+        pc, solves, overflow = factor.remove_broken(pc, broken, box)
+        small = factor.remove_broken(factor.build(net, s_eq, box, 1e-6, 1.0, rank=4),
+                                     broken, box)
+        return factor.apply(pc, r), pc.used, solves, overflow, small[0].used, small[2]
+
+    n = double_net.n_nodes
+    r = jax.random.normal(jax.random.PRNGKey(1), (n, 2))
+    x, used, solves, overflow, used_small, overflow_small = corrected(double_net, broken, r)
+    assert (int(used), int(solves), bool(overflow)) == (6, 6, False)
+    assert (int(used_small), bool(overflow_small)) == (0, True)
+    valid = jnp.repeat(double_net.node_valid, 2)
+    scale = float(jnp.sum(jnp.where(valid, tangent.diagonal(double_net, s_eq, box, psd=True),
+                                    0.0)) / jnp.sum(valid))
+    k = tangent.dense(*tangent.coo_pattern(broken),
+                      tangent.tangent_values(broken, s_eq, box, shift=1e-6 * scale), 2 * n)
+    want = jnp.linalg.solve(k, r.reshape(-1))
+    # the shifted matrix has condition number ~1e6 / shift: agreement to 1e-8 relative is
+    # what a factor-plus-Woodbury solve in float64 gives there
+    np.testing.assert_allclose(np.asarray(x).reshape(-1), np.asarray(want),
+                               rtol=0, atol=1e-8 * float(jnp.max(jnp.abs(want))))

@@ -142,6 +142,7 @@ def test_moduli_vmap_over_mu_m_matches_loop(double_net):
     assert bool(jnp.all(jnp.diff(batched[:, 0]) > 0)) and bool(jnp.all(jnp.diff(share) < 0))
 
 
+@pytest.mark.slow
 def test_subisostatic_matrix_alone_is_floppy():
     """Diluted to z_m = 3.5 < 4 (Maxwell), the matrix alone has zero modulus; in the double
     network the sacrificial part carries nearly all the stiffness (paper Fig. 2c, d)."""

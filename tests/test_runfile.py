@@ -43,7 +43,8 @@ def _run_child(path, kill_at, proto):
                           timeout=600)
 
 
-@pytest.mark.parametrize("proto", [PROTO, PROTO_NEWTON], ids=["fire", "newton"])
+@pytest.mark.parametrize("proto", [pytest.param(PROTO, marks=pytest.mark.slow), PROTO_NEWTON],
+                         ids=["fire", "newton"])
 def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net, proto):
     full = tmp_path / "full.h5"
     runfile.stretch_to_file(double_net, StretchProtocol(**proto), str(full), checkpoint_every=7,

@@ -101,8 +101,9 @@ def _check_equilibria(net, proto):
 
 
 @pytest.mark.parametrize("knobs, max_strain", [
-    ({"root_method": "secant"}, 0.8),
-    ({"root_method": "secant", "warm_start": "extrapolate"}, 0.57),
+    pytest.param({"root_method": "secant"}, 0.8, marks=pytest.mark.slow),
+    pytest.param({"root_method": "secant", "warm_start": "extrapolate"}, 0.57,
+                 marks=pytest.mark.slow),
     ({"root_method": "secant", "warm_start": "extrapolate", "max_skip": 20}, 0.57)])
 def test_faster_knobs_keep_the_protocol_and_its_breaks(double_net, knobs, max_strain):
     """The strict protocol and the faster root finding and warm start satisfy the protocol's
@@ -213,6 +214,7 @@ def test_initial_slope_equals_the_linear_response_modulus(double_net):
     assert abs(G / float(response.moduli(double_net).G) - 1) < 1e-4
 
 
+@pytest.mark.slow
 def test_vmapped_batch_equals_separate_runs(double_net):
     """Three matrix stiffnesses stretched as one vmapped batch: each member follows its own
     events, and the histories equal three separate runs."""

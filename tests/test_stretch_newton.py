@@ -65,6 +65,20 @@ def test_newton_breaks_the_same_bonds_as_fire(double_net, newton_events):
     assert total(fire, "solves") == 0 and total(newton_events, "solves") > 0
 
 
+def test_carried_factor_changes_no_break_and_saves_factorisations(double_net, newton_events):
+    """Events that start from the factor the last event ended with (Woodbury columns for the
+    bonds broken since) find the same breaks as events that each factorise afresh, with fewer
+    factorisations."""
+    fresh = stretch(double_net, StretchProtocol(**BASE, minimiser="newton", max_strain=0.8),
+                    renew_every=1)[1]
+    a, b = breaks(fresh), breaks(newton_events)
+    assert len(a) == len(b) >= 7
+    for (ea, na), (eb, nb) in zip(a, b):
+        assert abs(ea - eb) < 1e-6 and na == nb
+    total = lambda evs: sum(int(e.factorizations) for e in evs)
+    assert total(fresh) >= len(fresh) > total(newton_events)
+
+
 def test_locate_every_does_not_depend_on_d_eps(double_net, newton_events):
     """With every crossing located, two strain steps give the same break strains."""
     proto = StretchProtocol(**{**BASE, "d_eps": 4e-3}, minimiser="newton", max_strain=0.8)
@@ -75,6 +89,7 @@ def test_locate_every_does_not_depend_on_d_eps(double_net, newton_events):
         assert abs(ea - eb) < 1e-6 and na == nb
 
 
+@pytest.mark.slow
 def test_rejected_exact_tangent_is_recomputed_and_flagged():
     """At the straight (saddle) state of the snap-through truss the exact tangent is not
     positive definite: CHOLMOD rejects it, the event is recomputed with the tensile factor,

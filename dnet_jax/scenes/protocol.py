@@ -81,6 +81,14 @@ class StretchProtocol(eqx.Module):
             definite is recomputed with the next safer choice and flagged ``psd_retry``.
         cholmod: Newton only: CHOLMOD's ``"simplicial"`` (default: faster solves) or
             ``"supernodal"`` factorisation (`newton.use_cholmod`).
+        low_rank: Newton only: Woodbury columns that remove bonds broken in a cascade from the
+            event's factor without refactorising (two per bond, `dnet_jax.factor`); 0 keeps
+            the stale factor until CG needs a new one.
+        forcing: Newton only: Eisenstat-Walker forcing factor of the inexact solves
+            (`newton.NewtonSettings.forcing`; 0: off).
+        renew_cg: Newton only: an event keeps the factor carried over from the last event
+            while its ``ds/deps`` solve takes at most this many CG iterations
+            (`newton.NewtonSettings.renew_cg`).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -99,6 +107,9 @@ class StretchProtocol(eqx.Module):
     locate: str = eqx.field(static=True, default="multiple")
     factor: str = eqx.field(static=True, default="exact")
     cholmod: str = eqx.field(static=True, default="simplicial")
+    low_rank: int = eqx.field(static=True, default=16)
+    forcing: float = eqx.field(static=True, default=0.0)
+    renew_cg: int = eqx.field(static=True, default=5)
 
     def __check_init__(self):
         checks = [
@@ -129,6 +140,11 @@ class StretchProtocol(eqx.Module):
              f"max_unconverged must be an integer >= 0, got {self.max_unconverged}"),
             (isinstance(self.max_skip, int) and self.max_skip >= 1,
              f"max_skip must be an integer >= 1, got {self.max_skip}"),
+            (isinstance(self.low_rank, int) and self.low_rank >= 0,
+             f"low_rank must be an integer >= 0, got {self.low_rank}"),
+            (isinstance(self.renew_cg, int) and self.renew_cg >= 1,
+             f"renew_cg must be an integer >= 1, got {self.renew_cg}"),
+            (0 <= self.forcing < 1, f"forcing must lie in [0, 1), got {self.forcing}"),
             (isinstance(self.max_root_trials, int) and self.max_root_trials >= 1,
              f"max_root_trials must be an integer >= 1, got {self.max_root_trials}"),
         ]
@@ -151,7 +167,8 @@ class StretchProtocol(eqx.Module):
 
         return NewtonSettings(force_tol=self.force_tol, fallback_steps=self.max_fire_steps,
                               compression=0.0 if self.factor == "tensile" else 1.0,
-                              refactor_exact=self.factor == "exact")
+                              refactor_exact=self.factor == "exact", low_rank=self.low_rank,
+                              forcing=self.forcing, renew_cg=self.renew_cg)
 
     def replace(self, **changes) -> "StretchProtocol":
         """A copy with some fields changed (checked like a new protocol)."""

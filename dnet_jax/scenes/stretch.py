@@ -110,19 +110,64 @@ def _wrap(d):
 
 def _strain_tangent(net, s_acc, eps0, warm, relaxer):
     """Newton only: the exact non-affine velocity ``ds/deps`` (fractional, ``(n, 2)``) of the
-    equilibrium ``s_acc`` at ``eps0``, by one solve with the event's factor; zero where the
-    solve fails (an unstable state: no linear response)."""
+    equilibrium ``s_acc`` at ``eps0``, by one CG solve preconditioned with ``warm``; zero where
+    the solve fails (an unstable state: no linear response). Also returns the CG iterations
+    and whether it converged."""
     from ..newton import solve
     from ..response import affine_force
 
     box = strained_box(net.box, eps0)
-    u, _, ok = solve(net, s_acc, box, affine_force(net, s_acc, eps0), warm, relaxer, rtol=1e-5)
-    return jnp.where(ok, u @ jnp.linalg.inv(box).T, 0.0)
+    u, k, ok = solve(net, s_acc, box, affine_force(net, s_acc, eps0), warm, relaxer, rtol=1e-5)
+    return jnp.where(ok, u @ jnp.linalg.inv(box).T, 0.0), k, ok
+
+
+def _event_start(net, s_acc, eps0, warm, relaxer):
+    """Newton only: ``(preconditioner, ds/deps, solves, factorizations)`` for an event.
+
+    Without a factor in ``warm`` (``warm.valid`` False) the tangent at the equilibrium is
+    factorised (``relaxer.prepare``). A factor carried over from the last event (with the
+    Woodbury columns of the bonds broken since) is kept if it is of the same tangent as
+    ``prepare``'s (not a tensile refactorisation from inside a relaxation, which preconditions
+    2 to 3 times worse) and solves for ``ds/deps`` in at most ``renew_cg`` CG iterations, and
+    replaced by a new factor otherwise.
+    """
+    from ..factor import remove_broken
+
+    box0 = strained_box(net.box, eps0)
+    one = jnp.ones((), jnp.int32)
+
+    def fresh(_):
+        w = relaxer.prepare(net, s_acc, box0)
+        v, k, _ = _strain_tangent(net, s_acc, eps0, w, relaxer)
+        return w, v, k, one
+
+    def carried(w):
+        w, extra, overflow = remove_broken(w, net, box0)
+        v, k, ok = _strain_tangent(net, s_acc, eps0, w, relaxer)
+        renew = overflow | ~ok | (k > relaxer.renew_cg) | (w.compression != relaxer.compression)
+        w, v, k2, f = jax.lax.cond(renew, fresh, lambda _: (w, v, 0 * k, 0 * one), None)
+        return w, v, extra + k + k2, f
+
+    return jax.lax.cond(warm.valid, carried, fresh, warm)
 
 
 def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     """Move to the next recorded equilibrium. Returns ``(new_state, event)``. Pure and jittable.
     """
+    warm = None
+    if protocol.minimiser == "newton":
+        from ..factor import empty
+
+        warm = empty(state.network, state.positions, protocol.low_rank)
+    return advance_warm(state, protocol, warm)[:2]
+
+
+def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None):
+    """:func:`advance` that also takes and returns the minimiser's warm start (Newton: the
+    preconditioner, `factor.Preconditioner`, in use at the end of the event), so that the next
+    event can start from it instead of a new factorisation. Returns
+    ``(new_state, event, warm)``. FIRE: ``warm`` is None. Newton: a preconditioner, where
+    `factor.empty` (no factor) starts afresh."""
     net, s_acc, eps0 = state.network, state.positions, state.eps
     relaxer = protocol.relaxer
     newton = protocol.minimiser == "newton"
@@ -131,10 +176,15 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     secant = protocol.root_method == "secant"
     box0 = strained_box(net.box, eps0)
     q_acc = load_ratio(net, s_acc, box0)
-    # One start for the whole event (Newton: the factor of the tangent at this equilibrium,
-    # which every relaxation of the event reuses as long as it preconditions well).
-    warm0 = relaxer.prepare(net, s_acc, box0)
-    velocity = _strain_tangent(net, s_acc, eps0, warm0, relaxer) if newton else state.velocity
+    # One start for the whole event (Newton: a factor of the tangent at this equilibrium or
+    # the one carried over, which every relaxation of the event reuses while it preconditions
+    # well).
+    if newton:
+        warm0, velocity, start_solves, start_factors = _event_start(net, s_acc, eps0, warm,
+                                                                    relaxer)
+    else:
+        warm0, velocity = relaxer.prepare(net, s_acc, box0), state.velocity
+        start_solves = start_factors = 0
 
     def trial(eps, start, warm):
         box = strained_box(net.box, eps)
@@ -249,8 +299,9 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         relaxations=1 + k + cascade_relax, fire_steps=steps + c.fire_steps,
         converged=ok & c.completed & ~unfinished,
         bracket=bracket, n_over=n_hi.astype(jnp.int32),
-        solves=work[0] + c.solves, factorizations=work[1] + c.factorizations
-        + (1 if newton else 0), psd_retry=jnp.zeros((), bool))
+        solves=work[0] + c.solves + start_solves,
+        factorizations=work[1] + c.factorizations + start_factors,
+        psd_retry=jnp.zeros((), bool))
     # Non-affine velocity ds/deps of a plain step, for the next warm start; zero after a break
     # (the break changes the response), unchanged for a stopped member.
     velocity = jnp.where(state.done, state.velocity,
@@ -258,41 +309,59 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
                                    / jnp.where(step > 0, step, 1.0)))
     new_state = StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio,
                              velocity)
-    return new_state, event
+    return new_state, event, c.warm
 
 
 def _not_positive_definite(err: Exception) -> bool:
     return "not positive definite" in str(err)
 
 
-def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False):
+def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False,
+                 warm=None, carry: bool = False):
     """:func:`advance_jit` (or :data:`advance_batch`) with the Newton minimiser's one host-side
     safeguard: CHOLMOD rejects a tangent that is not positive definite by raising, which no
     jitted code can catch, so an event at which a factor is refused is recomputed from the same
     state with the next safer ``factor`` (``"exact"`` -> ``"equilibrium"`` -> ``"tensile"``,
-    the last positive definite by construction) and flagged ``psd_retry``. Also frees
-    CHOLMOD's factors when memory calls for it (`newton.release_factors`)."""
-    step = advance_batch if batched else advance_jit
+    the last positive definite by construction), from a new factor, and flagged
+    ``psd_retry``.
+
+    With ``carry`` (single runs) the event starts from ``warm`` (:func:`advance_warm`) and
+    ``(new_state, event, warm)`` is returned. CHOLMOD's factors are freed when memory calls
+    for it (`factor.release_factors`), which invalidates every factor: only where no ``warm``
+    is carried in.
+    """
+    if batched:
+        step = lambda st, p, w: (*advance_batch(st, p), None)
+    else:
+        step = advance_warm_jit
+    out = lambda new, ev, w: (new, ev, w) if carry else (new, ev)
     if protocol.minimiser != "newton":
-        return step(state, protocol)
-    from ..newton import release_factors, use_cholmod
+        return out(*step(state, protocol, None))
+    from ..factor import empty, release_factors, use_cholmod
 
     use_cholmod(protocol.cholmod)
-    release_factors()
+    if warm is None:
+        release_factors()
+        if not batched:
+            warm = empty(state.network, state.positions, protocol.low_rank)
     order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
     for k, factor in enumerate(order):
+        start = warm if k == 0 or batched else empty(state.network, state.positions,
+                                                     protocol.low_rank)
         try:  # the FFI's error surfaces when the result is materialised: block inside the try
-            new, ev = jax.block_until_ready(step(state, protocol.replace(factor=factor)))
+            new, ev, w = jax.block_until_ready(step(state, protocol.replace(factor=factor),
+                                                    start))
         except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
             if factor == order[-1] or not _not_positive_definite(err):
                 raise
             continue
         if k:
             ev = eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
-        return new, ev
+        return out(new, ev, w)
 
 
 advance_jit = jax.jit(advance)
+advance_warm_jit = jax.jit(advance_warm)
 
 
 def initial_state(net: Network, eps: float = 0.0) -> StretchState:
@@ -302,9 +371,13 @@ def initial_state(net: Network, eps: float = 0.0) -> StretchState:
                         jnp.zeros_like(net.positions))
 
 
+RENEW_EVERY = 20
+"""Events between renewals of the Newton factor carried from event to event (:func:`stretch`)."""
+
+
 def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=None,
-            callback=None, history=None):
-    """Stretch one network to failure: call :func:`advance_jit` until :func:`should_stop`.
+            callback=None, history=None, renew_every: int = RENEW_EVERY):
+    """Stretch one network to failure: call :func:`advance_host` until :func:`should_stop`.
 
     Args:
         net: a relaxed network at zero strain.
@@ -314,6 +387,11 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
             writing).
         history: events already recorded before ``state`` (when continuing a run); they count
             for the stop rule and are returned with the new ones.
+        renew_every: Newton: each event starts from the preconditioner the last one ended with
+            (:func:`advance_warm`), except at event numbers divisible by this, which factorise
+            afresh. A run continued from event ``n`` (a checkpoint) repeats the uninterrupted
+            run's arithmetic bit for bit when ``n`` is such an event; results otherwise differ
+            at round-off level (:mod:`dnet_jax.runfile` checkpoints at multiples of it).
 
     Returns:
         ``(state, events)``: the final state and the list of `Event` records (host arrays).
@@ -324,9 +402,14 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
     rule = StopRule(protocol, events)
     if rule.stop:
         return state, events
+    if not (isinstance(renew_every, int) and renew_every >= 1):
+        raise ValueError(f"renew_every must be an integer >= 1, got {renew_every!r}")
+    warm = None
     while True:
         t = time.perf_counter()
-        state, ev = advance_host(state, protocol)
+        if len(events) % renew_every == 0:
+            warm = None
+        state, ev, warm = advance_host(state, protocol, warm=warm, carry=True)
         ev = jax.device_get(ev)
         events.append(ev)
         if callback is not None:
