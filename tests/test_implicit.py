@@ -74,6 +74,7 @@ def test_forward_mode_agrees(damaged):
     np.testing.assert_allclose(tangent, jax.grad(sigma)(0.2), rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_modulus_gradient(double_net):
     """d G_D / d mu_m and along a random per-bond stiffness field (linear response: CG with a
     custom_linear_solve, no FIRE)."""
