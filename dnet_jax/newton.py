@@ -95,9 +95,11 @@ class NewtonSettings(eqx.Module):
         forcing: Eisenstat-Walker factor (0: off): a solve also stops at a relative residual
             of ``forcing * (rms / rms_prev)^2`` (capped at 0.1), so that the steps of a slowly
             converging phase (after a break, under the line search) are solved loosely.
-        renew_cg: an event of the stretch protocol that starts from the factor the last event
-            ended with keeps it if the solve for ``ds/deps`` took at most this many CG
-            iterations, and factorises afresh otherwise.
+        renew_cg: 0 (default): every event of the stretch protocol factorises the tangent at
+            its first equilibrium. Above 0, an event starts from the factor the last event
+            ended with and keeps it if the solve for ``ds/deps`` took at most this many CG
+            iterations (half the factorisations at N_M = 48^2 and 64^2 with 5, no measured
+            gain in time, and at 64^2 a missed crossing after a jump: docs/engine.md).
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
@@ -114,7 +116,7 @@ class NewtonSettings(eqx.Module):
     refactor_exact: bool = eqx.field(static=True, default=False)
     low_rank: int = eqx.field(static=True, default=16)
     forcing: float = eqx.field(static=True, default=0.0)
-    renew_cg: int = eqx.field(static=True, default=5)
+    renew_cg: int = eqx.field(static=True, default=0)
     line_search: int = eqx.field(static=True, default=30)
     fallback: bool = eqx.field(static=True, default=True)
     fallback_steps: int = eqx.field(static=True, default=200_000)
@@ -134,8 +136,8 @@ class NewtonSettings(eqx.Module):
             (0 < self.shift < 1e-2, f"shift must lie in (0, 1e-2), got {self.shift}"),
             (isinstance(self.low_rank, int) and self.low_rank >= 0,
              f"low_rank must be an integer >= 0, got {self.low_rank}"),
-            (isinstance(self.renew_cg, int) and self.renew_cg >= 1,
-             f"renew_cg must be an integer >= 1, got {self.renew_cg}"),
+            (isinstance(self.renew_cg, int) and self.renew_cg >= 0,
+             f"renew_cg must be an integer >= 0, got {self.renew_cg}"),
             (isinstance(self.line_search, int) and self.line_search >= 1,
              f"line_search must be an integer >= 1, got {self.line_search}"),
         ]

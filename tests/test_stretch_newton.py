@@ -69,14 +69,14 @@ def test_carried_factor_changes_no_break_and_saves_factorisations(double_net, ne
     """Events that start from the factor the last event ended with (Woodbury columns for the
     bonds broken since) find the same breaks as events that each factorise afresh, with fewer
     factorisations."""
-    fresh = stretch(double_net, StretchProtocol(**BASE, minimiser="newton", max_strain=0.8),
-                    renew_every=1)[1]
-    a, b = breaks(fresh), breaks(newton_events)
+    carried = stretch(double_net, StretchProtocol(**BASE, minimiser="newton", max_strain=0.8,
+                                                  renew_cg=5))[1]
+    a, b = breaks(carried), breaks(newton_events)
     assert len(a) == len(b) >= 7
     for (ea, na), (eb, nb) in zip(a, b):
         assert abs(ea - eb) < 1e-6 and na == nb
     total = lambda evs: sum(int(e.factorizations) for e in evs)
-    assert total(fresh) >= len(fresh) > total(newton_events)
+    assert total(newton_events) >= len(newton_events) > total(carried)
 
 
 def test_locate_every_does_not_depend_on_d_eps(double_net, newton_events):

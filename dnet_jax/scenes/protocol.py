@@ -86,9 +86,9 @@ class StretchProtocol(eqx.Module):
             the stale factor until CG needs a new one.
         forcing: Newton only: Eisenstat-Walker forcing factor of the inexact solves
             (`newton.NewtonSettings.forcing`; 0: off).
-        renew_cg: Newton only: an event keeps the factor carried over from the last event
-            while its ``ds/deps`` solve takes at most this many CG iterations
-            (`newton.NewtonSettings.renew_cg`).
+        renew_cg: Newton only: 0 (default) factorises afresh at every event; above 0 an event
+            keeps the factor carried over from the last event while its ``ds/deps`` solve takes
+            at most this many CG iterations (`newton.NewtonSettings.renew_cg`).
     """
 
     d_eps: float = eqx.field(static=True, default=1e-3)
@@ -109,7 +109,7 @@ class StretchProtocol(eqx.Module):
     cholmod: str = eqx.field(static=True, default="simplicial")
     low_rank: int = eqx.field(static=True, default=16)
     forcing: float = eqx.field(static=True, default=0.0)
-    renew_cg: int = eqx.field(static=True, default=5)
+    renew_cg: int = eqx.field(static=True, default=0)
 
     def __check_init__(self):
         checks = [
@@ -142,8 +142,8 @@ class StretchProtocol(eqx.Module):
              f"max_skip must be an integer >= 1, got {self.max_skip}"),
             (isinstance(self.low_rank, int) and self.low_rank >= 0,
              f"low_rank must be an integer >= 0, got {self.low_rank}"),
-            (isinstance(self.renew_cg, int) and self.renew_cg >= 1,
-             f"renew_cg must be an integer >= 1, got {self.renew_cg}"),
+            (isinstance(self.renew_cg, int) and self.renew_cg >= 0,
+             f"renew_cg must be an integer >= 0, got {self.renew_cg}"),
             (0 <= self.forcing < 1, f"forcing must lie in [0, 1), got {self.forcing}"),
             (isinstance(self.max_root_trials, int) and self.max_root_trials >= 1,
              f"max_root_trials must be an integer >= 1, got {self.max_root_trials}"),

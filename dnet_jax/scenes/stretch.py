@@ -124,8 +124,8 @@ def _strain_tangent(net, s_acc, eps0, warm, relaxer):
 def _event_start(net, s_acc, eps0, warm, relaxer):
     """Newton only: ``(preconditioner, ds/deps, solves, factorizations)`` for an event.
 
-    Without a factor in ``warm`` (``warm.valid`` False) the tangent at the equilibrium is
-    factorised (``relaxer.prepare``). A factor carried over from the last event (with the
+    Without a factor in ``warm`` (``warm.valid`` False), or with ``renew_cg = 0``, the tangent
+    at the equilibrium is factorised (``relaxer.prepare``). A factor carried over from the last event (with the
     Woodbury columns of the bonds broken since) is kept if it is of the same tangent as
     ``prepare``'s (not a tensile refactorisation from inside a relaxation, which preconditions
     2 to 3 times worse) and solves for ``ds/deps`` in at most ``renew_cg`` CG iterations, and
@@ -148,6 +148,8 @@ def _event_start(net, s_acc, eps0, warm, relaxer):
         w, v, k2, f = jax.lax.cond(renew, fresh, lambda _: (w, v, 0 * k, 0 * one), None)
         return w, v, extra + k + k2, f
 
+    if relaxer.renew_cg == 0:  # no carried factor: one compiled path
+        return fresh(None)
     return jax.lax.cond(warm.valid, carried, fresh, warm)
 
 
@@ -387,9 +389,9 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
             writing).
         history: events already recorded before ``state`` (when continuing a run); they count
             for the stop rule and are returned with the new ones.
-        renew_every: Newton: each event starts from the preconditioner the last one ended with
-            (:func:`advance_warm`), except at event numbers divisible by this, which factorise
-            afresh. A run continued from event ``n`` (a checkpoint) repeats the uninterrupted
+        renew_every: Newton with ``protocol.renew_cg > 0``: each event starts from the
+            preconditioner the last one ended with (:func:`advance_warm`), except at event
+            numbers divisible by this, which factorise afresh. A run continued from event ``n`` (a checkpoint) repeats the uninterrupted
             run's arithmetic bit for bit when ``n`` is such an event; results otherwise differ
             at round-off level (:mod:`dnet_jax.runfile` checkpoints at multiples of it).
 
@@ -407,7 +409,7 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
     warm = None
     while True:
         t = time.perf_counter()
-        if len(events) % renew_every == 0:
+        if len(events) % renew_every == 0 or protocol.renew_cg == 0:
             warm = None
         state, ev, warm = advance_host(state, protocol, warm=warm, carry=True)
         ev = jax.device_get(ev)
