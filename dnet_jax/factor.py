@@ -225,12 +225,12 @@ def remove_broken(pc: Preconditioner, net: Network, box):
     dofs = jnp.stack([2 * i, 2 * i + 1, 2 * j, 2 * j + 1], axis=1)      # (k, 4)
     cols = jnp.concatenate([amp, -amp], axis=1)                         # (k, 4, 2): rows dofs
 
+    import sparsax
+
     def add(m, p):
         slot = (p.used + 2 * m).astype(jnp.int32)
         zero = jnp.zeros((), jnp.int32)
         dense = jnp.zeros((2 * net.n_nodes, 2), p.w.dtype).at[dofs[m]].set(cols[m])
-        import sparsax
-
         w_new = sparsax.solve_factor(p.token, dense).T                  # (2, 2n)
         return eqx.tree_at(
             lambda q: (q.dofs, q.cols, q.w),

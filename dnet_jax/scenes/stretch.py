@@ -125,8 +125,8 @@ def _event_start(net, s_acc, eps0, warm, relaxer):
     """Newton only: ``(preconditioner, ds/deps, solves, factorizations)`` for an event.
 
     Without a factor in ``warm`` (``warm.valid`` False), or with ``renew_cg = 0``, the tangent
-    at the equilibrium is factorised (``relaxer.prepare``). A factor carried over from the last event (with the
-    Woodbury columns of the bonds broken since) is kept if it is of the same tangent as
+    at the equilibrium is factorised (``relaxer.prepare``). A factor carried over from the last
+    event (with the Woodbury columns of the bonds broken since) is kept if it is of the same tangent as
     ``prepare``'s (not a tensile refactorisation from inside a relaxation, which preconditions
     2 to 3 times worse) and solves for ``ds/deps`` in at most ``renew_cg`` CG iterations, and
     replaced by a new factor otherwise.
@@ -156,12 +156,17 @@ def _event_start(net, s_acc, eps0, warm, relaxer):
 def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     """Move to the next recorded equilibrium. Returns ``(new_state, event)``. Pure and jittable.
     """
-    warm = None
-    if protocol.minimiser == "newton":
-        from ..factor import empty
+    return advance_warm(state, protocol, _no_factor(state, protocol))[:2]
 
-        warm = empty(state.network, state.positions, protocol.low_rank)
-    return advance_warm(state, protocol, warm)[:2]
+
+def _no_factor(state: StretchState, protocol: StretchProtocol):
+    """The warm start of an event that factorises afresh: None for FIRE, Newton's placeholder
+    `factor.empty` (same shapes as a factor, so the event compiles once)."""
+    if protocol.minimiser != "newton":
+        return None
+    from ..factor import empty
+
+    return empty(state.network, state.positions, protocol.low_rank)
 
 
 def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None):
@@ -339,17 +344,14 @@ def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool =
     out = lambda new, ev, w: (new, ev, w) if carry else (new, ev)
     if protocol.minimiser != "newton":
         return out(*step(state, protocol, None))
-    from ..factor import empty, release_factors, use_cholmod
+    from ..factor import release_factors, use_cholmod
 
     use_cholmod(protocol.cholmod)
     if warm is None:
         release_factors()
-        if not batched:
-            warm = empty(state.network, state.positions, protocol.low_rank)
     order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
     for k, factor in enumerate(order):
-        start = warm if k == 0 or batched else empty(state.network, state.positions,
-                                                     protocol.low_rank)
+        start = warm if k == 0 and warm is not None else _no_factor(state, protocol)
         try:  # the FFI's error surfaces when the result is materialised: block inside the try
             new, ev, w = jax.block_until_ready(step(state, protocol.replace(factor=factor),
                                                     start))
