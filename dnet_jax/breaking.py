@@ -76,40 +76,71 @@ class CascadeResult(eqx.Module):
     warm: object = None
 
 
+def _unrelaxed(positions) -> RelaxResult:
+    """The loop carry's stand-in before a cascade's first relaxation (never returned)."""
+    zero = jnp.zeros((), positions.dtype)
+    return relax_result(positions, zero, zero, zero, 0, False)
+
+
+def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int, break_ratio,
+             warm, unfinished, breaking):
+    """The loop both relaxing rules share: relax, then while ``unfinished(net, positions)``
+    break bonds (``breaking(net, positions) -> (broken bonds (b,), their ratios (b,))``) and
+    relax again.
+
+    The first relaxation (of the given state, as it is) runs as the loop's first pass, so that
+    the minimiser appears once in the compiled program: a Newton relaxation is a large
+    program, and each call site would be compiled on its own.
+    """
+    warm = settings.prepare(net, positions, box) if warm is None else warm
+    ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
+    zero = jnp.zeros((), jnp.int32)
+
+    def cond(c):
+        n, r, _, k, _, ok, _, _, _, fresh = c
+        return fresh | (unfinished(n, r.positions) & (k < max_rounds) & ok)
+
+    def body(c):
+        n, r, broken, k, steps, ok, ratios, warm, work, fresh = c
+        over, ratio = breaking(n, r.positions)
+        over = over & ~fresh  # the first pass relaxes the given state
+        n = n.with_intact(n.intact & ~over)
+        broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
+                                     jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
+        r, warm = settings.relax_warm(n, box, r.positions, warm)
+        return (n, r, broken, k + (~fresh).astype(jnp.int32), steps + r.steps,
+                (ok | fresh) & r.converged, jnp.where(over, ratio, ratios), warm,
+                work + work_counts(r), jnp.zeros((), bool))
+
+    init = (net, _unrelaxed(positions), jnp.zeros(2, jnp.int32), zero, zero,
+            jnp.ones((), bool), ratios0, warm, jnp.zeros(2, jnp.int32), jnp.ones((), bool))
+    n, r, broken, k, steps, ok, ratios, warm, work, _ = jax.lax.while_loop(cond, body, init)
+    done = ok & ~unfinished(n, r.positions)
+    return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
+                         completed=done, break_ratio=ratios, solves=work[0],
+                         factorizations=work[1], warm=warm)
+
+
 def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
                         max_rounds: int = 1_000_000, break_ratio=None, warm=None
                         ) -> CascadeResult:
     """Break the most strained over-threshold bond and relax, until none is over threshold.
 
-    ``positions`` should be a relaxed state in ``box``; ``settings`` is any minimiser
-    (`relax.FireSettings`, `newton.NewtonSettings`); ``warm`` what it starts from (its
-    ``prepare``; made here when ``None``); ``break_ratio`` (``(b,)``, NaN for unbroken bonds)
-    is carried over from earlier cascades. Jit-compatible and vmappable.
+    ``positions`` should be a relaxed state in ``box`` (it is relaxed first); ``settings`` is
+    any minimiser (`relax.FireSettings`, `newton.NewtonSettings`); ``warm`` what it starts from
+    (its ``prepare``; made here when ``None``); ``break_ratio`` (``(b,)``, NaN for unbroken
+    bonds) is carried over from earlier cascades. Jit-compatible and vmappable.
     """
-    warm = settings.prepare(net, positions, box) if warm is None else warm
-    r0, warm = settings.relax_warm(net, box, positions, warm)
-    ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
+    def unfinished(n, s):
+        return most_strained(n, s, box)[1]
 
-    def cond(c):
-        n, r, _, k, _, ok, _, _, _ = c
-        return most_strained(n, r.positions, box)[1] & (k < max_rounds) & ok
+    def breaking(n, s):
+        i, _, ratio = most_strained(n, s, box)
+        one = jnp.zeros(n.l0.shape, bool).at[i].set(True)
+        return one, jnp.full(n.l0.shape, ratio)
 
-    def body(c):
-        n, r, broken, k, steps, ok, ratios, warm, work = c
-        i, _, ratio = most_strained(n, r.positions, box)
-        n = n.with_intact(n.intact.at[i].set(False))
-        broken = broken.at[jnp.where(n.kind[i] == SACRIFICIAL, 0, 1)].add(1)
-        r, warm = settings.relax_warm(n, box, r.positions, warm)
-        return (n, r, broken, k + 1, steps + r.steps, ok & r.converged, ratios.at[i].set(ratio),
-                warm, work + work_counts(r))
-
-    init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
-            ratios0, warm, work_counts(r0))
-    n, r, broken, k, steps, ok, ratios, warm, work = jax.lax.while_loop(cond, body, init)
-    done = ok & ~most_strained(n, r.positions, box)[1]
-    return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
-                         completed=done, break_ratio=ratios, solves=work[0],
-                         factorizations=work[1], warm=warm)
+    return _cascade(net, positions, box, settings, max_rounds, break_ratio, warm, unfinished,
+                    breaking)
 
 
 def work_counts(r: RelaxResult):
@@ -125,32 +156,15 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
     quasistatic rule would have unloaded first (it can only break more). Same arguments and
     result type as :func:`quasistatic_cascade`.
     """
-    warm = settings.prepare(net, positions, box) if warm is None else warm
-    r0, warm = settings.relax_warm(net, box, positions, warm)
-    ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
+    def unfinished(n, s):
+        return jnp.any(over_threshold(n, s, box))
 
-    def cond(c):
-        n, r, _, k, _, ok, _, _, _ = c
-        return jnp.any(over_threshold(n, r.positions, box)) & (k < max_rounds) & ok
+    def breaking(n, s):
+        ratio = load_ratio(n, s, box)
+        return ratio > 1.0, ratio
 
-    def body(c):
-        n, r, broken, k, steps, ok, ratios, warm, work = c
-        ratio = load_ratio(n, r.positions, box)
-        over = ratio > 1.0
-        n = n.with_intact(n.intact & ~over)
-        broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
-                                     jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
-        r, warm = settings.relax_warm(n, box, r.positions, warm)
-        return (n, r, broken, k + 1, steps + r.steps, ok & r.converged,
-                jnp.where(over, ratio, ratios), warm, work + work_counts(r))
-
-    init = (net, r0, jnp.zeros(2, jnp.int32), jnp.zeros((), jnp.int32), r0.steps, r0.converged,
-            ratios0, warm, work_counts(r0))
-    n, r, broken, k, steps, ok, ratios, warm, work = jax.lax.while_loop(cond, body, init)
-    done = ok & ~jnp.any(over_threshold(n, r.positions, box))
-    return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=steps,
-                         completed=done, break_ratio=ratios, solves=work[0],
-                         factorizations=work[1], warm=warm)
+    return _cascade(net, positions, box, settings, max_rounds, break_ratio, warm, unfinished,
+                    breaking)
 
 
 def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),

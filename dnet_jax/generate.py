@@ -196,19 +196,19 @@ def relax_packing(positions, species, radius: float, side: float, pinned=None,
 
 
 def overlapping_pairs(positions, species, radius: float, side: float):
-    """Bonds of a relaxed packing: every pair with ``r < R_i + R_j`` (host-side, cell list).
+    """Bonds of a relaxed packing: every pair with ``r < R_i + R_j`` (host side, a periodic
+    k-d tree: scipy's ``cKDTree`` with ``boxsize``).
 
-    Returns ``(pairs, lengths)``: int array ``(b, 2)`` with ``i < j`` and their lengths.
+    Returns ``(pairs, lengths)``: int array ``(b, 2)`` with ``i < j`` and their lengths, sorted
+    by ``(i, j)``.
     """
+    from scipy.spatial import cKDTree
+
     sigma = _sigma_matrix(radius)
-    displacement, _ = space.periodic(side)
-    neighbor_fn = partition.neighbor_list(displacement, side, float(sigma.max()),
-                                          format=partition.OrderedSparse)
-    nbrs = neighbor_fn.allocate(jnp.asarray(positions))
-    idx = np.asarray(nbrs.idx)
-    n = positions.shape[0]
-    keep = (idx[0] < n) & (idx[1] < n)
-    i, j = idx[0][keep], idx[1][keep]
+    positions = np.asarray(positions, np.float64)
+    tree = cKDTree(np.mod(positions, side), boxsize=side)
+    ij = tree.query_pairs(float(sigma.max()), output_type="ndarray")
+    i, j = ij[:, 0], ij[:, 1]
     d = positions[j] - positions[i]
     d -= side * np.round(d / side)
     r = np.linalg.norm(d, axis=-1)

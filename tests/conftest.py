@@ -13,16 +13,20 @@ jax.config.update("jax_enable_x64", True)
 
 # One persistent compilation cache per test run (not kept between runs), shared by the pytest
 # workers and the child processes some tests start (kill -9 and resume, the CLI): a
-# computation compiled once in the run is loaded, not recompiled, by another process.
+# computation compiled once in the run is loaded, not recompiled, by another process. Every
+# computation is cached, however quick to compile: network generation runs jax-md's neighbour
+# lists eagerly, a few hundred small programs (about 20 s of compilation per process).
 if "DNET_TEST_JAX_CACHE" not in os.environ:
     _run = os.environ.get("PYTEST_XDIST_TESTRUNUID")  # the same in every worker of a run
     os.environ["DNET_TEST_JAX_CACHE"] = (
         os.path.join(tempfile.gettempdir(), f"dnet-jax-cache-{_run}") if _run
         else tempfile.mkdtemp(prefix="dnet-jax-cache-"))
 os.environ["JAX_COMPILATION_CACHE_DIR"] = os.environ["DNET_TEST_JAX_CACHE"]
-os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "1"
+os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] = "0"
+os.environ["JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES"] = "-1"
 jax.config.update("jax_compilation_cache_dir", os.environ["DNET_TEST_JAX_CACHE"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402

@@ -9,7 +9,7 @@ import textwrap
 import numpy as np
 import pytest
 
-from dnet_jax import runfile
+from dnet_jax import io, runfile
 from dnet_jax.scenes import StretchProtocol
 
 # secant root finding and extrapolated warm starts: the checkpoint must carry the velocity
@@ -23,9 +23,9 @@ CHILD = textwrap.dedent("""
     import json, os, signal, sys
     import jax
     jax.config.update("jax_enable_x64", True)
-    from dnet_jax import generate, runfile
+    from dnet_jax import io, runfile
     from dnet_jax.scenes import StretchProtocol
-    net = generate.build(generate.NetworkSpec(n_matrix=400, M=3.0, seed=11))[0]
+    net = io.load_network(sys.argv[4])[0]
     kill_at = int(sys.argv[2])
     def cb(state, ev, wall, k=[0]):
         k[0] += 1
@@ -36,11 +36,11 @@ CHILD = textwrap.dedent("""
 """)
 
 
-def _run_child(path, kill_at, proto):
+def _run_child(path, kill_at, proto, net_path):
     env = dict(os.environ)
     return subprocess.run([sys.executable, "-c", CHILD, str(path), str(kill_at),
-                           json.dumps(proto)], env=env, capture_output=True, text=True,
-                          timeout=600)
+                           json.dumps(proto), str(net_path)], env=env, capture_output=True,
+                          text=True, timeout=600)
 
 
 @pytest.mark.parametrize("proto", [pytest.param(PROTO, marks=pytest.mark.slow), PROTO_NEWTON],
@@ -54,7 +54,8 @@ def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net, proto)
     assert n_ref > 60 and ref["breaks"]["bond"].size > 0
 
     killed = tmp_path / "killed.h5"
-    p = _run_child(killed, kill_at=53, proto=proto)
+    io.save_network(str(tmp_path / "net.h5"), double_net)
+    p = _run_child(killed, kill_at=53, proto=proto, net_path=tmp_path / "net.h5")
     assert p.returncode == -9, p.stderr[-2000:]
     part = runfile.read_run(str(killed))  # readable after kill -9
     assert 0 < part["checkpoint"]["n_events"] <= part["events"]["eps"].shape[0] <= 53

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from ..breaking import CASCADE_RULES, work_counts, load_ratio
+from ..breaking import CASCADE_RULES, _unrelaxed, load_ratio, work_counts
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
 from .protocol import (DENSE_STRAIN, FACTORS, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
@@ -224,13 +224,14 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         # A crossing predicted before the next grid strain: step just past it instead.
         step = jnp.where(dist + delta < step, dist + delta, step)
     step = jnp.where(state.done, 0.0, step).astype(dtype)
-    start = s_acc + velocity * step if (extrapolate or newton) else s_acc
-    r_hi, q_hi, n_hi, warm = trial(eps0 + step, start, warm0)
+    start0 = s_acc + velocity * step if (extrapolate or newton) else s_acc
 
-    # Root finding on "some bond over threshold" (lo has none, hi has some). While the bracket
-    # spans several grid steps (after a jump), probes lie on the grid and find the first step
-    # that puts a bond over; if that step puts more than one over (locate="every": any), the
-    # crossing is located to root_tol. Without jumps this is exactly the strict protocol's rule.
+    # The step's relaxation at eps0 + step, then root finding on "some bond over threshold"
+    # (lo has none, hi has some). While the bracket spans several grid steps (after a jump),
+    # probes lie on the grid and find the first step that puts a bond over; if that step puts
+    # more than one over (locate="every": any), the crossing is located to root_tol. Without
+    # jumps this is exactly the strict protocol's rule. The step itself is the loop's first
+    # pass (``first``), so that the minimiser appears once in the compiled loop.
 
     def sub_step(lo, hi, n, need):
         """Whether the crossing must be located below the grid: once a one-step bracket has
@@ -243,11 +244,11 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         return grid | (sub_step(lo, hi, n, need) & (hi - lo > protocol.root_tol))
 
     def cond(c):
-        lo, hi, n, k, need = c[0], c[1], c[6], c[7], c[13]
-        return left(lo, hi, n, need) & (k < protocol.max_root_trials)
+        lo, hi, n, k, need, first = c[0], c[1], c[6], c[7], c[13], c[16]
+        return first | (left(lo, hi, n, need) & (k < protocol.max_root_trials))
 
     def body(c):
-        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps, need, warm, work = c
+        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps, need, warm, work, first = c
         need = sub_step(lo, hi, n, need)
         if secant:
             # Per-bond linear interpolation of strain / lam between the bracket ends; the first
@@ -268,6 +269,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         p = jnp.where(hi - lo > 1.5 * d, lo + g * d, p)
         start = (s_lo + (p - lo) / (hi - lo) * _wrap(r.positions - s_lo)) if extrapolate \
             else s_acc
+        p = jnp.where(first, eps0 + step, p)
+        start = jnp.where(first, start0, start)
         r_p, q_p, n_p, warm = trial(p, start, warm)
         none = n_p == 0
         pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(none, u, v), a, b)
@@ -275,15 +278,22 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         s_lo, q_lo = pick(r_p.positions, s_lo), pick(q_p, q_lo)
         r, q, n = pick(r, r_p), pick(q, q_p), jnp.where(none, n, n_p)
         halved = hi - lo <= 0.5 * w_ref
-        return (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
-                jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
-                jnp.where(halved, 0, j + 1), steps + r_p.steps, need, warm, work + work_counts(r_p))
+        probe = (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
+                 jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
+                 jnp.where(halved, 0, j + 1), steps + r_p.steps, need)
+        # the step: the bracket (eps0, eps0 + step) with the step's state at its top
+        stepped = (eps0, eps0 + step, s_acc, q_acc, r_p, q_p, n_p, k, r_p.converged,
+                   -jnp.ones((), dtype), step, j, r_p.steps, jnp.zeros((), bool))
+        out = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), stepped, probe)
+        return out + (warm, work + work_counts(r_p), jnp.zeros((), bool))
 
-    init = (eps0, eps0 + step, s_acc, q_acc, r_hi, q_hi, n_hi, jnp.zeros((), jnp.int32),
-            r_hi.converged, -jnp.ones((), dtype), step, jnp.zeros((), jnp.int32), r_hi.steps,
-            jnp.zeros((), bool), warm, work_counts(r_hi))
+    zero = jnp.zeros((), jnp.int32)
+    none_over = jnp.sum(q_acc > jnp.inf)  # the dtype of a count of bonds over
+    init = (eps0, eps0 + step, s_acc, q_acc, _unrelaxed(s_acc), q_acc, none_over, zero,
+            jnp.ones((), bool), -jnp.ones((), dtype), step, zero, zero, jnp.zeros((), bool),
+            warm0, jnp.zeros(2, jnp.int32), jnp.ones((), bool))
     (lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps, need, warm,
-     work) = jax.lax.while_loop(cond, body, init)
+     work, _) = jax.lax.while_loop(cond, body, init)
     unfinished = left(lo, eps_hi, n_hi, need)
     bracket = jnp.where((k > 0) & (eps_hi - lo < 0.5 * d), eps_hi - lo, 0.0)
     box = strained_box(net.box, eps_hi)
