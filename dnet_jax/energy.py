@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from jax_md import energy as jmd_energy
-from jax_md import space
+from ._jax_md import energy as jmd_energy
+from ._jax_md import space
 from jaxtyping import Array, Float
 
 from .network import MATRIX, SACRIFICIAL, Network

@@ -27,8 +27,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax_md import energy as jmd_energy
-from jax_md import partition, space
+from ._jax_md import energy as jmd_energy
+from ._jax_md import partition, space
 
 from .network import MATRIX, SACRIFICIAL, Network, make_network
 from .relax import FireSettings, fire_minimizer

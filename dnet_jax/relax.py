@@ -43,7 +43,7 @@ from typing import Protocol
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-from jax_md import minimize, space
+from ._jax_md import minimize, space
 from jaxtyping import Array, Bool, Float, Int
 
 from .energy import real_forces, total_energy

@@ -7,6 +7,14 @@ function compiles once.
 import os
 import tempfile
 
+# XLA:CPU's older (non-"fusion emitter") kernel generator: the suite's time is mostly
+# compilation, which this halves (a Newton relaxation: 5.5 s -> 3.0 s on one core), and the
+# compiled runs were no slower (measured on this machine, docs/tests.md). Results differ from
+# the default's by round-off (1e-12 in break strains), well inside every test's tolerance.
+# Set before JAX starts its backend; child processes inherit it.
+os.environ["XLA_FLAGS"] = " ".join(
+    f for f in (os.environ.get("XLA_FLAGS", ""), "--xla_cpu_use_fusion_emitters=false") if f)
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
@@ -32,10 +40,18 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from dnet_jax import generate  # noqa: E402
+from dnet_jax import generate, io  # noqa: E402
 from dnet_jax.network import make_network  # noqa: E402
 
 SMALL = dict(n_matrix=400, M=3.0, mu_m=0.2, lam_m=3.0)
+
+
+DATA = os.path.join(os.path.dirname(__file__), "data")
+NETWORK_FILES = {"double": os.path.join(DATA, "double_400_seed11.h5"),
+                 "single-s": os.path.join(DATA, "single-s_400_seed11.h5")}
+"""The test networks, as `generate.build` makes them from ``SMALL`` and seed 11 (stored:
+generation costs each pytest worker about 20 s; test_generate checks that they are still what
+generation makes, bit for bit)."""
 
 
 @pytest.fixture(scope="session")
@@ -44,13 +60,13 @@ def double_built():
 
 
 @pytest.fixture(scope="session")
-def double_net(double_built):
-    return double_built[0]
+def double_net():
+    return io.load_network(NETWORK_FILES["double"])[0]
 
 
 @pytest.fixture(scope="session")
 def sacrificial_net():
-    return generate.build(generate.NetworkSpec(network="single-s", seed=11, **SMALL))[0]
+    return io.load_network(NETWORK_FILES["single-s"])[0]
 
 
 def triangular_lattice(nx=4, ny=4, a=1.0, mu=1.0):

@@ -17,7 +17,7 @@ def _json(capsys):
 @pytest.fixture(scope="module")
 def net_file(tmp_path_factory):
     p = tmp_path_factory.mktemp("cli") / "net.h5"
-    assert main(["generate", "--n-matrix", "400", "--M", "3", "--seed", "5", "-o", str(p)]) == 0
+    assert main(["generate", "--n-matrix", "400", "--M", "3", "--seed", "11", "-o", str(p)]) == 0
     return p
 
 

@@ -13,10 +13,13 @@ FIELDS = ("positions", "box", "bonds", "l0", "mu", "lam", "kind", "intact", "in_
           "in_matrix")
 
 
-def test_same_seed_is_bitwise_identical(double_net):
-    again = generate.build(generate.NetworkSpec(network="double", seed=11, **SMALL))[0]
-    for f in FIELDS:
-        assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(double_net, f))), f
+def test_same_seed_is_bitwise_identical(double_built, double_net, sacrificial_net):
+    """Generation is deterministic across processes and versions: seed 11 gives, bit for bit,
+    the networks stored in tests/data when they were made (the other tests' fixtures)."""
+    single = generate.build(generate.NetworkSpec(network="single-s", seed=11, **SMALL))[0]
+    for again, stored in ((double_built[0], double_net), (single, sacrificial_net)):
+        for f in FIELDS:
+            assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(stored, f))), f
 
 
 @pytest.mark.slow

@@ -65,6 +65,8 @@ def test_newton_breaks_the_same_bonds_as_fire(double_net, newton_events):
     assert total(fire, "solves") == 0 and total(newton_events, "solves") > 0
 
 
+@pytest.mark.slow  # an opt-in knob (off by default); the Woodbury update it uses is tested in
+# test_newton.py
 def test_carried_factor_changes_no_break_and_saves_factorisations(double_net, newton_events):
     """Events that start from the factor the last event ended with (Woodbury columns for the
     bonds broken since) find the same breaks as events that each factorise afresh, with fewer
