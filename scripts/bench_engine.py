@@ -30,6 +30,7 @@ import time
 VARIANTS = {  # name -> (preset, overrides)
     "fire accurate, locate=multiple": ("accurate", {"locate": "multiple"}),
     "fire accurate (locate=every)": ("accurate", {}),
+    "fire accurate, force_tol=1e-10": ("accurate", {"force_tol": 1e-10}),
     "newton, every step": ("newton", {"max_skip": 1}),
     "newton (preset)": ("newton", {}),
     "newton, max_skip=10": ("newton", {"max_skip": 10}),

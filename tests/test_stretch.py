@@ -28,6 +28,25 @@ def test_chain_breaks_at_its_analytic_strain():
     assert events[-1] is broke[0]  # stress fell to zero after the peak: stop
 
 
+def test_arithmetic_settings_do_not_recompile():
+    """Protocols that differ only in d_eps, root_tol, max_strain or stop_fraction (traced
+    values) share one compiled event; a choice of method (static) compiles its own."""
+    from dnet_jax.scenes.stretch import advance_jit, initial_state
+
+    net = chain(lam=(0.1, 0.1, 0.055, 0.1, 0.1, 0.1))
+    state = initial_state(net)
+    advance_jit(state, PROTO)
+    n0 = advance_jit._cache_size()
+    for knobs in (dict(d_eps=7e-3), dict(root_tol=1e-9), dict(max_strain=0.07),
+                  dict(stop_fraction=0.2)):
+        new, event = advance_jit(state, PROTO.replace(**knobs))
+        assert advance_jit._cache_size() == n0, knobs
+    # the arithmetic settings are used: a step of 7e-3 ends at 7e-3
+    assert abs(float(advance_jit(state, PROTO.replace(d_eps=7e-3))[1].eps) - 7e-3) < 1e-15
+    advance_jit(state, PROTO.replace(root_method="secant"))
+    assert advance_jit._cache_size() == n0 + 1
+
+
 def test_bisection_isolates_a_single_break_to_root_tol():
     """Two bonds with thresholds 1e-6 apart cross within one step: the step is bisected until
     exactly one is over threshold, at a strain within root_tol of the weaker threshold."""

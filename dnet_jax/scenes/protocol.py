@@ -5,8 +5,11 @@ The strict protocol (``docs/model.md``) steps the strain by ``d_eps``, relaxes t
 ``force_tol``, locates a multiple crossing to ``root_tol`` in strain and runs cascades by the
 quasistatic rule. The other knobs keep those tolerances and save work: ``root_method="secant"``
 (fewer root-finding probes), ``warm_start="extrapolate"`` (fewer FIRE steps per relaxation),
-``max_skip`` (fewer relaxations on elastic stretches). Settings are static pytree fields: a
-change recompiles, a new network does not. They are saved with every run file.
+``max_skip`` (fewer relaxations on elastic stretches). The settings that choose what the
+computation does are static pytree fields (a change recompiles); the four that only enter its
+arithmetic (``d_eps``, ``root_tol``, ``max_strain``, ``stop_fraction``) are traced values, so
+protocols that differ only in them share one compiled event. A new network of the same shape
+does not recompile. Settings are saved with every run file.
 """
 
 from __future__ import annotations
@@ -91,11 +94,11 @@ class StretchProtocol(eqx.Module):
             at most this many CG iterations (`newton.NewtonSettings.renew_cg`).
     """
 
-    d_eps: float = eqx.field(static=True, default=1e-3)
+    d_eps: float = 1e-3
     force_tol: float = eqx.field(static=True, default=1e-6)
-    root_tol: float = eqx.field(static=True, default=1e-8)
-    max_strain: float = eqx.field(static=True, default=3.0)
-    stop_fraction: float = eqx.field(static=True, default=1e-3)
+    root_tol: float = 1e-8
+    max_strain: float = 3.0
+    stop_fraction: float = 1e-3
     max_fire_steps: int = eqx.field(static=True, default=200_000)
     max_unconverged: int = eqx.field(static=True, default=3)
     cascade: str = eqx.field(static=True, default="quasistatic")
