@@ -16,8 +16,10 @@ from dnet_jax.scenes import StretchProtocol
 PROTO = dict(d_eps=5e-3, force_tol=1e-7, max_strain=0.6, root_method="secant",
              warm_start="extrapolate")
 # the Newton engine: each event starts from a factor of its own equilibrium, so a resumed run
-# repeats the same solves bit for bit
-PROTO_NEWTON = dict(PROTO, minimiser="newton", locate="every")
+# repeats the same solves bit for bit. Its static settings are those of test_stretch_newton's
+# runs (d_eps and max_strain are traced), so the event compiles once in a test run.
+PROTO_NEWTON = dict(d_eps=5e-3, force_tol=1e-9, max_strain=0.6, root_method="secant",
+                    minimiser="newton", locate="every")
 
 CHILD = textwrap.dedent("""
     import json, os, signal, sys
