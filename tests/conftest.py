@@ -9,7 +9,8 @@ import tempfile
 
 # XLA:CPU's older (non-"fusion emitter") kernel generator: the suite's time is mostly
 # compilation, which this halves (a Newton relaxation: 5.5 s -> 3.0 s on one core), and the
-# compiled runs were no slower (measured on this machine, docs/tests.md). Results differ from
+# compiled runs of the test networks were no slower (at N_M = 64^2 FIRE runs 1.3x slower:
+# a setting for the tests only; measured on this machine, docs/tests.md). Results differ from
 # the default's by round-off (1e-12 in break strains), well inside every test's tolerance.
 # Set before JAX starts its backend; child processes inherit it.
 os.environ["XLA_FLAGS"] = " ".join(
