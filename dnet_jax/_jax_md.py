@@ -14,6 +14,9 @@ Examples:
     >>> from dnet_jax._jax_md import space
     >>> space.periodic_general.__module__
     'jax_md.space'
+    >>> import jax_md
+    >>> jax_md.interpolate.__name__   # any other submodule: imported on first use
+    'jax_md.interpolate'
 """
 
 from __future__ import annotations
