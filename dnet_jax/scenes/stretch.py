@@ -403,9 +403,10 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
             for the stop rule and are returned with the new ones.
         renew_every: Newton with ``protocol.renew_cg > 0``: each event starts from the
             preconditioner the last one ended with (:func:`advance_warm`), except at event
-            numbers divisible by this, which factorise afresh. A run continued from event ``n`` (a checkpoint) repeats the uninterrupted
-            run's arithmetic bit for bit when ``n`` is such an event; results otherwise differ
-            at round-off level (:mod:`dnet_jax.runfile` checkpoints at multiples of it).
+            numbers divisible by this, which factorise afresh. A run continued from event
+            ``n`` (a checkpoint) repeats the uninterrupted run's arithmetic bit for bit when
+            ``n`` is such an event; results otherwise differ at round-off level
+            (:mod:`dnet_jax.runfile` checkpoints at multiples of it).
 
     Returns:
         ``(state, events)``: the final state and the list of `Event` records (host arrays).
