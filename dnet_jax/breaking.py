@@ -169,21 +169,33 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
 
 def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
                        max_rounds: int = 1_000_000, break_ratio=None, warm=None,
-                       atol: float = 1e-3, dt_reset: float = 1e-4, max_steps: int = 2_000_000
-                       ) -> CascadeResult:
+                       atol: float = 1e-3, dt_reset: float = 1e-4, max_steps: int = 2_000_000,
+                       handoff: float = 0.0) -> CascadeResult:
     """The rule of the authors' own code: after the first break, overdamped dynamics.
 
     The most strained over-threshold bond breaks; then ``dr/dt = F`` (drag 1) is integrated with
     an adaptive Euler-Heun scheme (absolute error tolerance ``atol`` on the step's displacement,
     time step reset to ``dt_reset`` after every break), breaking every over-threshold bond after
     each accepted step, until the rms force is below ``settings.force_tol`` (or ``max_steps``).
-    ``rounds`` counts accepted steps; ``fire_steps`` counts force evaluations.
+    ``rounds`` counts accepted steps; ``fire_steps`` counts force evaluations (plus the
+    minimiser's steps after a hand-off).
 
     The time step is also capped at ``1 / (2 max_i sum_b k_b)``: by Gershgorin, with the
     tension terms ``T / l <= k`` of stretched bonds, ``lambda_max <= 4 max_i sum_b k_b``, so the
-    cap stays below the explicit scheme's stability limit ``2 / lambda_max``. An absolute error test alone cannot see an
-    instability at small force amplitude, and without the cap the rms force stalls near
-    ``atol / dt``.
+    cap stays below the explicit scheme's stability limit ``2 / lambda_max``. An absolute error
+    test alone cannot see an instability at small force amplitude, and without the cap the rms
+    force stalls near ``atol / dt``.
+
+    **Hand-off** (``handoff > 0``). The dynamics matters while it decides which bonds break;
+    its slow tail (the softest modes relax at the rate ``lambda_min``, after of order
+    ``lambda_max / lambda_min`` capped steps) only settles an equilibrium. Once the rms force is
+    below ``handoff`` and no intact bond is over threshold, the minimiser (``settings``, from
+    ``warm``) relaxes the rest. Its equilibrium is accepted if no bond is over threshold there
+    and it converged; otherwise the integration goes on from the hand-off state to the end, as
+    without hand-off. What this leaves out: a bond that the remaining flow would carry over
+    threshold and back below it (a transient overshoot) breaks in the full integration and not
+    after a hand-off; at rms force ``handoff`` the remaining motion is slow and near-monotone,
+    and ``docs/engine.md`` measures the difference. ``handoff = 0`` integrates to the end.
     """
     tol = settings.force_tol
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
@@ -196,16 +208,18 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     k_node = (jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 0], net.n_nodes)
               + jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 1], net.n_nodes))
     dt_cap = 0.5 / jnp.maximum(jnp.max(k_node), 1e-300)
+    handoff = jnp.asarray(handoff, positions.dtype)
+    warm = settings.prepare(net, positions, box) if warm is None else warm
 
     def force(n, s):
         return jnp.where(n.node_valid[:, None], real_forces(n, s, box), 0.0)
 
     def cond(c):
-        n, s, f, dt, broken, k, evals, ratios = c
-        return first & (force_norms(n, f)[0] >= tol) & (evals < max_steps)
+        n, s, f, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
+        return first & ~done & (force_norms(n, f)[0] >= tol) & (evals < max_steps)
 
-    def body(c):
-        n, s, f1, dt, broken, k, evals, ratios = c
+    def step(c):
+        n, s, f1, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
         s_e = s + to_frac(dt * f1)
         f2 = force(n, s_e)
         err = jnp.max(jnp.abs(0.5 * dt * (f2 - f1)))
@@ -221,18 +235,39 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
         dt_new = jnp.minimum(jnp.where(any_over, dt_reset, dt * grow), dt_cap)
         f_new = jnp.where(ok, force(n_new, s_new), f1)
         return (n_new, s_new, f_new, dt_new, broken, k + ok.astype(jnp.int32), evals + 2,
-                jnp.where(over, ratio, ratios))
+                jnp.where(over, ratio, ratios), allow, done, r, warm, work)
 
-    init = (n0, positions, force(n0, positions), jnp.asarray(dt_reset, positions.dtype), broken0,
-            jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), ratios0)
-    n, s, f, dt, broken, k, evals, ratios = jax.lax.while_loop(cond, body, init)
-    rms, fmax = force_norms(n, f)
-    r = relax_result(s, total_energy(n, s, box), rms, fmax, evals, rms < tol)
-    done = r.converged & ~jnp.any(over_threshold(n, s, box))
+    def hand_off(c):
+        n, s, f, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
+        r, warm = settings.relax_warm(n, box, s, warm)
+        take = r.converged & ~jnp.any(over_threshold(n, r.positions, box))
+        # accepted: the minimiser's equilibrium ends the cascade; refused: integrate on from s
+        f = jnp.where(take, force(n, r.positions), f)
+        return (n, jnp.where(take, r.positions, s), f, dt, broken, k, evals + r.steps, ratios,
+                jnp.zeros((), bool), take, r, warm, work + work_counts(r))
+
+    def ready(c):
+        n, s, f, allow = c[0], c[1], c[2], c[8]
+        return (allow & (handoff > 0) & (force_norms(n, f)[0] < handoff)
+                & ~jnp.any(over_threshold(n, s, box)))
+
+    def body(c):  # integrate until done or ready for the hand-off, then hand off once
+        c = jax.lax.while_loop(lambda c: cond(c) & ~ready(c), step, c)
+        return jax.lax.cond(cond(c) & ready(c), hand_off, lambda c: c, c)
+
     zero = jnp.zeros((), jnp.int32)
+    init = (n0, positions, force(n0, positions), jnp.asarray(dt_reset, positions.dtype), broken0,
+            zero, zero, ratios0, jnp.ones((), bool), jnp.zeros((), bool),
+            _unrelaxed(positions), warm, jnp.zeros(2, jnp.int32))
+    n, s, f, dt, broken, k, evals, ratios, _, handed, r_h, warm, work = jax.lax.while_loop(
+        cond, body, init)
+    rms, fmax = force_norms(n, f)
+    r = relax_result(s, total_energy(n, s, box), rms, fmax, evals,
+                     jnp.where(handed, r_h.converged, rms < tol))
+    done = r.converged & ~jnp.any(over_threshold(n, s, box))
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=evals,
-                         completed=done, break_ratio=ratios, solves=zero, factorizations=zero,
-                         warm=warm)
+                         completed=done, break_ratio=ratios, solves=work[0],
+                         factorizations=work[1], warm=warm)
 
 
 CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade,

@@ -301,7 +301,7 @@ def cmd_stretch(args) -> int:
     from .scenes.stretch import check_precision, preset
     given = {k: getattr(args, k) for k in ("d_eps", "force_tol", "root_tol", "root_method",
                                            "cascade", "max_strain", "warm_start", "max_skip",
-                                           "minimiser", "locate", "factor")
+                                           "minimiser", "locate", "factor", "handoff")
              if getattr(args, k) is not None}
     try:
         protocol = preset(args.preset, **given)
@@ -476,6 +476,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="stop at this strain (default 3)")
     st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
                     help="cascade rule (strict: quasistatic)")
+    st.add_argument("--handoff", type=_float("--handoff"), default=None,
+                    help="overdamped cascade: rms force below which, with no bond over "
+                         "threshold, the minimiser relaxes the rest (0: integrate to the end)")
     st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
                     help="relaxation engine (strict: fire; newton: sparse Cholesky-"
                          "preconditioned Newton, float64 CPU)")

@@ -62,25 +62,57 @@ from jaxtyping import Array, Bool, Float, Int
 from . import tangent
 from .network import Network
 
-CHOLMOD_MODES = ("simplicial", "supernodal", "auto")
+CHOLMOD_MODES = ("by_size", "simplicial", "supernodal", "auto")
 _cholmod_mode = {"current": "auto"}
 
+SUPERNODAL_FROM_NODES = 10_000
+"""Node count from which ``"by_size"`` picks supernodal CHOLMOD (N_M = 100^2).
 
-def use_cholmod(mode: str = "simplicial") -> None:
-    """Choose CHOLMOD's factorisation kind for this process (host side, before jitted calls).
+Measured on one core (``docs/engine.md``): simplicial is 1.6x faster per stretch at 48^2 and
+about 1.8x per break event at 64^2 (solver table); supernodal is 1.37x faster at 128^2.
+The crossover, interpolated in log N_M between 64^2 and 128^2, lies near 100^2."""
 
-    ``"simplicial"`` solves 2.6 to 2.9 times faster than ``"supernodal"`` at N_M = 48^2 and
-    64^2 and factorises 1.5 times slower (``scripts/bench_solvers.py``); the Newton engine does
-    about 50 solves per factorisation, so simplicial is its default. sparsax's setting is
+
+def cholmod_for(mode: str, n_nodes: int) -> str:
+    """The CHOLMOD kind ``mode`` stands for on a network of ``n_nodes`` nodes.
+
+    ``"by_size"`` (the protocol's default) is ``"simplicial"`` below
+    :data:`SUPERNODAL_FROM_NODES` nodes and ``"supernodal"`` from there on: a simplicial
+    factorisation grows faster with size than a supernodal one (3.1x slower at 128^2), its
+    triangular solves stay faster (1.7x), and the engine does 50 to 70 solves per
+    factorisation. Any other mode is returned as it is.
+
+    Examples:
+        >>> cholmod_for("by_size", 64 * 64), cholmod_for("by_size", 128 * 128)
+        ('simplicial', 'supernodal')
+        >>> cholmod_for("supernodal", 100)
+        'supernodal'
+    """
+    if mode not in CHOLMOD_MODES:
+        raise ValueError(f"cholmod must be one of {list(CHOLMOD_MODES)}, got {mode!r}")
+    if mode != "by_size":
+        return mode
+    return "supernodal" if n_nodes >= SUPERNODAL_FROM_NODES else "simplicial"
+
+
+def use_cholmod(mode: str = "simplicial", n_nodes: int | None = None) -> str:
+    """Choose CHOLMOD's factorisation kind for this process (host side, before jitted calls);
+    returns the kind chosen.
+
+    ``mode`` is one of :data:`CHOLMOD_MODES`; ``"by_size"`` needs ``n_nodes`` and is resolved
+    by :func:`cholmod_for`; ``"auto"`` leaves the choice to CHOLMOD. sparsax's setting is
     global and clears its cache, so it is changed only when it differs.
     """
     import sparsax
 
-    if mode not in CHOLMOD_MODES:
-        raise ValueError(f"cholmod must be one of {list(CHOLMOD_MODES)}, got {mode!r}")
+    if mode == "by_size":
+        if n_nodes is None:
+            raise ValueError('cholmod="by_size" needs n_nodes')
+    mode = cholmod_for(mode, n_nodes or 0)
     if _cholmod_mode["current"] != mode:
         sparsax.set_options(supernodal=mode)
         _cholmod_mode["current"] = mode
+    return mode
 
 
 FACTOR_MEMORY_MB = 2048

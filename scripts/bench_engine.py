@@ -82,7 +82,7 @@ def one(args):
     if protocol.minimiser == "newton":
         from dnet_jax.newton import use_cholmod
 
-        use_cholmod(protocol.cholmod)
+        use_cholmod(protocol.cholmod, n_nodes=net.n_nodes)
     for p in warm:
         jax.block_until_ready(advance_host(state0, p))
     compile_s = time.perf_counter() - t

@@ -109,14 +109,46 @@ def test_overdamped_rule_breaks_bonds_still_loaded_during_the_dynamics():
 
 
 def test_overdamped_rule_on_double_network(double_net):
+    """Full integration against the hand-off to FIRE at two rms forces: the same bonds break
+    (the hand-off comes once nothing is over threshold and the remaining flow is slow), the
+    end states agree to what the force tolerance resolves, and the slow tail is skipped."""
     box = energy.strained_box(double_net.box, 0.45)
     r0 = relax.relax_jit(double_net, box, None, SETTINGS)
-    res = jax.jit(lambda n, s, b: breaking.overdamped_cascade(n, s, b, SETTINGS))(
-        double_net, r0.positions, box)
+    run = jax.jit(lambda n, s, b, h: breaking.overdamped_cascade(n, s, b, SETTINGS, handoff=h))
+    res = run(double_net, r0.positions, box, 0.0)
     assert bool(res.completed) and float(res.relax.rms_force) < SETTINGS.force_tol
     assert not bool(breaking.over_threshold(res.network, res.relax.positions, box).any())
     assert int(res.n_broken.sum()) >= 1
+    for h in (1e-3, 0.5):
+        hand = run(double_net, r0.positions, box, h)
+        assert bool(hand.completed) and float(hand.relax.rms_force) < SETTINGS.force_tol
+        np.testing.assert_array_equal(hand.network.intact, res.network.intact)
+        # rms force 1e-9 at both ends: energies agree far below the energy of one bond
+        np.testing.assert_allclose(float(hand.relax.energy), float(res.relax.energy),
+                                   rtol=1e-9)
+        assert int(hand.fire_steps) < int(res.fire_steps)
     # nothing over threshold to begin with: a no-op
-    again = jax.jit(lambda n, s, b: breaking.overdamped_cascade(n, s, b, SETTINGS))(
-        res.network, res.relax.positions, box)
+    again = run(res.network, res.relax.positions, box, 1e-3)
     assert int(again.n_broken.sum()) == 0 and int(again.fire_steps) == 0
+
+class _Overshooting(relax.FireSettings):
+    """A FIRE that reports as its equilibrium the state stretched 20 % along y (converged):
+    every bond then sits over threshold, so an overdamped hand-off to it must be refused."""
+
+    def relax_warm(self, net, box, positions, warm):
+        r, warm = super().relax_warm(net, box, positions, warm)
+        far = r.positions.at[:, 1].multiply(1.2)
+        return relax.relax_result(far, r.energy, r.rms_force, r.max_force, r.steps, True), warm
+
+
+def test_refused_overdamped_handoff_integrates_on_as_without_it(double_net):
+    """A hand-off whose equilibrium has a bond over threshold is refused and the dynamics goes
+    on from the hand-off state: the result is the full integration's, bit for bit."""
+    box = energy.strained_box(double_net.box, 0.45)
+    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    over = _Overshooting(force_tol=SETTINGS.force_tol, max_steps=SETTINGS.max_steps)
+    run = jax.jit(lambda n, s, b, h: breaking.overdamped_cascade(n, s, b, over, handoff=h))
+    full, refused = run(double_net, r0.positions, box, 0.0), run(double_net, r0.positions, box, 1e-3)
+    np.testing.assert_array_equal(refused.relax.positions, full.relax.positions)
+    np.testing.assert_array_equal(refused.network.intact, full.network.intact)
+    assert int(refused.fire_steps) > int(full.fire_steps)  # the refused relaxation's steps

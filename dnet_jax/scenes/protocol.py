@@ -6,8 +6,9 @@ The strict protocol (``docs/model.md``) steps the strain by ``d_eps``, relaxes t
 quasistatic rule. The other knobs keep those tolerances and save work: ``root_method="secant"``
 (fewer root-finding probes), ``warm_start="extrapolate"`` (fewer FIRE steps per relaxation),
 ``max_skip`` (fewer relaxations on elastic stretches). The settings that choose what the
-computation does are static pytree fields (a change recompiles); the four that only enter its
-arithmetic (``d_eps``, ``root_tol``, ``max_strain``, ``stop_fraction``) are traced values, so
+computation does are static pytree fields (a change recompiles); the five that only enter its
+arithmetic (``d_eps``, ``root_tol``, ``max_strain``, ``stop_fraction``, ``handoff``) are traced
+values, so
 protocols that differ only in them share one compiled event. A new network of the same shape
 does not recompile. Settings are saved with every run file.
 """
@@ -50,6 +51,9 @@ class StretchProtocol(eqx.Module):
         cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
             ``"all"`` (break every over-threshold bond, relax, repeat: faster) or
             ``"overdamped"`` (overdamped dynamics after the first break: the authors' code).
+        handoff: overdamped only: rms force below which, with no bond over threshold, the
+            overdamped integration hands the rest of the cascade to the minimiser
+            (`breaking.overdamped_cascade`; 0: integrate to the end).
         root_method: ``"bisect"`` (plain bisection) or ``"secant"`` (per-bond linear
             interpolation of ``strain / lam`` between the bracket ends, probing just either side
             of the predicted first crossing, with a bisection step whenever two probes fail to
@@ -82,8 +86,10 @@ class StretchProtocol(eqx.Module):
             state) at refactorisations; ``"tensile"`` the tensile part always (never rejected,
             the most CG iterations). An event at which CHOLMOD rejects a factor as not positive
             definite is recomputed with the next safer choice and flagged ``psd_retry``.
-        cholmod: Newton only: CHOLMOD's ``"simplicial"`` (default: faster solves) or
-            ``"supernodal"`` factorisation (`newton.use_cholmod`).
+        cholmod: Newton only: CHOLMOD's factorisation kind, ``"by_size"`` (default:
+            ``"simplicial"``, whose solves are faster, below 10,000 nodes and ``"supernodal"``,
+            whose factorisations are faster, from there on; `factor.cholmod_for`),
+            ``"simplicial"``, ``"supernodal"`` or ``"auto"`` (CHOLMOD's own choice).
         low_rank: Newton only: Woodbury columns that remove bonds broken in a cascade from the
             event's factor without refactorising (two per bond, `dnet_jax.factor`); 0 keeps
             the stale factor until CG needs a new one.
@@ -99,6 +105,7 @@ class StretchProtocol(eqx.Module):
     root_tol: float = 1e-8
     max_strain: float = 3.0
     stop_fraction: float = 1e-3
+    handoff: float = 0.0
     max_fire_steps: int = eqx.field(static=True, default=200_000)
     max_unconverged: int = eqx.field(static=True, default=3)
     cascade: str = eqx.field(static=True, default="quasistatic")
@@ -109,7 +116,7 @@ class StretchProtocol(eqx.Module):
     minimiser: str = eqx.field(static=True, default="fire")
     locate: str = eqx.field(static=True, default="multiple")
     factor: str = eqx.field(static=True, default="exact")
-    cholmod: str = eqx.field(static=True, default="simplicial")
+    cholmod: str = eqx.field(static=True, default="by_size")
     low_rank: int = eqx.field(static=True, default=16)
     forcing: float = eqx.field(static=True, default=0.0)
     renew_cg: int = eqx.field(static=True, default=0)
@@ -123,6 +130,7 @@ class StretchProtocol(eqx.Module):
             (self.max_strain > 0, f"max_strain must be > 0, got {self.max_strain}"),
             (0 <= self.stop_fraction < 1,
              f"stop_fraction must lie in [0, 1), got {self.stop_fraction}"),
+            (0 <= self.handoff < 1, f"handoff must lie in [0, 1), got {self.handoff}"),
             (self.cascade in CASCADE_RULES,
              f"cascade must be one of {sorted(CASCADE_RULES)}, got {self.cascade!r}"),
             (self.root_method in ROOT_METHODS,

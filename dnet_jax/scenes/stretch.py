@@ -301,8 +301,9 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
 
     # The cascade (a no-op when nothing is over threshold).
     broke = n_hi > 0
+    extra = {"handoff": protocol.handoff} if protocol.cascade == "overdamped" else {}
     c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, relaxer,
-                                        break_ratio=state.break_ratio, warm=warm)
+                                        break_ratio=state.break_ratio, warm=warm, **extra)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
     cascade_relax = broke.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
     new = c.network
@@ -356,7 +357,7 @@ def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool =
         return out(*step(state, protocol, None))
     from ..factor import release_factors, use_cholmod
 
-    use_cholmod(protocol.cholmod)
+    use_cholmod(protocol.cholmod, n_nodes=state.positions.shape[-2])
     if warm is None:
         release_factors()
     order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
