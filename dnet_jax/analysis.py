@@ -27,14 +27,25 @@ def curves(events) -> dict:
     }
 
 
-def failure(events, n_intact0, g_strain: float = 0.01) -> dict:
+def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     """Failure observables of a run.
 
     Args:
-        events: the run's `Event` records (or anything with the same fields).
-        n_intact0: intact bonds before the run, ``(sacrificial, matrix)``.
+        run: a `run.Run`, or the run's `Event` records (or anything with the same fields).
+        n_intact0: with events only: the network the run started from, or its intact bonds
+            ``(sacrificial, matrix)`` (a `Run` knows them).
         g_strain: largest strain used for the initial slope ``G``.
     """
+    if hasattr(run, "event_records"):
+        events, n_intact0 = run.event_records(), run.n_intact0
+    else:
+        events = run
+        if n_intact0 is None:
+            raise ValueError("failure(events): give n_intact0 (the starting network or its "
+                             "intact (sacrificial, matrix) counts), or pass a run.Run")
+        if hasattr(n_intact0, "intact"):
+            active, kind = np.asarray(n_intact0.active), np.asarray(n_intact0.kind)
+            n_intact0 = (int(np.sum(active & (kind == 0))), int(np.sum(active & (kind == 1))))
     c = curves(events)
     eps, sig = c["eps"], c["sigma"][:, 0]
     if eps.size == 0:

@@ -22,7 +22,7 @@ from jaxtyping import Array, Float
 
 from .energy import bond_vectors, spring_constants
 from .network import Network
-from .response import CGSettings, LinearSolve, block_jacobi, cg_solve, hvp_fn
+from .response import CGSettings, LinearSolve, cg_solve, hvp_fn, preconditioner
 
 
 class RemovalResponse(eqx.Module):
@@ -60,8 +60,8 @@ def removal_response(net: Network, positions, box, bond,
     removed = net.with_intact(net.intact.at[bond].set(False))
     valid = removed.node_valid[:, None]
     f = jnp.where(valid, real_forces(removed, positions, box), 0.0)
-    sol = cg_solve(hvp_fn(removed, positions, box), f, block_jacobi(removed, positions, box),
-                   settings)
+    sol = cg_solve(hvp_fn(removed, positions, box), f,
+                   preconditioner(removed, positions, box, settings), settings)
 
     def quantities(t):
         s = positions + t * sol.x  # a real displacement (jax-md's transform convention)
@@ -120,7 +120,7 @@ def removal_propagators(net: Network, origins, settings: CGSettings = CGSettings
     e, _, k, i, j = _bond_frame(net, s, box)
     n = s.shape[0]
     hvp = stiffness_hvp(net, s, box)
-    pre = block_jacobi(net, s, box)
+    pre = preconditioner(net, s, box, settings)  # one factor for every origin
 
     def one(o):
         q = jnp.zeros((n, 2), s.dtype).at[i[o]].add(-e[o]).at[j[o]].add(e[o])

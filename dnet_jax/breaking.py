@@ -170,7 +170,7 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
 def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
                        max_rounds: int = 1_000_000, break_ratio=None, warm=None,
                        atol: float = 1e-3, dt_reset: float = 1e-4, max_steps: int = 2_000_000,
-                       handoff: float = 0.0) -> CascadeResult:
+                       handoff: float = 0.0, handoff_margin: float = 0.0) -> CascadeResult:
     """The rule of the authors' own code: after the first break, overdamped dynamics.
 
     The most strained over-threshold bond breaks; then ``dr/dt = F`` (drag 1) is integrated with
@@ -189,13 +189,14 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     **Hand-off** (``handoff > 0``). The dynamics matters while it decides which bonds break;
     its slow tail (the softest modes relax at the rate ``lambda_min``, after of order
     ``lambda_max / lambda_min`` capped steps) only settles an equilibrium. Once the rms force is
-    below ``handoff`` and no intact bond is over threshold, the minimiser (``settings``, from
-    ``warm``) relaxes the rest. Its equilibrium is accepted if no bond is over threshold there
+    below ``handoff`` and every intact bond is below ``1 - handoff_margin`` of its threshold,
+    the minimiser (``settings``, from ``warm``) relaxes the rest. Its equilibrium is accepted if no bond is over threshold there
     and it converged; otherwise the integration goes on from the hand-off state to the end, as
     without hand-off. What this leaves out: a bond that the remaining flow would carry over
     threshold and back below it (a transient overshoot) breaks in the full integration and not
     after a hand-off; at rms force ``handoff`` the remaining motion is slow and near-monotone,
-    and ``docs/engine.md`` measures the difference. ``handoff = 0`` integrates to the end.
+    and ``docs/engine.md`` measures the difference (the margin keeps bonds near threshold under
+    the dynamics). ``handoff = 0`` integrates to the end.
     """
     tol = settings.force_tol
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
@@ -209,6 +210,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
               + jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 1], net.n_nodes))
     dt_cap = 0.5 / jnp.maximum(jnp.max(k_node), 1e-300)
     handoff = jnp.asarray(handoff, positions.dtype)
+    below = 1.0 - jnp.asarray(handoff_margin, positions.dtype)
     warm = settings.prepare(net, positions, box) if warm is None else warm
 
     def force(n, s):
@@ -249,7 +251,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     def ready(c):
         n, s, f, allow = c[0], c[1], c[2], c[8]
         return (allow & (handoff > 0) & (force_norms(n, f)[0] < handoff)
-                & ~jnp.any(over_threshold(n, s, box)))
+                & ~jnp.any(load_ratio(n, s, box) > below))
 
     def body(c):  # integrate until done or ready for the hand-off, then hand off once
         c = jax.lax.while_loop(lambda c: cond(c) & ~ready(c), step, c)

@@ -1,4 +1,4 @@
-"""The ``dnet`` command line: generate, info, modulus, convert, stretch, propagator, plot.
+"""The ``dnet`` command line: generate, info, modulus, convert, stretch, sweep, propagator, plot.
 
 Each subcommand parses and checks its arguments, builds a spec, calls the library and writes
 its output atomically. Bad arguments give a one-line error naming the parameter and the allowed
@@ -216,19 +216,17 @@ def plot_run(path, stem) -> list[str]:
 
     from . import plot
     from .energy import strained_box
-    from .runfile import read_run
-    run = read_run(path)
-    ev = run["events"]
+    from .run import load_run
+    run = load_run(path)
+    ev = run.events
     out = []
     sig = ev["stress"][:, :, 1, 1]
     ax = plot.stress_strain(ev["eps"], sig)
     ax.set_title(os.path.basename(path))
     _save(ax, f"{stem}_stress_strain.png")
     out.append(f"{stem}_stress_strain.png")
-    net = run["network"]
-    for name, snap in _snapshots(run).items():
-        if snap is None:
-            continue
+    net = run.network
+    for name, snap in run.snapshots.items():
         ax = plot.network(net.with_intact(snap["intact"]), snap["positions"],
                           strained_box(net.box, snap["eps"]))
         ax.set_title(f"{name}: eps = {snap['eps']:.3f}")
@@ -261,53 +259,35 @@ def cmd_plot(args) -> int:
     return 0
 
 
-def _snapshots(run) -> dict:
-    """A run's snapshots by name; a run killed before its end shows its last checkpoint."""
-    snaps = dict(run["snapshots"])
-    if "end" not in snaps and run["checkpoint"] is not None:
-        snaps["end"] = run["checkpoint"]
-    return snaps
+def _summary(path, wall_s) -> tuple[dict, set]:
+    """The run's summary row (`run.summarise`) with the command's wall time (compilation
+    included), and the names of its parameter columns (spec and protocol)."""
+    from .run import load_run, summarise
+    run = load_run(path)
+    out = summarise(run)
+    out["command_wall_s"] = wall_s
+    return out, set(run.spec) | set(run.protocol)
 
 
-def _summary(path, wall_s) -> dict:
-    import numpy as np
-
-    from . import analysis
-    from .network import SACRIFICIAL
-    from .runfile import events_of, read_run
-    run = read_run(path)
-    net = run["network"]
-    kind = np.asarray(net.kind)
-    n0 = [int((np.asarray(net.active) & (kind == k)).sum()) for k in (0, 1)]
-    events = events_of(run)
-    out = analysis.failure(events, n0)
-    ev = run["events"]
-    for name, snap in _snapshots(run).items():
-        if name in ("peak", "end"):
-            out[f"percolates_{name}"] = analysis.percolates(
-                net.with_intact(snap["intact"]), snap["positions"], kind=SACRIFICIAL)
-    out.update(wall_s=wall_s, events=int(ev["eps"].size), relaxations=int(ev["relaxations"].sum()),
-               fire_steps=int(ev["fire_steps"].sum()), solves=int(ev["solves"].sum()),
-               factorizations=int(ev["factorizations"].sum()),
-               psd_retries=int(ev["psd_retry"].sum()),
-               all_converged=bool(ev["converged"].all()),
-               broken_sacrificial=out["broken_at_end"][0], broken_matrix=out["broken_at_end"][1])
-    for k in ("cascade_sizes", "cascade_sizes_by_kind", "cascade_strains", "cascade_stress_drops"):
-        out.pop(k)
-    return out
+PROTOCOL_OPTIONS = ("d_eps", "force_tol", "root_tol", "root_method", "cascade", "max_strain",
+                    "warm_start", "max_skip", "minimiser", "locate", "factor", "handoff",
+                    "handoff_margin", "cascade_minimiser")
 
 
-def cmd_stretch(args) -> int:
+def _protocol_from_args(args):
+    """``(options given, StretchProtocol)`` from ``--preset`` and the protocol options."""
     from .scenes.stretch import check_precision, preset
-    given = {k: getattr(args, k) for k in ("d_eps", "force_tol", "root_tol", "root_method",
-                                           "cascade", "max_strain", "warm_start", "max_skip",
-                                           "minimiser", "locate", "factor", "handoff")
-             if getattr(args, k) is not None}
+    given = {k: getattr(args, k) for k in PROTOCOL_OPTIONS if getattr(args, k) is not None}
     try:
         protocol = preset(args.preset, **given)
         check_precision(protocol, args.dtype)
     except ValueError as e:
         raise UsageError(str(e))
+    return given, protocol
+
+
+def cmd_stretch(args) -> int:
+    given, protocol = _protocol_from_args(args)
     strains = sorted(set(args.snapshot_strain or []))
     if any(not 0 < x <= protocol.max_strain for x in strains):
         raise UsageError(f"--snapshot-strain must lie in (0, max_strain = "
@@ -360,12 +340,88 @@ def cmd_stretch(args) -> int:
         runfile.stretch_to_file(net.astype(jnp.dtype(args.dtype)), protocol, path, spec=spec,
                                 callback=progress, snapshot_strains=strains)
     bar.close()
-    out = _summary(path, time.perf_counter() - t0)
+    out, params = _summary(path, time.perf_counter() - t0)
     out["output"] = path
     if not args.no_plots:
         out["plots"] = plot_run(path, os.path.splitext(path)[0])
-    _emit(args, out, [f"{k} = {v}" for k, v in out.items()])
+    _emit(args, out, [f"{k} = {v}" for k, v in out.items() if k not in params])
     return 0
+
+
+def _sweep_definition(args):
+    """``(grid, fixed spec fields, seeds, protocol)`` from a TOML file and the options; a
+    parameter given in both is an error."""
+    from . import sweep
+    grid, fixed, seeds, proto = {}, {}, None, {}
+    if args.sweep_file:
+        try:
+            import tomllib
+        except ImportError:  # Python 3.10
+            raise UsageError("a sweep file needs Python >= 3.11 (tomllib); give the grid as "
+                             "options instead")
+        try:
+            with open(args.sweep_file, "rb") as f:
+                doc = tomllib.load(f)
+        except (OSError, tomllib.TOMLDecodeError) as e:
+            raise UsageError(f"{args.sweep_file}: {e}")
+        unknown = sorted(set(doc) - {"grid", "network", "seeds", "protocol"})
+        if unknown:
+            raise UsageError(f"{args.sweep_file}: unknown section(s) {unknown}; allowed: grid, "
+                             f"network, seeds, protocol")
+        grid = {k: list(v) if isinstance(v, list) else [v] for k, v in doc.get("grid", {}).items()}
+        fixed = dict(doc.get("network", {}))
+        seeds = doc.get("seeds")
+        proto = dict(doc.get("protocol", {}))
+    for axis in sweep.AXES:
+        values = getattr(args, f"grid_{axis}")
+        if values is not None:
+            if axis in grid or axis in fixed:
+                raise UsageError(f"--{axis.replace('_', '-')}: also given in {args.sweep_file}")
+            grid[axis] = values
+    if args.seeds is not None:
+        if seeds is not None:
+            raise UsageError(f"--seeds: also given in {args.sweep_file}")
+        seeds = args.seeds
+    try:
+        seeds = sweep.parse_seeds(",".join(map(str, seeds)) if isinstance(seeds, list)
+                                  else "0" if seeds is None else seeds)
+    except sweep.SweepError as e:
+        raise UsageError(str(e))
+    for k, v in proto.items():  # the file's protocol options, unless given on the command line
+        if k == "preset":
+            args.preset = v if args.preset is None else args.preset
+        elif k not in PROTOCOL_OPTIONS:
+            raise UsageError(f"{args.sweep_file}: unknown protocol option {k!r}; allowed: "
+                             f"preset, {', '.join(PROTOCOL_OPTIONS)}")
+        elif getattr(args, k) is None:
+            setattr(args, k, v)
+    args.preset = args.preset or "strict"
+    return grid, fixed, seeds, _protocol_from_args(args)[1]
+
+
+def cmd_sweep(args) -> int:
+    from . import sweep
+    from .io import spec_dict
+    grid, fixed, seeds, protocol = _sweep_definition(args)
+    if args.workers is not None and args.workers < 0:
+        raise UsageError(f"--workers must be >= 0, got {args.workers}")
+    try:
+        points = sweep.grid_points(grid, seeds, fixed)
+        manifest = sweep.open_sweep(args.output, spec_dict(protocol), points)
+    except sweep.SweepError as e:
+        raise UsageError(str(e))
+    _setup_jax()
+    t0 = time.perf_counter()
+    rows = sweep.run_sweep(args.output, manifest, workers=args.workers,
+                           progress=not args.json or sys.stderr.isatty())
+    failed = [r for r in rows if r["status"] == "failed"]
+    out = {"points": len(rows), "done": len(rows) - len(failed), "failed": len(failed),
+           "table": os.path.join(args.output, "summary.csv"),
+           "wall_s": time.perf_counter() - t0,
+           "errors": {r["point"]: r["error"] for r in failed}}
+    _emit(args, out, [f"{k} = {v}" for k, v in out.items() if k != "errors"]
+          + [f"failed {p}: {e}" for p, e in out["errors"].items()])
+    return 1 if failed else 0
 
 
 def cmd_propagator(args) -> int:
@@ -423,6 +479,49 @@ def _generation_options(p, default_n):
     p.add_argument("--seed", type=_int("--seed"), default=0)
 
 
+def _protocol_options(st):
+    """The protocol options of ``dnet stretch`` (and ``dnet sweep``)."""
+    st.add_argument("--preset", choices=sorted(PRESET_NAMES), default="strict",
+                    help="protocol settings to start from (default strict: the paper's "
+                         "protocol); the options below override it")
+    st.add_argument("--d-eps", type=_float("--d-eps"), default=None,
+                    help="strain step (strict 1e-3)")
+    st.add_argument("--force-tol", type=_float("--force-tol"), default=None,
+                    help="rms force at which a relaxation stops (strict 1e-6)")
+    st.add_argument("--root-tol", type=_float("--root-tol"), default=None,
+                    help="strain resolution of a break (strict 1e-8)")
+    st.add_argument("--root-method", choices=["bisect", "secant"], default=None,
+                    help="how the first crossing is bracketed (strict: bisect)")
+    st.add_argument("--warm-start", choices=["affine", "extrapolate"], default=None,
+                    help="start of each relaxation (strict: affine)")
+    st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
+                    help="largest number of strain steps one relaxation may jump while no bond "
+                         "is predicted to cross (strict: 1)")
+    st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
+                    help="stop at this strain (default 3)")
+    st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
+                    help="cascade rule (strict: quasistatic)")
+    st.add_argument("--handoff", type=_float("--handoff"), default=None,
+                    help="overdamped cascade: rms force below which, with no bond over "
+                         "threshold, the minimiser relaxes the rest (default 1e-4; 0: integrate to "
+                         "the end)")
+    st.add_argument("--handoff-margin", type=_float("--handoff-margin"), default=None,
+                    help="overdamped cascade: hand off only while every bond is below "
+                         "1 - this of its threshold (default 0)")
+    st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
+                    help="relaxation engine (strict: fire; newton: sparse Cholesky-"
+                         "preconditioned Newton, float64 CPU)")
+    st.add_argument("--cascade-minimiser", choices=["same", "fire"], default=None,
+                    help="relaxation engine of the cascades (default same; fire: Newton "
+                         "steps and locates, FIRE relaxes the cascades)")
+    st.add_argument("--locate", choices=["multiple", "every"], default=None,
+                    help="which crossings are located to --root-tol (strict: multiple, the "
+                         "paper's wording; every: each first crossing, as the authors' code)")
+    st.add_argument("--factor", choices=["exact", "equilibrium", "tensile"], default=None,
+                    help="Newton: which tangent is factorised (default exact; equilibrium: "
+                         "exact at equilibria only; tensile: its tensile part always)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="dnet", description="Double-network spring models in JAX.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -456,38 +555,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("network_file", nargs="?", default=None,
                     help="a network (.h5 or .bin); default: generate one from the options")
     _generation_options(st, default_n=32**2)
-    st.add_argument("--preset", choices=sorted(PRESET_NAMES), default="strict",
-                    help="protocol settings to start from (default strict: the paper's "
-                         "protocol); the options below override it")
-    st.add_argument("--d-eps", type=_float("--d-eps"), default=None,
-                    help="strain step (strict 1e-3)")
-    st.add_argument("--force-tol", type=_float("--force-tol"), default=None,
-                    help="rms force at which a relaxation stops (strict 1e-6)")
-    st.add_argument("--root-tol", type=_float("--root-tol"), default=None,
-                    help="strain resolution of a break (strict 1e-8)")
-    st.add_argument("--root-method", choices=["bisect", "secant"], default=None,
-                    help="how the first crossing is bracketed (strict: bisect)")
-    st.add_argument("--warm-start", choices=["affine", "extrapolate"], default=None,
-                    help="start of each relaxation (strict: affine)")
-    st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
-                    help="largest number of strain steps one relaxation may jump while no bond "
-                         "is predicted to cross (strict: 1)")
-    st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
-                    help="stop at this strain (default 3)")
-    st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
-                    help="cascade rule (strict: quasistatic)")
-    st.add_argument("--handoff", type=_float("--handoff"), default=None,
-                    help="overdamped cascade: rms force below which, with no bond over "
-                         "threshold, the minimiser relaxes the rest (0: integrate to the end)")
-    st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
-                    help="relaxation engine (strict: fire; newton: sparse Cholesky-"
-                         "preconditioned Newton, float64 CPU)")
-    st.add_argument("--locate", choices=["multiple", "every"], default=None,
-                    help="which crossings are located to --root-tol (strict: multiple, the "
-                         "paper's wording; every: each first crossing, as the authors' code)")
-    st.add_argument("--factor", choices=["exact", "equilibrium", "tensile"], default=None,
-                    help="Newton: which tangent is factorised (default exact; equilibrium: "
-                         "exact at equilibria only; tensile: its tensile part always)")
+    _protocol_options(st)
     st.add_argument("--dtype", choices=["float64", "float32"], default="float64")
     st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
                     metavar="EPS", help="also keep a snapshot at this strain (repeatable)")
@@ -497,6 +565,26 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("-o", "--output", default="run.h5")
     st.add_argument("--json", action="store_true")
     st.set_defaults(func=cmd_stretch)
+
+    sw = sub.add_parser("sweep", help="stretch a grid of networks to failure, one run file "
+                                      "per point, and tabulate them")
+    sw.add_argument("sweep_file", nargs="?", default=None,
+                    help="a TOML file with [grid], [network], seeds and [protocol]")
+    for axis, conv in (("network", str), ("n_matrix", _int("--n-matrix")), ("M", _float("--M")),
+                       ("mu_s", _float("--mu-s")), ("lam_s", _float("--lam-s")),
+                       ("mu_m", _float("--mu-m")), ("lam_m", _float("--lam-m")),
+                       ("z_m", _float("--z-m"))):
+        sw.add_argument(f"--{axis.replace('_', '-')}", dest=f"grid_{axis}", nargs="+",
+                        type=conv, default=None, metavar="V",
+                        help=f"values of {axis} (generation defaults otherwise)")
+    sw.add_argument("--seeds", default=None, help="seeds, e.g. 0-4 or 0,3,5 (default 0)")
+    sw.add_argument("--workers", type=_int("--workers"), default=None,
+                    help="local worker processes (default: one per core; 0: in this process)")
+    _protocol_options(sw)
+    sw.set_defaults(preset=None, dtype="float64")
+    sw.add_argument("-o", "--output", required=True, help="the sweep's directory")
+    sw.add_argument("--json", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
 
     pr = sub.add_parser("propagator", help="stress propagator of one broken sacrificial bond")
     pr.add_argument("network_file")

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from .energy import real_forces, strained_box, stress_yy
 from .network import MATRIX, SACRIFICIAL, Network
 from .relax import FireSettings, relax
-from .response import CGSettings, block_jacobi, cg_solve, newton_refine
+from .response import CGSettings, cg_solve, newton_refine, preconditioner
 
 
 class EquilibriumSettings(eqx.Module):
@@ -79,7 +79,7 @@ def equilibrium(net: Network, box, positions=None,
     s0 = jax.lax.stop_gradient(s0)
     valid = net.node_valid[:, None]
     frozen_net, frozen_box = jax.lax.stop_gradient((net, box))
-    precond = block_jacobi(frozen_net, s0, frozen_box)
+    precond = preconditioner(frozen_net, s0, frozen_box, settings.cg)
 
     def residual(s):
         return jnp.where(valid, -real_forces(net, s, box), 0.0)

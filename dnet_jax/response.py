@@ -33,16 +33,30 @@ from .network import MATRIX, SACRIFICIAL, Network
 
 
 class CGSettings(eqx.Module):
-    """Conjugate-gradient stopping rule: ``|r| <= rtol |b|`` or ``max_iter`` iterations."""
+    """Conjugate-gradient stopping rule (``|r| <= rtol |b|`` or ``max_iter`` iterations) and
+    preconditioner.
+
+    ``preconditioner``: ``"jacobi"`` (default: the 2x2 diagonal blocks of the Hessian, runs on
+    every device) or ``"cholmod"`` (a sparse Cholesky factor of the Hessian's tensile part,
+    exact at a stress-free state: CG then converges in a few iterations; CPU, float64;
+    :func:`preconditioner`, measured in ``docs/engine.md``).
+    """
 
     rtol: float = eqx.field(static=True, default=1e-10)
     max_iter: int = eqx.field(static=True, default=20_000)
+    preconditioner: str = eqx.field(static=True, default="jacobi")
 
     def __check_init__(self):
         if not (0 < self.rtol < 1):
             raise ValueError(f"rtol must lie in (0, 1), got {self.rtol}")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter}")
+        if self.preconditioner not in PRECONDITIONERS:
+            raise ValueError(f"preconditioner must be one of {list(PRECONDITIONERS)}, "
+                             f"got {self.preconditioner!r}")
+
+
+PRECONDITIONERS = ("jacobi", "cholmod")
 
 
 class LinearSolve(eqx.Module):
@@ -120,9 +134,33 @@ def block_jacobi(net: Network, positions, box) -> Float[Array, "n 2 2"]:
     return jnp.where(regular[:, None, None], inv, jnp.where((tr > 0)[:, None, None], pinv, 0.0))
 
 
+def preconditioner(net: Network, positions, box, settings: CGSettings = CGSettings()):
+    """The CG preconditioner ``r -> z`` (arrays ``(n, 2)``) that ``settings`` asks for, made
+    at ``positions`` in ``box`` (it only speeds CG up, so it carries no derivative).
+
+    ``"jacobi"``: :func:`block_jacobi`. ``"cholmod"``: one CHOLMOD factorisation of the
+    Hessian's tensile part (compressed bonds' negative geometric term dropped: positive
+    semidefinite at every state) plus ``1e-8`` times its mean diagonal (`factor.factorise`);
+    each application is one pair of triangular solves. At a stress-free state (the design
+    study, the propagator's ``eps0 -> 0`` limit) that is the Hessian itself, so CG converges
+    in one to three iterations; at a loaded state it is close to it. A batch of right-hand
+    sides (``jax.vmap`` over ``r``) shares the one factor.
+    """
+    net, positions, box = jax.lax.stop_gradient((net, positions, box))
+    if settings.preconditioner == "jacobi":
+        blocks = block_jacobi(net, positions, box)
+        return lambda r: jnp.einsum("nij,nj->ni", blocks, r)
+    from . import factor
+
+    token = factor.factorise(net, positions, box)
+    import sparsax
+
+    return lambda r: sparsax.solve_factor(token, r.reshape(-1)).reshape(r.shape)
+
+
 def _pcg(hvp, b, precond, settings: CGSettings):
     """The plain preconditioned CG iteration; returns ``(x, iterations, relative residual)``."""
-    apply_p = lambda r: jnp.einsum("nij,nj->ni", precond, r)
+    apply_p = precond if callable(precond) else lambda r: jnp.einsum("nij,nj->ni", precond, r)
     dot = lambda a, c: jnp.vdot(a, c)
     b_norm = jnp.sqrt(dot(b, b))
     target = settings.rtol * b_norm
@@ -166,10 +204,11 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
     Args:
         hvp: ``v -> H v`` on arrays shaped like ``b``.
         b: right-hand side, shape ``(n, 2)``.
-        precond: inverse diagonal blocks, shape ``(n, 2, 2)`` (it only speeds CG up, so it
-            carries no derivative).
+        precond: ``r -> z`` (:func:`preconditioner`) or inverse diagonal blocks, shape
+            ``(n, 2, 2)`` (it only speeds CG up, so it carries no derivative).
     """
-    precond = jax.lax.stop_gradient(precond)
+    if not callable(precond):
+        precond = jax.lax.stop_gradient(precond)
 
     def solve(matvec, rhs):
         x, k, res = _pcg(matvec, rhs, precond, settings)
@@ -206,7 +245,7 @@ def newton_refine(net: Network, positions, box, steps: int = 3,
         s, rms = carry
         f = jnp.where(valid, real_forces(net, s, box), 0.0)
         f = jnp.where(valid, f - jnp.sum(f, 0) / jnp.maximum(jnp.sum(valid), 1), 0.0)
-        sol = cg_solve(hvp_fn(net, s, box), f, block_jacobi(net, s, box), settings)
+        sol = cg_solve(hvp_fn(net, s, box), f, preconditioner(net, s, box, settings), settings)
         trial = s + jnp.linalg.solve(box, sol.x.T).T
         rms_trial = rms_of(trial)
         better = rms_trial < rms
@@ -245,7 +284,8 @@ def strain_response(net: Network, positions=None, eps0=0.0,
     s_star = net.positions if positions is None else positions
     b = affine_force(net, s_star, eps0)
     box = strained_box(net.box, eps0)
-    return cg_solve(hvp_fn(net, s_star, box), b, block_jacobi(net, s_star, box), settings)
+    return cg_solve(hvp_fn(net, s_star, box), b, preconditioner(net, s_star, box, settings),
+                    settings)
 
 
 def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSettings()) -> Moduli:

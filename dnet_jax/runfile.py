@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .io import atomic_path, provenance, read_network_group, spec_dict, write_network_group
+from .run import new_breaks
 
 SCHEMA = "dnet_jax.run/1"
 # field -> (per-row shape, dtype)
@@ -139,16 +140,12 @@ class RunWriter:
             self._prev_intact = np.asarray(self.f["network/intact"][()]).astype(bool) \
                 if self.n == 0 else intact
         if bool(event.broke):
-            new = np.flatnonzero(self._prev_intact & ~intact)
-            ratio = np.asarray(state.break_ratio)
+            rows = new_breaks(self._prev_intact, state, self.n)
             br = self.f["breaks"]
             m = br["bond"].shape[0]
             for name in BREAK_FIELDS:
-                br[name].resize(m + new.size, axis=0)
-            br["event"][m:] = self.n
-            br["bond"][m:] = new
-            br["kind"][m:] = np.asarray(state.network.kind)[new]
-            br["ratio"][m:] = ratio[new]
+                br[name].resize(m + rows[name].size, axis=0)
+                br[name][m:] = rows[name]
         self._prev_intact = intact
         self.n += 1
         self.pending += 1
@@ -216,6 +213,8 @@ def read_run(path) -> dict:
                "events": _read_events(f["events"]),
                "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
         out["snapshot_strains"] = json.loads(f["run"].attrs.get("snapshot_strains", "[]"))
+        out["provenance"] = {k: str(f["run"].attrs[k]) for k in provenance()
+                             if k in f["run"].attrs}
         out["snapshots"] = {
             name: {"event": int(g["event"][0]), "eps": float(g["eps"][0]),
                    "sigma": float(g["sigma"][0]), "positions": g["positions"][()],

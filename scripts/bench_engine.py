@@ -43,6 +43,8 @@ VARIANTS = {  # name -> (preset, overrides)
     "newton, forcing=0.9": ("newton", {"forcing": 0.9}),
     "newton, forcing=0.5": ("newton", {"forcing": 0.5}),
     "newton, supernodal CHOLMOD": ("newton", {"cholmod": "supernodal"}),
+    "newton, simplicial CHOLMOD": ("newton", {"cholmod": "simplicial"}),
+    "newton, FIRE cascades": ("newton", {"cascade_minimiser": "fire"}),
     "fire strict": ("strict", {}),
     "newton strict tolerances": ("strict", {"minimiser": "newton"}),
 }
@@ -62,7 +64,6 @@ def one(args):
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
     import numpy as np
 
     import dnet_jax as dn
@@ -89,8 +90,7 @@ def one(args):
     t, c = time.perf_counter(), time.process_time()
     _, events = stretch(net, protocol, renew_every=renew_every)
     wall, cpu = time.perf_counter() - t, time.process_time() - c
-    n0 = (int(jnp.sum(net.active & (net.kind == 0))), int(jnp.sum(net.active & (net.kind == 1))))
-    out = dn.analysis.failure(events, n_intact0=n0)
+    out = dn.analysis.failure(events, net)
     tot = lambda k: int(sum(int(getattr(e, k)) for e in events))
     breaks = max(1, sum(bool(e.broke) for e in events))
     sig = np.array([float(e.stress[0, 1, 1]) for e in events])

@@ -6,9 +6,12 @@ forward computation, for the three quantities of issue 4.
 * Sigma_yy at eps = 0.3 with a fixed mask (FIRE from the relaxed state at eps = 0.29, then
   Newton; gradient by custom_root + CG) w.r.t. (mu_m, mu_s, eps).
 
-Times are best of 3, jitted and warm; the ratio is (value and gradient) / value.
+Times are best of 3, jitted and warm; the ratio is (value and gradient) / value. Each
+quantity is measured once per ``--preconditioner`` of its CG solves (``jacobi``: block
+Jacobi, the default; ``cholmod``: a sparse Cholesky factor of the Hessian,
+``response.preconditioner``), in the same process.
 
-    python scripts/bench_gradients.py [--n 48]
+    python scripts/bench_gradients.py [--n 48] [--preconditioner jacobi cholmod]
 """
 
 from __future__ import annotations
@@ -51,6 +54,8 @@ def check(name, f, x0, steps, rows):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=48)
+    p.add_argument("--preconditioner", nargs="+", default=["jacobi", "cholmod"],
+                   choices=list(response.PRECONDITIONERS))
     p.add_argument("-o", "--output", default="out/bench_gradients.json")
     args = p.parse_args(argv)
     net, _ = generate.build(generate.NetworkSpec(network="double", n_matrix=args.n**2, M=3.0,
@@ -58,39 +63,45 @@ def main(argv=None):
     rows = []
     print(f"N_M = {args.n}^2, {net.n_nodes} nodes, {net.n_bonds} bonds; {machine()['processor']}")
 
-    check("G_D w.r.t. mu_m",
-          lambda m: response.moduli(implicit.with_stiffness(net, mu_m=m)).G,
-          jnp.asarray(0.2), [2e-6], rows)
-    # reverse mode: the gradient w.r.t. every bond's mu costs the same as w.r.t. one number
-    mu0 = net.mu
-    direction = jnp.asarray(np.random.default_rng(0).normal(size=net.n_bonds))
-    f_mu = lambda mu: response.moduli(net.with_params(mu=mu)).G  # noqa: E731
-    t_f, _ = best_of(lambda: jax.jit(f_mu)(mu0), 3)
-    vg = jax.jit(jax.value_and_grad(f_mu))
-    t_g, (_, g) = best_of(lambda: vg(mu0), 3)
-    h = 1e-6
-    fd = (float(jax.jit(f_mu)(mu0 + h * direction)) - float(jax.jit(f_mu)(mu0 - h * direction))) / (2 * h)
-    err = abs(float(jnp.vdot(g, direction)) - fd) / abs(fd)
-    rows.append({"quantity": "G_D w.r.t. every bond's mu (random direction)", "forward_s": t_f,
-                 "value_and_grad_s": t_g, "ratio": t_g / t_f, "max_rel_err_vs_fd": err})
-    print(f"{'G_D w.r.t. all ' + str(net.n_bonds) + ' bond mu':44s} forward {t_f * 1e3:8.1f} ms, "
-          f"value+grad {t_g * 1e3:8.1f} ms, ratio {t_g / t_f:.2f}, rel err (directional) {err:.1e}")
-
     setup = surrogate.neighbour_setup(net, PropagatorSettings(n_origins=200, half_width=1))
-    check(f"A(x = +-1), {len(setup.origins)} origins, w.r.t. mu_m",
-          lambda m: surrogate.neighbour_amplitude(implicit.with_stiffness(net, mu_m=m), setup)[0],
-          jnp.asarray(0.2), [2e-6], rows)
-
     start = relax.relax_jit(net, energy.strained_box(net.box, 0.29), None,
                             relax.FireSettings(force_tol=1e-10, max_steps=10**6)).positions
+    for pre in args.preconditioner:
+        cg = response.CGSettings(preconditioner=pre)
+        eq = implicit.EquilibriumSettings(cg=response.CGSettings(rtol=1e-10, preconditioner=pre))
+        print(f"-- preconditioner {pre}")
+        check(f"G_D w.r.t. mu_m [{pre}]",
+              lambda m: response.moduli(implicit.with_stiffness(net, mu_m=m), settings=cg).G,
+              jnp.asarray(0.2), [2e-6], rows)
+        # reverse mode: the gradient w.r.t. every bond's mu costs the same as w.r.t. one number
+        mu0 = net.mu
+        direction = jnp.asarray(np.random.default_rng(0).normal(size=net.n_bonds))
+        f_mu = lambda mu: response.moduli(net.with_params(mu=mu), settings=cg).G  # noqa: E731
+        t_f, _ = best_of(lambda: jax.jit(f_mu)(mu0), 3)
+        vg = jax.jit(jax.value_and_grad(f_mu))
+        t_g, (_, g) = best_of(lambda: vg(mu0), 3)
+        h = 1e-6
+        fd = (float(jax.jit(f_mu)(mu0 + h * direction))
+              - float(jax.jit(f_mu)(mu0 - h * direction))) / (2 * h)
+        err = abs(float(jnp.vdot(g, direction)) - fd) / abs(fd)
+        rows.append({"quantity": f"G_D w.r.t. every bond's mu (random direction) [{pre}]",
+                     "forward_s": t_f, "value_and_grad_s": t_g, "ratio": t_g / t_f,
+                     "max_rel_err_vs_fd": err})
+        print(f"{'G_D w.r.t. all ' + str(net.n_bonds) + ' bond mu':44s} forward "
+              f"{t_f * 1e3:8.1f} ms, value+grad {t_g * 1e3:8.1f} ms, ratio {t_g / t_f:.2f}, "
+              f"rel err (directional) {err:.1e}")
+        check(f"A(x = +-1), {len(setup.origins)} origins, w.r.t. mu_m [{pre}]",
+              lambda m: surrogate.neighbour_amplitude(implicit.with_stiffness(net, mu_m=m),
+                                                      setup, cg)[0],
+              jnp.asarray(0.2), [2e-6], rows)
 
-    def sigma(theta):
-        n = implicit.with_stiffness(net, mu_m=theta[0], mu_s=theta[1])
-        return implicit.relaxed_stress(n, theta[2], start)[0][0]
+        def sigma(theta):
+            n = implicit.with_stiffness(net, mu_m=theta[0], mu_s=theta[1])
+            return implicit.relaxed_stress(n, theta[2], start, eq)[0][0]
 
-    theta = jnp.array([0.2, 1.0, 0.3])
-    check("Sigma_yy(eps = 0.3) w.r.t. (mu_m, mu_s, eps)", sigma, theta,
-          [2e-6, 1e-5, 3e-6], rows)
+        theta = jnp.array([0.2, 1.0, 0.3])
+        check(f"Sigma_yy(eps = 0.3) w.r.t. (mu_m, mu_s, eps) [{pre}]", sigma, theta,
+              [2e-6, 1e-5, 3e-6], rows)
     write_json(args.output, {"N_M": args.n**2, "rows": rows})
 
 

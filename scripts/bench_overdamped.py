@@ -2,15 +2,16 @@
 
 Stretches one double network (M = 3, mu_m = 0.2, lam_m = 3; or a network file) to
 ``--max-strain`` with ``cascade="overdamped"`` under a preset (default ``accurate``), once per
-``--handoff`` value (0: the dynamics integrated to the end, the reference). ``handoff`` is a
+``--handoff`` value (0: the dynamics integrated to the end). The reference is the first
+value, or the first row of an earlier output given by ``--reference``. ``handoff`` is a
 traced protocol field, so every value runs on one compiled event; the compilation is done
 before the clock starts. Reported per value: wall time and its ratio to the reference, force
 evaluations, break events, eps*, Sigma*, f and their differences from the reference, and how
 many leading break events agree with it in strain to 1e-6.
 
     python scripts/bench_overdamped.py [--size 24] [--seed 0] [--max-strain 1.8]
-        [--handoff 0 1e-2 1e-3 1e-4] [--preset accurate] [--minimiser fire]
-        [--net-file net.h5] [-o out/bench_overdamped.json]
+        [--handoff 0 1e-2 1e-3 1e-4] [--margin 0] [--preset accurate] [--minimiser fire]
+        [--net-file net.h5] [--reference earlier.json] [-o out/bench_overdamped.json]
 
 Prefix with ``taskset -c 0`` to measure on one core.
 """
@@ -18,6 +19,7 @@ Prefix with ``taskset -c 0`` to measure on one core.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -29,18 +31,20 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-strain", type=float, default=1.8)
     ap.add_argument("--handoff", type=float, nargs="+", default=[0.0, 1e-2, 1e-3, 1e-4])
+    ap.add_argument("--margin", type=float, default=0.0,
+                    help="handoff_margin of every variant with handoff > 0")
     ap.add_argument("--preset", default="accurate")
     ap.add_argument("--minimiser", default="fire", choices=["fire", "newton"])
     ap.add_argument("--net-file", default=None)
+    ap.add_argument("--reference", default=None, metavar="JSON",
+                    help="take the reference (handoff 0) row from an earlier output of this "
+                         "script on the same network instead of running it")
     ap.add_argument("-o", "--output", default="out/bench_overdamped.json")
     args = ap.parse_args()
-    if args.handoff[0] != 0.0:
-        raise SystemExit("--handoff: the first value must be 0 (the reference)")
 
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import numpy as np
 
     import dnet_jax as dn
     from dnet_jax.scenes.stretch import advance_host, initial_state, preset, stretch
@@ -53,21 +57,23 @@ def main():
     else:
         net, _ = dn.generate.build(dn.NetworkSpec(
             network="double", n_matrix=args.size**2, M=3.0, mu_m=0.2, lam_m=3.0, seed=args.seed))
-    n0 = (int(np.sum(net.active & (net.kind == 0))), int(np.sum(net.active & (net.kind == 1))))
     base = preset(args.preset, cascade="overdamped", minimiser=args.minimiser,
                   max_strain=args.max_strain)
     t = time.perf_counter()
     jax.block_until_ready(advance_host(initial_state(net), base))
     compile_s = time.perf_counter() - t
     rows = []
+    if args.reference:
+        with open(args.reference) as f:
+            rows.append(dict(json.load(f)["results"][0], reference_from=args.reference))
     for h in args.handoff:
-        protocol = base.replace(handoff=h)
+        protocol = base.replace(handoff=h, handoff_margin=args.margin if h > 0 else 0.0)
         t = time.perf_counter()
         _, events = stretch(net, protocol)
         wall = time.perf_counter() - t
-        out = dn.analysis.failure(events, n_intact0=n0)
+        out = dn.analysis.failure(events, net)
         rows.append({
-            "handoff": h, "wall_s": wall, "events": len(events),
+            "handoff": h, "handoff_margin": protocol.handoff_margin, "wall_s": wall, "events": len(events),
             "break_events": sum(bool(e.broke) for e in events),
             "force_evaluations": int(sum(int(e.fire_steps) for e in events)),
             "unconverged": sum(not bool(e.converged) for e in events),

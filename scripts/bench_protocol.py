@@ -63,10 +63,8 @@ def run(net, proto):
     t = time.perf_counter()
     _, events = stretch(net, proto)
     wall = time.perf_counter() - t
-    kind = np.asarray(net.kind)
-    n0 = [int((np.asarray(net.active) & (kind == k)).sum()) for k in (0, 1)]
     c = analysis.curves(events)
-    return wall, analysis.failure(events, n0), c["eps"], c["sigma"][:, 0], events
+    return wall, analysis.failure(events, net), c["eps"], c["sigma"][:, 0], events
 
 
 def curve_error(ref, eps, sig, fail):

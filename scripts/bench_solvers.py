@@ -57,17 +57,20 @@ def measure(net):
     out = {"n_nodes": net.n_nodes, "n_bonds": net.n_bonds, "dof": nd}
     for mode in ("supernodal", "simplicial"):
         sparsax.set_options(supernodal=mode)
-        fac = jax.jit(lambda v: sparsax.factor(rows, cols, v, nd))
+        # arrays are passed as arguments: closed over, XLA would constant-fold them (minutes
+        # at 256^2)
+        fac = jax.jit(lambda r, c, v: sparsax.factor(r, c, v, nd))
         sol = jax.jit(lambda t, x: sparsax.solve_factor(t, x))
-        fs = jax.jit(lambda v: sparsax.solve_factor(sparsax.factor(rows, cols, v, nd), b))
-        out[f"cholmod_{mode}_factor_solve_ms"] = 1e3 * best(fs, scaled)
-        tok = fac(vals)
+        fs = jax.jit(lambda r, c, v, b: sparsax.solve_factor(sparsax.factor(r, c, v, nd), b))
+        out[f"cholmod_{mode}_factor_solve_ms"] = 1e3 * best(lambda v: fs(rows, cols, v, b),
+                                                            scaled)
+        tok = fac(rows, cols, vals)
         out[f"cholmod_{mode}_solve_ms"] = 1e3 * best(lambda x: sol(tok, x), lambda k: b + k)
     sparsax.set_options(supernodal="auto")
     full_r, full_c = jnp.concatenate([rows, cols]), jnp.concatenate([cols, rows])
     full = lambda k: jnp.concatenate([scaled(k), jnp.where(rows != cols, scaled(k), 0.0)])
-    klu = jax.jit(lambda v: sparsax.lu_solve_factor(sparsax.lu_factor(full_r, full_c, v, nd), b))
-    out["klu_factor_solve_ms"] = 1e3 * best(klu, full)
+    klu = jax.jit(lambda r, c, v, b: sparsax.lu_solve_factor(sparsax.lu_factor(r, c, v, nd), b))
+    out["klu_factor_solve_ms"] = 1e3 * best(lambda v: klu(full_r, full_c, v, b), full)
     a = lambda k: tangent.to_scipy(rows, cols, scaled(k), nd)
     mats = [a(k) for k in range(4)]
     lu = lambda m: spl.splu(m, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
@@ -81,7 +84,8 @@ def measure(net):
     box1 = energy.strained_box(net.box, 0.301)
     for name, c in (("exact", 1.0), ("tensile", 0.0)):
         st = newton.NewtonSettings(force_tol=1e-10, compression=c)
-        r = jax.jit(lambda: newton.relax_warm(net, box1, s, st.prepare(net, s, box), st)[0])()
+        r = jax.jit(lambda n, b1, s, b0: newton.relax_warm(n, b1, s, st.prepare(n, s, b0),
+                                                          st)[0])(net, box1, s, box)
         out[f"newton_solves_{name}_factor"] = int(r.solves)
         out[f"newton_iterations_{name}_factor"] = int(r.steps)
     return out

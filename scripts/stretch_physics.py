@@ -49,7 +49,7 @@ def one_run(network, n, seed, protocol, out):
     kind = np.asarray(net.kind)
     n0 = [int((np.asarray(net.active) & (kind == k)).sum()) for k in (0, 1)]
     ev = runfile.events_of(run)
-    out_row = {k: v for k, v in analysis.failure(ev, n0).items() if not k.startswith("cascade_")}
+    out_row = {k: v for k, v in analysis.failure(ev, net).items() if not k.startswith("cascade_")}
     out_row.update(network=network, seed=seed, wall_s=wall, path=path,
                    relaxations=int(run["events"]["relaxations"].sum()),
                    fire_steps=int(run["events"]["fire_steps"].sum()),

@@ -31,10 +31,8 @@ from dnet_jax.scenes.stretch import preset, stretch  # noqa: E402
 
 def failure_of(net, protocol):
     """eps*, Sigma* and f of a real stretch to failure of ``net``."""
-    kind = np.asarray(net.kind)
-    n0 = [int((np.asarray(net.active) & (kind == k)).sum()) for k in (0, 1)]
     _, events = stretch(net, protocol)
-    return analysis.failure(events, n0)
+    return analysis.failure(events, net)
 
 
 def rho(a, b):

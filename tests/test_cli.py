@@ -116,7 +116,8 @@ def test_stretch_json_plots_and_resume(net_file, tmp_path, capsys):
     for k in ("eps_star", "sigma_star", "G", "f", "first_break_strain", "percolates_peak",
               "broken_sacrificial", "broken_matrix", "wall_s", "relaxations", "fire_steps"):
         assert k in out
-    assert out["all_converged"] and out["events"] >= 100
+    assert out["converged"] and out["events"] >= 100
+    assert out["d_eps"] == 5e-3 and out["max_strain"] == 0.5  # the protocol's columns
     for p in out["plots"]:
         assert (tmp_path / p.split("/")[-1]).exists()
     # a finished run resumes to itself
@@ -137,7 +138,7 @@ def test_stretch_preset_options_and_snapshots(net_file, tmp_path, capsys):
                  "--max-strain", "0.3", "--snapshot-strain", "0.1", "-o", str(run),
                  "--json"]) == 0
     out = _json(capsys)
-    assert out["all_converged"] and any(p.endswith("_eps_0.1.png") for p in out["plots"])
+    assert out["converged"] and any(p.endswith("_eps_0.1.png") for p in out["plots"])
     r = runfile.read_run(str(run))
     assert r["protocol"]["max_skip"] == 50 and r["protocol"]["d_eps"] == 5e-3
     assert r["protocol"]["root_method"] == "secant" and r["dtype"] == "float64"
@@ -165,7 +166,7 @@ def test_stretch_on_the_newton_engine(net_file, tmp_path, capsys):
                  "--d-eps", "5e-3", "--max-strain", "0.3", "--no-plots", "-o", str(run),
                  "--json"]) == 0
     out = _json(capsys)
-    assert out["all_converged"] and out["solves"] > 0 and out["factorizations"] > 0
+    assert out["converged"] and out["solves"] > 0 and out["factorizations"] > 0
     r = runfile.read_run(str(run))
     assert r["protocol"]["minimiser"] == "newton" and r["protocol"]["locate"] == "every"
     assert r["events"]["solves"].sum() == out["solves"]

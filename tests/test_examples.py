@@ -4,10 +4,10 @@ import doctest
 
 import pytest
 
-from dnet_jax import _jax_md, factor, newton, tangent
+from dnet_jax import _jax_md, factor, newton, run, sweep, tangent
 
 
-@pytest.mark.parametrize("module", [tangent, factor, newton, _jax_md], ids=lambda m: m.__name__)
+@pytest.mark.parametrize("module", [tangent, factor, newton, _jax_md, run, sweep], ids=lambda m: m.__name__)
 def test_docstring_examples(module):
     result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0

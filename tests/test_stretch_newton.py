@@ -125,3 +125,18 @@ def test_newton_settings_errors(double_net):
     with pytest.raises(ValueError, match="float64"):
         stretch(double_net.astype(jnp.float32),
                 StretchProtocol(minimiser="newton", force_tol=1e-5, root_tol=1e-5))
+
+
+@pytest.mark.slow  # an opt-in hybrid; compiles its own Newton event
+def test_fire_cascades_change_no_break(double_net, newton_events):
+    """Newton steps and locates, FIRE relaxes the cascades (``cascade_minimiser="fire"``):
+    the same breaks as the Newton engine alone, and the cascades' relaxations have no sparse
+    work (the solves left are the steps' and the crossings')."""
+    hybrid = stretch(double_net, StretchProtocol(**BASE, minimiser="newton", max_strain=0.8,
+                                                 cascade_minimiser="fire"))[1]
+    a, b = breaks(hybrid), breaks(newton_events)
+    assert len(a) == len(b) >= 7
+    for (ea, na), (eb, nb) in zip(a, b):
+        assert abs(ea - eb) < 1e-6 and na == nb
+    solves = lambda evs: sum(int(e.solves) for e in evs if bool(e.broke))
+    assert solves(hybrid) < solves(newton_events)

@@ -6,9 +6,9 @@ The strict protocol (``docs/model.md``) steps the strain by ``d_eps``, relaxes t
 quasistatic rule. The other knobs keep those tolerances and save work: ``root_method="secant"``
 (fewer root-finding probes), ``warm_start="extrapolate"`` (fewer FIRE steps per relaxation),
 ``max_skip`` (fewer relaxations on elastic stretches). The settings that choose what the
-computation does are static pytree fields (a change recompiles); the five that only enter its
-arithmetic (``d_eps``, ``root_tol``, ``max_strain``, ``stop_fraction``, ``handoff``) are traced
-values, so
+computation does are static pytree fields (a change recompiles); those that only enter its
+arithmetic (``d_eps``, ``root_tol``, ``max_strain``, ``stop_fraction``, ``handoff``,
+``handoff_margin``) are traced values, so
 protocols that differ only in them share one compiled event. A new network of the same shape
 does not recompile. Settings are saved with every run file.
 """
@@ -26,6 +26,7 @@ from ..relax import FireSettings
 
 ROOT_METHODS = ("bisect", "secant")
 MINIMISERS = ("fire", "newton")
+CASCADE_MINIMISERS = ("same", "fire")
 LOCATES = ("multiple", "every")
 FACTORS = ("exact", "equilibrium", "tensile")
 DENSE_STRAIN = 0.01
@@ -51,9 +52,12 @@ class StretchProtocol(eqx.Module):
         cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
             ``"all"`` (break every over-threshold bond, relax, repeat: faster) or
             ``"overdamped"`` (overdamped dynamics after the first break: the authors' code).
-        handoff: overdamped only: rms force below which, with no bond over threshold, the
-            overdamped integration hands the rest of the cascade to the minimiser
-            (`breaking.overdamped_cascade`; 0: integrate to the end).
+        handoff: overdamped only: rms force below which, with every bond below
+            ``1 - handoff_margin`` of its threshold, the overdamped integration hands the rest
+            of the cascade to the minimiser (`breaking.overdamped_cascade`; 0: integrate to
+            the end). The default 1e-4 was 4.6x faster than 0 at N_M = 32^2 with the same 88
+            break events (``docs/engine.md``).
+        handoff_margin: overdamped only: see ``handoff``.
         root_method: ``"bisect"`` (plain bisection) or ``"secant"`` (per-bond linear
             interpolation of ``strain / lam`` between the bracket ends, probing just either side
             of the predicted first crossing, with a bisection step whenever two probes fail to
@@ -73,6 +77,9 @@ class StretchProtocol(eqx.Module):
             (:mod:`dnet_jax.newton`: sparse Cholesky-preconditioned Newton, float64 CPU; one
             factor per event reused by every relaxation of it, and the exact strain tangent
             ``ds/deps`` as the warm start and the crossing prediction).
+        cascade_minimiser: ``"same"`` (the cascades relax with ``minimiser``) or ``"fire"``
+            (Newton steps and locates, FIRE relaxes the cascades: a hybrid for large
+            cascades, where each break moves the geometry and Newton refactorises often).
         locate: ``"multiple"`` (the paper's wording: a single bond over threshold breaks at the
             grid strain where it was found, so its break strain carries an error of up to
             ``d_eps``; only several bonds over are resolved to ``root_tol``) or ``"every"``
@@ -105,7 +112,8 @@ class StretchProtocol(eqx.Module):
     root_tol: float = 1e-8
     max_strain: float = 3.0
     stop_fraction: float = 1e-3
-    handoff: float = 0.0
+    handoff: float = 1e-4
+    handoff_margin: float = 0.0
     max_fire_steps: int = eqx.field(static=True, default=200_000)
     max_unconverged: int = eqx.field(static=True, default=3)
     cascade: str = eqx.field(static=True, default="quasistatic")
@@ -114,6 +122,7 @@ class StretchProtocol(eqx.Module):
     max_root_trials: int = eqx.field(static=True, default=200)
     max_skip: int = eqx.field(static=True, default=1)
     minimiser: str = eqx.field(static=True, default="fire")
+    cascade_minimiser: str = eqx.field(static=True, default="same")
     locate: str = eqx.field(static=True, default="multiple")
     factor: str = eqx.field(static=True, default="exact")
     cholmod: str = eqx.field(static=True, default="by_size")
@@ -131,6 +140,8 @@ class StretchProtocol(eqx.Module):
             (0 <= self.stop_fraction < 1,
              f"stop_fraction must lie in [0, 1), got {self.stop_fraction}"),
             (0 <= self.handoff < 1, f"handoff must lie in [0, 1), got {self.handoff}"),
+            (0 <= self.handoff_margin < 1,
+             f"handoff_margin must lie in [0, 1), got {self.handoff_margin}"),
             (self.cascade in CASCADE_RULES,
              f"cascade must be one of {sorted(CASCADE_RULES)}, got {self.cascade!r}"),
             (self.root_method in ROOT_METHODS,
@@ -139,6 +150,9 @@ class StretchProtocol(eqx.Module):
              f"warm_start must be one of {list(WARM_STARTS)}, got {self.warm_start!r}"),
             (self.minimiser in MINIMISERS,
              f"minimiser must be one of {list(MINIMISERS)}, got {self.minimiser!r}"),
+            (self.cascade_minimiser in CASCADE_MINIMISERS,
+             f"cascade_minimiser must be one of {list(CASCADE_MINIMISERS)}, "
+             f"got {self.cascade_minimiser!r}"),
             (self.locate in LOCATES,
              f"locate must be one of {list(LOCATES)}, got {self.locate!r}"),
             (self.cholmod in CHOLMOD_MODES,

@@ -301,8 +301,12 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
 
     # The cascade (a no-op when nothing is over threshold).
     broke = n_hi > 0
-    extra = {"handoff": protocol.handoff} if protocol.cascade == "overdamped" else {}
-    c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, relaxer,
+    extra = (dict(handoff=protocol.handoff, handoff_margin=protocol.handoff_margin)
+             if protocol.cascade == "overdamped" else {})
+    # The cascade's relaxations by the protocol's minimiser, or by FIRE (``cascade_minimiser``;
+    # FIRE passes the Newton factor through untouched).
+    cascade_relaxer = protocol.fire if protocol.cascade_minimiser == "fire" else relaxer
+    c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, cascade_relaxer,
                                         break_ratio=state.break_ratio, warm=warm, **extra)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
     cascade_relax = broke.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds

@@ -1,0 +1,300 @@
+"""Parameter sweeps: a grid of network specs x seeds under one protocol, one run file a point.
+
+A sweep is what the paper's Fig. 4 needs: the stretch to failure of many networks, differing in
+``M``, ``mu_m``, ``lam_m``, ``z_m``, ``N_M`` or the seed, all under one protocol. It lives in
+one directory::
+
+    manifest.json            schema, protocol, and every point (id -> network spec)
+    networks/<net_id>.h5     each network, generated once per (spec, seed)
+    runs/<point_id>.h5       each point's run file (`runfile`: written as it goes, resumable)
+    summary.csv              one row per point: id, status, error, then `run.summarise`'s row
+
+A point's id is a hash of its spec and the protocol, so the same point always lands in the same
+file. Rerunning a sweep skips finished points, resumes interrupted ones from their run files
+(a killed sweep loses at most each run's events since its last checkpoint) and runs the rest;
+a grid that grew adds its new points and keeps the old. A directory whose manifest has
+another protocol is another sweep: :func:`open_sweep` refuses it.
+
+Points run in local worker processes (:func:`run_sweep`, ``workers``: one per core by default),
+each with XLA and BLAS held to one thread: on a CPU one process per core is faster than a
+vmapped batch (1.76x at N_M = 24^2, docs/stretch_speed.md). A point that fails records its
+error in the table and the sweep goes on.
+
+This module is an end point, like the scenes: no library module imports it.
+
+Examples:
+    >>> from dnet_jax.sweep import grid_points, parse_seeds
+    >>> parse_seeds("0-2,7")
+    [0, 1, 2, 7]
+    >>> [(p["M"], p["seed"]) for p in grid_points({"M": [2.0, 3.0]}, [0, 1])]
+    [(2.0, 0), (2.0, 1), (3.0, 0), (3.0, 1)]
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import os
+import traceback
+
+from .io import atomic_path, spec_dict
+
+SCHEMA = "dnet_jax.sweep/1"
+AXES = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m")
+"""Network-spec fields a sweep may vary (and the seed)."""
+
+ONE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
+              "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+class SweepError(ValueError):
+    """A sweep that cannot be defined, opened or run as asked (bad grid, foreign directory)."""
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``"0-4"``, ``"0,3,5"``, ``"0-2,7"`` or ``"3"`` (sorted, no repeats)."""
+    seeds = set()
+    for part in str(text).replace(" ", ",").split(","):
+        if not part:
+            continue
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise SweepError(f"seeds: cannot read {part!r} in {text!r} (use e.g. 0-4 or 0,3,5)")
+        if a < 0 or b < a:
+            raise SweepError(f"seeds: {part!r} is not a range of seeds >= 0")
+        seeds.update(range(a, b + 1))
+    if not seeds:
+        raise SweepError(f"seeds: no seed in {text!r}")
+    return sorted(seeds)
+
+
+def grid_points(grid: dict, seeds, base: dict | None = None) -> list[dict]:
+    """Every network spec of ``grid`` (axis -> list of values) x ``seeds``, over ``base``
+    (fixed spec fields), as dicts of `generate.NetworkSpec` fields, checked by building the
+    spec (so a bad value is reported before anything runs)."""
+    from .generate import NetworkSpec
+
+    base = dict(base or {})
+    unknown = sorted(set(grid) - set(AXES)) + sorted(set(base) - set(AXES) - {"packing_tol"})
+    if unknown:
+        raise SweepError(f"unknown sweep parameter(s) {unknown}; allowed: {list(AXES)} "
+                         f"and seeds")
+    for axis, values in grid.items():
+        if len(values) == 0:
+            raise SweepError(f"{axis}: no values")
+        if len(set(map(repr, values))) != len(values):
+            raise SweepError(f"{axis}: repeated values {list(values)}")
+    both = sorted(set(grid) & set(base))
+    if both:
+        raise SweepError(f"{both}: given both as a fixed value and as a grid")
+    seeds = list(seeds)
+    if not seeds:
+        raise SweepError("seeds: none given")
+    axes = list(grid)
+    out = []
+    for values in itertools.product(*(grid[a] for a in axes)):
+        for seed in seeds:
+            fields = {**base, **dict(zip(axes, values)), "seed": int(seed)}
+            try:
+                out.append(spec_dict(NetworkSpec(**fields)))
+            except (TypeError, ValueError) as e:
+                raise SweepError(f"point {fields}: {e}")
+    return out
+
+
+def _digest(obj) -> str:
+    return hashlib.sha1(json.dumps(obj, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def point_id(spec: dict, protocol: dict) -> str:
+    """The file name stem of a point: a hash of its network spec and the protocol."""
+    return _digest({"spec": spec, "protocol": protocol})
+
+
+def network_id(spec: dict) -> str:
+    return _digest(spec)
+
+
+def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
+    """Create or extend the sweep in ``out_dir``; returns the manifest (``points``: id ->
+    spec, old and new). Raises :class:`SweepError`, writing nothing, if the directory holds
+    something else or a sweep with another protocol."""
+    path = os.path.join(out_dir, "manifest.json")
+    if os.path.exists(path):
+        try:
+            with open(path) as f:
+                old = json.load(f)
+        except (OSError, ValueError) as e:
+            raise SweepError(f"{path}: not a readable sweep manifest ({e})")
+        if old.get("schema") != SCHEMA:
+            raise SweepError(f"{path}: not a dnet_jax sweep manifest")
+        if old["protocol"] != protocol:
+            diff = sorted(k for k in set(old["protocol"]) | set(protocol)
+                          if old["protocol"].get(k) != protocol.get(k))
+            raise SweepError(f"{out_dir} holds a sweep with another protocol (differs in "
+                             f"{diff}); use another output directory")
+        manifest = old
+    elif os.path.isdir(out_dir) and os.listdir(out_dir):
+        raise SweepError(f"{out_dir} exists, is not empty and holds no sweep manifest")
+    else:
+        manifest = {"schema": SCHEMA, "protocol": protocol, "points": {}}
+    for spec in points:
+        manifest["points"].setdefault(point_id(spec, protocol), spec)
+    os.makedirs(os.path.join(out_dir, "runs"), exist_ok=True)
+    os.makedirs(os.path.join(out_dir, "networks"), exist_ok=True)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            json.dump(manifest, f, indent=1)  # points in grid order
+    return manifest
+
+
+def point_status(out_dir: str, pid: str) -> str:
+    """``"done"`` (the run file has its end), ``"partial"`` (a run file to resume) or
+    ``"todo"``."""
+    from .runfile import RunFileError, read_run
+
+    path = os.path.join(out_dir, "runs", f"{pid}.h5")
+    if not os.path.exists(path):
+        return "todo"
+    try:
+        run = read_run(path)
+    except RunFileError:
+        return "todo"
+    if "end" in run["snapshots"]:
+        return "done"
+    return "partial" if run["checkpoint"] is not None else "todo"
+
+
+def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
+    """Run (or resume, or just read) one point; returns its table row. Never raises: a
+    failure is a row with ``status = "failed"`` and the error."""
+    try:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        from . import io, runfile
+        from .generate import NetworkSpec, build
+        from .run import load_run, summarise
+        from .scenes import StretchProtocol
+
+        path = os.path.join(out_dir, "runs", f"{pid}.h5")
+        status = point_status(out_dir, pid)
+        if status == "partial":
+            runfile.resume_file(path)
+        elif status == "todo":
+            net_path = os.path.join(out_dir, "networks", f"{network_id(spec)}.h5")
+            if os.path.exists(net_path):
+                net, _ = io.load_network(net_path)
+            else:
+                net, report = build(NetworkSpec(**spec))
+                with atomic_path(net_path) as tmp:
+                    io.save_network(tmp, net, NetworkSpec(**spec), report)
+            runfile.stretch_to_file(net, StretchProtocol(**protocol), path,
+                                    spec=NetworkSpec(**spec))
+        row = summarise(load_run(path))
+        return {"point": pid, "status": "done", "error": None, **row}
+    except Exception as e:  # recorded in the table; the sweep goes on
+        return {"point": pid, "status": "failed", "error": f"{type(e).__name__}: {e}",
+                "traceback": traceback.format_exc(limit=5), **spec}
+
+
+def _one_thread():
+    os.environ.update(ONE_THREAD)
+
+
+def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,
+              executor=None) -> list[dict]:
+    """Run every point of ``manifest`` in ``out_dir`` and write ``summary.csv``; returns the
+    rows (in the manifest's order).
+
+    ``workers``: local worker processes (default: one per core; 0: in this process, one
+    after the other). ``executor``: any ``concurrent.futures``-style executor instead (for
+    example a Dask ``distributed.Client``'s ``get_executor()``).
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+    import multiprocessing as mp
+
+    protocol = manifest["protocol"]
+    todo = list(manifest["points"].items())
+    rows = {}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(todo), unit="point", desc="sweep", dynamic_ncols=True)
+
+    def done(row):
+        rows[row["point"]] = row
+        if bar is not None:
+            failed = sum(r["status"] == "failed" for r in rows.values())
+            bar.set_postfix_str(f"failed {failed}", refresh=False)
+            bar.update(1)
+
+    workers = os.cpu_count() if workers is None else workers
+    if executor is None and workers == 0:
+        for pid, spec in todo:
+            done(run_point(out_dir, pid, spec, protocol))
+    else:
+        own = executor is None
+        if own:
+            saved = {k: os.environ.get(k) for k in ONE_THREAD}
+            os.environ.update(ONE_THREAD)  # inherited by the spawned workers
+            try:
+                executor = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                               initializer=_one_thread)
+            finally:
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
+        try:
+            futures = [executor.submit(run_point, out_dir, pid, spec, protocol)
+                       for pid, spec in todo]
+            for fut in as_completed(futures):
+                done(fut.result())
+        finally:
+            if own:
+                executor.shutdown()
+    if bar is not None:
+        bar.close()
+    ordered = [rows[pid] for pid, _ in todo]
+    write_table(os.path.join(out_dir, "summary.csv"), ordered)
+    return ordered
+
+
+def write_table(path: str, rows: list[dict]):
+    """One CSV row per point (columns: the union of the rows' keys, first-seen order),
+    written atomically."""
+    columns = []
+    for r in rows:
+        columns += [k for k in r if k not in columns and k != "traceback"]
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as f:
+            w = csv.DictWriter(f, columns, extrasaction="ignore")
+            w.writeheader()
+            for r in rows:
+                w.writerow({k: "" if r.get(k) is None else r.get(k) for k in columns})
+
+
+def read_table(path: str) -> list[dict]:
+    """The rows of a ``summary.csv``: numbers as ints or floats (``nan`` too), booleans as
+    bools, empty cells as None, anything else as text."""
+    def value(text):
+        if text == "":
+            return None
+        if text in ("True", "False"):
+            return text == "True"
+        for cast in (int, float):
+            try:
+                return cast(text)
+            except ValueError:
+                pass
+        return text  # e.g. a version "0.1.0" or a spec's network name
+
+    with open(path, newline="") as f:
+        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]

@@ -1,0 +1,148 @@
+"""Sweeps: grids, the sweep directory, resuming, the table, and the ``dnet sweep`` command.
+
+The sweeps run the two test networks (double and single sacrificial, N_M = 400, seed 11)
+under the run-file tests' protocol; their network files are put where the sweep keeps its
+networks, so nothing is generated.
+"""
+
+import json
+import os
+import shutil
+
+import pytest
+
+from dnet_jax import runfile, sweep
+from dnet_jax.cli import main
+from dnet_jax.generate import NetworkSpec
+from dnet_jax.io import spec_dict
+from dnet_jax.scenes import StretchProtocol
+
+from conftest import NETWORK_FILES, SMALL
+from test_runfile import PROTO
+
+GRID = {"network": ["double", "single-s"]}
+FIXED = {k: v for k, v in SMALL.items()}
+
+
+def _points():
+    return sweep.grid_points(GRID, [11], FIXED)
+
+
+def _prepare(out):
+    """A sweep directory with the test networks in place."""
+    protocol = spec_dict(StretchProtocol(**PROTO))
+    manifest = sweep.open_sweep(str(out), protocol, _points())
+    for spec in _points():
+        shutil.copy(NETWORK_FILES[spec["network"]],
+                    os.path.join(out, "networks", f"{sweep.network_id(spec)}.h5"))
+    return manifest
+
+
+def _comparable(rows):
+    """Rows without the wall time, NaN made comparable."""
+    nan = lambda v: "nan" if isinstance(v, float) and v != v else v  # noqa: E731
+    return [{k: nan(v) for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep")
+    rows = sweep.run_sweep(str(out), _prepare(out), workers=0, progress=False)
+    return out, rows
+
+
+def test_grid_and_seeds():
+    pts = sweep.grid_points({"M": [2.5, 3.0], "mu_m": [0.1, 0.2]}, sweep.parse_seeds("0-2"),
+                            {"n_matrix": 400})
+    assert len(pts) == 12 and len({sweep.point_id(p, {}) for p in pts}) == 12
+    assert pts[0] == spec_dict(NetworkSpec(n_matrix=400, M=2.5, mu_m=0.1, seed=0))
+    for bad, match in (({"Mu": [1.0]}, "unknown"), ({"M": []}, "no values"),
+                       ({"M": [3.0, 3.0]}, "repeated"), ({"M": [0.5]}, "M")):
+        with pytest.raises(sweep.SweepError, match=match):
+            sweep.grid_points(bad, [0])
+    with pytest.raises(sweep.SweepError, match="both"):
+        sweep.grid_points({"M": [3.0]}, [0], {"M": 2.0})
+    for text in ("x", "3-1", "-2", ""):
+        with pytest.raises(sweep.SweepError):
+            sweep.parse_seeds(text)
+
+
+def test_sweep_table(finished):
+    """One row per point, in the manifest's order, with the run's summary; the point's run
+    file is where its id says."""
+    out, rows = finished
+    assert [r["status"] for r in rows] == ["done", "done"]
+    assert [r["network"] for r in rows] == ["double", "single-s"]
+    assert all(r["converged"] and r["events"] > 50 for r in rows)
+    assert rows[0]["broken_matrix"] >= 0 and rows[1]["broken_matrix"] == 0
+    table = sweep.read_table(str(out / "summary.csv"))
+    assert _comparable(table) == _comparable(rows)
+    for r in rows:
+        assert (out / "runs" / f"{r['point']}.h5").exists()
+
+
+def test_rerun_skips_and_interrupted_point_resumes(finished, tmp_path):
+    """Rerunning a finished sweep only reads it; a point whose run stopped part-way (an
+    exception after 40 events: what a killed worker leaves) is resumed from its checkpoint,
+    and the table is the uninterrupted sweep's."""
+    out, rows = finished
+    again = sweep.run_sweep(str(out), json.load(open(out / "manifest.json")), workers=0,
+                            progress=False)
+    assert _comparable(again) == _comparable(rows)
+    assert [a["wall_s"] for a in again] == [r["wall_s"] for r in rows]  # nothing recomputed
+    manifest = _prepare(tmp_path)
+    pid, spec = next(iter(manifest["points"].items()))
+    net = runfile.read_run(str(out / "runs" / f"{pid}.h5"))["network"]
+    count = {"n": 0}
+
+    def crash(state, event, wall):
+        count["n"] += 1
+        if count["n"] == 40:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        runfile.stretch_to_file(net, StretchProtocol(**PROTO), str(tmp_path / "runs" /
+                                f"{pid}.h5"), spec=NetworkSpec(**spec), callback=crash,
+                                checkpoint_every=7)
+    assert sweep.point_status(str(tmp_path), pid) == "partial"
+    resumed = sweep.run_sweep(str(tmp_path), manifest, workers=0, progress=False)
+    assert _comparable(resumed) == _comparable(rows)
+
+
+def test_foreign_directory_and_other_protocol_refused(finished, tmp_path):
+    out, _ = finished
+    before = (out / "manifest.json").read_text()
+    with pytest.raises(sweep.SweepError, match="another protocol"):
+        sweep.open_sweep(str(out), spec_dict(StretchProtocol(**{**PROTO, "d_eps": 1e-2})),
+                         _points())
+    assert (out / "manifest.json").read_text() == before
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(sweep.SweepError, match="not empty"):
+        sweep.open_sweep(str(tmp_path), {}, _points())
+    assert sorted(os.listdir(tmp_path)) == ["notes.txt"]
+    # a grid that grew adds its points and keeps the old ones
+    grown = sweep.open_sweep(str(out), json.load(open(out / "manifest.json"))["protocol"],
+                             sweep.grid_points({"network": ["double", "single-s", "single-m"]},
+                                               [11], FIXED))
+    assert len(grown["points"]) == 3
+
+
+def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "sw"
+    for args in (["--M", "0.5"], ["--seeds", "4-1"], ["--d-eps", "-1"],
+                 ["--M", "3", "3"], ["--workers", "-1"]):
+        assert main(["sweep", *args, "-o", str(out)]) == 2, args
+        assert not out.exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[grid]\nMu = [1.0]\n')
+    assert main(["sweep", str(bad), "-o", str(out)]) == 2 and not out.exists()
+    bad.write_text('[grid]\nM = [3.0]\n')
+    assert main(["sweep", str(bad), "--M", "2", "-o", str(out)]) == 2 and not out.exists()
+    assert "also given" in capsys.readouterr().err
+
+
+@pytest.mark.slow  # two worker processes, each loading the compiled event
+def test_worker_processes_give_the_same_table(finished, tmp_path):
+    out, rows = finished
+    procs = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), workers=2, progress=False)
+    assert _comparable(procs) == _comparable(rows)
