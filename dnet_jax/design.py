@@ -127,8 +127,10 @@ class DesignSettings(eqx.Module):
     weight of the surrogate bound, whether the feature weights move (``field``) or only the
     uniform level, the allowed range of the level, the largest log-factor ``max_spread`` by
     which the field may move one bond from the level (ln 10: within a decade), and the CG
-    tolerance (1e-8: the objectives to
-    ~1e-8, ample for an optimiser; the final objectives are re-evaluated with it too)."""
+    settings (tolerance 1e-8: the objectives to ~1e-8, ample for an optimiser; the final
+    objectives are re-evaluated with it too; preconditioned by a CHOLMOD factor of the
+    stress-free Hessian, 22x faster than block Jacobi for the surrogate at N_M = 48^2,
+    ``docs/engine.md``; ``"jacobi"`` where no CHOLMOD runs, e.g. on a GPU)."""
 
     steps: int = eqx.field(static=True, default=100)
     learning_rate: float = eqx.field(static=True, default=0.1)
@@ -136,7 +138,7 @@ class DesignSettings(eqx.Module):
     field: bool = eqx.field(static=True, default=True)
     mu_range: tuple = eqx.field(static=True, default=(1e-3, 1e2))
     max_spread: float = eqx.field(static=True, default=float(np.log(10.0)))
-    cg: CGSettings = CGSettings(rtol=1e-8)
+    cg: CGSettings = CGSettings(rtol=1e-8, preconditioner="cholmod")
 
     def __check_init__(self):
         if self.steps < 1 or self.learning_rate <= 0 or self.penalty <= 0:

@@ -141,14 +141,17 @@ class _Overshooting(relax.FireSettings):
         return relax.relax_result(far, r.energy, r.rms_force, r.max_force, r.steps, True), warm
 
 
-def test_refused_overdamped_handoff_integrates_on_as_without_it(double_net):
+def test_refused_overdamped_handoff_integrates_on_as_without_it():
     """A hand-off whose equilibrium has a bond over threshold is refused and the dynamics goes
-    on from the hand-off state: the result is the full integration's, bit for bit."""
-    box = energy.strained_box(double_net.box, 0.45)
-    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    on from the hand-off state: the result is the full integration's, bit for bit. The chain
+    at eps = 0.07: only the weak bond is over; after it breaks the chain unloads, and once the
+    force is below the hand-off every bond is below threshold, so the hand-off is tried."""
+    net = chain()
+    box = energy.strained_box(net.box, 0.07)
     over = _Overshooting(force_tol=SETTINGS.force_tol, max_steps=SETTINGS.max_steps)
     run = jax.jit(lambda n, s, b, h: breaking.overdamped_cascade(n, s, b, over, handoff=h))
-    full, refused = run(double_net, r0.positions, box, 0.0), run(double_net, r0.positions, box, 1e-3)
+    full, refused = run(net, net.positions, box, 0.0), run(net, net.positions, box, 1e-3)
+    assert int(full.n_broken.sum()) == 1 and bool(full.completed)
     np.testing.assert_array_equal(refused.relax.positions, full.relax.positions)
     np.testing.assert_array_equal(refused.network.intact, full.network.intact)
     assert int(refused.fire_steps) > int(full.fire_steps)  # the refused relaxation's steps

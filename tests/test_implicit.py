@@ -132,25 +132,39 @@ def test_matrix_free_limit(double_net, neighbour_setup):
 
 
 def test_cholmod_preconditioner_gives_the_same_values_and_gradients(double_net, neighbour_setup):
-    """A CHOLMOD factor of the Hessian instead of block Jacobi: the same G_D, amplitude and
-    gradients (both solve to rtol 1e-10, so they agree to about that), in far fewer CG
-    iterations (at the stress-free state the factor is the Hessian plus a 1e-8 shift)."""
+    """A CHOLMOD factor of the Hessian instead of block Jacobi: the same G_D and its gradient,
+    the same amplitude (both solve to rtol 1e-10, so they agree to about that), in far fewer
+    CG iterations (at the stress-free state the factor is the Hessian plus a 1e-8 shift)."""
     cg_j = response.CGSettings(rtol=1e-10)
     cg_c = response.CGSettings(rtol=1e-10, preconditioner="cholmod")
 
-    def both(mu_m, cg):
-        net = implicit.with_stiffness(double_net, mu_m=mu_m)
-        return response.moduli(net, settings=cg).G + surrogate.neighbour_amplitude(
-            net, neighbour_setup, cg)[0]
+    def g_d(mu_m, cg):
+        return response.moduli(implicit.with_stiffness(double_net, mu_m=mu_m), settings=cg).G
 
-    for cg in (cg_j, cg_c):
-        v, g = jax.jit(jax.value_and_grad(lambda m: both(m, cg)))(0.2)
-        if cg is cg_j:
-            ref = (v, g)
-    np.testing.assert_allclose(v, ref[0], rtol=1e-9)
-    np.testing.assert_allclose(g, ref[1], rtol=1e-8)
+    (v_j, g_j), (v_c, g_c) = (jax.jit(jax.value_and_grad(lambda m: g_d(m, cg)))(0.2)
+                              for cg in (cg_j, cg_c))
+    np.testing.assert_allclose(v_c, v_j, rtol=1e-9)
+    np.testing.assert_allclose(g_c, g_j, rtol=1e-8)
+    a_j, a_c = (surrogate.neighbour_amplitude(double_net, neighbour_setup, cg)[0]
+                for cg in (cg_j, cg_c))
+    np.testing.assert_allclose(a_c, a_j, rtol=1e-8)
     it = {cg.preconditioner: int(response.strain_response(double_net, settings=cg).iterations)
           for cg in (cg_j, cg_c)}
     assert it["cholmod"] <= 3 < it["jacobi"], it
     with pytest.raises(ValueError, match="preconditioner"):
         response.CGSettings(preconditioner="ilu")
+
+
+@pytest.mark.slow
+def test_amplitude_gradient_with_cholmod(double_net, neighbour_setup):
+    """The surrogate's gradient with the CHOLMOD preconditioner (the design study's default)
+    against central differences."""
+    cg = response.CGSettings(rtol=1e-10, preconditioner="cholmod")
+
+    def amp(mu_m):
+        net = implicit.with_stiffness(double_net, mu_m=mu_m)
+        return surrogate.neighbour_amplitude(net, neighbour_setup, cg)[0]
+
+    grad = jax.grad(amp)(0.2)
+    np.testing.assert_allclose(grad, central_difference(jax.jit(amp), 0.2, 1.0, 2e-6),
+                               rtol=RTOL)

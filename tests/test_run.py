@@ -8,8 +8,9 @@ from dnet_jax.network import MATRIX, SACRIFICIAL
 from dnet_jax.run import Recorder, load_run, summarise, summary_columns
 from dnet_jax.scenes import StretchProtocol, stretch
 
-from test_runfile import PROTO  # the run-file tests' protocol: one compiled event
+from test_runfile import PROTO as _PROTO
 
+PROTO = {**_PROTO, "max_strain": 0.4}  # the run-file tests' compiled event (max_strain traced)
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory, double_net):
@@ -25,7 +26,7 @@ def runs(tmp_path_factory, double_net):
 
 def test_memory_and_file_give_the_same_run(runs):
     mem, disk = runs
-    assert mem.protocol == disk.protocol and mem.n_events == disk.n_events > 50
+    assert mem.protocol == disk.protocol and mem.n_events == disk.n_events > 40
     for k in mem.events:
         if k != "wall_s":
             np.testing.assert_array_equal(mem.events[k], disk.events[k], err_msg=k)
@@ -44,8 +45,8 @@ def test_memory_and_file_give_the_same_run(runs):
 def test_summary_row(runs):
     """Every column there, the failure point as analysis.failure computes it, bond counts
     consistent with the break list, and percolation as the physics says: at the stress peak
-    of a double network (strain 0.6, a few percent of the bonds broken) the matrix and the
-    whole network still span the box."""
+    of a double network (here the end of the stretch at strain 0.4, a few percent of the
+    bonds broken) the matrix and the whole network still span the box."""
     run = runs[1]
     row = summarise(run)
     assert list(row) == summary_columns(run.spec, run.protocol)

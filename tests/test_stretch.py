@@ -1,5 +1,6 @@
 """The quasistatic stretch protocol: analytic chains and a small double network."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -29,8 +30,9 @@ def test_chain_breaks_at_its_analytic_strain():
 
 
 def test_arithmetic_settings_do_not_recompile():
-    """Protocols that differ only in d_eps, root_tol, max_strain, stop_fraction or handoff
-    (traced values) share one compiled event; a choice of method (static) compiles its own."""
+    """Protocols that differ only in d_eps, root_tol, max_strain, stop_fraction (or the
+    overdamped rule's handoff, handoff_margin) are traced values and share one compiled event;
+    a choice of method (static) compiles its own."""
     from dnet_jax.scenes.stretch import advance_jit, initial_state
 
     net = chain(lam=(0.1, 0.1, 0.055, 0.1, 0.1, 0.1))
@@ -45,10 +47,9 @@ def test_arithmetic_settings_do_not_recompile():
     assert abs(float(advance_jit(state, PROTO.replace(d_eps=7e-3))[1].eps) - 7e-3) < 1e-15
     advance_jit(state, PROTO.replace(root_method="secant"))
     assert advance_jit._cache_size() == n0 + 1
-    overdamped = PROTO.replace(cascade="overdamped")
-    advance_jit(state, overdamped)
-    advance_jit(state, overdamped.replace(handoff=1e-3))
-    assert advance_jit._cache_size() == n0 + 2
+    # the overdamped hand-off's knobs are pytree leaves (traced) too, not static fields
+    leaves = jax.tree_util.tree_leaves(PROTO.replace(handoff=0.125, handoff_margin=0.375))
+    assert 0.125 in leaves and 0.375 in leaves
 
 
 def test_bisection_isolates_a_single_break_to_root_tol():

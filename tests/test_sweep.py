@@ -1,27 +1,31 @@
 """Sweeps: grids, the sweep directory, resuming, the table, and the ``dnet sweep`` command.
 
-The sweeps run the two test networks (double and single sacrificial, N_M = 400, seed 11)
-under the run-file tests' protocol; their network files are put where the sweep keeps its
-networks, so nothing is generated.
+The sweeps run two points, the double test network (N_M = 400, seed 11) with lam_m = 3 and
+with lam_m = 2.5, under the run-file tests' protocol. Their network files are put where the
+sweep keeps its networks (the second is the first with the matrix thresholds changed, which
+is what generation gives: thresholds do not enter the packing), so nothing is generated and
+both points share one compiled event.
 """
 
 import json
 import os
-import shutil
 
+import jax.numpy as jnp
 import pytest
 
-from dnet_jax import runfile, sweep
+from dnet_jax import io, runfile, sweep
 from dnet_jax.cli import main
 from dnet_jax.generate import NetworkSpec
 from dnet_jax.io import spec_dict
+from dnet_jax.network import MATRIX
 from dnet_jax.scenes import StretchProtocol
 
 from conftest import NETWORK_FILES, SMALL
-from test_runfile import PROTO
+from test_runfile import PROTO as _PROTO
 
-GRID = {"network": ["double", "single-s"]}
-FIXED = {k: v for k, v in SMALL.items()}
+PROTO = {**_PROTO, "max_strain": 0.35}  # traced: the run-file tests' compiled event
+GRID = {"lam_m": [3.0, 2.5]}
+FIXED = {k: v for k, v in SMALL.items() if k != "lam_m"}
 
 
 def _points():
@@ -32,9 +36,11 @@ def _prepare(out):
     """A sweep directory with the test networks in place."""
     protocol = spec_dict(StretchProtocol(**PROTO))
     manifest = sweep.open_sweep(str(out), protocol, _points())
+    net, _ = io.load_network(NETWORK_FILES["double"])
     for spec in _points():
-        shutil.copy(NETWORK_FILES[spec["network"]],
-                    os.path.join(out, "networks", f"{sweep.network_id(spec)}.h5"))
+        lam = jnp.where(net.kind == MATRIX, spec["lam_m"], net.lam)
+        io.save_network(os.path.join(out, "networks", f"{sweep.network_id(spec)}.h5"),
+                        net.with_params(lam=lam), NetworkSpec(**spec))
     return manifest
 
 
@@ -72,24 +78,29 @@ def test_sweep_table(finished):
     file is where its id says."""
     out, rows = finished
     assert [r["status"] for r in rows] == ["done", "done"]
-    assert [r["network"] for r in rows] == ["double", "single-s"]
+    assert [r["lam_m"] for r in rows] == [3.0, 2.5]
     assert all(r["converged"] and r["events"] > 50 for r in rows)
-    assert rows[0]["broken_matrix"] >= 0 and rows[1]["broken_matrix"] == 0
+    # weaker matrix bonds: at least as many matrix bonds broken by the same strain
+    assert rows[1]["broken_matrix"] >= rows[0]["broken_matrix"]
     table = sweep.read_table(str(out / "summary.csv"))
     assert _comparable(table) == _comparable(rows)
     for r in rows:
         assert (out / "runs" / f"{r['point']}.h5").exists()
 
 
-def test_rerun_skips_and_interrupted_point_resumes(finished, tmp_path):
-    """Rerunning a finished sweep only reads it; a point whose run stopped part-way (an
-    exception after 40 events: what a killed worker leaves) is resumed from its checkpoint,
-    and the table is the uninterrupted sweep's."""
+def test_rerun_reads_only(finished):
     out, rows = finished
     again = sweep.run_sweep(str(out), json.load(open(out / "manifest.json")), workers=0,
                             progress=False)
     assert _comparable(again) == _comparable(rows)
     assert [a["wall_s"] for a in again] == [r["wall_s"] for r in rows]  # nothing recomputed
+
+
+@pytest.mark.slow  # a second stretch; run files resume bit for bit in test_runfile.py
+def test_interrupted_point_resumes(finished, tmp_path):
+    """A point whose run stopped part-way (an exception after 40 events: what a killed worker
+    leaves) is resumed from its checkpoint, and the table is the uninterrupted sweep's."""
+    out, rows = finished
     manifest = _prepare(tmp_path)
     pid, spec = next(iter(manifest["points"].items()))
     net = runfile.read_run(str(out / "runs" / f"{pid}.h5"))["network"]
@@ -122,8 +133,7 @@ def test_foreign_directory_and_other_protocol_refused(finished, tmp_path):
     assert sorted(os.listdir(tmp_path)) == ["notes.txt"]
     # a grid that grew adds its points and keeps the old ones
     grown = sweep.open_sweep(str(out), json.load(open(out / "manifest.json"))["protocol"],
-                             sweep.grid_points({"network": ["double", "single-s", "single-m"]},
-                                               [11], FIXED))
+                             sweep.grid_points({"lam_m": [3.0, 2.5, 2.0]}, [11], FIXED))
     assert len(grown["points"]) == 3
 
 
