@@ -166,3 +166,33 @@ def decay_exponent(x, values, sem=None, x_max: float | None = None, min_snr: flo
     cov = np.linalg.inv(A.T @ A)
     return {"p": float(coef[1]), "p_err": float(np.sqrt(cov[1, 1])), "a": float(np.exp(coef[0])),
             "x": r[keep].tolist()}
+
+
+def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None = "double"
+               ) -> list[dict]:
+    """Mean and standard error over seeds of column ``y`` against column ``x`` of a sweep
+    table (``sweep.read_table`` or ``run.summarise`` rows), one group per value of ``hue``.
+
+    Rows of another ``network`` (``None``: any), rows whose ``status`` is not ``"done"`` and
+    rows where ``y`` is missing or not finite are left out. Returns, per group in order of
+    its ``hue`` value: ``{"hue", "x", "mean", "sem", "n"}`` with arrays over the sorted ``x``
+    values (numbers, or names such as the ``network``); ``sem`` is the sample standard deviation over ``sqrt(n)`` (NaN for one seed).
+    """
+    keep = [r for r in rows
+            if r.get("status", "done") == "done"
+            and (network is None or r.get("network") == network)
+            and r.get(y) is not None and np.isfinite(float(r[y]))]
+    groups = {}
+    for r in keep:
+        h = r.get(hue) if hue else None
+        groups.setdefault(h, {}).setdefault(r[x], []).append(float(r[y]))
+    out = []
+    for h in sorted(groups, key=lambda v: (v is None, v)):
+        xs = sorted(groups[h])
+        vals = [np.asarray(groups[h][v]) for v in xs]
+        n = np.array([v.size for v in vals])
+        sem = np.array([v.std(ddof=1) / np.sqrt(v.size) if v.size > 1 else np.nan
+                        for v in vals])
+        out.append({"hue": h, "x": np.asarray(xs), "mean": np.array([v.mean() for v in vals]),
+                    "sem": sem, "n": n})
+    return out

@@ -188,3 +188,35 @@ def design_front(amplitude, stiffness, ax=None, label=None, style="o",
     if label is not None:
         ax.legend(frameon=False)
     return ax
+
+
+LABELS = {"eps_star": r"$\epsilon^*$", "sigma_star": r"$\Sigma^*$ ($\mu_s$)", "f": "$f$",
+          "G": r"$G$ ($\mu_s$)", "M": "$M$", "mu_m": r"$\mu_m$", "lam_m": r"$\lambda_m$",
+          "z_m": "$z_m$", "n_matrix": "$N_M$"}
+
+
+def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m", ax=None,
+               references=("single-s", "single-m")):
+    """The paper's Fig. 4 from a sweep table: ``y`` (default ``eps_star``; ``sigma_star``,
+    ``f``, ...) of the double networks against ``x``, one curve per ``hue`` value, with error
+    bars (standard error over seeds, `analysis.seed_means`), and the single networks of
+    ``references`` in the table as horizontal lines with their standard-error band."""
+    from .analysis import seed_means
+
+    ax = _axes(ax)
+    for g in seed_means(rows, x, y, hue):
+        v = g["hue"]
+        label = None if v is None else f"{LABELS.get(hue, hue)} = " + (
+            f"{v:g}" if isinstance(v, (int, float)) else str(v))
+        ax.errorbar(g["x"], g["mean"], yerr=np.nan_to_num(g["sem"]), marker="o", capsize=3,
+                    label=label)
+    for k, name in enumerate(references):
+        for g in seed_means(rows, "network", y, None, network=name):
+            m, s = float(g["mean"][0]), float(np.nan_to_num(g["sem"][0]))
+            line = ax.axhline(m, ls="--", color=f"C{7 + k}", label=f"single {name[-1].upper()}")
+            ax.axhspan(m - s, m + s, color=line.get_color(), alpha=0.15)
+    ax.set_xlabel(LABELS.get(x, x))
+    ax.set_ylabel(LABELS.get(y, y))
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    return ax

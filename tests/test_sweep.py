@@ -156,3 +156,35 @@ def test_worker_processes_give_the_same_table(finished, tmp_path):
     out, rows = finished
     procs = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), workers=2, progress=False)
     assert _comparable(procs) == _comparable(rows)
+
+
+def test_seed_means_and_the_fig4_plot():
+    """Means and standard errors over seeds of a synthetic table (the double networks only;
+    failed points and NaN left out), and the Fig. 4 plot: one error-bar curve per lam_m, one
+    reference line per single network."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import numpy as np
+
+    from dnet_jax import analysis, plot
+
+    rows = [{"network": "double", "M": m, "lam_m": lam, "seed": s, "status": "done",
+             "eps_star": m + lam + 0.1 * s} for m in (2.0, 3.0) for lam in (1.0, 3.0)
+            for s in (0, 1, 2)]
+    rows += [{"network": "double", "M": 2.0, "lam_m": 1.0, "seed": 9, "status": "failed",
+              "eps_star": None},
+             {"network": "double", "M": 2.0, "lam_m": 1.0, "seed": 8, "status": "done",
+              "eps_star": float("nan")}]
+    rows += [{"network": "single-s", "M": 3.0, "lam_m": 3.0, "seed": s, "status": "done",
+              "eps_star": 0.4 + 0.01 * s} for s in (0, 1)]
+    groups = analysis.seed_means(rows, "M", "eps_star", hue="lam_m")
+    assert [g["hue"] for g in groups] == [1.0, 3.0]
+    np.testing.assert_allclose(groups[0]["x"], [2.0, 3.0])
+    np.testing.assert_allclose(groups[0]["mean"], [3.1, 4.1])
+    np.testing.assert_allclose(groups[0]["sem"], 0.1 / np.sqrt(3))  # std 0.1 over 3 seeds
+    assert groups[0]["n"].tolist() == [3, 3]
+    ref = analysis.seed_means(rows, "network", "eps_star", network="single-s")
+    np.testing.assert_allclose(ref[0]["mean"], [0.405])
+    ax = plot.failure_vs(rows, x="M", y="eps_star", hue="lam_m")
+    labels = ax.get_legend_handles_labels()[1]
+    assert sorted(labels) == sorted([r"$\lambda_m$ = 1", r"$\lambda_m$ = 3", "single S"])
