@@ -203,8 +203,17 @@ def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
                 "traceback": traceback.format_exc(limit=5), **spec}
 
 
+def _one_thread_env(env) -> dict:
+    """``env`` with XLA and BLAS held to one thread (XLA flags already there are kept)."""
+    out = dict(env)
+    out.update({k: v for k, v in ONE_THREAD.items() if k != "XLA_FLAGS"})
+    out["XLA_FLAGS"] = " ".join(f for f in (env.get("XLA_FLAGS", ""), ONE_THREAD["XLA_FLAGS"])
+                                if f)
+    return out
+
+
 def _one_thread():
-    os.environ.update(ONE_THREAD)
+    os.environ.update(_one_thread_env(os.environ))
 
 
 def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,
@@ -240,18 +249,9 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
             done(run_point(out_dir, pid, spec, protocol))
     else:
         own = executor is None
-        if own:
-            saved = {k: os.environ.get(k) for k in ONE_THREAD}
-            os.environ.update(ONE_THREAD)  # inherited by the spawned workers
-            try:
-                executor = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                               initializer=_one_thread)
-            finally:
-                for k, v in saved.items():
-                    if v is None:
-                        os.environ.pop(k, None)
-                    else:
-                        os.environ[k] = v
+        if own:  # workers start fresh interpreters; the initializer runs before any JAX work
+            executor = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
+                                           initializer=_one_thread)
         try:
             futures = [executor.submit(run_point, out_dir, pid, spec, protocol)
                        for pid, spec in todo]
