@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .network import MATRIX, SACRIFICIAL
+
 
 def curves(events) -> dict:
     """Host arrays over events: ``eps``, ``sigma`` (total, sacrificial, matrix ``Sigma_yy``),
@@ -25,6 +27,12 @@ def curves(events) -> dict:
         "n_broken": np.array([np.asarray(e.n_broken) for e in events]).reshape(-1, 2),
         "broke": np.array([bool(e.broke) for e in events]),
     }
+
+
+def intact_counts(net) -> tuple[int, int]:
+    """Intact ``(sacrificial, matrix)`` bonds of ``net`` (padding excluded)."""
+    active, kind = np.asarray(net.active), np.asarray(net.kind)
+    return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
 
 
 def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
@@ -44,8 +52,7 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
             raise ValueError("failure(events): give n_intact0 (the starting network or its "
                              "intact (sacrificial, matrix) counts), or pass a run.Run")
         if hasattr(n_intact0, "intact"):
-            active, kind = np.asarray(n_intact0.active), np.asarray(n_intact0.kind)
-            n_intact0 = (int(np.sum(active & (kind == 0))), int(np.sum(active & (kind == 1))))
+            n_intact0 = intact_counts(n_intact0)
     c = curves(events)
     eps, sig = c["eps"], c["sigma"][:, 0]
     if eps.size == 0:

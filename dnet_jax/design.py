@@ -130,7 +130,7 @@ class DesignSettings(eqx.Module):
     settings (tolerance 1e-8: the objectives to ~1e-8, ample for an optimiser; the final
     objectives are re-evaluated with it too; preconditioned by a CHOLMOD factor of the
     stress-free Hessian, 22x faster than block Jacobi for the surrogate at N_M = 48^2,
-    ``docs/engine.md``; ``"jacobi"`` where no CHOLMOD runs, e.g. on a GPU)."""
+    ``docs/results.md``; ``"jacobi"`` where no CHOLMOD runs, e.g. on a GPU)."""
 
     steps: int = eqx.field(static=True, default=100)
     learning_rate: float = eqx.field(static=True, default=0.1)

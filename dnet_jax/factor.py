@@ -105,9 +105,8 @@ def use_cholmod(mode: str = "simplicial", n_nodes: int | None = None) -> str:
     """
     import sparsax
 
-    if mode == "by_size":
-        if n_nodes is None:
-            raise ValueError('cholmod="by_size" needs n_nodes')
+    if mode == "by_size" and n_nodes is None:
+        raise ValueError('cholmod="by_size" needs n_nodes')
     mode = cholmod_for(mode, n_nodes or 0)
     if _cholmod_mode["current"] != mode:
         sparsax.set_options(supernodal=mode)

@@ -14,7 +14,8 @@ The relaxed response to a strain increment ``d`` solves the force balance to fir
 
 and the modulus is the total derivative ``G = dSigma_yy/deps = d_eps Sigma + grad_u Sigma . du``
 (affine term plus non-affine relaxation). ``H`` is never formed: a conjugate-gradient solve uses
-Hessian-vector products (``jax.jvp`` of ``jax.grad``) with a 2x2 block-Jacobi preconditioner.
+Hessian-vector products (``jax.jvp`` of ``jax.grad``) with a 2x2 block-Jacobi preconditioner
+(or a CHOLMOD factor, ``CGSettings.preconditioner``).
 Zero modes (global translations, rattlers, floppy dangling parts) are harmless: the right-hand
 side has no component along them at a force-balanced state, CG stays in the range of ``H``, and
 isolated nodes get a zero preconditioner block. No FIRE is involved: this is exact to the CG
@@ -39,7 +40,7 @@ class CGSettings(eqx.Module):
     ``preconditioner``: ``"jacobi"`` (default: the 2x2 diagonal blocks of the Hessian, runs on
     every device) or ``"cholmod"`` (a sparse Cholesky factor of the Hessian's tensile part,
     exact at a stress-free state: CG then converges in a few iterations; CPU, float64;
-    :func:`preconditioner`, measured in ``docs/engine.md``).
+    :func:`preconditioner`, measured in ``docs/results.md``).
     """
 
     rtol: float = eqx.field(static=True, default=1e-10)
@@ -152,22 +153,19 @@ def preconditioner(net: Network, positions, box, settings: CGSettings = CGSettin
         return lambda r: jnp.einsum("nij,nj->ni", blocks, r)
     from . import factor
 
-    token = factor.factorise(net, positions, box)
-    import sparsax
-
-    return lambda r: sparsax.solve_factor(token, r.reshape(-1)).reshape(r.shape)
+    pc = factor.build(net, positions, box)
+    return lambda r: factor.apply(pc, r)
 
 
 def _pcg(hvp, b, precond, settings: CGSettings):
     """The plain preconditioned CG iteration; returns ``(x, iterations, relative residual)``."""
-    apply_p = precond if callable(precond) else lambda r: jnp.einsum("nij,nj->ni", precond, r)
     dot = lambda a, c: jnp.vdot(a, c)
     b_norm = jnp.sqrt(dot(b, b))
     target = settings.rtol * b_norm
 
     x0 = jnp.zeros_like(b)
     r0 = b
-    z0 = apply_p(r0)
+    z0 = precond(r0)
     init = (x0, r0, z0, z0, dot(r0, z0), jnp.zeros((), jnp.int32))
 
     def cond(c):
@@ -181,7 +179,7 @@ def _pcg(hvp, b, precond, settings: CGSettings):
         alpha = rz / jnp.where(php != 0, php, 1.0)
         x = x + alpha * p
         r = r - alpha * hp
-        z = apply_p(r)
+        z = precond(r)
         rz_new = dot(r, z)
         p = z + (rz_new / jnp.where(rz != 0, rz, 1.0)) * p
         return x, r, z, p, rz_new, k + 1
@@ -204,11 +202,9 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
     Args:
         hvp: ``v -> H v`` on arrays shaped like ``b``.
         b: right-hand side, shape ``(n, 2)``.
-        precond: ``r -> z`` (:func:`preconditioner`) or inverse diagonal blocks, shape
-            ``(n, 2, 2)`` (it only speeds CG up, so it carries no derivative).
+        precond: ``r -> z`` (:func:`preconditioner`; it only speeds CG up, so it carries no
+            derivative).
     """
-    if not callable(precond):
-        precond = jax.lax.stop_gradient(precond)
 
     def solve(matvec, rhs):
         x, k, res = _pcg(matvec, rhs, precond, settings)

@@ -66,19 +66,24 @@ class Run(eqx.Module):
     @property
     def n_intact0(self) -> tuple[int, int]:
         """Intact ``(sacrificial, matrix)`` bonds at the start."""
-        active, kind = np.asarray(self.network.active), np.asarray(self.network.kind)
-        return (int(np.sum(active & (kind == SACRIFICIAL))),
-                int(np.sum(active & (kind == MATRIX))))
+        return analysis.intact_counts(self.network)
 
     def event_records(self) -> list:
         """The events as records with `scenes.stretch.Event`'s field names (what
         ``analysis.failure`` and the stop rule read)."""
-        return [_Row(**{k: v[i] for k, v in self.events.items()}) for i in range(self.n_events)]
+        return event_records(self.events)
 
 
 class _Row:
     def __init__(self, **kw):
         self.__dict__.update(kw)
+
+
+def event_records(events: dict) -> list:
+    """Records with `scenes.stretch.Event`'s field names, one per row of ``events`` (field ->
+    array with one row per event)."""
+    n = events["eps"].shape[0]
+    return [_Row(**{k: v[i] for k, v in events.items()}) for i in range(n)]
 
 
 def load_run(path) -> Run:

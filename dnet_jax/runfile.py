@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .io import atomic_path, provenance, read_network_group, spec_dict, write_network_group
-from .run import new_breaks
+from .run import event_records, new_breaks
 
 SCHEMA = "dnet_jax.run/1"
 # field -> (per-row shape, dtype)
@@ -235,6 +235,23 @@ def read_run(path) -> dict:
     return out
 
 
+def run_status(path) -> str:
+    """``"done"`` (the run wrote its end), ``"partial"`` (it stopped with a checkpoint to
+    resume from) or ``"todo"`` (no file, not a run file, or nothing to resume), read from
+    the file's flags alone (not its events)."""
+    try:
+        f = h5py.File(path, "r", swmr=True)
+    except (OSError, FileNotFoundError):
+        return "todo"
+    with f:
+        if f.get("run") is None or f["run"].attrs.get("schema") != SCHEMA:
+            return "todo"
+        if int(f["snapshots/end/valid"][0]):
+            return "done"
+        slots = (int(f[f"checkpoint/{k}/n_events"][0]) for k in ("0", "1"))
+        return "partial" if max(slots) >= 0 else "todo"
+
+
 def _read_events(group) -> dict:
     """Every event field; one missing from an older file (solves, factorizations,
     psd_retry) reads as zeros."""
@@ -335,15 +352,9 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
     return state
 
 
-class _Row:
-    def __init__(self, **kw):
-        self.__dict__.update(kw)
-
-
 def events_of(run: dict) -> list:
     """The events of a run read by :func:`read_run`, as records with `Event`'s field names."""
-    ev = run["events"]
-    return [_Row(**{k: ev[k][i] for k in FIELDS}) for i in range(ev["eps"].shape[0])]
+    return event_records(run["events"])
 
 
 def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):

@@ -45,8 +45,8 @@ SCHEMA = "dnet_jax.sweep/1"
 AXES = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m")
 """Network-spec fields a sweep may vary (and the seed)."""
 
-ONE_THREAD = {"XLA_FLAGS": "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1",
-              "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+ONE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+ONE_THREAD_BLAS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 class SweepError(ValueError):
@@ -154,20 +154,10 @@ def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
 
 
 def point_status(out_dir: str, pid: str) -> str:
-    """``"done"`` (the run file has its end), ``"partial"`` (a run file to resume) or
-    ``"todo"``."""
-    from .runfile import RunFileError, read_run
+    """``"done"``, ``"partial"`` or ``"todo"`` (`runfile.run_status`)."""
+    from .runfile import run_status
 
-    path = os.path.join(out_dir, "runs", f"{pid}.h5")
-    if not os.path.exists(path):
-        return "todo"
-    try:
-        run = read_run(path)
-    except RunFileError:
-        return "todo"
-    if "end" in run["snapshots"]:
-        return "done"
-    return "partial" if run["checkpoint"] is not None else "todo"
+    return run_status(os.path.join(out_dir, "runs", f"{pid}.h5"))
 
 
 def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
@@ -187,15 +177,15 @@ def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
         if status == "partial":
             runfile.resume_file(path)
         elif status == "todo":
+            net_spec = NetworkSpec(**spec)
             net_path = os.path.join(out_dir, "networks", f"{network_id(spec)}.h5")
             if os.path.exists(net_path):
                 net, _ = io.load_network(net_path)
             else:
-                net, report = build(NetworkSpec(**spec))
+                net, report = build(net_spec)
                 with atomic_path(net_path) as tmp:
-                    io.save_network(tmp, net, NetworkSpec(**spec), report)
-            runfile.stretch_to_file(net, StretchProtocol(**protocol), path,
-                                    spec=NetworkSpec(**spec))
+                    io.save_network(tmp, net, net_spec, report)
+            runfile.stretch_to_file(net, StretchProtocol(**protocol), path, spec=net_spec)
         row = summarise(load_run(path))
         return {"point": pid, "status": "done", "error": None, **row}
     except Exception as e:  # recorded in the table; the sweep goes on
@@ -203,17 +193,10 @@ def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
                 "traceback": traceback.format_exc(limit=5), **spec}
 
 
-def _one_thread_env(env) -> dict:
-    """``env`` with XLA and BLAS held to one thread (XLA flags already there are kept)."""
-    out = dict(env)
-    out.update({k: v for k, v in ONE_THREAD.items() if k != "XLA_FLAGS"})
-    out["XLA_FLAGS"] = " ".join(f for f in (env.get("XLA_FLAGS", ""), ONE_THREAD["XLA_FLAGS"])
-                                if f)
-    return out
-
-
 def _one_thread():
-    os.environ.update(_one_thread_env(os.environ))
+    """A worker's initializer: XLA and BLAS held to one thread (XLA flags set before kept)."""
+    os.environ.update(ONE_THREAD_BLAS)
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {ONE_THREAD_XLA}".strip()
 
 
 def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,

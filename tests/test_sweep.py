@@ -94,6 +94,9 @@ def test_rerun_reads_only(finished):
                             progress=False)
     assert _comparable(again) == _comparable(rows)
     assert [a["wall_s"] for a in again] == [r["wall_s"] for r in rows]  # nothing recomputed
+    assert {sweep.point_status(str(out), r["point"]) for r in rows} == {"done"}
+    (out / "runs" / "junk.h5").write_text("not hdf5")
+    assert sweep.point_status(str(out), "junk") == sweep.point_status(str(out), "nope") == "todo"
 
 
 @pytest.mark.slow  # a second stretch; run files resume bit for bit in test_runfile.py
