@@ -43,6 +43,13 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
         n_intact0: with events only: the network the run started from, or its intact bonds
             ``(sacrificial, matrix)`` (a `Run` knows them).
         g_strain: largest strain used for the initial slope ``G``.
+
+    Returns a dict: ``G`` (initial slope of ``Sigma_yy``, a fit ``G eps + b eps^2`` over the
+    elastic events up to ``g_strain``) and ``G_S``, ``G_M`` (the same fit of its sacrificial
+    and matrix parts; ``G = G_S + G_M``), ``eps_star``, ``sigma_star`` (the stress maximum:
+    failure), ``eps_drop10`` (first strain past the peak with the stress below 10 % of it),
+    ``first_break_strain``, ``f`` (fraction of sacrificial bonds broken at the peak),
+    ``broken_at_end``, and the cascades (count, sizes, strains, stress drops).
     """
     if hasattr(run, "event_records"):
         events, n_intact0 = run.event_records(), run.n_intact0
@@ -64,10 +71,10 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
         sel = np.zeros(eps.size, bool)
         sel[np.argmax(eps > 0)] = True
     if sel.sum() >= 3:  # Sigma = G eps + b eps^2: the slope at eps = 0, independent of d_eps
-        G = float(np.linalg.lstsq(np.stack([eps[sel], eps[sel] ** 2], axis=1), sig[sel],
-                                  rcond=None)[0][0])
+        G, G_S, G_M = np.linalg.lstsq(np.stack([eps[sel], eps[sel] ** 2], axis=1),
+                                      c["sigma"][sel], rcond=None)[0][0]
     else:
-        G = float(np.sum(eps[sel] * sig[sel]) / np.sum(eps[sel] ** 2))
+        G, G_S, G_M = eps[sel] @ c["sigma"][sel] / np.sum(eps[sel] ** 2)
     i = int(np.argmax(sig))
     after = np.flatnonzero((np.arange(eps.size) > i) & (sig < 0.1 * sig[i]))
     n0 = np.asarray(n_intact0, float)
@@ -75,7 +82,7 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     sizes = c["n_broken"][cascades]
     drops = (c["sigma_before"][cascades, 0] - sig[cascades])
     return {
-        "G": G,
+        "G": float(G), "G_S": float(G_S), "G_M": float(G_M),
         "eps_star": float(eps[i]),
         "sigma_star": float(sig[i]),
         "eps_drop10": float(eps[after[0]]) if after.size else float("nan"),

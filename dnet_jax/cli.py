@@ -9,6 +9,7 @@ else there (progress and warnings go to stderr).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -405,15 +406,25 @@ def cmd_sweep(args) -> int:
     grid, fixed, seeds, protocol = _sweep_definition(args)
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
-    try:
-        points = sweep.grid_points(grid, seeds, fixed)
-        manifest = sweep.open_sweep(args.output, spec_dict(protocol), points)
-    except sweep.SweepError as e:
-        raise UsageError(str(e))
-    _setup_jax()
-    t0 = time.perf_counter()
-    rows = sweep.run_sweep(args.output, manifest, workers=args.workers,
-                           progress=not args.json or sys.stderr.isatty())
+    if args.batch < 0:
+        raise UsageError(f"--batch must be >= 0, got {args.batch}")
+    if args.batch and protocol.minimiser != "fire":
+        raise UsageError("--batch runs the FIRE minimiser only (--minimiser fire)")
+    progress = not args.json or sys.stderr.isatty()
+    with contextlib.ExitStack() as stack:
+        try:
+            points = sweep.grid_points(grid, seeds, fixed)
+            executor = None
+            if args.scheduler:  # connect (or start the local cluster) before writing
+                executor = stack.enter_context(sweep.dask_executor(args.scheduler,
+                                                                   args.workers))
+            manifest = sweep.open_sweep(args.output, spec_dict(protocol), points)
+        except sweep.SweepError as e:
+            raise UsageError(str(e))
+        _setup_jax()
+        t0 = time.perf_counter()
+        rows = sweep.run_sweep(args.output, manifest, workers=args.workers,
+                               progress=progress, executor=executor, batch=args.batch)
     failed = [r for r in rows if r["status"] == "failed"]
     out = {"points": len(rows), "done": len(rows) - len(failed), "failed": len(failed),
            "table": os.path.join(args.output, "summary.csv"),
@@ -580,6 +591,14 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seeds", default=None, help="seeds, e.g. 0-4 or 0,3,5 (default 0)")
     sw.add_argument("--workers", type=_int("--workers"), default=None,
                     help="local worker processes (default: one per core; 0: in this process)")
+    sw.add_argument("--batch", type=_int("--batch"), default=0, metavar="N",
+                    help="run new points as vmapped batches of up to N networks of one kind "
+                         "and size (for a GPU; on a CPU separate processes are faster)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run the points on a Dask cluster: a scheduler's address "
+                         "(tcp://host:8786; out_dir on a file system its workers share), or "
+                         "'local' for a LocalCluster of --workers processes (needs "
+                         "dnet-jax[cluster])")
     _protocol_options(sw)
     sw.set_defaults(preset=None, dtype="float64")
     sw.add_argument("-o", "--output", required=True, help="the sweep's directory")

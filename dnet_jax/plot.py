@@ -200,21 +200,35 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
     """The paper's Fig. 4 from a sweep table: ``y`` (default ``eps_star``; ``sigma_star``,
     ``f``, ...) of the double networks against ``x``, one curve per ``hue`` value, with error
     bars (standard error over seeds, `analysis.seed_means`), and the single networks of
-    ``references`` in the table as horizontal lines with their standard-error band."""
+    ``references`` in the table with their standard-error band: dashed (single S) and dotted
+    (single M) curves against ``x`` where the table has them at several ``x`` (the single
+    sacrificial network of each ``M`` is another network), horizontal lines where at one; one
+    per ``hue`` value where they have several (the single matrix network of each ``lam_m``).
+    """
     from .analysis import seed_means
 
     ax = _axes(ax)
+    fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
     for g in seed_means(rows, x, y, hue):
         v = g["hue"]
-        label = None if v is None else f"{LABELS.get(hue, hue)} = " + (
-            f"{v:g}" if isinstance(v, (int, float)) else str(v))
+        label = None if v is None else f"{LABELS.get(hue, hue)} = {fmt(v)}"
         ax.errorbar(g["x"], g["mean"], yerr=np.nan_to_num(g["sem"]), marker="o", capsize=3,
                     label=label)
     for k, name in enumerate(references):
-        for g in seed_means(rows, "network", y, None, network=name):
-            m, s = float(g["mean"][0]), float(np.nan_to_num(g["sem"][0]))
-            line = ax.axhline(m, ls="--", color=f"C{7 + k}", label=f"single {name[-1].upper()}")
-            ax.axhspan(m - s, m + s, color=line.get_color(), alpha=0.15)
+        groups = seed_means(rows, x, y, hue, network=name)
+        for j, g in enumerate(groups):
+            label = f"single {name[-1].upper()}"
+            if len(groups) > 1:
+                label += f" ({LABELS.get(hue, hue)} = {fmt(g['hue'])})"
+            m, s = g["mean"], np.nan_to_num(g["sem"])
+            style = {"ls": "--:"[k % 2], "color": f"C{(7 + 3 * k + j) % 10}", "label": label}
+            if len(m) > 1:
+                line, = ax.plot(g["x"], m, **style)
+                ax.fill_between(g["x"], m - s, m + s, color=line.get_color(), alpha=0.15)
+            else:
+                line = ax.axhline(float(m[0]), **style)
+                ax.axhspan(float(m[0] - s[0]), float(m[0] + s[0]), color=line.get_color(),
+                           alpha=0.15)
     ax.set_xlabel(LABELS.get(x, x))
     ax.set_ylabel(LABELS.get(y, y))
     if ax.get_legend_handles_labels()[0]:

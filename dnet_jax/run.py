@@ -164,7 +164,7 @@ class Recorder:
                    provenance=self.provenance)
 
 
-_FAILURE = ("G", "eps_star", "sigma_star", "eps_drop10", "first_break_strain", "f",
+_FAILURE = ("G", "G_S", "G_M", "eps_star", "sigma_star", "eps_drop10", "first_break_strain", "f",
             "n_cascades")
 _WORK = ("events", "break_events", "relaxations", "fire_steps", "solves", "factorizations",
          "psd_retries", "unconverged_events", "converged", "wall_s")

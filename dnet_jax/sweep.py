@@ -32,6 +32,7 @@ Examples:
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import hashlib
 import itertools
@@ -167,77 +168,220 @@ def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
         import jax
 
         jax.config.update("jax_enable_x64", True)
-        from . import io, runfile
-        from .generate import NetworkSpec, build
-        from .run import load_run, summarise
+        from . import runfile
+        from .generate import NetworkSpec
         from .scenes import StretchProtocol
 
-        path = os.path.join(out_dir, "runs", f"{pid}.h5")
+        path = _run_path(out_dir, pid)
         status = point_status(out_dir, pid)
         if status == "partial":
             runfile.resume_file(path)
         elif status == "todo":
-            net_spec = NetworkSpec(**spec)
-            net_path = os.path.join(out_dir, "networks", f"{network_id(spec)}.h5")
-            if os.path.exists(net_path):
-                net, _ = io.load_network(net_path)
-            else:
-                net, report = build(net_spec)
-                with atomic_path(net_path) as tmp:
-                    io.save_network(tmp, net, net_spec, report)
-            runfile.stretch_to_file(net, StretchProtocol(**protocol), path, spec=net_spec)
-        row = summarise(load_run(path))
-        return {"point": pid, "status": "done", "error": None, **row}
+            runfile.stretch_to_file(_network(out_dir, spec), StretchProtocol(**protocol), path,
+                                    spec=NetworkSpec(**spec))
+        return _row(out_dir, pid)
     except Exception as e:  # recorded in the table; the sweep goes on
-        return {"point": pid, "status": "failed", "error": f"{type(e).__name__}: {e}",
-                "traceback": traceback.format_exc(limit=5), **spec}
+        return _failed(pid, spec, e)
 
 
-def _one_thread():
-    """A worker's initializer: XLA and BLAS held to one thread (XLA flags set before kept)."""
-    os.environ.update(ONE_THREAD_BLAS)
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {ONE_THREAD_XLA}".strip()
+def _run_path(out_dir, pid):
+    return os.path.join(out_dir, "runs", f"{pid}.h5")
+
+
+def _row(out_dir, pid):
+    from .run import load_run, summarise
+
+    return {"point": pid, "status": "done", "error": None,
+            **summarise(load_run(_run_path(out_dir, pid)))}
+
+
+def _failed(pid, spec, e):
+    return {"point": pid, "status": "failed", "error": f"{type(e).__name__}: {e}",
+            "traceback": traceback.format_exc(limit=5), **spec}
+
+
+def _network(out_dir, spec):
+    """The point's network: read from the sweep's ``networks/``, or generated and saved
+    there."""
+    from . import io
+    from .generate import NetworkSpec, build
+
+    net_path = os.path.join(out_dir, "networks", f"{network_id(spec)}.h5")
+    if os.path.exists(net_path):
+        return io.load_network(net_path)[0]
+    net_spec = NetworkSpec(**spec)
+    net, report = build(net_spec)
+    with atomic_path(net_path) as tmp:
+        io.save_network(tmp, net, net_spec, report)
+    return net
+
+
+def batches(points: list[tuple[str, dict]], size: int) -> list[list[tuple[str, dict]]]:
+    """Points grouped for vmapped batches of at most ``size``: points of one network kind and
+    size together (their padded shapes are close), in the points' order otherwise.
+
+    Examples:
+        >>> pts = [("a", {"network": "double", "n_matrix": 400}),
+        ...        ("b", {"network": "single-s", "n_matrix": 400}),
+        ...        ("c", {"network": "double", "n_matrix": 400})]
+        >>> [[pid for pid, _ in b] for b in batches(pts, 2)]
+        [['a', 'c'], ['b']]
+    """
+    groups = {}
+    for pid, spec in points:
+        groups.setdefault((spec["network"], spec["n_matrix"]), []).append((pid, spec))
+    return [g[k:k + size] for g in groups.values() for k in range(0, len(g), size)]
+
+
+def run_batch(out_dir: str, points: list[tuple[str, dict]], protocol: dict) -> list[dict]:
+    """Stretch ``points`` (new ones: nothing run yet) as one vmapped batch
+    (`scenes.stretch.stretch_batch`, the networks padded to a common shape by
+    `network.stack`), each member writing its own run file as it goes; returns their rows.
+    A killed batch leaves partial run files, which :func:`run_point` resumes one by one. A
+    batch that fails gives every member a failed row."""
+    try:
+        import jax
+
+        jax.config.update("jax_enable_x64", True)
+        from .generate import NetworkSpec
+        from .network import stack
+        from .runfile import RunWriter
+        from .scenes import StretchProtocol
+        from .scenes.stretch import stretch_batch
+
+        proto = StretchProtocol(**protocol)
+        if proto.minimiser != "fire":
+            raise SweepError("a vmapped batch runs the FIRE minimiser only (CHOLMOD has no "
+                             "batched solve); use worker processes for Newton")
+        nets = [_network(out_dir, spec) for _, spec in points]
+        with contextlib.ExitStack() as stack_:
+            writers = [stack_.enter_context(RunWriter(_run_path(out_dir, pid), net, proto,
+                                                      NetworkSpec(**spec)))
+                       for (pid, spec), net in zip(points, nets)]
+            stretch_batch(stack(nets), proto,
+                          callback=lambda i, st, ev, wall: writers[i].write(st.unpad(), ev, wall))
+            for w in writers:
+                w.finish()
+        return [_row(out_dir, pid) for pid, _ in points]
+    except Exception as e:
+        return [_failed(pid, spec, e) for pid, spec in points]
+
+
+def _worker_init():
+    """A local worker's initializer: XLA and BLAS held to one thread (XLA flags set before
+    kept), and a watchdog that ends the worker when the sweep's process dies (a killed
+    ``dnet sweep`` leaves no worker running on; the run file keeps all but the events since
+    its last checkpoint)."""
+    import threading
+    import time
+
+    os.environ.update(_one_thread_env())
+    parent = os.getppid()
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="dnet-parent-watchdog").start()
+
+
+def _one_thread_env() -> dict:
+    return {**ONE_THREAD_BLAS,
+            "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {ONE_THREAD_XLA}".strip()}
+
+
+@contextlib.contextmanager
+def dask_executor(scheduler: str, workers: int | None = None, processes: bool = True,
+                  timeout: float = 30.0):
+    """A ``concurrent.futures`` executor on a Dask cluster, for :func:`run_sweep`.
+
+    ``scheduler``: the address of a running scheduler (``"tcp://host:8786"``, for example
+    one that dask-jobqueue started on Slurm; its workers must see ``out_dir`` on a shared file
+    system and import the same dnet_jax), or ``"local"``: a ``LocalCluster`` of ``workers``
+    worker processes on this machine (default one per core), one thread each, with XLA and
+    BLAS held to one thread. ``processes=False`` runs the local workers as threads of this
+    process (tests: they share its compiled events). A scheduler that does not answer within
+    ``timeout`` seconds is a :class:`SweepError`.
+
+    Needs Dask's ``distributed`` (``pip install 'dnet-jax[cluster]'``).
+    """
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise SweepError("a Dask scheduler needs Dask's distributed package: "
+                         "pip install 'dnet-jax[cluster]'")
+    if scheduler == "local":
+        n = workers or os.cpu_count()
+        kwargs = {"env": _one_thread_env()} if processes else {}
+        with LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
+                          dashboard_address=None, **kwargs) as cluster, \
+                Client(cluster) as client:
+            yield client.get_executor()
+    else:
+        try:
+            client = Client(scheduler, timeout=timeout)
+        except (OSError, TimeoutError, ValueError) as e:
+            raise SweepError(f"scheduler {scheduler!r}: cannot connect ({e})")
+        with client:
+            yield client.get_executor()
+
+
+def _run_unit(out_dir, points, protocol, batched):
+    if batched:
+        return run_batch(out_dir, points, protocol)
+    return [run_point(out_dir, pid, spec, protocol) for pid, spec in points]
 
 
 def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,
-              executor=None) -> list[dict]:
+              executor=None, batch: int = 0) -> list[dict]:
     """Run every point of ``manifest`` in ``out_dir`` and write ``summary.csv``; returns the
     rows (in the manifest's order).
 
     ``workers``: local worker processes (default: one per core; 0: in this process, one
     after the other). ``executor``: any ``concurrent.futures``-style executor instead (for
-    example a Dask ``distributed.Client``'s ``get_executor()``).
+    example :func:`dask_executor`'s). ``batch``: run the points not started yet as vmapped
+    batches of up to this many (:func:`batches`, :func:`run_batch`; for a device: on a CPU
+    separate processes are faster), each batch one task; 0: one point a task.
     """
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing as mp
 
+    if not (isinstance(batch, int) and batch >= 0):
+        raise SweepError(f"batch must be an integer >= 0, got {batch!r}")
     protocol = manifest["protocol"]
     todo = list(manifest["points"].items())
+    units = [([p], False) for p in todo]
+    if batch:
+        new = [p for p in todo if point_status(out_dir, p[0]) == "todo"]
+        units = [([p], False) for p in todo if p not in new] + \
+            [(b, True) for b in batches(new, batch)]
     rows = {}
     bar = None
     if progress:
         from tqdm import tqdm
         bar = tqdm(total=len(todo), unit="point", desc="sweep", dynamic_ncols=True)
 
-    def done(row):
-        rows[row["point"]] = row
+    def done(unit_rows):
+        for row in unit_rows:
+            rows[row["point"]] = row
         if bar is not None:
             failed = sum(r["status"] == "failed" for r in rows.values())
             bar.set_postfix_str(f"failed {failed}", refresh=False)
-            bar.update(1)
+            bar.update(len(unit_rows))
 
     workers = os.cpu_count() if workers is None else workers
     if executor is None and workers == 0:
-        for pid, spec in todo:
-            done(run_point(out_dir, pid, spec, protocol))
+        for points, batched in units:
+            done(_run_unit(out_dir, points, protocol, batched))
     else:
         own = executor is None
         if own:  # workers start fresh interpreters; the initializer runs before any JAX work
             executor = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                           initializer=_one_thread)
+                                           initializer=_worker_init)
         try:
-            futures = [executor.submit(run_point, out_dir, pid, spec, protocol)
-                       for pid, spec in todo]
+            futures = [executor.submit(_run_unit, out_dir, points, protocol, batched)
+                       for points, batched in units]
             for fut in as_completed(futures):
                 done(fut.result())
         finally:

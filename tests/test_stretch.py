@@ -234,8 +234,13 @@ def test_initial_slope_equals_the_linear_response_modulus(double_net):
     from dnet_jax import analysis, response
     _, events = stretch(double_net, StretchProtocol(d_eps=1e-3, force_tol=1e-10,
                                                     max_strain=0.01))
-    G = analysis.failure(events, (1, 1))["G"]
-    assert abs(G / float(response.moduli(double_net).G) - 1) < 1e-4
+    out = analysis.failure(events, (1, 1))
+    exact = response.moduli(double_net)
+    assert abs(out["G"] / float(exact.G) - 1) < 1e-4
+    # the sacrificial and matrix parts of the slope (Fig. 4e-f: G_S / G_D), same accuracy
+    assert abs(out["G_S"] / float(exact.G_sacrificial) - 1) < 1e-4
+    assert abs(out["G_M"] / float(exact.G_matrix) - 1) < 1e-4
+    assert out["G_S"] + out["G_M"] == pytest.approx(out["G"], rel=1e-12)
 
 
 @pytest.mark.slow

@@ -143,7 +143,8 @@ def test_foreign_directory_and_other_protocol_refused(finished, tmp_path):
 def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     out = tmp_path / "sw"
     for args in (["--M", "0.5"], ["--seeds", "4-1"], ["--d-eps", "-1"],
-                 ["--M", "3", "3"], ["--workers", "-1"]):
+                 ["--M", "3", "3"], ["--workers", "-1"], ["--batch", "-2"],
+                 ["--batch", "2", "--minimiser", "newton"]):
         assert main(["sweep", *args, "-o", str(out)]) == 2, args
         assert not out.exists()
     bad = tmp_path / "bad.toml"
@@ -191,3 +192,109 @@ def test_seed_means_and_the_fig4_plot():
     ax = plot.failure_vs(rows, x="M", y="eps_star", hue="lam_m")
     labels = ax.get_legend_handles_labels()[1]
     assert sorted(labels) == sorted([r"$\lambda_m$ = 1", r"$\lambda_m$ = 3", "single S"])
+    assert ax.lines[-1].get_ydata()[0] == pytest.approx(0.405)  # one M: a horizontal line
+    # single S at two M: a curve against M; single M at two lam_m: one line for each
+    rows += [{"network": "single-s", "M": 2.0, "lam_m": 3.0, "seed": 0, "status": "done",
+              "eps_star": 0.5}]
+    rows += [{"network": "single-m", "M": 3.0, "lam_m": lam, "seed": 0, "status": "done",
+              "eps_star": lam} for lam in (1.0, 3.0)]
+    ax = plot.failure_vs(rows, x="M", y="eps_star", hue="lam_m")
+    lines = {l.get_label(): l for l in ax.lines}
+    np.testing.assert_allclose(lines["single S"].get_xdata(), [2.0, 3.0])
+    np.testing.assert_allclose(lines["single S"].get_ydata(), [0.5, 0.405])
+    for lam in (1, 3):
+        assert lines[rf"single M ($\lambda_m$ = {lam})"].get_ydata()[0] == lam
+
+
+def test_dask_cluster_gives_the_same_table(finished, tmp_path):
+    """The Dask backend (a LocalCluster; its workers as threads here, so they share this
+    process's compiled event) runs the same points to the same table."""
+    pytest.importorskip("distributed")
+    out, rows = finished
+    with sweep.dask_executor("local", workers=1, processes=False) as executor:
+        got = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), executor=executor,
+                              progress=False)
+    assert _comparable(got) == _comparable(rows)
+    with pytest.raises(sweep.SweepError, match="cannot connect"):
+        with sweep.dask_executor("nonsense://host:8786", timeout=1):
+            pass
+
+
+@pytest.mark.slow  # two Dask worker processes, each compiling the event
+def test_dask_worker_processes_give_the_same_table(finished, tmp_path):
+    out, rows = finished
+    with sweep.dask_executor("local", workers=2) as executor:
+        got = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), executor=executor,
+                              progress=False)
+    assert _comparable(got) == _comparable(rows)
+
+
+def test_vmapped_batch_gives_the_same_table(finished, tmp_path):
+    """Both points as one vmapped batch (`--batch 2`): the same events as the separate runs
+    (strains to 1e-12, counts exactly; the batch's reductions may order sums differently, so
+    floats to 1e-7 relative), and run files that read back like a single run's."""
+    out, rows = finished
+    got = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), workers=0, progress=False,
+                          batch=2)
+    assert [r["status"] for r in got] == ["done", "done"], [r["error"] for r in got]
+    for a, b in zip(_comparable(got), _comparable(rows)):
+        assert a.keys() == b.keys()
+        for k in a:
+            if isinstance(b[k], float):
+                assert a[k] == pytest.approx(b[k], rel=1e-7, abs=1e-12), k
+            else:
+                assert a[k] == b[k], k
+    for r in got:
+        one = runfile.read_run(str(tmp_path / "runs" / f"{r['point']}.h5"))
+        ref = runfile.read_run(str(out / "runs" / f"{r['point']}.h5"))
+        for name in ("bond", "event", "kind"):
+            assert one["breaks"][name].tolist() == ref["breaks"][name].tolist()
+    with pytest.raises(sweep.SweepError, match="batch"):
+        sweep.run_sweep(str(tmp_path), _prepare(tmp_path), workers=0, batch=-1)
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return "\nState:\tZ" not in f.read()
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
+def test_workers_end_when_the_sweep_process_is_killed(tmp_path):
+    """`kill -9` of the process running a sweep: its local workers notice and exit (they
+    would otherwise run their points on, writing files nobody reads)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    pidfile = tmp_path / "worker.pid"
+    script = tmp_path / "parent.py"  # a file: spawned workers import its ``work``
+    script.write_text(f"""
+import os, time, multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor
+from dnet_jax.sweep import _worker_init
+def work(path):
+    open(path, "w").write(str(os.getpid()))
+    time.sleep(120)
+if __name__ == "__main__":
+    ex = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+    ex.submit(work, {str(pidfile)!r}).result()
+""")
+    parent = subprocess.Popen([sys.executable, str(script)])
+    try:
+        t0 = time.time()
+        while not (pidfile.exists() and pidfile.read_text()) and time.time() - t0 < 60:
+            time.sleep(0.2)
+        worker = int(pidfile.read_text())
+        assert _alive(worker)
+        parent.send_signal(signal.SIGKILL)
+        parent.wait()
+        t0 = time.time()
+        while _alive(worker) and time.time() - t0 < 10:
+            time.sleep(0.2)
+        assert not _alive(worker)
+    finally:
+        parent.kill()

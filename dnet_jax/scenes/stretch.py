@@ -57,6 +57,16 @@ class StretchState(eqx.Module):
     break_ratio: Float[Array, " b"]
     velocity: Float[Array, "n 2"]
 
+    def unpad(self) -> "StretchState":
+        """The state without the padding of `network.pad` (host-side; one member of a
+        batch, e.g. ``tree_map(lambda x: x[i], states)``)."""
+        from ..network import unpad
+
+        net = unpad(self.network)
+        n, b = net.n_nodes, net.n_bonds
+        return StretchState(net, self.positions[:n], self.eps, self.done,
+                            self.break_ratio[:b], self.velocity[:n])
+
 
 class Event(eqx.Module):
     """One recorded equilibrium (after a plain step, or after a break and its cascade).
@@ -443,7 +453,7 @@ advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))
 
 
 def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol(),
-                  compact: bool = True):
+                  compact: bool = True, callback=None):
     """Stretch a batch of networks (stacked along axis 0, e.g. by `network.stack` or by
     ``jax.vmap``-style parameter sets) with one vmapped event per call; each member follows
     its own events and stops by its own rule.
@@ -452,6 +462,10 @@ def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol(),
     still rides along (zero-length steps). With ``compact`` the batch is cut down to its
     running members whenever at most half of it is still running, so finished members stop
     costing work; that recompiles ``advance_batch`` at most ``log2(batch)`` times.
+
+    ``callback``: optional ``f(i, state, event, wall_s)`` called after each event of member
+    ``i`` with its state (host arrays, padded as in ``nets``; `StretchState.unpad`), its
+    event and the wall time of the batched call (writing run files, progress).
 
     Returns ``(states, histories)``: the batched final state (all members, in input order) and
     one event list per member.
@@ -470,12 +484,18 @@ def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol(),
                                       final, state)
 
     while not all(done):
+        t = time.perf_counter()
         state, ev = advance_host(state, protocol, batched=True)
         ev = jax.device_get(ev)
+        wall = time.perf_counter() - t
+        host = jax.device_get(state) if callback is not None else None
         for j, i in enumerate(members):
             if not done[i]:
                 histories[i].append(jax.tree_util.tree_map(lambda x: x[j], ev))
                 done[i] = rules[i].update(histories[i][-1])
+                if callback is not None:
+                    callback(i, jax.tree_util.tree_map(lambda x: x[j], host), histories[i][-1],
+                             wall)
         state = eqx.tree_at(lambda s: s.done, state, jnp.asarray([done[i] for i in members]))
         running = [j for j, i in enumerate(members) if not done[i]]
         if compact and running and 2 * len(running) <= len(members):
