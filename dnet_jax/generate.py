@@ -297,8 +297,7 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
     if spec.z_m is not None:
         keep = dilute(kind, n_m, spec.z_m, k_z)
         pairs, lengths, kind = pairs[keep], lengths[keep], kind[keep]
-    mu = np.where(kind == SACRIFICIAL, spec.mu_s, spec.mu_m)
-    lam = np.where(kind == SACRIFICIAL, spec.lam_s, spec.lam_m)
+    mu, lam = _bond_parameters(kind, spec)
     n = positions.shape[0]
     in_s = np.zeros(n, bool)
     in_s[: n_s if spec.network != "single-m" else 0] = True
@@ -306,6 +305,34 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
     net = make_network(positions / side, side * np.eye(2), pairs, lengths, mu, lam, kind,
                        in_sacrificial=in_s, in_matrix=in_m, dtype=jnp.float64)
     return net, report
+
+
+BOND_PARAMETERS = ("mu_s", "lam_s", "mu_m", "lam_m")
+"""Spec fields that set bond values only: the packing, bonds and rest lengths do not depend
+on them (:func:`with_bond_parameters`)."""
+
+
+def _bond_parameters(kind, spec):
+    kind = np.asarray(kind)
+    return (np.where(kind == SACRIFICIAL, spec.mu_s, spec.mu_m),
+            np.where(kind == SACRIFICIAL, spec.lam_s, spec.lam_m))
+
+
+def with_bond_parameters(net: Network, spec: NetworkSpec) -> Network:
+    """``net`` with the stiffnesses and thresholds of ``spec`` (``BOND_PARAMETERS``): for a
+    network built from a spec that differs from ``spec`` in those fields only, this is
+    ``build(spec)[0]``, bit for bit, without packing again (sweeps over ``mu_m`` or ``lam_m``
+    share one packing).
+
+    Examples:
+        >>> net, _ = build(NetworkSpec(network="single-s", n_matrix=64, M=2.0, seed=1))
+        >>> soft = with_bond_parameters(net, NetworkSpec(network="single-s", n_matrix=64,
+        ...                                               M=2.0, seed=1, mu_s=0.5))
+        >>> float(soft.mu[0]), float(net.mu[0])
+        (0.5, 1.0)
+    """
+    mu, lam = _bond_parameters(net.kind, spec)
+    return net.with_params(mu=jnp.asarray(mu, net.mu.dtype), lam=jnp.asarray(lam, net.lam.dtype))
 
 
 def double_network(seed: int = 0, **kwargs) -> Network:

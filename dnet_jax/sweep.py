@@ -5,9 +5,11 @@ A sweep is what the paper's Fig. 4 needs: the stretch to failure of many network
 one directory::
 
     manifest.json            schema, protocol, and every point (id -> network spec)
-    networks/<net_id>.h5     each network, generated once per (spec, seed)
+    networks/<geometry>.h5   each packing, generated once per spec and seed (points that
+                             differ only in bond stiffness or threshold share it)
     runs/<point_id>.h5       each point's run file (`runfile`: written as it goes, resumable)
     summary.csv              one row per point: id, status, error, then `run.summarise`'s row
+    jax_cache/               compiled events, shared by the workers and by reruns
 
 A point's id is a hash of its spec and the protocol, so the same point always lands in the same
 file. Rerunning a sweep skips finished points, resumes interrupted ones from their run files
@@ -47,6 +49,7 @@ AXES = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m")
 """Network-spec fields a sweep may vary (and the seed)."""
 
 ONE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+WORKER_ENV = "DNET_SWEEP_WORKER"  # "1" in the sweep's own worker processes
 ONE_THREAD_BLAS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
@@ -117,8 +120,13 @@ def point_id(spec: dict, protocol: dict) -> str:
     return _digest({"spec": spec, "protocol": protocol})
 
 
-def network_id(spec: dict) -> str:
-    return _digest(spec)
+def geometry_id(spec: dict) -> str:
+    """The file name stem of a point's network: a hash of its spec without the bond
+    parameters (`generate.BOND_PARAMETERS`), so points differing only in ``mu_m``, ``lam_m``,
+    ... share one generated network."""
+    from .generate import BOND_PARAMETERS
+
+    return _digest({k: v for k, v in spec.items() if k not in BOND_PARAMETERS})
 
 
 def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
@@ -168,6 +176,7 @@ def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
         import jax
 
         jax.config.update("jax_enable_x64", True)
+        _compile_cache(out_dir)
         from . import runfile
         from .generate import NetworkSpec
         from .scenes import StretchProtocol
@@ -201,19 +210,33 @@ def _failed(pid, spec, e):
 
 
 def _network(out_dir, spec):
-    """The point's network: read from the sweep's ``networks/``, or generated and saved
-    there."""
+    """The point's network: its geometry read from the sweep's ``networks/`` (or generated
+    and saved there), with the point's bond parameters."""
     from . import io
-    from .generate import NetworkSpec, build
+    from .generate import NetworkSpec, build, with_bond_parameters
 
-    net_path = os.path.join(out_dir, "networks", f"{network_id(spec)}.h5")
-    if os.path.exists(net_path):
-        return io.load_network(net_path)[0]
     net_spec = NetworkSpec(**spec)
-    net, report = build(net_spec)
-    with atomic_path(net_path) as tmp:
-        io.save_network(tmp, net, net_spec, report)
-    return net
+    path = os.path.join(out_dir, "networks", f"{geometry_id(spec)}.h5")
+    if os.path.exists(path):
+        net = io.load_network(path)[0]
+    else:
+        net, report = build(net_spec)
+        with atomic_path(path) as tmp:
+            io.save_network(tmp, net, net_spec, report)
+    return with_bond_parameters(net, net_spec)
+
+
+def _compile_cache(out_dir):
+    """In a worker process (local or a LocalCluster's), JAX's persistent compilation cache in
+    ``out_dir/jax_cache`` (unless one is set): points with one network shape (``mu_m`` or
+    ``lam_m`` variants of one geometry), reruns and resumed points load their compiled events
+    instead of compiling them again, also in other workers (the first event of a FIRE run:
+    18 s to 5 s at 400 nodes; Newton 40 s to 11 s). The calling process's configuration is
+    left alone (its own in-memory cache serves it)."""
+    import jax
+
+    if os.environ.get(WORKER_ENV) == "1" and not jax.config.jax_compilation_cache_dir:
+        jax.config.update("jax_compilation_cache_dir", os.path.join(out_dir, "jax_cache"))
 
 
 def batches(points: list[tuple[str, dict]], size: int) -> list[list[tuple[str, dict]]]:
@@ -243,6 +266,7 @@ def run_batch(out_dir: str, points: list[tuple[str, dict]], protocol: dict) -> l
         import jax
 
         jax.config.update("jax_enable_x64", True)
+        _compile_cache(out_dir)
         from .generate import NetworkSpec
         from .network import stack
         from .runfile import RunWriter
@@ -287,7 +311,7 @@ def _worker_init():
 
 
 def _one_thread_env() -> dict:
-    return {**ONE_THREAD_BLAS,
+    return {**ONE_THREAD_BLAS, WORKER_ENV: "1",
             "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {ONE_THREAD_XLA}".strip()}
 
 

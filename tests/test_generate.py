@@ -22,6 +22,18 @@ def test_same_seed_is_bitwise_identical(double_built, double_net, sacrificial_ne
             assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(stored, f))), f
 
 
+def test_bond_parameters_do_not_enter_the_geometry(double_built):
+    """The stored double network (lam_m = 3) with another mu_m and lam_m set afterwards is,
+    bit for bit, the network generated with them: sweeps over mu_m, lam_m share a packing."""
+    spec = generate.NetworkSpec(network="double", seed=11, **{**SMALL, "mu_m": 0.5,
+                                                              "lam_m": 1.5})
+    again = generate.build(spec)[0]
+    shared = generate.with_bond_parameters(double_built[0], spec)
+    for f in FIELDS:
+        assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(shared, f))), f
+    assert float(shared.mu[shared.kind == MATRIX][0]) == 0.5
+
+
 @pytest.mark.slow
 def test_different_seed_differs(double_net):
     other = generate.build(generate.NetworkSpec(network="double", seed=12, **SMALL))[0]

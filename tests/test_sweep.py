@@ -1,23 +1,20 @@
 """Sweeps: grids, the sweep directory, resuming, the table, and the ``dnet sweep`` command.
 
 The sweeps run two points, the double test network (N_M = 400, seed 11) with lam_m = 3 and
-with lam_m = 2.5, under the run-file tests' protocol. Their network files are put where the
-sweep keeps its networks (the second is the first with the matrix thresholds changed, which
-is what generation gives: thresholds do not enter the packing), so nothing is generated and
-both points share one compiled event.
+with lam_m = 2.5, under the run-file tests' protocol. The network file is put where the sweep
+keeps its networks (both points share it: thresholds do not enter the packing), so nothing is
+generated and both points share one compiled event.
 """
 
 import json
 import os
 
-import jax.numpy as jnp
 import pytest
 
 from dnet_jax import io, runfile, sweep
 from dnet_jax.cli import main
 from dnet_jax.generate import NetworkSpec
 from dnet_jax.io import spec_dict
-from dnet_jax.network import MATRIX
 from dnet_jax.scenes import StretchProtocol
 
 from conftest import NETWORK_FILES, SMALL
@@ -37,10 +34,10 @@ def _prepare(out):
     protocol = spec_dict(StretchProtocol(**PROTO))
     manifest = sweep.open_sweep(str(out), protocol, _points())
     net, _ = io.load_network(NETWORK_FILES["double"])
-    for spec in _points():
-        lam = jnp.where(net.kind == MATRIX, spec["lam_m"], net.lam)
-        io.save_network(os.path.join(out, "networks", f"{sweep.network_id(spec)}.h5"),
-                        net.with_params(lam=lam), NetworkSpec(**spec))
+    ids = {sweep.geometry_id(spec) for spec in _points()}
+    assert len(ids) == 1  # one packing for both thresholds
+    io.save_network(os.path.join(out, "networks", f"{ids.pop()}.h5"), net,
+                    NetworkSpec(**_points()[0]))
     return manifest
 
 
