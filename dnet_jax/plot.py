@@ -192,7 +192,7 @@ def design_front(amplitude, stiffness, ax=None, label=None, style="o",
 
 LABELS = {"eps_star": r"$\epsilon^*$", "sigma_star": r"$\Sigma^*$ ($\mu_s$)", "f": "$f$",
           "G": r"$G$ ($\mu_s$)", "M": "$M$", "mu_m": r"$\mu_m$", "lam_m": r"$\lambda_m$",
-          "z_m": "$z_m$", "n_matrix": "$N_M$"}
+          "z_m": "$z_m$", "n_matrix": "$N_M$", "G_S/G_D": "$G_S / G_D$"}
 
 
 def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m", ax=None,
@@ -234,3 +234,19 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
     if ax.get_legend_handles_labels()[0]:
         ax.legend()
     return ax
+
+
+def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
+    """The paper's Fig. 4 columns from a sweep table: failure strain ``eps*``, failure stress
+    ``Sigma*`` and the sacrificial share of the modulus ``G_S / G_D`` (double networks; the
+    table's ``G_S / G``) against ``x``, one curve per ``hue`` value (:func:`failure_vs`).
+    ``axes``: three axes (default: a new 1 x 3 figure). Returns the axes."""
+    if axes is None:
+        import matplotlib.pyplot as plt
+        _, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
+    share = [{**r, "G_S/G_D": r["G_S"] / r["G"]} for r in rows
+             if r.get("network") == "double" and r.get("G") and r.get("G_S") is not None]
+    failure_vs(rows, x=x, y="eps_star", hue=hue, ax=axes[0])
+    failure_vs(rows, x=x, y="sigma_star", hue=hue, ax=axes[1])
+    failure_vs(share, x=x, y="G_S/G_D", hue=hue, ax=axes[2], references=())
+    return axes

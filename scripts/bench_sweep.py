@@ -9,7 +9,7 @@ point generates its network, compiles its event (network shapes differ) and stre
 failure, so the times include everything a user waits for (and the cluster's start). Reported:
 wall time, points per hour and the ratio to the first backend.
 
-    python scripts/bench_sweep.py [--n 32] [--M 2.5 3] [--seeds 0-1] [--preset fast]
+    python scripts/bench_sweep.py [--n 32] [--M 2.5 3] [--lam-m 3] [--seeds 0-1] [--preset fast]
         [--workers 2] [--batch 4] [--backends one processes dask batch]
         [-o out/bench_sweep.json]
 """
@@ -29,6 +29,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=32)
     ap.add_argument("--M", nargs="+", default=["2.5", "3"])
+    ap.add_argument("--lam-m", default="3", help="matrix threshold of every point")
     ap.add_argument("--seeds", default="0-1")
     ap.add_argument("--preset", default="fast")
     ap.add_argument("--workers", type=int, default=2)
@@ -48,8 +49,8 @@ def main():
         out = tempfile.mkdtemp(prefix="bench-sweep-")
         shutil.rmtree(out)
         cmd = [sys.executable, "-m", "dnet_jax.cli", "sweep", "--n-matrix", str(args.n ** 2),
-               "--M", *args.M, "--seeds", args.seeds, "--preset", args.preset,
-               *backend_args[backend], "-o", out, "--json"]
+               "--M", *args.M, "--lam-m", args.lam_m, "--seeds", args.seeds,
+               "--preset", args.preset, *backend_args[backend], "-o", out, "--json"]
         t = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True)
         wall = time.perf_counter() - t

@@ -201,6 +201,11 @@ def test_seed_means_and_the_fig4_plot():
     np.testing.assert_allclose(lines["single S"].get_ydata(), [0.5, 0.405])
     for lam in (1, 3):
         assert lines[rf"single M ($\lambda_m$ = {lam})"].get_ydata()[0] == lam
+    for r in rows:
+        r.update(G=2.0, G_S=1.5 if r["M"] == 2.0 else 1.0)
+    axes = plot.failure_panels(rows, x="M", hue="lam_m")
+    share = axes[2].containers[0].lines[0]  # the first lam_m curve's markers
+    np.testing.assert_allclose(share.get_ydata(), [0.75, 0.5])
 
 
 def test_dask_cluster_gives_the_same_table(finished, tmp_path):
