@@ -23,15 +23,18 @@ def test_same_seed_is_bitwise_identical(double_built, double_net, sacrificial_ne
 
 
 def test_bond_parameters_do_not_enter_the_geometry(double_built):
-    """The stored double network (lam_m = 3) with another mu_m and lam_m set afterwards is,
-    bit for bit, the network generated with them: sweeps over mu_m, lam_m share a packing."""
+    """The stored double network with other bond parameters set afterwards is, bit for bit,
+    the network generated with them: sweeps over mu_m, lam_m (and mu_s, lam_s) share a
+    packing. (The same size as the fixture, so its packings' compiled code serves.)"""
     spec = generate.NetworkSpec(network="double", seed=11, **{**SMALL, "mu_m": 0.5,
-                                                              "lam_m": 1.5})
+                                                              "lam_m": 1.5, "lam_s": 0.4})
     again = generate.build(spec)[0]
     shared = generate.with_bond_parameters(double_built[0], spec)
     for f in FIELDS:
         assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(shared, f))), f
-    assert float(shared.mu[shared.kind == MATRIX][0]) == 0.5
+    for kind, mu, lam in ((MATRIX, 0.5, 1.5), (SACRIFICIAL, 1.0, 0.4)):
+        assert set(np.asarray(shared.mu[shared.kind == kind]).tolist()) == {mu}
+        assert set(np.asarray(shared.lam[shared.kind == kind]).tolist()) == {lam}
 
 
 @pytest.mark.slow
