@@ -386,12 +386,16 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
         from tqdm import tqdm
         bar = tqdm(total=len(todo), unit="point", desc="sweep", dynamic_ncols=True)
 
+    futures = []
+
     def done(unit_rows):
         for row in unit_rows:
             rows[row["point"]] = row
         if bar is not None:
             failed = sum(r["status"] == "failed" for r in rows.values())
-            bar.set_postfix_str(f"failed {failed}", refresh=False)
+            running = sum(f.running() for f in futures) if futures else int(
+                len(rows) < len(todo))
+            bar.set_postfix_str(f"running {running}, failed {failed}", refresh=False)
             bar.update(len(unit_rows))
 
     workers = os.cpu_count() if workers is None else workers
@@ -404,8 +408,8 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
             executor = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
                                            initializer=_worker_init)
         try:
-            futures = [executor.submit(_run_unit, out_dir, points, protocol, batched)
-                       for points, batched in units]
+            futures += [executor.submit(_run_unit, out_dir, points, protocol, batched)
+                        for points, batched in units]
             for fut in as_completed(futures):
                 done(fut.result())
         finally:
