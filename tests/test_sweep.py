@@ -263,6 +263,7 @@ def _alive(pid):
         return False
 
 
+@pytest.mark.slow  # two fresh interpreters importing dnet_jax (10-40 s here)
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads /proc")
 def test_workers_end_when_the_sweep_process_is_killed(tmp_path):
     """`kill -9` of the process running a sweep: its local workers notice and exit (they
