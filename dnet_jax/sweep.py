@@ -9,7 +9,8 @@ one directory::
                              differ only in bond stiffness or threshold share it)
     runs/<point_id>.h5       each point's run file (`runfile`: written as it goes, resumable)
     summary.csv              one row per point: id, status, error, then `run.summarise`'s row
-    jax_cache/               compiled events, shared by the workers and by reruns
+    jax_cache/<host>/        compiled events, shared by the workers and by reruns, one
+                             folder per kind of CPU
 
 A point's id is a hash of its spec and the protocol, so the same point always lands in the same
 file. Rerunning a sweep skips finished points, resumes interrupted ones from their run files
@@ -236,7 +237,24 @@ def _compile_cache(out_dir):
     import jax
 
     if os.environ.get(WORKER_ENV) == "1" and not jax.config.jax_compilation_cache_dir:
-        jax.config.update("jax_compilation_cache_dir", os.path.join(out_dir, "jax_cache"))
+        jax.config.update("jax_compilation_cache_dir",
+                          os.path.join(out_dir, "jax_cache", host_id()))
+
+
+def host_id() -> str:
+    """A short hash of this host's CPU (model and instruction-set flags): the compilation
+    cache keeps one folder per kind of host, so cluster nodes that share a sweep directory
+    never load code compiled for another CPU."""
+    import platform
+
+    info = [platform.machine(), platform.processor()]
+    try:
+        with open("/proc/cpuinfo") as f:
+            info += sorted({line.strip() for line in f
+                            if line.startswith(("model name", "flags", "Features"))})
+    except OSError:
+        pass
+    return _digest(info)[:10]
 
 
 def batches(points: list[tuple[str, dict]], size: int) -> list[list[tuple[str, dict]]]:
