@@ -239,14 +239,20 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
 def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
     """The paper's Fig. 4 columns from a sweep table: failure strain ``eps*``, failure stress
     ``Sigma*`` and the sacrificial share of the modulus ``G_S / G_D`` (double networks; the
-    table's ``G_S / G``) against ``x``, one curve per ``hue`` value (:func:`failure_vs`).
+    table's ``G_S / G``) against ``x``, one curve per ``hue`` value (:func:`failure_vs`); the
+    share is one curve where ``hue`` is a threshold (the modulus does not depend on it).
     ``axes``: three axes (default: a new 1 x 3 figure). Returns the axes."""
     if axes is None:
         import matplotlib.pyplot as plt
         _, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
     share = [{**r, "G_S/G_D": r["G_S"] / r["G"]} for r in rows
              if r.get("network") == "double" and r.get("G") and r.get("G_S") is not None]
+    threshold = hue in ("lam_s", "lam_m")  # the modulus does not depend on it: one curve,
+    if threshold and share:  # from the first threshold's rows (the rest: the same networks)
+        first = min(r[hue] for r in share)
+        share = [r for r in share if r[hue] == first]
     failure_vs(rows, x=x, y="eps_star", hue=hue, ax=axes[0])
     failure_vs(rows, x=x, y="sigma_star", hue=hue, ax=axes[1])
-    failure_vs(share, x=x, y="G_S/G_D", hue=hue, ax=axes[2], references=())
+    failure_vs(share, x=x, y="G_S/G_D", hue=None if threshold else hue, ax=axes[2],
+               references=())
     return axes

@@ -411,8 +411,8 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
             rows[row["point"]] = row
         if bar is not None:
             failed = sum(r["status"] == "failed" for r in rows.values())
-            running = sum(f.running() for f in futures) if futures else int(
-                len(rows) < len(todo))
+            running = min(sum(f.running() for f in futures), max(workers, 1)) if futures \
+                else int(len(rows) < len(todo))  # (queued calls count as running: capped)
             bar.set_postfix_str(f"running {running}, failed {failed}", refresh=False)
             bar.update(len(unit_rows))
 
