@@ -202,33 +202,40 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
     bars (standard error over seeds, `analysis.seed_means`), and the single networks of
     ``references`` in the table with their standard-error band: dashed (single S) and dotted
     (single M) curves against ``x`` where the table has them at several ``x`` (the single
-    sacrificial network of each ``M`` is another network), horizontal lines where at one; one
-    per ``hue`` value where they have several (the single matrix network of each ``lam_m``).
+    sacrificial network of each ``M`` is another network), horizontal lines with a square at
+    the one ``x`` where the table has them at one (a single matrix network's failure stress
+    grows with ``M`` in units of ``mu_s``: shorter bonds); one per ``hue`` value where they
+    have several (the single matrix network of each ``lam_m``).
     """
     from .analysis import seed_means
 
     ax = _axes(ax)
     fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
+    colors = {}  # hue value -> colour of its double-network curve
     for g in seed_means(rows, x, y, hue):
         v = g["hue"]
         label = None if v is None else f"{LABELS.get(hue, hue)} = {fmt(v)}"
-        ax.errorbar(g["x"], g["mean"], yerr=np.nan_to_num(g["sem"]), marker="o", capsize=3,
-                    label=label)
+        bars = ax.errorbar(g["x"], g["mean"], yerr=np.nan_to_num(g["sem"]), marker="o",
+                           capsize=3, label=label)
+        colors[v] = bars.lines[0].get_color()
     for k, name in enumerate(references):
         groups = seed_means(rows, x, y, hue, network=name)
         for j, g in enumerate(groups):
             label = f"single {name[-1].upper()}"
-            if len(groups) > 1:
+            color = f"C{7 + 2 * (k % 2)}"  # grey (single S), cyan (single M)
+            if len(groups) > 1:  # one per hue value, in that value's colour
                 label += f" ({LABELS.get(hue, hue)} = {fmt(g['hue'])})"
+                color = colors.get(g["hue"], color)
             m, s = g["mean"], np.nan_to_num(g["sem"])
-            style = {"ls": "--:"[k % 2], "color": f"C{(7 + 3 * k + j) % 10}", "label": label}
+            style = {"ls": ("--", ":")[k % 2], "color": color, "label": label}
             if len(m) > 1:
                 line, = ax.plot(g["x"], m, **style)
                 ax.fill_between(g["x"], m - s, m + s, color=line.get_color(), alpha=0.15)
-            else:
+            else:  # measured at one x: a line through it, and a marker where it was measured
                 line = ax.axhline(float(m[0]), **style)
                 ax.axhspan(float(m[0] - s[0]), float(m[0] + s[0]), color=line.get_color(),
                            alpha=0.15)
+                ax.plot(g["x"], m, marker="s", ls="none", color=line.get_color())
     ax.set_xlabel(LABELS.get(x, x))
     ax.set_ylabel(LABELS.get(y, y))
     if ax.get_legend_handles_labels()[0]:
