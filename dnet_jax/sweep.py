@@ -378,7 +378,8 @@ def _run_unit(out_dir, points, protocol, batched):
 def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,
               executor=None, batch: int = 0) -> list[dict]:
     """Run every point of ``manifest`` in ``out_dir`` and write ``summary.csv``; returns the
-    rows (in the manifest's order).
+    rows (in the manifest's order). The table is rewritten as each point finishes, so a
+    sweep that is killed leaves the rows of every point finished so far.
 
     ``workers``: local worker processes (default: one per core; 0: in this process, one
     after the other). ``executor``: any ``concurrent.futures``-style executor instead (for
@@ -399,6 +400,11 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
         units = [([p], False) for p in todo if p not in new] + \
             [(b, True) for b in batches(new, batch)]
     rows = {}
+    table = os.path.join(out_dir, "summary.csv")
+    try:  # the last table's rows (an unreadable table is rewritten from the run files)
+        previous = {r["point"]: r for r in read_table(table)} if os.path.exists(table) else {}
+    except (OSError, ValueError, KeyError, csv.Error):
+        previous = {}
     bar = None
     if progress:
         from tqdm import tqdm
@@ -409,6 +415,9 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     def done(unit_rows):
         for row in unit_rows:
             rows[row["point"]] = row
+        # the table so far (this run's rows, the last table's for points not reached yet)
+        write_table(table, [rows.get(pid) or previous[pid] for pid, _ in todo
+                            if pid in rows or pid in previous])
         if bar is not None:
             failed = sum(r["status"] == "failed" for r in rows.values())
             running = min(sum(f.running() for f in futures), max(workers, 1)) if futures \
@@ -436,7 +445,7 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     if bar is not None:
         bar.close()
     ordered = [rows[pid] for pid, _ in todo]
-    write_table(os.path.join(out_dir, "summary.csv"), ordered)
+    write_table(table, ordered)
     return ordered
 
 

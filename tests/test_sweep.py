@@ -301,3 +301,22 @@ if __name__ == "__main__":
         assert not _alive(worker)
     finally:
         parent.kill()
+
+
+def test_table_is_written_as_points_finish(finished, tmp_path, monkeypatch):
+    """A sweep stopped after its first point (here: an interrupt as the second starts)
+    leaves a table with the first point's row."""
+    out, rows = finished
+    manifest = _prepare(tmp_path)
+    real, calls = sweep.run_point, []
+
+    def stop_at_second(*args):
+        calls.append(args)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args)
+
+    monkeypatch.setattr(sweep, "run_point", stop_at_second)
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(str(tmp_path), manifest, workers=0, progress=False)
+    assert _comparable(sweep.read_table(str(tmp_path / "summary.csv"))) == _comparable(rows[:1])
