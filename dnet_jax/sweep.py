@@ -19,9 +19,11 @@ a grid that grew adds its new points and keeps the old. A directory whose manife
 another protocol is another sweep: :func:`open_sweep` refuses it.
 
 Points run in local worker processes (:func:`run_sweep`, ``workers``: one per core by default),
-each with XLA and BLAS held to one thread: on a CPU one process per core is faster than a
-vmapped batch (1.76x at N_M = 24^2, docs/stretch_speed.md). A point that fails records its
-error in the table and the sweep goes on.
+each with XLA and BLAS held to one thread and ending itself if the sweep's process dies; on a
+Dask cluster (:func:`dask_executor`: a running scheduler, or a ``LocalCluster``); or as
+vmapped batches of networks padded to one shape (``batch``, :func:`run_batch`; for GPUs: on
+this CPU a batch runs at 0.58x one process, docs/sweeps.md). A point that fails records its
+error in the table and the sweep goes on; the table is rewritten as points finish.
 
 This module is an end point, like the scenes: no library module imports it.
 
