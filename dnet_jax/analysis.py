@@ -182,6 +182,19 @@ def decay_exponent(x, values, sem=None, x_max: float | None = None, min_snr: flo
             "x": r[keep].tolist()}
 
 
+def with_modulus_share(rows) -> list[dict]:
+    """The rows of a sweep table with a ``"G_S/G_D"`` column: the sacrificial share of the
+    initial slope, ``G_S / G`` (the paper's Fig. 4e-f), for the double networks whose ``G``
+    is known (``None`` for the others).
+
+    Examples:
+        >>> with_modulus_share([{"network": "double", "G": 2.0, "G_S": 1.5}])[0]["G_S/G_D"]
+        0.75
+    """
+    return [{**r, "G_S/G_D": r["G_S"] / r["G"] if r.get("network") == "double" and r.get("G")
+             and r.get("G_S") is not None else None} for r in rows]
+
+
 def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None = "double"
                ) -> list[dict]:
     """Mean and standard error over seeds of column ``y`` against column ``x`` of a sweep

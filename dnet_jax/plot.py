@@ -249,11 +249,12 @@ def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
     table's ``G_S / G``) against ``x``, one curve per ``hue`` value (:func:`failure_vs`); the
     share is one curve where ``hue`` is a threshold (the modulus does not depend on it).
     ``axes``: three axes (default: a new 1 x 3 figure). Returns the axes."""
+    from .analysis import with_modulus_share
+
     if axes is None:
         import matplotlib.pyplot as plt
         _, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
-    share = [{**r, "G_S/G_D": r["G_S"] / r["G"]} for r in rows
-             if r.get("network") == "double" and r.get("G") and r.get("G_S") is not None]
+    share = [r for r in with_modulus_share(rows) if r["G_S/G_D"] is not None]
     threshold = hue in ("lam_s", "lam_m")  # the modulus does not depend on it: one curve,
     if threshold and share:  # from the first threshold's rows (the rest: the same networks)
         first = min(r[hue] for r in share)

@@ -279,7 +279,8 @@ def batches(points: list[tuple[str, dict]], size: int) -> list[list[tuple[str, d
 def run_batch(out_dir: str, points: list[tuple[str, dict]], protocol: dict) -> list[dict]:
     """Stretch ``points`` (new ones: nothing run yet) as one vmapped batch
     (`scenes.stretch.stretch_batch`, the networks padded to a common shape by
-    `network.stack`), each member writing its own run file as it goes; returns their rows.
+    `network.stack`; FIRE only), each member writing its own run file as it goes; returns
+    their rows.
     A killed batch leaves partial run files, which :func:`run_point` resumes one by one. A
     batch that fails gives every member a failed row."""
     try:
@@ -294,9 +295,6 @@ def run_batch(out_dir: str, points: list[tuple[str, dict]], protocol: dict) -> l
         from .scenes.stretch import stretch_batch
 
         proto = StretchProtocol(**protocol)
-        if proto.minimiser != "fire":
-            raise SweepError("a vmapped batch runs the FIRE minimiser only (CHOLMOD has no "
-                             "batched solve); use worker processes for Newton")
         nets = [_network(out_dir, spec) for _, spec in points]
         with contextlib.ExitStack() as stack_:
             writers = [stack_.enter_context(RunWriter(_run_path(out_dir, pid), net, proto,
@@ -392,9 +390,12 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     from concurrent.futures import ProcessPoolExecutor, as_completed
     import multiprocessing as mp
 
+    protocol = manifest["protocol"]
     if not (isinstance(batch, int) and batch >= 0):
         raise SweepError(f"batch must be an integer >= 0, got {batch!r}")
-    protocol = manifest["protocol"]
+    if batch and protocol.get("minimiser", "fire") != "fire":
+        raise SweepError("a vmapped batch runs the FIRE minimiser only (CHOLMOD has no "
+                         "batched solve); use worker processes for Newton")
     todo = list(manifest["points"].items())
     units = [([p], False) for p in todo]
     if batch:

@@ -22,9 +22,7 @@ def table(rows, x, hue):
 
     lines = [f"| network | {x} | {hue} | seeds | eps* | Sigma* | f | G_S / G_D |",
              "|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        if r.get("network") == "double" and r.get("G"):
-            r["G_S/G_D"] = r["G_S"] / r["G"]
+    rows = analysis.with_modulus_share(rows)
     for network in ("double", "single-s", "single-m"):
         cols = {y: analysis.seed_means(rows, x, y, hue, network=network)
                 for y in ("eps_star", "sigma_star", "f", "G_S/G_D")}

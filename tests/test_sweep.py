@@ -211,7 +211,6 @@ def test_seed_means_and_the_fig4_plot():
 def test_dask_cluster_gives_the_same_table(finished, tmp_path):
     """The Dask backend (a LocalCluster; its workers as threads here, so they share this
     process's compiled event) runs the same points to the same table."""
-    pytest.importorskip("distributed")
     out, rows = finished
     with sweep.dask_executor("local", workers=1, processes=False) as executor:
         got = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), executor=executor,
@@ -253,6 +252,10 @@ def test_vmapped_batch_gives_the_same_table(finished, tmp_path):
             assert one["breaks"][name].tolist() == ref["breaks"][name].tolist()
     with pytest.raises(sweep.SweepError, match="batch"):
         sweep.run_sweep(str(tmp_path), _prepare(tmp_path), workers=0, batch=-1)
+    newton = json.load(open(tmp_path / "manifest.json"))
+    newton["protocol"]["minimiser"] = "newton"
+    with pytest.raises(sweep.SweepError, match="FIRE"):
+        sweep.run_sweep(str(tmp_path), newton, workers=0, batch=2)
 
 
 def _alive(pid):
