@@ -195,6 +195,33 @@ def with_modulus_share(rows) -> list[dict]:
              and r.get("G_S") is not None else None} for r in rows]
 
 
+#: Generation parameters that a network kind does not use (its rows carry the defaults).
+UNUSED_PARAMETERS = {"single-s": ("mu_m", "lam_m", "z_m"), "single-m": ("mu_s", "lam_s")}
+
+
+def select(rows, **where) -> list[dict]:
+    """The rows of a sweep table at the given parameter values, for instance the ``M`` sweep
+    of one ``mu_m`` out of a table that also holds a ``mu_m`` sweep. A parameter that a
+    network kind does not use (:data:`UNUSED_PARAMETERS`: ``mu_m`` of a single sacrificial
+    network) does not filter its rows, so the single networks stay in as references.
+    Numbers compare to 1e-12 relative.
+
+    Examples:
+        >>> rows = [{"network": "double", "mu_m": 0.2}, {"network": "double", "mu_m": 0.5},
+        ...         {"network": "single-s", "mu_m": 0.2}]
+        >>> [r["mu_m"] for r in select(rows, mu_m=0.5)]
+        [0.5, 0.2]
+    """
+    def same(a, b):
+        if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+            return abs(a - b) <= 1e-12 * max(abs(a), abs(b))
+        return a == b
+
+    return [r for r in rows
+            if all(k in UNUSED_PARAMETERS.get(r.get("network"), ()) or same(r.get(k), v)
+                   for k, v in where.items())]
+
+
 def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None = "double"
                ) -> list[dict]:
     """Mean and standard error over seeds of column ``y`` against column ``x`` of a sweep

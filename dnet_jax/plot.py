@@ -264,3 +264,30 @@ def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
     failure_vs(share, x=x, y="G_S/G_D", hue=None if threshold else hue, ax=axes[2],
                references=())
     return axes
+
+
+def fig2(single_s, single_m, double, axes=None, title: str | None = None):
+    """The paper's Fig. 2 from three runs (`run.Run`, one network each at the same ``M``):
+    left, the single sacrificial (red) and single matrix (blue) networks; right, the double
+    network (black) with its sacrificial (dashed) and matrix (dotted) parts of ``Sigma_yy``;
+    failure points (the stress maxima) circled. ``axes``: two axes (default: a new 1 x 2
+    figure). Returns the axes."""
+    if axes is None:
+        import matplotlib.pyplot as plt
+        _, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+
+    def sigma(run):
+        return run.events["eps"], run.events["stress"][:, :, 1, 1]
+
+    for run, name, kind in ((single_s, "single S", SACRIFICIAL), (single_m, "single M", MATRIX)):
+        eps, sig = sigma(run)
+        axes[0].plot(eps, sig[:, 0], color=COLORS[kind], lw=1.5, label=name)
+        i = int(np.argmax(sig[:, 0]))
+        axes[0].plot([eps[i]], [sig[i, 0]], "o", mfc="none", mec=COLORS[kind], ms=8)
+    axes[0].set_xlabel(r"strain $\epsilon$")
+    axes[0].set_ylabel(r"stress $\Sigma_{yy}$")
+    axes[0].legend(frameon=False)
+    stress_strain(*sigma(double), ax=axes[1], label="double")
+    if title:
+        axes[0].set_title(title, loc="left")
+    return axes

@@ -397,21 +397,26 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
         raise SweepError("a vmapped batch runs the FIRE minimiser only (CHOLMOD has no "
                          "batched solve); use worker processes for Newton")
     todo = list(manifest["points"].items())
-    units = [([p], False) for p in todo]
-    if batch:
-        new = [p for p in todo if point_status(out_dir, p[0]) == "todo"]
-        units = [([p], False) for p in todo if p not in new] + \
-            [(b, True) for b in batches(new, batch)]
-    rows = {}
     table = os.path.join(out_dir, "summary.csv")
     try:  # the last table's rows (an unreadable table is rewritten from the run files)
         previous = {r["point"]: r for r in read_table(table)} if os.path.exists(table) else {}
     except (OSError, ValueError, KeyError, csv.Error):
         previous = {}
+    status = {pid: point_status(out_dir, pid) for pid, _ in todo}
+    # finished points whose row in the last table is complete are not run again
+    rows = {pid: previous[pid] for pid, _ in todo if status[pid] == "done"
+            and _complete(previous.get(pid))}
+    rest = [p for p in todo if p[0] not in rows]
+    units = [([p], False) for p in rest]
+    if batch:
+        new = [p for p in rest if status[p[0]] == "todo"]
+        units = [([p], False) for p in rest if p not in new] + \
+            [(b, True) for b in batches(new, batch)]
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=len(todo), unit="point", desc="sweep", dynamic_ncols=True)
+        bar = tqdm(total=len(todo), initial=len(rows), unit="point", desc="sweep",
+                   dynamic_ncols=True)
 
     futures = []
 
@@ -450,6 +455,13 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     ordered = [rows[pid] for pid, _ in todo]
     write_table(table, ordered)
     return ordered
+
+
+def _complete(row) -> bool:
+    """Whether a table row is a finished point's, with every column of today's summary."""
+    from .run import summary_columns
+
+    return bool(row) and row.get("status") == "done" and set(summary_columns()) <= set(row)
 
 
 def write_table(path: str, rows: list[dict]):

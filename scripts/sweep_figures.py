@@ -5,8 +5,12 @@ against ``--x`` (one curve per ``--hue`` value, single networks as references:
 `plot.failure_panels`) and writes a Markdown table of the means and standard errors over seeds
 of every (network, x, hue) point, with the number of seeds and of failed points.
 
-    python scripts/sweep_figures.py out/fig4 --x M --hue lam_m -o docs/fig4_M
+    python scripts/sweep_figures.py out/fig4 --x M --hue lam_m --where mu_m=0.2 -o docs/fig4_M
         # writes docs/fig4_M.png and docs/fig4_M.md
+    python scripts/sweep_figures.py out/fig4 --x mu_m --hue lam_m --where M=3 -o docs/fig4_mu
+
+``--where KEY=VALUE`` keeps the rows at that parameter value (`analysis.select`: the single
+networks stay in where they do not use the parameter).
 """
 
 from __future__ import annotations
@@ -51,15 +55,29 @@ def main():
     ap.add_argument("sweep_dir")
     ap.add_argument("--x", default="M")
     ap.add_argument("--hue", default="lam_m")
+    ap.add_argument("--where", nargs="*", default=[], metavar="KEY=VALUE",
+                    help="keep the rows with these parameter values (e.g. mu_m=0.2)")
     ap.add_argument("-o", "--output", required=True, help="path stem of the .png and .md")
     args = ap.parse_args()
+    where = {}
+    for item in args.where:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            ap.error(f"--where takes KEY=VALUE, got {item!r}")
+        try:
+            where[key] = float(value)
+        except ValueError:
+            where[key] = value
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dnet_jax import plot, sweep
+    from dnet_jax import analysis, plot, sweep
 
-    rows = sweep.read_table(os.path.join(args.sweep_dir, "summary.csv"))
+    rows = analysis.select(sweep.read_table(os.path.join(args.sweep_dir, "summary.csv")),
+                           **where)
+    if not rows:
+        ap.error(f"no rows of {args.sweep_dir}/summary.csv match --where {' '.join(args.where)}")
     axes = plot.failure_panels(rows, x=args.x, hue=args.hue)
     axes[0].figure.savefig(args.output + ".png", dpi=120)
     plt.close("all")

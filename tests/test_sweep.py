@@ -92,6 +92,18 @@ def test_rerun_reads_only(finished):
     assert _comparable(again) == _comparable(rows)
     assert [a["wall_s"] for a in again] == [r["wall_s"] for r in rows]  # nothing recomputed
     assert {sweep.point_status(str(out), r["point"]) for r in rows} == {"done"}
+    table = str(out / "summary.csv")
+    # a finished point's complete row is taken from the table, not recomputed
+    marked = [{**r, "eps_star": -1.0} if i == 0 else r for i, r in enumerate(rows)]
+    sweep.write_table(table, marked)
+    again = sweep.run_sweep(str(out), json.load(open(out / "manifest.json")), workers=0,
+                            progress=False)
+    assert [a["eps_star"] for a in again] == [-1.0, rows[1]["eps_star"]]
+    # a row without one of today's columns (an older version's table) is read from its run file
+    sweep.write_table(table, [{k: v for k, v in r.items() if k != "f"} for r in marked])
+    again = sweep.run_sweep(str(out), json.load(open(out / "manifest.json")), workers=0,
+                            progress=False)
+    assert _comparable(again) == _comparable(rows)
     (out / "runs" / "junk.h5").write_text("not hdf5")
     assert sweep.point_status(str(out), "junk") == sweep.point_status(str(out), "nope") == "todo"
 
@@ -157,6 +169,22 @@ def test_worker_processes_give_the_same_table(finished, tmp_path):
     out, rows = finished
     procs = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), workers=2, progress=False)
     assert _comparable(procs) == _comparable(rows)
+
+
+def test_select_keeps_the_references():
+    """The M sweep at one mu_m out of a table that also holds a mu_m sweep: the double
+    networks at other mu_m go, the single sacrificial network (no matrix) stays, the single
+    matrix network of another mu_m goes."""
+    from dnet_jax import analysis
+
+    rows = [{"network": n, "M": m, "mu_m": mu} for n in ("double", "single-s", "single-m")
+            for m in (2.0, 3.0) for mu in (0.2, 0.5)]
+    kept = analysis.select(rows, mu_m=0.2)
+    assert [(r["network"], r["mu_m"]) for r in kept] == [
+        ("double", 0.2), ("double", 0.2), ("single-s", 0.2), ("single-s", 0.5),
+        ("single-s", 0.2), ("single-s", 0.5), ("single-m", 0.2), ("single-m", 0.2)]
+    assert len(analysis.select(rows, M=3, mu_m=0.2 + 1e-15)) == 4  # 1e-12 relative
+    assert analysis.select(rows, M=4.0) == []
 
 
 def test_seed_means_and_the_fig4_plot():
