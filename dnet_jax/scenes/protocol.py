@@ -209,8 +209,8 @@ PRESETS = {
                "locate": "every", "minimiser": "newton", "max_skip": 50},
 }
 """Named protocol settings (overrides of the strict defaults); see :func:`preset`. Speed and
-error of each against the strict protocol and a converged reference are in the README
-(``scripts/bench_protocol.py``).
+error of each against the strict protocol and a converged reference are in
+``docs/stretch_speed.md`` (``scripts/bench_protocol.py``).
 
 * ``strict``: the paper's protocol (``docs/model.md``).
 * ``fast``: the strict tolerances with the three speed-ups that keep them (secant root
