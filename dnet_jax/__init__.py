@@ -15,7 +15,8 @@ from .newton import NewtonSettings  # noqa: E402
 from .relax import FireSettings, RelaxResult  # noqa: E402
 from .response import CGSettings, Moduli  # noqa: E402
 
-__all__ = ["analysis", "bond_removal", "breaking", "design", "implicit", "surrogate", "energy", "generate", "io", "network", "plot",
+__all__ = ["analysis", "bond_removal", "breaking", "design", "implicit", "surrogate", "energy",
+           "generate", "io", "network", "plot",
            "relax", "response", "run", "runfile", "scenes", "NetworkSpec",
            "Network", "SACRIFICIAL", "MATRIX", "FireSettings", "NewtonSettings", "RelaxResult",
            "CGSettings", "newton", "tangent",

@@ -230,7 +230,8 @@ def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None
     Rows of another ``network`` (``None``: any), rows whose ``status`` is not ``"done"`` and
     rows where ``y`` is missing or not finite are left out. Returns, per group in order of
     its ``hue`` value: ``{"hue", "x", "mean", "sem", "n"}`` with arrays over the sorted ``x``
-    values (numbers, or names such as the ``network``); ``sem`` is the sample standard deviation over ``sqrt(n)`` (NaN for one seed).
+    values (numbers, or names such as the ``network``); ``sem`` is the sample standard deviation
+    over ``sqrt(n)`` (NaN for one seed).
     """
     keep = [r for r in rows
             if r.get("status", "done") == "done"

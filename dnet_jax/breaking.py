@@ -190,7 +190,8 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     its slow tail (the softest modes relax at the rate ``lambda_min``, after of order
     ``lambda_max / lambda_min`` capped steps) only settles an equilibrium. Once the rms force is
     below ``handoff`` and every intact bond is below ``1 - handoff_margin`` of its threshold,
-    the minimiser (``settings``, from ``warm``) relaxes the rest. Its equilibrium is accepted if no bond is over threshold there
+    the minimiser (``settings``, from ``warm``) relaxes the rest. Its equilibrium is accepted if no
+    bond is over threshold there
     and it converged; otherwise the integration goes on from the hand-off state to the end, as
     without hand-off. What this leaves out: a bond that the remaining flow would carry over
     threshold and back below it (a transient overshoot) breaks in the full integration and not

@@ -16,7 +16,6 @@ import os
 import sys
 import time
 
-
 # The names of scenes.stretch.PRESETS (not imported here, so that --help stays fast).
 PRESET_NAMES = ("strict", "fast", "accurate", "newton")
 
@@ -145,11 +144,11 @@ def cmd_info(args) -> int:
 
 def cmd_modulus(args) -> int:
     _setup_jax()
-    from .response import CGSettings, modulus_report
+    from .response import CGSettings, equilibrate, modulus_report
     if not (0 < args.cg_rtol < 1):
         raise UsageError(f"--cg-rtol must lie in (0, 1), got {args.cg_rtol}")
     net, _ = _read(args.network_file)
-    net, pre = _equilibrate(net, args.pre_relax_tol)
+    net, pre = equilibrate(net, args.pre_relax_tol)
     t = time.perf_counter()
     out = modulus_report(net, CGSettings(rtol=args.cg_rtol))
     out["wall_s"] = time.perf_counter() - t
@@ -157,24 +156,6 @@ def cmd_modulus(args) -> int:
     lines = [f"{k} = {v:.10g}" if isinstance(v, float) else f"{k} = {v}" for k, v in out.items()]
     _emit(args, out, lines)
     return 0
-
-
-def _equilibrate(net, tol):
-    """Bring a loaded network to force balance if it is not already: FIRE, then Newton steps."""
-    import equinox as eqx
-    import jax.numpy as jnp
-
-    from .energy import real_forces
-    from .relax import FireSettings, force_norms, relax_jit
-    from .response import newton_polish
-    rms0 = float(force_norms(net, real_forces(net, net.positions, net.box))[0])
-    if rms0 <= tol:
-        return net, {"initial_rms_force": rms0, "pre_relaxed": False}
-    res = relax_jit(net, net.box, None, FireSettings(force_tol=1e-8, max_steps=1_000_000))
-    s, rms = newton_polish(net, res.positions, net.box)
-    net = eqx.tree_at(lambda n: n.positions, net, jnp.mod(s, 1.0))
-    return net, {"initial_rms_force": rms0, "pre_relaxed": True, "fire_steps": int(res.steps),
-                 "rms_force": float(rms), "pre_relax_converged": bool(float(rms) <= tol)}
 
 
 def cmd_convert(args) -> int:
@@ -211,32 +192,16 @@ def _is_run_file(path) -> bool:
 
 
 def plot_run(path, stem) -> list[str]:
-    """Stress-strain curve, snapshot at the stress peak and at the end, cascade sizes."""
+    """Every figure of a run file (`plot.run_figures`), saved as ``{stem}_{name}.png``."""
     import matplotlib
     matplotlib.use("Agg")
 
     from . import plot
-    from .energy import strained_box
     from .run import load_run
-    run = load_run(path)
-    ev = run.events
     out = []
-    sig = ev["stress"][:, :, 1, 1]
-    ax = plot.stress_strain(ev["eps"], sig)
-    ax.set_title(os.path.basename(path))
-    _save(ax, f"{stem}_stress_strain.png")
-    out.append(f"{stem}_stress_strain.png")
-    net = run.network
-    for name, snap in run.snapshots.items():
-        ax = plot.network(net.with_intact(snap["intact"]), snap["positions"],
-                          strained_box(net.box, snap["eps"]))
-        ax.set_title(f"{name}: eps = {snap['eps']:.3f}")
+    for name, ax in plot.run_figures(load_run(path), title=os.path.basename(path)).items():
         _save(ax, f"{stem}_{name}.png")
         out.append(f"{stem}_{name}.png")
-    sizes = ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1)
-    ax = plot.cascade_sizes(sizes)
-    _save(ax, f"{stem}_cascades.png")
-    out.append(f"{stem}_cascades.png")
     return out
 
 
@@ -401,7 +366,7 @@ def _sweep_definition(args):
 
 
 def cmd_sweep(args) -> int:
-    from . import sweep
+    from . import sweep, workers
     from .io import spec_dict
     grid, fixed, seeds, protocol = _sweep_definition(args)
     if args.workers is not None and args.workers < 0:
@@ -416,8 +381,8 @@ def cmd_sweep(args) -> int:
             points = sweep.grid_points(grid, seeds, fixed)
             executor = None
             if args.scheduler:  # connect (or start the local cluster) before writing
-                executor = stack.enter_context(sweep.dask_executor(args.scheduler,
-                                                                   args.workers))
+                executor = stack.enter_context(workers.dask_executor(args.scheduler,
+                                                                     args.workers))
             manifest = sweep.open_sweep(args.output, spec_dict(protocol), points)
         except sweep.SweepError as e:
             raise UsageError(str(e))

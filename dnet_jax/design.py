@@ -21,9 +21,11 @@ depends on local structure only, so a design found on one network applies to any
 verified on fresh seeds, not on the network it was fitted to).
 
 For each bound ``A_max`` on the toughness surrogate (``surrogate.neighbour_amplitude``), Adam
-minimises ``-log(G_D / G_M_alone) + penalty * log(A / A_max)**2``. The objectives conflict, so the bound is
+minimises ``-log(G_D / G_M_alone) + penalty * log(A / A_max)**2``. The objectives conflict, so the
+bound is
 active at the optimum; imposing it as an equality penalty (log: scale-free) converges far better
-than a one-sided penalty, whose huge early gradients stall Adam's step size once feasible. Both terms are linear-response
+than a one-sided penalty, whose huge early gradients stall Adam's step size once feasible. Both
+terms are linear-response
 quantities with implicit gradients (CG solves), so a step costs a few batched CG solves and no
 FIRE.
 """

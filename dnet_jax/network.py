@@ -84,9 +84,11 @@ class Network(eqx.Module):
         """A copy with new per-bond ``mu`` and/or ``lam`` (arrays of shape ``(b,)``)."""
         net = self
         if mu is not None:
-            net = eqx.tree_at(lambda n: n.mu, net, jnp.broadcast_to(mu, net.mu.shape).astype(net.mu.dtype))
+            mu = jnp.broadcast_to(mu, net.mu.shape).astype(net.mu.dtype)
+            net = eqx.tree_at(lambda n: n.mu, net, mu)
         if lam is not None:
-            net = eqx.tree_at(lambda n: n.lam, net, jnp.broadcast_to(lam, net.lam.shape).astype(net.lam.dtype))
+            lam = jnp.broadcast_to(lam, net.lam.shape).astype(net.lam.dtype)
+            net = eqx.tree_at(lambda n: n.lam, net, lam)
         return net
 
     def astype(self, dtype) -> "Network":

@@ -291,3 +291,24 @@ def fig2(single_s, single_m, double, axes=None, title: str | None = None):
     if title:
         axes[0].set_title(title, loc="left")
     return axes
+
+
+def run_figures(run, title: str | None = None) -> dict:
+    """Every figure of one run (`run.Run`), each on its own new axes: ``"stress_strain"`` (the
+    curve with its parts and failure point), one per snapshot (``"peak"``, ``"end"``, requested
+    strains: the intact network in its strained box) and ``"cascades"`` (bonds broken per
+    event). Returns name -> axes, in that order (what ``dnet plot run.h5`` saves)."""
+    from .energy import strained_box
+
+    ev = run.events
+    out = {"stress_strain": stress_strain(ev["eps"], ev["stress"][:, :, 1, 1])}
+    if title:
+        out["stress_strain"].set_title(title)
+    net = run.network
+    for name, snap in run.snapshots.items():
+        ax = network(net.with_intact(snap["intact"]), snap["positions"],
+                     strained_box(net.box, snap["eps"]))
+        ax.set_title(f"{name}: eps = {snap['eps']:.3f}")
+        out[name] = ax
+    out["cascades"] = cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1))
+    return out

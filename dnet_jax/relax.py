@@ -210,7 +210,8 @@ def fire_minimizer(force_fn, shift_fn, settings: FireSettings):
     return init, apply, lambda f: f / c
 
 
-def relax(net: Network, box, positions=None, settings: FireSettings = FireSettings()) -> RelaxResult:
+def relax(net: Network, box, positions=None,
+          settings: FireSettings = FireSettings()) -> RelaxResult:
     """Minimise the spring energy over node positions at fixed ``box`` with FIRE.
 
     Args:

@@ -259,6 +259,35 @@ def newton_polish(net: Network, positions, box, iterations: int = 5,
     return _newton_refine_jit(net, positions, box, iterations, settings)
 
 
+#: FIRE settings of :func:`equilibrate`: tight enough that Newton polishing starts in its basin.
+EQUILIBRATE_FIRE_TOL = 1e-8
+EQUILIBRATE_FIRE_STEPS = 1_000_000
+
+
+def equilibrate(net: Network, force_tol: float = 1e-10) -> tuple[Network, dict]:
+    """``net`` brought to force balance at its own box if it is not there already (a network
+    read from another code, or written at a looser tolerance): FIRE to rms force
+    :data:`EQUILIBRATE_FIRE_TOL`, then :func:`newton_polish`. Linear response (moduli) is
+    only meaningful at an equilibrium.
+
+    Returns the network (positions replaced if it was relaxed) and a report:
+    ``initial_rms_force``, ``pre_relaxed``, and when relaxed ``fire_steps``, ``rms_force`` and
+    ``pre_relax_converged`` (whether ``rms_force <= force_tol``). Forces in units of ``mu_s``.
+    """
+    from .energy import real_forces
+    from .relax import FireSettings, force_norms, relax_jit
+
+    rms0 = float(force_norms(net, real_forces(net, net.positions, net.box))[0])
+    if rms0 <= force_tol:
+        return net, {"initial_rms_force": rms0, "pre_relaxed": False}
+    res = relax_jit(net, net.box, None, FireSettings(force_tol=EQUILIBRATE_FIRE_TOL,
+                                                     max_steps=EQUILIBRATE_FIRE_STEPS))
+    s, rms = newton_polish(net, res.positions, net.box)
+    net = eqx.tree_at(lambda n: n.positions, net, jnp.mod(s, 1.0))
+    return net, {"initial_rms_force": rms0, "pre_relaxed": True, "fire_steps": int(res.steps),
+                 "rms_force": float(rms), "pre_relax_converged": bool(float(rms) <= force_tol)}
+
+
 def affine_force(net: Network, positions=None, eps0=0.0) -> Float[Array, "n 2"]:
     """The node forces per unit strain that an affine strain step puts on a relaxed state
     (``-d/deps grad_u E``), shape ``(n, 2)``: the right-hand side of the strain response."""

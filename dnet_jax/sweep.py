@@ -18,14 +18,15 @@ file. Rerunning a sweep skips finished points, resumes interrupted ones from the
 a grid that grew adds its new points and keeps the old. A directory whose manifest has
 another protocol is another sweep: :func:`open_sweep` refuses it.
 
-Points run in local worker processes (:func:`run_sweep`, ``workers``: one per core by default),
-each with XLA and BLAS held to one thread and ending itself if the sweep's process dies; on a
-Dask cluster (:func:`dask_executor`: a running scheduler, or a ``LocalCluster``); or as
-vmapped batches of networks padded to one shape (``batch``, :func:`run_batch`; for GPUs: on
-this CPU a batch runs at 0.58x one process, docs/sweeps.md). A point that fails records its
-error in the table and the sweep goes on; the table is rewritten as points finish.
+:func:`run_sweep` runs the points in local worker processes (``workers``: one per core by
+default), each with XLA and BLAS held to one thread and ending itself if the sweep's process
+dies; on a Dask cluster (`workers.dask_executor`: a running scheduler, or a ``LocalCluster``);
+or as vmapped batches of networks padded to one shape (``batch``, `workers.run_batch`; for
+GPUs: on this CPU a batch runs at 0.58x one process, docs/sweeps.md). A point that fails
+records its error in the table and the sweep goes on; the table is rewritten as points finish,
+and a rerun takes the rows of finished points from it.
 
-This module is an end point, like the scenes: no library module imports it.
+This module and `workers` are end points, like the scenes: no library module imports them.
 
 Examples:
     >>> from dnet_jax.sweep import grid_points, parse_seeds
@@ -37,13 +38,11 @@ Examples:
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
 import itertools
 import json
 import os
-import traceback
 
 from .io import atomic_path, spec_dict
 
@@ -51,9 +50,6 @@ SCHEMA = "dnet_jax.sweep/1"
 AXES = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m")
 """Network-spec fields a sweep may vary (and the seed)."""
 
-ONE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
-WORKER_ENV = "DNET_SWEEP_WORKER"  # "1" in the sweep's own worker processes
-ONE_THREAD_BLAS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 class SweepError(ValueError):
@@ -172,209 +168,6 @@ def point_status(out_dir: str, pid: str) -> str:
     return run_status(os.path.join(out_dir, "runs", f"{pid}.h5"))
 
 
-def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
-    """Run (or resume, or just read) one point; returns its table row. Never raises: a
-    failure is a row with ``status = "failed"`` and the error."""
-    try:
-        import jax
-
-        jax.config.update("jax_enable_x64", True)
-        _compile_cache(out_dir)
-        from . import runfile
-        from .generate import NetworkSpec
-        from .scenes import StretchProtocol
-
-        path = _run_path(out_dir, pid)
-        status = point_status(out_dir, pid)
-        if status == "partial":
-            runfile.resume_file(path)
-        elif status == "todo":
-            runfile.stretch_to_file(_network(out_dir, spec), StretchProtocol(**protocol), path,
-                                    spec=NetworkSpec(**spec))
-        return _row(out_dir, pid)
-    except Exception as e:  # recorded in the table; the sweep goes on
-        return _failed(pid, spec, e)
-
-
-def _run_path(out_dir, pid):
-    return os.path.join(out_dir, "runs", f"{pid}.h5")
-
-
-def _row(out_dir, pid):
-    from .run import load_run, summarise
-
-    return {"point": pid, "status": "done", "error": None,
-            **summarise(load_run(_run_path(out_dir, pid)))}
-
-
-def _failed(pid, spec, e):
-    return {"point": pid, "status": "failed", "error": f"{type(e).__name__}: {e}",
-            "traceback": traceback.format_exc(limit=5), **spec}
-
-
-def _network(out_dir, spec):
-    """The point's network: its geometry read from the sweep's ``networks/`` (or generated
-    and saved there), with the point's bond parameters."""
-    from . import io
-    from .generate import NetworkSpec, build, with_bond_parameters
-
-    net_spec = NetworkSpec(**spec)
-    path = os.path.join(out_dir, "networks", f"{geometry_id(spec)}.h5")
-    if os.path.exists(path):
-        net = io.load_network(path)[0]
-    else:
-        net, report = build(net_spec)
-        with atomic_path(path) as tmp:
-            io.save_network(tmp, net, net_spec, report)
-    return with_bond_parameters(net, net_spec)
-
-
-def _compile_cache(out_dir):
-    """In a worker process (local or a LocalCluster's), JAX's persistent compilation cache in
-    ``out_dir/jax_cache`` (unless one is set): points with one network shape (``mu_m`` or
-    ``lam_m`` variants of one geometry), reruns and resumed points load their compiled events
-    instead of compiling them again, also in other workers (the first event of a FIRE run:
-    18 s to 5 s at 400 nodes; Newton 40 s to 11 s). The calling process's configuration is
-    left alone (its own in-memory cache serves it)."""
-    import jax
-
-    if os.environ.get(WORKER_ENV) == "1" and not jax.config.jax_compilation_cache_dir:
-        jax.config.update("jax_compilation_cache_dir",
-                          os.path.join(out_dir, "jax_cache", host_id()))
-
-
-def host_id() -> str:
-    """A short hash of this host's CPU (model and instruction-set flags): the compilation
-    cache keeps one folder per kind of host, so cluster nodes that share a sweep directory
-    never load code compiled for another CPU."""
-    import platform
-
-    info = [platform.machine(), platform.processor()]
-    try:
-        with open("/proc/cpuinfo") as f:
-            info += sorted({line.strip() for line in f
-                            if line.startswith(("model name", "flags", "Features"))})
-    except OSError:
-        pass
-    return _digest(info)[:10]
-
-
-def batches(points: list[tuple[str, dict]], size: int) -> list[list[tuple[str, dict]]]:
-    """Points grouped for vmapped batches of at most ``size``: points of one network kind and
-    size together (their padded shapes are close), in the points' order otherwise.
-
-    Examples:
-        >>> pts = [("a", {"network": "double", "n_matrix": 400}),
-        ...        ("b", {"network": "single-s", "n_matrix": 400}),
-        ...        ("c", {"network": "double", "n_matrix": 400})]
-        >>> [[pid for pid, _ in b] for b in batches(pts, 2)]
-        [['a', 'c'], ['b']]
-    """
-    groups = {}
-    for pid, spec in points:
-        groups.setdefault((spec["network"], spec["n_matrix"]), []).append((pid, spec))
-    return [g[k:k + size] for g in groups.values() for k in range(0, len(g), size)]
-
-
-def run_batch(out_dir: str, points: list[tuple[str, dict]], protocol: dict) -> list[dict]:
-    """Stretch ``points`` (new ones: nothing run yet) as one vmapped batch
-    (`scenes.stretch.stretch_batch`, the networks padded to a common shape by
-    `network.stack`; FIRE only), each member writing its own run file as it goes; returns
-    their rows.
-    A killed batch leaves partial run files, which :func:`run_point` resumes one by one. A
-    batch that fails gives every member a failed row."""
-    try:
-        import jax
-
-        jax.config.update("jax_enable_x64", True)
-        _compile_cache(out_dir)
-        from .generate import NetworkSpec
-        from .network import stack
-        from .runfile import RunWriter
-        from .scenes import StretchProtocol
-        from .scenes.stretch import stretch_batch
-
-        proto = StretchProtocol(**protocol)
-        nets = [_network(out_dir, spec) for _, spec in points]
-        with contextlib.ExitStack() as stack_:
-            writers = [stack_.enter_context(RunWriter(_run_path(out_dir, pid), net, proto,
-                                                      NetworkSpec(**spec)))
-                       for (pid, spec), net in zip(points, nets)]
-            stretch_batch(stack(nets), proto,
-                          callback=lambda i, st, ev, wall: writers[i].write(st.unpad(), ev, wall))
-            for w in writers:
-                w.finish()
-        return [_row(out_dir, pid) for pid, _ in points]
-    except Exception as e:
-        return [_failed(pid, spec, e) for pid, spec in points]
-
-
-def _worker_init():
-    """A local worker's initializer: XLA and BLAS held to one thread (XLA flags set before
-    kept), and a watchdog that ends the worker when the sweep's process dies (a killed
-    ``dnet sweep`` leaves no worker running on; the run file keeps all but the events since
-    its last checkpoint)."""
-    import threading
-    import time
-
-    os.environ.update(_one_thread_env())
-    parent = os.getppid()
-
-    def watch():
-        while os.getppid() == parent:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="dnet-parent-watchdog").start()
-
-
-def _one_thread_env() -> dict:
-    return {**ONE_THREAD_BLAS, WORKER_ENV: "1",
-            "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {ONE_THREAD_XLA}".strip()}
-
-
-@contextlib.contextmanager
-def dask_executor(scheduler: str, workers: int | None = None, processes: bool = True,
-                  timeout: float = 30.0):
-    """A ``concurrent.futures`` executor on a Dask cluster, for :func:`run_sweep`.
-
-    ``scheduler``: the address of a running scheduler (``"tcp://host:8786"``, for example
-    one that dask-jobqueue started on Slurm; its workers must see ``out_dir`` on a shared file
-    system and import the same dnet_jax), or ``"local"``: a ``LocalCluster`` of ``workers``
-    worker processes on this machine (default one per core), one thread each, with XLA and
-    BLAS held to one thread. ``processes=False`` runs the local workers as threads of this
-    process (tests: they share its compiled events). A scheduler that does not answer within
-    ``timeout`` seconds is a :class:`SweepError`.
-
-    Needs Dask's ``distributed`` (``pip install 'dnet-jax[cluster]'``).
-    """
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise SweepError("a Dask scheduler needs Dask's distributed package: "
-                         "pip install 'dnet-jax[cluster]'")
-    if scheduler == "local":
-        n = workers or os.cpu_count()
-        kwargs = {"env": _one_thread_env()} if processes else {}
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
-                          dashboard_address=None, **kwargs) as cluster, \
-                Client(cluster) as client:
-            yield client.get_executor()
-    else:
-        try:
-            client = Client(scheduler, timeout=timeout)
-        except (OSError, TimeoutError, ValueError) as e:
-            raise SweepError(f"scheduler {scheduler!r}: cannot connect ({e})")
-        with client:
-            yield client.get_executor()
-
-
-def _run_unit(out_dir, points, protocol, batched):
-    if batched:
-        return run_batch(out_dir, points, protocol)
-    return [run_point(out_dir, pid, spec, protocol) for pid, spec in points]
-
-
 def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,
               executor=None, batch: int = 0) -> list[dict]:
     """Run every point of ``manifest`` in ``out_dir`` and write ``summary.csv``; returns the
@@ -383,12 +176,13 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
 
     ``workers``: local worker processes (default: one per core; 0: in this process, one
     after the other). ``executor``: any ``concurrent.futures``-style executor instead (for
-    example :func:`dask_executor`'s). ``batch``: run the points not started yet as vmapped
-    batches of up to this many (:func:`batches`, :func:`run_batch`; for a device: on a CPU
+    example `workers.dask_executor`'s). ``batch``: run the points not started yet as vmapped
+    batches of up to this many (`workers.batches`, `workers.run_batch`; for a device: on a CPU
     separate processes are faster), each batch one task; 0: one point a task.
     """
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-    import multiprocessing as mp
+    from concurrent.futures import as_completed
+
+    from .workers import batches, process_executor, run_unit
 
     protocol = manifest["protocol"]
     if not (isinstance(batch, int) and batch >= 0):
@@ -436,14 +230,13 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     workers = os.cpu_count() if workers is None else workers
     if executor is None and workers == 0:
         for points, batched in units:
-            done(_run_unit(out_dir, points, protocol, batched))
+            done(run_unit(out_dir, points, protocol, batched))
     else:
         own = executor is None
-        if own:  # workers start fresh interpreters; the initializer runs before any JAX work
-            executor = ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"),
-                                           initializer=_worker_init)
+        if own:
+            executor = process_executor(workers)
         try:
-            futures += [executor.submit(_run_unit, out_dir, points, protocol, batched)
+            futures += [executor.submit(run_unit, out_dir, points, protocol, batched)
                         for points, batched in units]
             for fut in as_completed(futures):
                 done(fut.result())

@@ -156,7 +156,8 @@ def main():
                 raise SystemExit(f"variant {v!r} failed at N_M = {n}^2")
             rows.append(json.loads(proc.stdout.strip().splitlines()[-1]))
             r = rows[-1]
-            print(f"N_M={n}^2 {v}: {r['wall_s']:.1f} s (cpu {r['cpu_s']:.1f} s), {r['break_events']} break events, "
+            print(f"N_M={n}^2 {v}: {r['wall_s']:.1f} s (cpu {r['cpu_s']:.1f} s), "
+                  f"{r['break_events']} break events, "
                   f"{r['relaxations_per_break']:.1f} relax/break, {r['solves_per_break']:.1f} "
                   f"solves/break, {r['factorizations_per_break']:.2f} factors/break, "
                   f"eps* {r['eps_star']:.8f} Sigma* {r['sigma_star']:.8f} f {r['f']:.6f}, "
@@ -175,9 +176,9 @@ def main():
                 k += 1
             r["breaks_agreeing_with_reference"] = k
         results[str(n)] = rows
-        print(f"\n| N_M | variant | wall s | x first | relax/break | solves/break | "
-              f"factors/break | psd retries | MB | eps* | Sigma* | f | d eps* | d Sigma* | "
-              f"same first breaks |")
+        print("\n| N_M | variant | wall s | x first | relax/break | solves/break | "
+              "factors/break | psd retries | MB | eps* | Sigma* | f | d eps* | d Sigma* | "
+              "same first breaks |")
         for r in rows:
             print(f"| {n}^2 | {r['variant']} | {r['wall_s']:.1f} | {r['speedup_vs_first']:.2f} | "
                   f"{r['relaxations_per_break']:.1f} | {r['solves_per_break']:.1f} | "

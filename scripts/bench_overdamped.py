@@ -73,7 +73,8 @@ def main():
         wall = time.perf_counter() - t
         out = dn.analysis.failure(events, net)
         rows.append({
-            "handoff": h, "handoff_margin": protocol.handoff_margin, "wall_s": wall, "events": len(events),
+            "handoff": h, "handoff_margin": protocol.handoff_margin, "wall_s": wall,
+            "events": len(events),
             "break_events": sum(bool(e.broke) for e in events),
             "force_evaluations": int(sum(int(e.fire_steps) for e in events)),
             "unconverged": sum(not bool(e.converged) for e in events),

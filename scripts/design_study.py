@@ -1,11 +1,13 @@
 """Stiffness-versus-toughness design study with optax, verified by real stretch-to-failure runs.
 
-1. On one network (seed 0, M = 3, N_M = 24^2) the uniform-matrix front is scanned over mu_m; then, for
+1. On one network (seed 0, M = 3, N_M = 24^2) the uniform-matrix front is scanned over mu_m; then,
+   for
    several bounds on the toughness surrogate A (fractions of the paper's compromise
    M = 3, mu_m = 0.2), Adam maximises the stiffness gain G_D/G_M_alone, once with the uniform
    mu_m only and once with the structural matrix-stiffness field (design.Design).
 2. Every designed point and the compromise are then applied to *fresh* networks (other seeds,
-   N_M = 32^2) and measured there: G_S/G_D and G_D by linear response, A, and eps*, Sigma* from a real
+   N_M = 32^2) and measured there: G_S/G_D and G_D by linear response, A, and eps*, Sigma* from a
+   real
    stretch to failure (preset fast).
 3. Prints which designs beat the compromise in both measured stiffness gain and measured
    failure strain; writes JSON and the Pareto-front figure.

@@ -57,7 +57,8 @@ def main(argv=None):
     for network, M in cases:
         v = np.array([r["at_pm1"] for r in rows if r["network"] == network and r["M"] == M])
         name = network if network == "single-s" else f"double M={M:g}"
-        print(f"| {name} | {v.mean():.4f} ± {v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0:.4f}"
+        sem = v.std(ddof=1) / np.sqrt(len(v)) if len(v) > 1 else 0
+        print(f"| {name} | {v.mean():.4f} ± {sem:.4f}"
               f" | {v.mean() / ref:.3f} |")
 
 

@@ -113,7 +113,8 @@ def main(argv=None):
               f"{fit['p']:.2f} ± {fit['p_err']:.2f} (|x| = {fit['x']}) | "
               f"{item['G_S/G_D']:.3f} ± {item['G_S/G_D_sem']:.3f} |")
     # paired mu_m differences: the same origins, so the seed-to-seed noise cancels
-    base = {r["seed"]: r["at_pm1"] for r in groups[("mu_m", 0.2)]} if ("mu_m", 0.2) in groups else {}
+    base = ({r["seed"]: r["at_pm1"] for r in groups[("mu_m", 0.2)]}
+            if ("mu_m", 0.2) in groups else {})
     for (case, value), rs in groups.items():
         if case == "mu_m" and value != 0.2 and base:
             d = [r["at_pm1"] - base[r["seed"]] for r in rs]

@@ -48,7 +48,9 @@ def main(argv=None):
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     p.add_argument("--preset", default="fast")
     p.add_argument("--stop-fraction", type=float, default=0.5,
-                   help="stop once the stress is below this fraction of its peak: eps* is then found, and a stiff matrix's post-failure remnant, where FIRE converges slowly, is not run")
+                   help="stop once the stress is below this fraction of its peak: eps* is then "
+                        "found, and a stiff matrix's post-failure remnant, where FIRE converges "
+                        "slowly, is not run")
     p.add_argument("--n-origins", type=int, default=200)
     p.add_argument("-o", "--output", default="out/surrogate_ranking.json")
     p.add_argument("--figure", default="docs/surrogate_ranking.png")
@@ -104,7 +106,8 @@ def main(argv=None):
           f"(p = {out['all_points']['rho(-A, eps*)'][1]:.1e}); "
           f"rho(-A, Sigma*) = {out['all_points']['rho(-A, Sigma*)'][0]:.3f}; "
           f"for comparison rho(-G_S/G_D, eps*) = {out['all_points']['rho(-share, eps*)'][0]:.3f}")
-    print("within fixed M (mu_m varies):", {k: round(v, 3) for k, v in out["within_fixed_M"].items()})
+    print("within fixed M (mu_m varies):",
+          {k: round(v, 3) for k, v in out["within_fixed_M"].items()})
     print("within fixed mu_m (M varies):",
           {k: round(v, 3) for k, v in out["within_fixed_mu_m"].items()})
     write_json(args.output, {"N_M": args.n**2, "preset": args.preset, "rows": rows, **out})

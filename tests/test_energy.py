@@ -14,7 +14,8 @@ def test_energy_and_force_zero_at_rest(double_net):
     assert float(energy.total_energy(double_net, double_net.positions, box)) < 1e-20
     f = energy.real_forces(double_net, double_net.positions, box)
     assert float(jnp.max(jnp.abs(f))) < 1e-10
-    assert float(jnp.max(jnp.abs(energy.bond_strains(double_net, double_net.positions, box)))) < 1e-12
+    strains = energy.bond_strains(double_net, double_net.positions, box)
+    assert float(jnp.max(jnp.abs(strains))) < 1e-12
 
 
 def _strained_state(net, eps=0.03, seed=0):
@@ -41,7 +42,8 @@ def test_force_is_minus_real_gradient(double_net):
 def test_stress_parts_add_up_and_match_jax_md(double_net):
     s, box = _strained_state(double_net)
     st = energy.stress(double_net, s, box)
-    np.testing.assert_allclose(st["sacrificial"] + st["matrix"], st["total"], rtol=1e-14, atol=1e-18)
+    np.testing.assert_allclose(st["sacrificial"] + st["matrix"], st["total"], rtol=1e-14,
+                               atol=1e-18)
     jmd = quantity.stress(energy.energy_fn(double_net, box), s, box)
     np.testing.assert_allclose(st["total"], -jmd, rtol=1e-10, atol=1e-14)
     # symmetric, and the sacrificial part equals the stress of the sacrificial bonds alone

@@ -1,13 +1,39 @@
-"""The ``Examples:`` sections of the modules' docstrings run as tests (doctest)."""
+"""The ``Examples:`` sections of the modules' docstrings run as tests (doctest): every module of
+the package whose docstrings have one (found by walking the package, so a new module's examples
+run without being listed here)."""
 
 import doctest
+import importlib
+import pkgutil
 
 import pytest
 
-from dnet_jax import _jax_md, factor, newton, run, sweep, tangent
+import dnet_jax
 
 
-@pytest.mark.parametrize("module", [tangent, factor, newton, _jax_md, run, sweep], ids=lambda m: m.__name__)
-def test_docstring_examples(module):
-    result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
+def _modules_with_examples():
+    names = [m.name for m in pkgutil.walk_packages(dnet_jax.__path__, "dnet_jax.")]
+    out = []
+    for name in sorted(names):
+        module = importlib.import_module(name)
+        finder = doctest.DocTestFinder()
+        if any(t.examples for t in finder.find(module)):
+            out.append(name)
+    return out
+
+
+MODULES = _modules_with_examples()
+
+
+def test_the_package_has_examples():
+    assert {"dnet_jax.sweep", "dnet_jax.workers", "dnet_jax.analysis"} <= set(MODULES)
+
+
+@pytest.mark.parametrize("name", MODULES)
+def test_docstring_examples(name):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)  # what the entry points choose
+    result = doctest.testmod(importlib.import_module(name),
+                             optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0

@@ -40,7 +40,8 @@ def test_bond_parameters_do_not_enter_the_geometry(double_built):
 @pytest.mark.slow
 def test_different_seed_differs(double_net):
     other = generate.build(generate.NetworkSpec(network="double", seed=12, **SMALL))[0]
-    assert not np.array_equal(np.asarray(other.positions[:10]), np.asarray(double_net.positions[:10]))
+    assert not np.array_equal(np.asarray(other.positions[:10]),
+                              np.asarray(double_net.positions[:10]))
 
 
 def test_sizes_radii_and_effective_M(double_built):
@@ -77,7 +78,8 @@ def test_sacrificial_nodes_are_pinned_exactly(double_net, sacrificial_net):
     np.testing.assert_array_equal(np.asarray(double_net.positions[:44]),
                                   np.asarray(sacrificial_net.positions))
     sel = np.asarray(double_net.kind) == SACRIFICIAL
-    np.testing.assert_array_equal(np.asarray(double_net.bonds)[sel], np.asarray(sacrificial_net.bonds))
+    np.testing.assert_array_equal(np.asarray(double_net.bonds)[sel],
+                                  np.asarray(sacrificial_net.bonds))
 
 
 def test_coordination_is_plausible(double_net):

@@ -10,15 +10,14 @@ import json
 import os
 
 import pytest
+from conftest import NETWORK_FILES, SMALL
+from test_runfile import PROTO as _PROTO
 
-from dnet_jax import io, runfile, sweep
+from dnet_jax import io, runfile, sweep, workers
 from dnet_jax.cli import main
 from dnet_jax.generate import NetworkSpec
 from dnet_jax.io import spec_dict
 from dnet_jax.scenes import StretchProtocol
-
-from conftest import NETWORK_FILES, SMALL
-from test_runfile import PROTO as _PROTO
 
 PROTO = {**_PROTO, "max_strain": 0.35}  # traced: the run-file tests' compiled event
 GRID = {"lam_m": [3.0, 2.5]}
@@ -240,19 +239,19 @@ def test_dask_cluster_gives_the_same_table(finished, tmp_path):
     """The Dask backend (a LocalCluster; its workers as threads here, so they share this
     process's compiled event) runs the same points to the same table."""
     out, rows = finished
-    with sweep.dask_executor("local", workers=1, processes=False) as executor:
+    with workers.dask_executor("local", workers=1, processes=False) as executor:
         got = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), executor=executor,
                               progress=False)
     assert _comparable(got) == _comparable(rows)
     with pytest.raises(sweep.SweepError, match="cannot connect"):
-        with sweep.dask_executor("nonsense://host:8786", timeout=1):
+        with workers.dask_executor("nonsense://host:8786", timeout=1):
             pass
 
 
 @pytest.mark.slow  # two Dask worker processes, each compiling the event
 def test_dask_worker_processes_give_the_same_table(finished, tmp_path):
     out, rows = finished
-    with sweep.dask_executor("local", workers=2) as executor:
+    with workers.dask_executor("local", workers=2) as executor:
         got = sweep.run_sweep(str(tmp_path), _prepare(tmp_path), executor=executor,
                               progress=False)
     assert _comparable(got) == _comparable(rows)
@@ -307,14 +306,13 @@ def test_workers_end_when_the_sweep_process_is_killed(tmp_path):
     pidfile = tmp_path / "worker.pid"
     script = tmp_path / "parent.py"  # a file: spawned workers import its ``work``
     script.write_text(f"""
-import os, time, multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor
-from dnet_jax.sweep import _worker_init
+import os, time
+from dnet_jax.workers import process_executor
 def work(path):
     open(path, "w").write(str(os.getpid()))
     time.sleep(120)
 if __name__ == "__main__":
-    ex = ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+    ex = process_executor(1)
     ex.submit(work, {str(pidfile)!r}).result()
 """)
     parent = subprocess.Popen([sys.executable, str(script)])
@@ -339,7 +337,7 @@ def test_table_is_written_as_points_finish(finished, tmp_path, monkeypatch):
     leaves a table with the first point's row."""
     out, rows = finished
     manifest = _prepare(tmp_path)
-    real, calls = sweep.run_point, []
+    real, calls = workers.run_point, []
 
     def stop_at_second(*args):
         calls.append(args)
@@ -347,7 +345,7 @@ def test_table_is_written_as_points_finish(finished, tmp_path, monkeypatch):
             raise KeyboardInterrupt
         return real(*args)
 
-    monkeypatch.setattr(sweep, "run_point", stop_at_second)
+    monkeypatch.setattr(workers, "run_point", stop_at_second)
     with pytest.raises(KeyboardInterrupt):
         sweep.run_sweep(str(tmp_path), manifest, workers=0, progress=False)
     assert _comparable(sweep.read_table(str(tmp_path / "summary.csv"))) == _comparable(rows[:1])

@@ -65,7 +65,8 @@ class PropagatorSettings(eqx.Module):
     def __check_init__(self):
         checks = [(0 < self.eps0 <= 0.05, f"eps0 must lie in (0, 0.05], got {self.eps0}"),
                   (self.n_origins >= 1, f"n_origins must be >= 1, got {self.n_origins}"),
-                  (0 < self.max_angle <= 90, f"max_angle must lie in (0, 90], got {self.max_angle}"),
+                  (0 < self.max_angle <= 90,
+                   f"max_angle must lie in (0, 90], got {self.max_angle}"),
                   (self.half_width >= 1, f"half_width must be >= 1, got {self.half_width}"),
                   (self.batch >= 1, f"batch must be >= 1, got {self.batch}"),
                   (self.solver in ("direct", "cg"),
@@ -200,8 +201,9 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
     if origins is None:
         origins = choose_origins(net, s, box, settings)
     origins = np.sort(np.asarray(origins, int))
+    # changes normalised by the origin's sigma_sb
     dc, dt, converged = (_changes_nonlinear(net, origins, settings) if settings.nonlinear
-                         else _changes_linear(net, origins, settings, lu))  # normalised by the origin's sigma_sb
+                         else _changes_linear(net, origins, settings, lu))
     h = settings.half_width
     w = 2 * h + 1
     ix, iy = _squares(net, s, box, origins, h)

@@ -136,7 +136,8 @@ def _event_start(net, s_acc, eps0, warm, relaxer):
 
     Without a factor in ``warm`` (``warm.valid`` False), or with ``renew_cg = 0``, the tangent
     at the equilibrium is factorised (``relaxer.prepare``). A factor carried over from the last
-    event (with the Woodbury columns of the bonds broken since) is kept if it is of the same tangent as
+    event (with the Woodbury columns of the bonds broken since) is kept if it is of the same
+    tangent as
     ``prepare``'s (not a tensile refactorisation from inside a relaxation, which preconditions
     2 to 3 times worse) and solves for ``ds/deps`` in at most ``renew_cg`` CG iterations, and
     replaced by a new factor otherwise.
