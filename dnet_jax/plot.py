@@ -207,7 +207,7 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
     grows with ``M`` in units of ``mu_s``: shorter bonds); one per ``hue`` value where they
     have several (the single matrix network of each ``lam_m``).
     """
-    from .analysis import seed_means
+    from .analysis import UNUSED_PARAMETERS, seed_means
 
     ax = _axes(ax)
     fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
@@ -235,7 +235,8 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
                 line = ax.axhline(float(m[0]), **style)
                 ax.axhspan(float(m[0] - s[0]), float(m[0] + s[0]), color=line.get_color(),
                            alpha=0.15)
-                ax.plot(g["x"], m, marker="s", ls="none", color=line.get_color())
+                if x not in UNUSED_PARAMETERS.get(name, ()):  # (mu_m of a single S: no x)
+                    ax.plot(g["x"], m, marker="s", ls="none", color=line.get_color())
     ax.set_xlabel(LABELS.get(x, x))
     ax.set_ylabel(LABELS.get(y, y))
     if ax.get_legend_handles_labels()[0]:

@@ -41,7 +41,10 @@ def table(rows, x, hue):
                     i = int(np.flatnonzero(match[0]["x"] == xv)[0])
                     m, s = match[0]["mean"][i], match[0]["sem"][i]
                     cells.append(f"{m:.4g} ± {s:.2g}" if np.isfinite(s) else f"{m:.4g}")
-                lines.append(f"| {network} | {xv:g} | {g['hue']:g} | {g['n'][j]} | "
+                unused = analysis.UNUSED_PARAMETERS.get(network, ())
+                xs, hs = ("–" if x in unused else f"{xv:g}"), \
+                    ("–" if hue in unused else f"{g['hue']:g}")
+                lines.append(f"| {network} | {xs} | {hs} | {g['n'][j]} | "
                              + " | ".join(cells) + " |")
     failed = sum(r.get("status") == "failed" for r in rows)
     lines.append("")
