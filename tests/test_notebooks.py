@@ -1,12 +1,12 @@
-"""Every notebook runs top to bottom at a small size (code cells executed in one namespace)."""
+"""Every notebook runs top to bottom at a small size, as a user runs it: in a Jupyter kernel
+(nbclient and ipykernel, from the test extra), in a fresh directory, with the size and the
+sweep's seeds and workers set through environment variables that the notebooks read."""
 
-import json
 import pathlib
 
-import matplotlib
+import nbformat
 import pytest
-
-matplotlib.use("Agg")
+from nbclient import NotebookClient
 
 NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.ipynb"))
 
@@ -16,19 +16,26 @@ NOTEBOOKS = sorted((pathlib.Path(__file__).parent.parent / "notebooks").glob("*.
 SLOW = {"design_stiffness_vs_toughness.ipynb", "sweep.ipynb"}
 
 
+def run_notebook(path, cwd, timeout: int = 1200):
+    """Execute the notebook at ``path`` in a new kernel whose working directory is ``cwd``;
+    returns the executed notebook. A cell that raises fails with the cell's traceback."""
+    nb = nbformat.read(str(path), as_version=4)
+    NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                   resources={"metadata": {"path": str(cwd)}}).execute()
+    return nb
+
+
 @pytest.mark.parametrize("path", [
     pytest.param(p, marks=pytest.mark.slow) if p.name in SLOW else p for p in NOTEBOOKS],
     ids=[p.name for p in NOTEBOOKS])
 def test_notebook_runs(path, monkeypatch, tmp_path):
     monkeypatch.setenv("DNET_N_MATRIX", "400")
-    monkeypatch.setenv("DNET_SEEDS", "0")  # the sweep notebook: one seed, in this process
+    monkeypatch.setenv("DNET_SEEDS", "0")  # the sweep notebook: one seed, in its kernel
     monkeypatch.setenv("DNET_WORKERS", "0")
     monkeypatch.setenv("DNET_SWEEP_DIR", str(tmp_path / "sweep"))
-    nb = json.loads(path.read_text())
-    ns = {"__name__": "__notebook__"}
-    for i, cell in enumerate(nb["cells"]):
-        if cell["cell_type"] == "code":
-            src = "".join(cell["source"])
-            exec(compile(src, f"{path.name}[cell {i}]", "exec"), ns)
-    import matplotlib.pyplot as plt
-    plt.close("all")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = run_notebook(path, tmp_path)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert code and all(c.get("execution_count") for c in code)  # every cell ran
+    errors = [o for c in code for o in c.get("outputs", []) if o.get("output_type") == "error"]
+    assert not errors
