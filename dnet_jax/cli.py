@@ -268,6 +268,21 @@ def cmd_stretch(args) -> int:
     from tqdm import tqdm
 
     from . import runfile
+    if args.resume:  # every input is checked before the progress bar appears
+        if not os.path.exists(args.resume):
+            raise UsageError(f"--resume: no such file {args.resume!r}")
+        status = runfile.run_status(args.resume)
+        if status == "todo":
+            raise UsageError(f"--resume: {args.resume}: not a run file with a checkpoint to "
+                             "resume from (start the run again without --resume)")
+    elif args.network_file:
+        net, _ = _read(args.network_file)
+    else:
+        from .generate import build
+        try:
+            net, _ = build(spec)
+        except ValueError as e:  # e.g. a z_m above the undiluted coordination
+            raise UsageError(str(e))
     tty = sys.stderr.isatty()
     bar = tqdm(total=round(protocol.max_strain, 6), unit="strain", file=sys.stderr,
                mininterval=0.2 if tty else 10.0, disable=args.json and not tty, bar_format=(
@@ -285,22 +300,13 @@ def cmd_stretch(args) -> int:
         bar.update(0)  # redraws at most every mininterval
 
     if args.resume:
-        if not os.path.exists(args.resume):
-            raise UsageError(f"--resume: no such file {args.resume!r}")
         try:
             runfile.resume_file(args.resume, callback=progress)
         except runfile.RunFileError as e:
+            bar.close()
             raise UsageError(str(e))
         path = args.resume
     else:
-        if args.network_file:
-            net, _ = _read(args.network_file)
-        else:
-            from .generate import build
-            try:
-                net, _ = build(spec)
-            except ValueError as e:  # e.g. a z_m above the undiluted coordination
-                raise UsageError(str(e))
         import jax.numpy as jnp
         path = args.output
         runfile.stretch_to_file(net.astype(jnp.dtype(args.dtype)), protocol, path, spec=spec,
@@ -594,10 +600,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _check_output(path: str, name: str = "-o/--output"):
+    """An output file's directory must exist and be writable (checked before any work)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise UsageError(f"{name}: the directory {folder!r} of {path!r} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{name}: the directory {folder!r} of {path!r} is not writable")
+    if os.path.isdir(path):
+        raise UsageError(f"{name}: {path!r} is a directory, not a file")
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        if getattr(args, "output", None) and args.func is not cmd_sweep:
+            _check_output(args.output)  # (a sweep's output is a directory it creates)
         return args.func(args)
     except UsageError as e:
         print(f"dnet: error: {e}", file=sys.stderr)

@@ -1,6 +1,7 @@
 """The dnet command line, run in-process."""
 
 import json
+import os
 
 import pytest
 
@@ -79,6 +80,35 @@ def test_missing_or_foreign_input(tmp_path, capsys):
     assert main(["modulus", str(tmp_path / "x.txt")]) == 2
     assert main(["convert", str(tmp_path / "x.txt"), str(tmp_path / "y.h5")]) == 2
     assert not (tmp_path / "y.h5").exists()
+
+
+def test_unwritable_output_and_unresumable_run_exit_2_before_any_work(net_file, tmp_path,
+                                                                      capsys):
+    """A missing or unwritable output directory, an output that is a directory, and a
+    --resume file without a checkpoint: one line naming the path, exit 2, no progress bar,
+    nothing written."""
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    cases = [(["generate", "--n-matrix", "400", "-o", str(tmp_path / "nodir" / "n.h5")],
+              "does not exist"),
+             (["stretch", str(net_file), "-o", str(tmp_path / "nodir" / "r.h5")],
+              "does not exist"),
+             (["convert", str(net_file), str(tmp_path / "nodir" / "n.bin")], "does not exist"),
+             (["plot", str(net_file), "-o", str(tmp_path)], "is a directory")]
+    if os.geteuid() != 0:  # root writes anywhere
+        cases.append((["generate", "--n-matrix", "400", "-o", str(ro / "n.h5")],
+                      "not writable"))
+    junk = tmp_path / "junk.h5"
+    junk.write_text("not a run file")
+    cases.append((["stretch", "--resume", str(junk), "--no-plots"], "checkpoint"))
+    for args, word in cases:
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1 and err.startswith("dnet: error:"), err
+        assert word in err and "eps 0.000" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.h5", "ro"]
+    ro.chmod(0o700)
 
 
 def test_modulus_of_a_loaded_off_equilibrium_binv2(net_file, tmp_path, capsys):
