@@ -12,7 +12,8 @@ import dnet_jax
 
 
 def _modules_with_examples():
-    names = [m.name for m in pkgutil.walk_packages(dnet_jax.__path__, "dnet_jax.")]
+    names = [m.name for m in pkgutil.walk_packages(dnet_jax.__path__, "dnet_jax.")
+             if not m.name.endswith(".__main__")]  # (importing it runs the command)
     out = []
     for name in sorted(names):
         module = importlib.import_module(name)

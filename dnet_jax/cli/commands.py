@@ -1,14 +1,8 @@
-"""The ``dnet`` command line: generate, info, modulus, convert, stretch, sweep, propagator, plot.
-
-Each subcommand parses and checks its arguments, builds a spec, calls the library and writes
-its output atomically. Bad arguments give a one-line error naming the parameter and the allowed
-range, exit status 2 and no output file. ``--json`` prints one JSON object on stdout and nothing
-else there (progress and warnings go to stderr).
-"""
+"""The ``dnet`` subcommands: each checks its arguments, calls the library and writes its output
+atomically (`cli.common`); the parser that reaches them is in ``cli/__init__.py``."""
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import json
 import math
@@ -16,67 +10,14 @@ import os
 import sys
 import time
 
-# The names of scenes.stretch.PRESETS (not imported here, so that --help stays fast).
-PRESET_NAMES = ("strict", "fast", "accurate", "newton")
-
-
-class UsageError(Exception):
-    """Bad user input: reported in one line, exit status 2."""
-
-
-def _float(name):
-    def parse(text):
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}")
-        if not math.isfinite(v):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
-        return v
-    return parse
-
-
-def _int(name):
-    def parse(text):
-        try:
-            return int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}")
-    return parse
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        raise UsageError(message)
-
-
-def _setup_jax():
-    import jax
-    jax.config.update("jax_enable_x64", True)
-
-
-def _jsonable(x):
-    """NaN and infinities become null: strict JSON has no such numbers."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    return x
-
-
-def _emit(args, obj: dict, text_lines: list[str]):
-    if args.json:
-        print(json.dumps(_jsonable(obj), default=float))
-    else:
-        print("\n".join(text_lines))
+from .common import (PRESET_NAMES, UsageError, _emit, _read, _save,  # noqa: F401
+                     _setup_jax)
 
 
 def _info_dict(net, meta) -> dict:
     import numpy as np
 
-    from .network import coordination
+    from ..network import coordination
     box = np.asarray(net.box)
     c = coordination(net)
     out = {"nodes": int(np.asarray(net.node_valid).sum()),
@@ -94,7 +35,7 @@ def _info_dict(net, meta) -> dict:
 
 def _spec_from_args(args):
     """The `NetworkSpec` of the generation options, checked (a UsageError names the parameter)."""
-    from .generate import NetworkSpec
+    from ..generate import NetworkSpec
     try:
         return NetworkSpec(network=args.network, n_matrix=args.n_matrix, M=args.M,
                            mu_s=args.mu_s, lam_s=args.lam_s, mu_m=args.mu_m, lam_m=args.lam_m,
@@ -108,8 +49,8 @@ def cmd_generate(args) -> int:
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
         raise UsageError(f"-o/--output must end in .h5 or .hdf5, got {args.output!r}")
     _setup_jax()
-    from .generate import build
-    from .io import save_network
+    from ..generate import build
+    from ..io import save_network
     t = time.perf_counter()
     try:
         net, report = build(spec)
@@ -126,14 +67,6 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def _read(path):
-    from .io import NetworkFileError, read_any
-    try:
-        return read_any(path)
-    except NetworkFileError as e:
-        raise UsageError(str(e))
-
-
 def cmd_info(args) -> int:
     _setup_jax()
     net, meta = _read(args.network_file)
@@ -144,7 +77,7 @@ def cmd_info(args) -> int:
 
 def cmd_modulus(args) -> int:
     _setup_jax()
-    from .response import CGSettings, equilibrate, modulus_report
+    from ..response import CGSettings, equilibrate, modulus_report
     if not (0 < args.cg_rtol < 1):
         raise UsageError(f"--cg-rtol must lie in (0, 1), got {args.cg_rtol}")
     net, _ = _read(args.network_file)
@@ -163,7 +96,7 @@ def cmd_convert(args) -> int:
     if out_ext not in (".h5", ".hdf5", ".bin", ".data"):
         raise UsageError(f"OUT must end in .h5, .bin or .data, got {args.output!r}")
     _setup_jax()
-    from .io import write_any
+    from ..io import write_any
     net, meta = _read(args.input)
     write_any(args.output, net, meta)
     if args.json:
@@ -171,15 +104,6 @@ def cmd_convert(args) -> int:
     else:
         print(f"wrote {args.output}")
     return 0
-
-
-def _save(ax, path):
-    import matplotlib.pyplot as plt
-
-    from .io import atomic_path
-    with atomic_path(path) as tmp:
-        ax.figure.savefig(tmp, dpi=120, bbox_inches="tight", format=os.path.splitext(path)[1][1:])
-    plt.close(ax.figure)
 
 
 def _is_run_file(path) -> bool:
@@ -196,8 +120,8 @@ def plot_run(path, stem) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
 
-    from . import plot
-    from .run import load_run
+    from .. import plot
+    from ..run import load_run
     out = []
     for name, ax in plot.run_figures(load_run(path), title=os.path.basename(path)).items():
         _save(ax, f"{stem}_{name}.png")
@@ -216,7 +140,7 @@ def cmd_plot(args) -> int:
     import matplotlib
     matplotlib.use("Agg")
 
-    from . import plot
+    from .. import plot
     net, _ = _read(args.network_file)
     ax = plot.network(net)
     ax.set_title(os.path.basename(args.network_file))
@@ -228,7 +152,7 @@ def cmd_plot(args) -> int:
 def _summary(path, wall_s) -> tuple[dict, set]:
     """The run's summary row (`run.summarise`) with the command's wall time (compilation
     included), and the names of its parameter columns (spec and protocol)."""
-    from .run import load_run, summarise
+    from ..run import load_run, summarise
     run = load_run(path)
     out = summarise(run)
     out["command_wall_s"] = wall_s
@@ -242,7 +166,7 @@ PROTOCOL_OPTIONS = ("d_eps", "force_tol", "root_tol", "root_method", "cascade", 
 
 def _protocol_from_args(args):
     """``(options given, StretchProtocol)`` from ``--preset`` and the protocol options."""
-    from .scenes.stretch import check_precision, preset
+    from ..scenes.stretch import check_precision, preset
     given = {k: getattr(args, k) for k in PROTOCOL_OPTIONS if getattr(args, k) is not None}
     try:
         protocol = preset(args.preset, **given)
@@ -267,7 +191,7 @@ def cmd_stretch(args) -> int:
     _setup_jax()
     from tqdm import tqdm
 
-    from . import runfile
+    from .. import runfile
     if args.resume:  # every input is checked before the progress bar appears
         if not os.path.exists(args.resume):
             raise UsageError(f"--resume: no such file {args.resume!r}")
@@ -278,7 +202,7 @@ def cmd_stretch(args) -> int:
     elif args.network_file:
         net, _ = _read(args.network_file)
     else:
-        from .generate import build
+        from ..generate import build
         try:
             net, _ = build(spec)
         except ValueError as e:  # e.g. a z_m above the undiluted coordination
@@ -323,7 +247,7 @@ def cmd_stretch(args) -> int:
 def _sweep_definition(args):
     """``(grid, fixed spec fields, seeds, protocol)`` from a TOML file and the options; a
     parameter given in both is an error."""
-    from . import sweep
+    from .. import sweep
     grid, fixed, seeds, proto = {}, {}, None, {}
     if args.sweep_file:
         try:
@@ -372,8 +296,8 @@ def _sweep_definition(args):
 
 
 def cmd_sweep(args) -> int:
-    from . import sweep, workers
-    from .io import spec_dict
+    from .. import sweep, workers
+    from ..io import spec_dict
     grid, fixed, seeds, protocol = _sweep_definition(args)
     if args.workers is not None and args.workers < 0:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
@@ -407,7 +331,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_propagator(args) -> int:
-    from .scenes.propagator import PropagatorSettings
+    from ..scenes.propagator import PropagatorSettings
     try:
         settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,
                                       max_angle=args.max_angle, half_width=args.half_width,
@@ -420,7 +344,7 @@ def cmd_propagator(args) -> int:
     _setup_jax()
     import warnings
 
-    from .scenes.propagator import propagator, write_propagator
+    from ..scenes.propagator import propagator, write_propagator
     net, _ = _read(args.network_file)
     t0 = time.perf_counter()
     with warnings.catch_warnings():
@@ -445,183 +369,3 @@ def cmd_propagator(args) -> int:
                   res["dsigma_yy_profile"][h - 3:h + 4])]
     _emit(args, out, lines)
     return 0
-
-
-def _generation_options(p, default_n):
-    p.add_argument("--network", choices=["double", "single-s", "single-m"], default="double")
-    p.add_argument("--n-matrix", type=_int("--n-matrix"), default=default_n,
-                   help=f"number of matrix disks N_M (default {default_n}; the paper: 320**2)")
-    p.add_argument("--M", type=_float("--M"), default=3.0, help="R_s / R_m > 1 (default 3)")
-    p.add_argument("--mu-s", type=_float("--mu-s"), default=1.0)
-    p.add_argument("--lam-s", type=_float("--lam-s"), default=0.5)
-    p.add_argument("--mu-m", type=_float("--mu-m"), default=0.2)
-    p.add_argument("--lam-m", type=_float("--lam-m"), default=3.0)
-    p.add_argument("--z-m", type=_float("--z-m"), default=None,
-                   help="dilute the matrix to this mean coordination")
-    p.add_argument("--seed", type=_int("--seed"), default=0)
-
-
-def _protocol_options(st):
-    """The protocol options of ``dnet stretch`` (and ``dnet sweep``)."""
-    st.add_argument("--preset", choices=sorted(PRESET_NAMES), default="strict",
-                    help="protocol settings to start from (default strict: the paper's "
-                         "protocol); the options below override it")
-    st.add_argument("--d-eps", type=_float("--d-eps"), default=None,
-                    help="strain step (strict 1e-3)")
-    st.add_argument("--force-tol", type=_float("--force-tol"), default=None,
-                    help="rms force at which a relaxation stops (strict 1e-6)")
-    st.add_argument("--root-tol", type=_float("--root-tol"), default=None,
-                    help="strain resolution of a break (strict 1e-8)")
-    st.add_argument("--root-method", choices=["bisect", "secant"], default=None,
-                    help="how the first crossing is bracketed (strict: bisect)")
-    st.add_argument("--warm-start", choices=["affine", "extrapolate"], default=None,
-                    help="start of each relaxation (strict: affine)")
-    st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
-                    help="largest number of strain steps one relaxation may jump while no bond "
-                         "is predicted to cross (strict: 1)")
-    st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
-                    help="stop at this strain (default 3)")
-    st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
-                    help="cascade rule (strict: quasistatic)")
-    st.add_argument("--handoff", type=_float("--handoff"), default=None,
-                    help="overdamped cascade: rms force below which, with no bond over "
-                         "threshold, the minimiser relaxes the rest (default 1e-4; 0: integrate to "
-                         "the end)")
-    st.add_argument("--handoff-margin", type=_float("--handoff-margin"), default=None,
-                    help="overdamped cascade: hand off only while every bond is below "
-                         "1 - this of its threshold (default 0)")
-    st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
-                    help="relaxation engine (strict: fire; newton: sparse Cholesky-"
-                         "preconditioned Newton, float64 CPU)")
-    st.add_argument("--cascade-minimiser", choices=["same", "fire"], default=None,
-                    help="relaxation engine of the cascades (default same; fire: Newton "
-                         "steps and locates, FIRE relaxes the cascades)")
-    st.add_argument("--locate", choices=["multiple", "every"], default=None,
-                    help="which crossings are located to --root-tol (strict: multiple, the "
-                         "paper's wording; every: each first crossing, as the authors' code)")
-    st.add_argument("--factor", choices=["exact", "equilibrium", "tensile"], default=None,
-                    help="Newton: which tangent is factorised (default exact; equilibrium: "
-                         "exact at equilibria only; tensile: its tensile part always)")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="dnet", description="Double-network spring models in JAX.")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
-    g = sub.add_parser("generate", help="generate a network and save it to HDF5")
-    _generation_options(g, default_n=48**2)
-    g.add_argument("-o", "--output", default="net.h5")
-    g.add_argument("--json", action="store_true")
-    g.set_defaults(func=cmd_generate)
-
-    i = sub.add_parser("info", help="nodes, bonds, coordination, rattlers, box")
-    i.add_argument("network_file")
-    i.add_argument("--json", action="store_true")
-    i.set_defaults(func=cmd_info)
-
-    m = sub.add_parser("modulus", help="linear-response moduli at zero strain")
-    m.add_argument("network_file")
-    m.add_argument("--cg-rtol", type=_float("--cg-rtol"), default=1e-10)
-    m.add_argument("--pre-relax-tol", type=_float("--pre-relax-tol"), default=1e-10,
-                   help="relax with FIRE first if the rms force exceeds this")
-    m.add_argument("--json", action="store_true")
-    m.set_defaults(func=cmd_modulus)
-
-    c = sub.add_parser("convert", help="convert between .h5, .bin (BinV2) and .data (LAMMPS)")
-    c.add_argument("input")
-    c.add_argument("output")
-    c.add_argument("--json", action="store_true")
-    c.set_defaults(func=cmd_convert)
-
-    st = sub.add_parser("stretch", help="quasistatic stretch to failure (the main job)")
-    st.add_argument("network_file", nargs="?", default=None,
-                    help="a network (.h5 or .bin); default: generate one from the options")
-    _generation_options(st, default_n=32**2)
-    _protocol_options(st)
-    st.add_argument("--dtype", choices=["float64", "float32"], default="float64")
-    st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
-                    metavar="EPS", help="also keep a snapshot at this strain (repeatable)")
-    st.add_argument("--resume", default=None, metavar="RUN.h5",
-                    help="continue a killed or unfinished run file")
-    st.add_argument("--no-plots", action="store_true")
-    st.add_argument("-o", "--output", default="run.h5")
-    st.add_argument("--json", action="store_true")
-    st.set_defaults(func=cmd_stretch)
-
-    sw = sub.add_parser("sweep", help="stretch a grid of networks to failure, one run file "
-                                      "per point, and tabulate them")
-    sw.add_argument("sweep_file", nargs="?", default=None,
-                    help="a TOML file with [grid], [network], seeds and [protocol]")
-    for axis, conv in (("network", str), ("n_matrix", _int("--n-matrix")), ("M", _float("--M")),
-                       ("mu_s", _float("--mu-s")), ("lam_s", _float("--lam-s")),
-                       ("mu_m", _float("--mu-m")), ("lam_m", _float("--lam-m")),
-                       ("z_m", _float("--z-m"))):
-        sw.add_argument(f"--{axis.replace('_', '-')}", dest=f"grid_{axis}", nargs="+",
-                        type=conv, default=None, metavar="V",
-                        help=f"values of {axis} (generation defaults otherwise)")
-    sw.add_argument("--seeds", default=None, help="seeds, e.g. 0-4 or 0,3,5 (default 0)")
-    sw.add_argument("--workers", type=_int("--workers"), default=None,
-                    help="local worker processes (default: one per core; 0: in this process)")
-    sw.add_argument("--batch", type=_int("--batch"), default=0, metavar="N",
-                    help="run new points as vmapped batches of up to N networks of one kind "
-                         "and size (for a GPU; on a CPU separate processes are faster)")
-    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="run the points on a Dask cluster: a scheduler's address "
-                         "(tcp://host:8786; out_dir on a file system its workers share), or "
-                         "'local' for a LocalCluster of --workers processes (needs "
-                         "dnet-jax[cluster])")
-    _protocol_options(sw)
-    sw.set_defaults(preset=None, dtype="float64")
-    sw.add_argument("-o", "--output", required=True, help="the sweep's directory")
-    sw.add_argument("--json", action="store_true")
-    sw.set_defaults(func=cmd_sweep)
-
-    pr = sub.add_parser("propagator", help="stress propagator of one broken sacrificial bond")
-    pr.add_argument("network_file")
-    pr.add_argument("-o", "--output", default="prop.h5")
-    pr.add_argument("--n-origins", type=_int("--n-origins"), default=200)
-    pr.add_argument("--eps0", type=_float("--eps0"), default=1e-3,
-                    help="pre-strain (for the origin choice and --nonlinear)")
-    pr.add_argument("--max-angle", type=_float("--max-angle"), default=20.0,
-                    help="largest angle of an origin bond to the y axis, degrees")
-    pr.add_argument("--half-width", type=_int("--half-width"), default=6)
-    pr.add_argument("--seed", type=_int("--seed"), default=0, help="seed of the origin draw")
-    pr.add_argument("--nonlinear", action="store_true",
-                    help="delete each origin and relax with FIRE instead of linear response")
-    pr.add_argument("--solver", choices=["direct", "cg"], default="direct")
-    pr.add_argument("--json", action="store_true")
-    pr.set_defaults(func=cmd_propagator)
-
-    pl = sub.add_parser("plot", help="draw a network, or a run's curves and snapshots")
-    pl.add_argument("network_file")
-    pl.add_argument("-o", "--output", default="net.png")
-    pl.add_argument("--json", action="store_true")
-    pl.set_defaults(func=cmd_plot)
-    return p
-
-
-def _check_output(path: str, name: str = "-o/--output"):
-    """An output file's directory must exist and be writable (checked before any work)."""
-    folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.isdir(folder):
-        raise UsageError(f"{name}: the directory {folder!r} of {path!r} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise UsageError(f"{name}: the directory {folder!r} of {path!r} is not writable")
-    if os.path.isdir(path):
-        raise UsageError(f"{name}: {path!r} is a directory, not a file")
-
-
-def main(argv=None) -> int:
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-        if getattr(args, "output", None) and args.func is not cmd_sweep:
-            _check_output(args.output)  # (a sweep's output is a directory it creates)
-        return args.func(args)
-    except UsageError as e:
-        print(f"dnet: error: {e}", file=sys.stderr)
-        return 2
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,190 @@
+"""The ``dnet`` command line: generate, info, modulus, convert, stretch, sweep, propagator, plot.
+
+Each subcommand parses and checks its arguments, builds a spec, calls the library and writes
+its output atomically. Bad arguments give a one-line error naming the parameter and the allowed
+range, exit status 2 and no output file. ``--json`` prints one JSON object on stdout and nothing
+else there (progress and warnings go to stderr).
+
+The package: ``common`` (errors, parsers, output checks), ``commands`` (one function per
+subcommand) and, here, the argument parser and ``main``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .commands import (cmd_convert, cmd_generate, cmd_info, cmd_modulus, cmd_plot,
+                       cmd_propagator, cmd_stretch, cmd_sweep)
+from .common import PRESET_NAMES, UsageError, _check_output, _float, _int, _Parser
+
+__all__ = ["main", "build_parser", "UsageError", "PRESET_NAMES"]
+
+
+def _generation_options(p, default_n):
+    p.add_argument("--network", choices=["double", "single-s", "single-m"], default="double")
+    p.add_argument("--n-matrix", type=_int("--n-matrix"), default=default_n,
+                   help=f"number of matrix disks N_M (default {default_n}; the paper: 320**2)")
+    p.add_argument("--M", type=_float("--M"), default=3.0, help="R_s / R_m > 1 (default 3)")
+    p.add_argument("--mu-s", type=_float("--mu-s"), default=1.0)
+    p.add_argument("--lam-s", type=_float("--lam-s"), default=0.5)
+    p.add_argument("--mu-m", type=_float("--mu-m"), default=0.2)
+    p.add_argument("--lam-m", type=_float("--lam-m"), default=3.0)
+    p.add_argument("--z-m", type=_float("--z-m"), default=None,
+                   help="dilute the matrix to this mean coordination")
+    p.add_argument("--seed", type=_int("--seed"), default=0)
+
+
+def _protocol_options(st):
+    """The protocol options of ``dnet stretch`` (and ``dnet sweep``)."""
+    st.add_argument("--preset", choices=sorted(PRESET_NAMES), default="strict",
+                    help="protocol settings to start from (default strict: the paper's "
+                         "protocol); the options below override it")
+    st.add_argument("--d-eps", type=_float("--d-eps"), default=None,
+                    help="strain step (strict 1e-3)")
+    st.add_argument("--force-tol", type=_float("--force-tol"), default=None,
+                    help="rms force at which a relaxation stops (strict 1e-6)")
+    st.add_argument("--root-tol", type=_float("--root-tol"), default=None,
+                    help="strain resolution of a break (strict 1e-8)")
+    st.add_argument("--root-method", choices=["bisect", "secant"], default=None,
+                    help="how the first crossing is bracketed (strict: bisect)")
+    st.add_argument("--warm-start", choices=["affine", "extrapolate"], default=None,
+                    help="start of each relaxation (strict: affine)")
+    st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
+                    help="largest number of strain steps one relaxation may jump while no bond "
+                         "is predicted to cross (strict: 1)")
+    st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
+                    help="stop at this strain (default 3)")
+    st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
+                    help="cascade rule (strict: quasistatic)")
+    st.add_argument("--handoff", type=_float("--handoff"), default=None,
+                    help="overdamped cascade: rms force below which, with no bond over "
+                         "threshold, the minimiser relaxes the rest (default 1e-4; 0: integrate to "
+                         "the end)")
+    st.add_argument("--handoff-margin", type=_float("--handoff-margin"), default=None,
+                    help="overdamped cascade: hand off only while every bond is below "
+                         "1 - this of its threshold (default 0)")
+    st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
+                    help="relaxation engine (strict: fire; newton: sparse Cholesky-"
+                         "preconditioned Newton, float64 CPU)")
+    st.add_argument("--cascade-minimiser", choices=["same", "fire"], default=None,
+                    help="relaxation engine of the cascades (default same; fire: Newton "
+                         "steps and locates, FIRE relaxes the cascades)")
+    st.add_argument("--locate", choices=["multiple", "every"], default=None,
+                    help="which crossings are located to --root-tol (strict: multiple, the "
+                         "paper's wording; every: each first crossing, as the authors' code)")
+    st.add_argument("--factor", choices=["exact", "equilibrium", "tensile"], default=None,
+                    help="Newton: which tangent is factorised (default exact; equilibrium: "
+                         "exact at equilibria only; tensile: its tensile part always)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="dnet", description="Double-network spring models in JAX.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    g = sub.add_parser("generate", help="generate a network and save it to HDF5")
+    _generation_options(g, default_n=48**2)
+    g.add_argument("-o", "--output", default="net.h5")
+    g.add_argument("--json", action="store_true")
+    g.set_defaults(func=cmd_generate)
+
+    i = sub.add_parser("info", help="nodes, bonds, coordination, rattlers, box")
+    i.add_argument("network_file")
+    i.add_argument("--json", action="store_true")
+    i.set_defaults(func=cmd_info)
+
+    m = sub.add_parser("modulus", help="linear-response moduli at zero strain")
+    m.add_argument("network_file")
+    m.add_argument("--cg-rtol", type=_float("--cg-rtol"), default=1e-10)
+    m.add_argument("--pre-relax-tol", type=_float("--pre-relax-tol"), default=1e-10,
+                   help="relax with FIRE first if the rms force exceeds this")
+    m.add_argument("--json", action="store_true")
+    m.set_defaults(func=cmd_modulus)
+
+    c = sub.add_parser("convert", help="convert between .h5, .bin (BinV2) and .data (LAMMPS)")
+    c.add_argument("input")
+    c.add_argument("output")
+    c.add_argument("--json", action="store_true")
+    c.set_defaults(func=cmd_convert)
+
+    st = sub.add_parser("stretch", help="quasistatic stretch to failure (the main job)")
+    st.add_argument("network_file", nargs="?", default=None,
+                    help="a network (.h5 or .bin); default: generate one from the options")
+    _generation_options(st, default_n=32**2)
+    _protocol_options(st)
+    st.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
+                    metavar="EPS", help="also keep a snapshot at this strain (repeatable)")
+    st.add_argument("--resume", default=None, metavar="RUN.h5",
+                    help="continue a killed or unfinished run file")
+    st.add_argument("--no-plots", action="store_true")
+    st.add_argument("-o", "--output", default="run.h5")
+    st.add_argument("--json", action="store_true")
+    st.set_defaults(func=cmd_stretch)
+
+    sw = sub.add_parser("sweep", help="stretch a grid of networks to failure, one run file "
+                                      "per point, and tabulate them")
+    sw.add_argument("sweep_file", nargs="?", default=None,
+                    help="a TOML file with [grid], [network], seeds and [protocol]")
+    for axis, conv in (("network", str), ("n_matrix", _int("--n-matrix")), ("M", _float("--M")),
+                       ("mu_s", _float("--mu-s")), ("lam_s", _float("--lam-s")),
+                       ("mu_m", _float("--mu-m")), ("lam_m", _float("--lam-m")),
+                       ("z_m", _float("--z-m"))):
+        sw.add_argument(f"--{axis.replace('_', '-')}", dest=f"grid_{axis}", nargs="+",
+                        type=conv, default=None, metavar="V",
+                        help=f"values of {axis} (generation defaults otherwise)")
+    sw.add_argument("--seeds", default=None, help="seeds, e.g. 0-4 or 0,3,5 (default 0)")
+    sw.add_argument("--workers", type=_int("--workers"), default=None,
+                    help="local worker processes (default: one per core; 0: in this process)")
+    sw.add_argument("--batch", type=_int("--batch"), default=0, metavar="N",
+                    help="run new points as vmapped batches of up to N networks of one kind "
+                         "and size (for a GPU; on a CPU separate processes are faster)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run the points on a Dask cluster: a scheduler's address "
+                         "(tcp://host:8786; out_dir on a file system its workers share), or "
+                         "'local' for a LocalCluster of --workers processes (needs "
+                         "dnet-jax[cluster])")
+    _protocol_options(sw)
+    sw.set_defaults(preset=None, dtype="float64")
+    sw.add_argument("-o", "--output", required=True, help="the sweep's directory")
+    sw.add_argument("--json", action="store_true")
+    sw.set_defaults(func=cmd_sweep)
+
+    pr = sub.add_parser("propagator", help="stress propagator of one broken sacrificial bond")
+    pr.add_argument("network_file")
+    pr.add_argument("-o", "--output", default="prop.h5")
+    pr.add_argument("--n-origins", type=_int("--n-origins"), default=200)
+    pr.add_argument("--eps0", type=_float("--eps0"), default=1e-3,
+                    help="pre-strain (for the origin choice and --nonlinear)")
+    pr.add_argument("--max-angle", type=_float("--max-angle"), default=20.0,
+                    help="largest angle of an origin bond to the y axis, degrees")
+    pr.add_argument("--half-width", type=_int("--half-width"), default=6)
+    pr.add_argument("--seed", type=_int("--seed"), default=0, help="seed of the origin draw")
+    pr.add_argument("--nonlinear", action="store_true",
+                    help="delete each origin and relax with FIRE instead of linear response")
+    pr.add_argument("--solver", choices=["direct", "cg"], default="direct")
+    pr.add_argument("--json", action="store_true")
+    pr.set_defaults(func=cmd_propagator)
+
+    pl = sub.add_parser("plot", help="draw a network, or a run's curves and snapshots")
+    pl.add_argument("network_file")
+    pl.add_argument("-o", "--output", default="net.png")
+    pl.add_argument("--json", action="store_true")
+    pl.set_defaults(func=cmd_plot)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if getattr(args, "output", None) and args.func is not cmd_sweep:
+            _check_output(args.output)  # (a sweep's output is a directory it creates)
+        return args.func(args)
+    except UsageError as e:
+        print(f"dnet: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
