@@ -29,11 +29,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import __version__
-from .network import MATRIX, SACRIFICIAL, Network, make_network
+from .network import MATRIX, SACRIFICIAL, Network, make_network, validate
 
 SCHEMA = "dnet_jax.network/1"
 _FIELDS = ("positions", "box", "bonds", "l0", "mu", "lam", "kind", "intact", "bond_valid",
            "node_valid", "in_sacrificial", "in_matrix")
+
+
+# the dtype kinds each field may have on disk (f: float; i, u: integer; b: bool)
+_KINDS = {"positions": "f", "box": "f", "bonds": "iu", "l0": "f", "mu": "f", "lam": "f",
+          "kind": "iu", "intact": "b", "bond_valid": "b", "node_valid": "b",
+          "in_sacrificial": "b", "in_matrix": "b"}
+_KIND_NAMES = {"f": "floating point", "iu": "integer", "b": "boolean"}
 
 
 class NetworkFileError(ValueError):
@@ -87,8 +94,18 @@ def read_network_group(group: h5py.Group) -> Network:
     missing = [f for f in _FIELDS if f not in group]
     if missing:
         raise NetworkFileError(f"network group lacks datasets {missing}")
-    arrays = {f: jnp.asarray(group[f][()]) for f in _FIELDS}
-    return Network(**arrays)
+    arrays = {}
+    for f in _FIELDS:
+        v = np.asarray(group[f][()])
+        want = _KINDS[f]
+        if v.dtype.kind not in want:
+            raise NetworkFileError(f"network/{f}: dtype must be {_KIND_NAMES[want]}, got "
+                                   f"{v.dtype}")
+        arrays[f] = jnp.asarray(v)
+    try:
+        return validate(Network(**arrays))
+    except ValueError as e:
+        raise NetworkFileError(f"network/{e}") from e
 
 
 def save_network(path: str, net: Network, spec=None, report=None):
@@ -109,8 +126,10 @@ def load_network(path: str) -> tuple[Network, dict]:
             net = read_network_group(g)
             meta = {k: (json.loads(v) if k in ("spec", "report") else v)
                     for k, v in g.attrs.items()}
-    except NetworkFileError:
-        raise
+    except NetworkFileError as e:
+        if str(e).startswith(str(path)):
+            raise
+        raise NetworkFileError(f"{path}: {e}") from e
     except (OSError, KeyError, ValueError) as e:
         raise NetworkFileError(f"{path}: not a readable dnet_jax HDF5 file ({e})") from e
     return net, meta
@@ -150,9 +169,9 @@ def read_binv2(path: str) -> Network:
     pairs = np.stack([bonds["i"], bonds["j"]], axis=1).astype(np.int64)
     kind = np.where(bonds["matrix"] == 1, MATRIX, SACRIFICIAL)
     try:
-        return make_network(pos, np.diag([lx, ly]), pairs, bonds["l0"], bonds["mu"],
-                            bonds["lam"], kind, intact=bonds["connected"] == 1,
-                            dtype=jnp.float64)
+        return validate(make_network(pos, np.diag([lx, ly]), pairs, bonds["l0"], bonds["mu"],
+                                     bonds["lam"], kind, intact=bonds["connected"] == 1,
+                                     dtype=jnp.float64))
     except ValueError as e:
         raise NetworkFileError(f"{path}: {e}") from e
 

@@ -151,6 +151,80 @@ def make_network(positions, box, bonds, l0, mu, lam, kind, intact=None, in_sacri
     )
 
 
+def validate(net: Network) -> Network:
+    """Check that ``net`` is a well-formed network (host-side); returns it unchanged.
+
+    Shapes agree (``n`` nodes, ``b`` bonds, a ``(2, 2)`` box with finite entries and positive
+    area); node positions are finite fractional coordinates in ``[0, 1]``; every valid bond
+    joins two distinct valid nodes with indices in ``[0, n)``, has finite ``l0``, ``mu``,
+    ``lam`` > 0 and a kind of 0 or 1; no pair of nodes is joined twice by bonds of one kind (a
+    sacrificial and a matrix bond may share a pair: both networks hold the shared nodes).
+    Padding entries (``node_valid`` / ``bond_valid`` False) are not checked. A failure is a
+    ``ValueError`` naming the field and the first offending index.
+
+    Examples:
+        >>> import numpy as np
+        >>> net = make_network([[0.1, 0.1], [0.4, 0.1]], np.eye(2), [[0, 1]], 0.3, 1.0, 0.5, 0)
+        >>> validate(net) is net
+        True
+        >>> validate(make_network([[0.1, 0.1], [0.4, 0.1]], np.eye(2), [[0, 1], [1, 0]],
+        ...                       0.3, 1.0, 0.5, 0))
+        Traceback (most recent call last):
+        ...
+        ValueError: bonds: bond 1 joins nodes (1, 0) again (bond 0, same kind)
+    """
+    a = {f: np.asarray(getattr(net, f)) for f in ("positions", "box", "bonds", "l0", "mu",
+                                                  "lam", "kind", "intact", "bond_valid",
+                                                  "node_valid", "in_sacrificial", "in_matrix")}
+    if a["positions"].ndim != 2 or a["positions"].shape[1] != 2:
+        raise ValueError(f"positions: shape must be (n, 2), got {a['positions'].shape}")
+    if a["bonds"].ndim != 2 or a["bonds"].shape[1] != 2:
+        raise ValueError(f"bonds: shape must be (b, 2), got {a['bonds'].shape}")
+    n, b = a["positions"].shape[0], a["bonds"].shape[0]
+    for f, size, of in (("l0", b, "bonds"), ("mu", b, "bonds"), ("lam", b, "bonds"),
+                        ("kind", b, "bonds"), ("intact", b, "bonds"), ("bond_valid", b, "bonds"),
+                        ("node_valid", n, "positions"), ("in_sacrificial", n, "positions"),
+                        ("in_matrix", n, "positions")):
+        if a[f].shape != (size,):
+            raise ValueError(f"{f}: shape must be ({size},) to match {of}, got {a[f].shape}")
+    box = a["box"]
+    if box.shape != (2, 2) or not np.all(np.isfinite(box)) or np.linalg.det(box) <= 0:
+        raise ValueError(f"box: must be a finite (2, 2) matrix of positive area, got "
+                         f"{box.tolist()}")
+
+    def first(bad, field, what):
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(f"{field}: {what} at index {i}")
+
+    nodes = a["node_valid"].astype(bool)
+    pos = a["positions"]
+    first(nodes & ~np.all(np.isfinite(pos), axis=1), "positions", "not finite")
+    first(nodes & np.any((pos < 0) | (pos > 1), axis=1), "positions",
+          "outside the box (fractional coordinates must lie in [0, 1])")
+    valid = a["bond_valid"].astype(bool)
+    ij = a["bonds"].astype(np.int64)
+    first(valid & np.any((ij < 0) | (ij >= n), axis=1), "bonds", f"node index outside [0, {n})")
+    first(valid & ~nodes[np.clip(ij, 0, max(n - 1, 0))].all(axis=1), "bonds",
+          "endpoint is a padding node")
+    first(valid & (ij[:, 0] == ij[:, 1]), "bonds", "a bond joins a node to itself")
+    for f in ("l0", "mu", "lam"):
+        first(valid & ~(np.isfinite(a[f]) & (a[f] > 0)), f, "must be finite and > 0")
+    first(valid & ~np.isin(a["kind"], (SACRIFICIAL, MATRIX)), "kind",
+          "must be 0 (sacrificial) or 1 (matrix)")
+    idx = np.flatnonzero(valid)
+    key = np.stack([np.minimum(ij[idx, 0], ij[idx, 1]), np.maximum(ij[idx, 0], ij[idx, 1]),
+                    a["kind"][idx]], axis=1)
+    if len(np.unique(key, axis=0)) < len(key):
+        seen = {}
+        for k, row in zip(idx, map(tuple, key)):
+            if row in seen:
+                raise ValueError(f"bonds: bond {k} joins nodes {tuple(int(x) for x in ij[k])} "
+                                 f"again (bond {seen[row]}, same kind)")
+            seen[row] = int(k)
+    return net
+
+
 def pad(net: Network, n_nodes: int, n_bonds: int) -> Network:
     """Pad a network to ``n_nodes`` nodes and ``n_bonds`` bonds.
 
