@@ -195,6 +195,44 @@ def with_modulus_share(rows) -> list[dict]:
              and r.get("G_S") is not None else None} for r in rows]
 
 
+def standard_error(values, axis: int = 0):
+    """Standard error of the mean along ``axis``: the sample standard deviation over
+    ``sqrt(n)``; NaN where there is one value (no spread can be estimated from it).
+
+    Examples:
+        >>> float(standard_error([1.0, 2.0, 3.0]))
+        0.5773502691896258
+        >>> bool(np.isnan(standard_error([4.0])))
+        True
+    """
+    v = np.asarray(values, float)
+    n = v.shape[axis]
+    if n < 2:
+        return np.full(np.delete(v.shape, axis), np.nan)[()]
+    return v.std(ddof=1, axis=axis) / np.sqrt(n)
+
+
+def curve_error(ref_eps, ref_sigma, eps, sigma, eps_max: float, scale: float) -> float:
+    """Largest difference between two stress-strain curves up to ``eps_max``, over ``scale``
+    (for instance the reference's ``sigma_star``): on the strains of the sparser curve, the
+    denser one interpolated linearly between its events (a run that jumps over elastic
+    stretches records few points there; interpolating *it* would measure the interpolation,
+    not the run). NaN where the sparser curve has no point at or below ``eps_max``.
+
+    Examples:
+        >>> e = np.linspace(0, 1, 11)
+        >>> round(curve_error(e, 2 * e, e[::5], 2 * e[::5] + 0.1, eps_max=1.0, scale=2.0), 12)
+        0.05
+    """
+    curves = sorted([(np.asarray(ref_eps), np.asarray(ref_sigma)),
+                     (np.asarray(eps), np.asarray(sigma))], key=lambda c: c[0].size)
+    (a_eps, a_sig), (b_eps, b_sig) = curves
+    sel = a_eps <= eps_max
+    if not sel.any():
+        return float("nan")
+    return float(np.max(np.abs(np.interp(a_eps[sel], b_eps, b_sig) - a_sig[sel])) / scale)
+
+
 #: Generation parameters that a network kind does not use (its rows carry the defaults).
 UNUSED_PARAMETERS = {"single-s": ("mu_m", "lam_m", "z_m"), "single-m": ("mu_s", "lam_s")}
 
@@ -246,8 +284,7 @@ def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None
         xs = sorted(groups[h])
         vals = [np.asarray(groups[h][v]) for v in xs]
         n = np.array([v.size for v in vals])
-        sem = np.array([v.std(ddof=1) / np.sqrt(v.size) if v.size > 1 else np.nan
-                        for v in vals])
+        sem = np.array([standard_error(v) for v in vals])
         out.append({"hue": h, "x": np.asarray(xs), "mean": np.array([v.mean() for v in vals]),
                     "sem": sem, "n": n})
     return out

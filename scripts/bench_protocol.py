@@ -68,17 +68,12 @@ def run(net, proto):
 
 
 def curve_error(ref, eps, sig, fail):
-    """max |Sigma(eps) - Sigma_ref(eps)| / Sigma*_ref up to the earlier failure strain, on the
-    strains of the sparser curve with the denser one interpolated linearly between its events
-    (a run with ``max_skip > 1`` records few points on the elastic stretches; interpolating it
-    would measure the interpolation, not the run)."""
+    """max |Sigma(eps) - Sigma_ref(eps)| / Sigma*_ref up to the earlier failure strain
+    (`analysis.curve_error`)."""
     r_eps, r_sig, r_fail = ref
-    (a_eps, a_sig), (b_eps, b_sig) = sorted([(r_eps, r_sig), (eps, sig)], key=lambda c: c[0].size)
-    sel = a_eps <= min(fail["eps_star"], r_fail["eps_star"])
-    if not sel.any():
-        return float("nan")
-    return float(np.max(np.abs(np.interp(a_eps[sel], b_eps, b_sig) - a_sig[sel]))
-                 / r_fail["sigma_star"])
+    return analysis.curve_error(r_eps, r_sig, eps, sig,
+                                eps_max=min(fail["eps_star"], r_fail["eps_star"]),
+                                scale=r_fail["sigma_star"])
 
 
 def main(argv=None):

@@ -27,8 +27,8 @@ from dnet_jax.scenes.propagator import PropagatorSettings, propagator  # noqa: E
 
 
 def sem(v):
-    v = np.asarray(v, float)
-    return v.std(ddof=1, axis=0) / np.sqrt(len(v)) if len(v) > 1 else np.zeros(v.shape[1:])
+    """Standard error over seeds (axis 0); 0 for one seed (the tables print no spread)."""
+    return np.nan_to_num(analysis.standard_error(v, axis=0))
 
 
 def main(argv=None):
