@@ -188,7 +188,9 @@ def validate(net: Network) -> Network:
         if a[f].shape != (size,):
             raise ValueError(f"{f}: shape must be ({size},) to match {of}, got {a[f].shape}")
     box = a["box"]
-    if box.shape != (2, 2) or not np.all(np.isfinite(box)) or np.linalg.det(box) <= 0:
+    with np.errstate(over="ignore"):
+        area = np.linalg.det(box) if box.shape == (2, 2) else 0.0
+    if box.shape != (2, 2) or not np.all(np.isfinite(box)) or not area > 0:
         raise ValueError(f"box: must be a finite (2, 2) matrix of positive area, got "
                          f"{box.tolist()}")
 

@@ -134,7 +134,11 @@ def cmd_plot(args) -> int:
         raise UsageError(f"-o/--output must end in .png, .pdf or .svg, got {args.output!r}")
     _setup_jax()
     if _is_run_file(args.network_file):
-        files = plot_run(args.network_file, os.path.splitext(args.output)[0])
+        from ..runfile import RunFileError
+        try:  # (the run is read before any figure is written)
+            files = plot_run(args.network_file, os.path.splitext(args.output)[0])
+        except RunFileError as e:
+            raise UsageError(str(e))
         print(json.dumps({"outputs": files}) if args.json else "wrote " + ", ".join(files))
         return 0
     import matplotlib
