@@ -63,6 +63,18 @@ def _replace(group, name, value):
         group[name] = value
 
 
+def _refused(read, path) -> bool:
+    """Whether ``read(path)`` refused the file (a `NetworkFileError` naming it); a network it
+    returns must be valid."""
+    try:
+        net = read(str(path))
+    except io.NetworkFileError as e:
+        assert str(path) in str(e)
+        return True
+    network.validate(net)
+    return False
+
+
 def test_fuzzed_hdf5_networks(tmp_path):
     src = tmp_path / "src.h5"
     shutil.copy(NETWORK_FILES["double"], src)
@@ -76,13 +88,7 @@ def test_fuzzed_hdf5_networks(tmp_path):
             with h5py.File(path, "a") as f:
                 _replace(f["network"], field, new)
             cases += 1
-            try:
-                net, _ = io.load_network(str(path))
-            except io.NetworkFileError as e:
-                refused += 1
-                assert str(path) in str(e)
-            else:
-                network.validate(net)
+            refused += _refused(lambda p: io.load_network(p)[0], path)
     print("hdf5 networks", cases, "refused", refused)
     assert cases >= 100 and refused >= cases - 10, (cases, refused)
 
@@ -106,13 +112,7 @@ def test_fuzzed_binv2(tmp_path, double_net):
             data += bytes(rng.randrange(256) for _ in range(rng.randint(1, 64)))
         path.write_bytes(bytes(data))
         cases += 1
-        try:
-            net = io.read_binv2(str(path))
-        except io.NetworkFileError as e:
-            refused += 1
-            assert str(path) in str(e)
-        else:
-            network.validate(net)
+        refused += _refused(io.read_binv2, path)
     print("binv2", cases, "refused", refused)
     assert cases == 300 and refused >= 200, refused  # truncations and appends all refused
 
