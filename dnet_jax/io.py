@@ -70,9 +70,11 @@ def provenance() -> dict:
 
 
 def spec_dict(spec) -> dict:
-    """A `NetworkSpec` (or any eqx.Module of plain fields) as a JSON-able dict."""
+    """A `NetworkSpec` (or any eqx.Module of plain fields, or a dict) as a JSON-able dict."""
     if spec is None:
         return {}
+    if isinstance(spec, dict):
+        return dict(spec)
     return {k: getattr(spec, k) for k in spec.__dataclass_fields__}
 
 

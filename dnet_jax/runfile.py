@@ -116,8 +116,11 @@ class RunWriter:
     def __init__(self, path, net, protocol, spec=None, checkpoint_every: int = 20, _file=None,
                  snapshot_strains=()):
         self.path = path
-        self.f = _file if _file is not None else _create(path, net, protocol, spec,
-                                                         snapshot_strains)
+        if _file is None:  # the header is complete before the file appears at ``path``
+            with atomic_path(path) as tmp:
+                _create(tmp, net, protocol, spec, snapshot_strains).close()
+            _file = h5py.File(path, "r+", libver="latest")
+        self.f = _file
         self.targets = json.loads(self.f["run"].attrs.get("snapshot_strains", "[]"))
         self.f.swmr_mode = True
         self.every = checkpoint_every
@@ -414,10 +417,18 @@ def events_of(run: dict) -> list:
 
 
 def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):
-    """Continue a (possibly killed) run in ``path`` to its end; returns the final state."""
+    """Continue a (possibly killed) run in ``path`` to its end; returns the final state.
+
+    A run killed before its first checkpoint (its file holds the network, the protocol and
+    perhaps a few events) starts again from the beginning with the file's network, protocol,
+    spec and snapshot strains: the same run as the one that was killed."""
     from .scenes.stretch import StretchProtocol
 
     cls = protocol_cls or StretchProtocol
     run = read_run(path)
+    if run["checkpoint"] is None:
+        return stretch_to_file(run["network"], cls(**run["protocol"]), path,
+                               spec=run["spec"] or None, checkpoint_every=checkpoint_every,
+                               callback=callback, snapshot_strains=run["snapshot_strains"])
     return stretch_to_file(run["network"], cls(**run["protocol"]), path,
                            checkpoint_every=checkpoint_every, callback=callback, _resume=True)

@@ -85,7 +85,7 @@ def test_missing_or_foreign_input(tmp_path, capsys):
 def test_unwritable_output_and_unresumable_run_exit_2_before_any_work(net_file, tmp_path,
                                                                       capsys):
     """A missing or unwritable output directory, an output that is a directory, and a
-    --resume file without a checkpoint: one line naming the path, exit 2, no progress bar,
+    --resume file that is not a run file: one line naming the path, exit 2, no progress bar,
     nothing written."""
     ro = tmp_path / "ro"
     ro.mkdir()
@@ -101,7 +101,7 @@ def test_unwritable_output_and_unresumable_run_exit_2_before_any_work(net_file, 
                       "not writable"))
     junk = tmp_path / "junk.h5"
     junk.write_text("not a run file")
-    cases.append((["stretch", "--resume", str(junk), "--no-plots"], "checkpoint"))
+    cases.append((["stretch", "--resume", str(junk), "--no-plots"], "not a readable run file"))
     for args, word in cases:
         assert main(args) == 2, args
         err = capsys.readouterr().err

@@ -6,6 +6,7 @@ import subprocess
 import sys
 import textwrap
 
+import h5py
 import numpy as np
 import pytest
 
@@ -116,3 +117,89 @@ def test_snapshots_at_requested_strains_and_float32(tmp_path, double_net):
         assert snap["event"] == int(np.argmax(eps >= x)) and snap["eps"] == eps[snap["event"]]
     assert run["snapshots"]["end"]["event"] == eps.size - 1
     assert run["events"]["converged"].all()
+
+
+def test_run_killed_before_its_first_checkpoint_starts_again(tmp_path, double_net):
+    """A run killed after a few events, before its first checkpoint, leaves a file that
+    resume_file runs again from the start with the file's network, protocol and snapshot
+    strains: the same events and breaks as an uninterrupted run."""
+    proto = StretchProtocol(**{**PROTO, "max_strain": 0.05})
+    full = tmp_path / "full.h5"
+    runfile.stretch_to_file(double_net, proto, str(full), snapshot_strains=[0.03])
+    ref = runfile.read_run(str(full))
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def stop_at_third(state, ev, wall):
+        seen.append(ev)
+        if len(seen) == 3:
+            raise Stop
+
+    early = tmp_path / "early.h5"
+    with pytest.raises(Stop):
+        runfile.stretch_to_file(double_net, proto, str(early), checkpoint_every=50,
+                                callback=stop_at_third, snapshot_strains=[0.03])
+    with h5py.File(early, "a") as f:  # as kill -9 leaves it: events, no checkpoint yet
+        for slot in ("0", "1"):
+            f[f"checkpoint/{slot}/n_events"][0] = -1
+    assert runfile.read_run(str(early))["events"]["eps"].shape[0] == 3
+    assert runfile.read_run(str(early))["checkpoint"] is None
+    assert runfile.run_status(str(early)) == "todo"
+    runfile.resume_file(str(early))
+    back = runfile.read_run(str(early))
+    assert runfile.run_status(str(early)) == "done"
+    for k in runfile.FIELDS:
+        if k != "wall_s":
+            assert np.array_equal(back["events"][k], ref["events"][k]), k
+    for k in runfile.BREAK_FIELDS:
+        assert np.array_equal(back["breaks"][k], ref["breaks"][k], equal_nan=True), k
+    assert sorted(back["snapshots"]) == sorted(ref["snapshots"])
+
+
+@pytest.mark.slow  # 20 child processes: about 4 min here
+def test_killed_at_20_random_moments_resumes_bitwise(tmp_path, double_net):
+    """SIGKILL of a stretch at 20 seeded random moments of its run (start-up, the first
+    events before any checkpoint, checkpoint writes, the end): every file left behind
+    resumes to the uninterrupted run's events and breaks bit for bit (or was never created,
+    or is already finished)."""
+    import random
+    import time
+
+    full = tmp_path / "full.h5"
+    runfile.stretch_to_file(double_net, StretchProtocol(**PROTO), str(full), checkpoint_every=7,
+                            snapshot_strains=[0.3, 0.5])
+    ref = runfile.read_run(str(full))
+    io.save_network(str(tmp_path / "net.h5"), double_net)
+
+    def child(path):
+        return subprocess.Popen([sys.executable, "-c", CHILD, str(path), str(10**9),
+                                 json.dumps(PROTO), str(tmp_path / "net.h5")],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    t0 = time.perf_counter()
+    assert child(tmp_path / "timed.h5").wait(timeout=600) == 0
+    duration = time.perf_counter() - t0
+    rng = random.Random(20261216)
+    outcomes = []
+    for k in range(20):
+        path = tmp_path / f"k{k}.h5"
+        p = child(path)
+        time.sleep(rng.uniform(0.2, duration))
+        p.kill()
+        p.wait()
+        if not path.exists():
+            outcomes.append("no file")
+            continue
+        outcomes.append(runfile.run_status(str(path)))
+        runfile.resume_file(str(path), checkpoint_every=7)
+        back = runfile.read_run(str(path))
+        for f in runfile.FIELDS:
+            if f != "wall_s":
+                assert np.array_equal(back["events"][f], ref["events"][f]), (k, f)
+        for f in runfile.BREAK_FIELDS:
+            assert np.array_equal(back["breaks"][f], ref["breaks"][f], equal_nan=True), (k, f)
+    print("kills:", outcomes)
+    assert outcomes.count("no file") < 20

@@ -199,10 +199,10 @@ def cmd_stretch(args) -> int:
     if args.resume:  # every input is checked before the progress bar appears
         if not os.path.exists(args.resume):
             raise UsageError(f"--resume: no such file {args.resume!r}")
-        status = runfile.run_status(args.resume)
-        if status == "todo":
-            raise UsageError(f"--resume: {args.resume}: not a run file with a checkpoint to "
-                             "resume from (start the run again without --resume)")
+        try:  # (a run killed before its first checkpoint starts again from its start)
+            runfile.read_run(args.resume)
+        except runfile.RunFileError as e:
+            raise UsageError(f"--resume: {e}")
     elif args.network_file:
         net, _ = _read(args.network_file)
     else:
