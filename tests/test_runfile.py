@@ -159,7 +159,7 @@ def test_run_killed_before_its_first_checkpoint_starts_again(tmp_path, double_ne
     assert sorted(back["snapshots"]) == sorted(ref["snapshots"])
 
 
-@pytest.mark.slow  # 20 child processes: about 4 min here
+@pytest.mark.slow  # 20 child processes: 5.4 min here (beside a two-worker sweep)
 def test_killed_at_20_random_moments_resumes_bitwise(tmp_path, double_net):
     """SIGKILL of a stretch at 20 seeded random moments of its run (start-up, the first
     events before any checkpoint, checkpoint writes, the end): every file left behind
