@@ -34,6 +34,12 @@ from .network import MATRIX, SACRIFICIAL, Network, make_network
 from .relax import FireSettings, fire_minimizer
 
 NETWORK_TYPES = ("double", "single-s", "single-m")
+SIZE_RATIO = 1.4
+"""Radius ratio of the two disk sizes of every packing (the paper's ``R`` and ``1.4 R``)."""
+PACKING_TOL = 1e-10
+"""Default rms-force tolerance of a packing's FIRE relaxation (`NetworkSpec.packing_tol`)."""
+PACKING_MAX_STEPS = 1_000_000
+"""FIRE step limit of a packing's relaxation."""
 
 
 def _require(ok: bool, msg: str):
@@ -68,7 +74,7 @@ class NetworkSpec(eqx.Module):
     lam_m: float = eqx.field(static=True, default=3.0)
     seed: int = eqx.field(static=True, default=0)
     z_m: float | None = eqx.field(static=True, default=None)
-    packing_tol: float = eqx.field(static=True, default=1e-10)
+    packing_tol: float = eqx.field(static=True, default=PACKING_TOL)
 
     def __check_init__(self):
         _require(self.network in NETWORK_TYPES,
@@ -107,16 +113,16 @@ class NetworkSpec(eqx.Module):
 
 def disk_radius(n: int, side: float) -> float:
     """Small radius R of ``n`` bidisperse disks (R, 1.4 R, equal numbers) at area fraction 1."""
-    return side / math.sqrt(math.pi * (n / 2) * (1.0 + 1.4**2))
+    return side / math.sqrt(math.pi * (n / 2) * (1.0 + SIZE_RATIO**2))
 
 
 def _sigma_matrix(radius: float) -> np.ndarray:
-    r = np.array([radius, 1.4 * radius])
+    r = np.array([radius, SIZE_RATIO * radius])
     return r[:, None] + r[None, :]
 
 
 def relax_packing(positions, species, radius: float, side: float, pinned=None,
-                  tol: float = 1e-10, max_steps: int = 1_000_000):
+                  tol: float = PACKING_TOL, max_steps: int = PACKING_MAX_STEPS):
     """Relax soft bidisperse disks in a periodic square box with FIRE and a neighbour list.
 
     Args:
