@@ -111,10 +111,20 @@ def read_network_group(group: h5py.Group) -> Network:
 
 
 def save_network(path: str, net: Network, spec=None, report=None):
-    """Save a network to HDF5 atomically (see the module docstring for the layout)."""
+    """Save a network to HDF5 atomically (see the module docstring for the layout).
+
+    The file is built in memory and then written with one plain write, so a write that fails
+    (a full disk, a file-size limit) is an ``OSError`` that leaves any previous file at
+    ``path`` intact and no temporary file (HDF5 itself can crash the process when its own
+    writes fail)."""
+    import io as _io
+
+    buf = _io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        write_network_group(f.create_group("network"), net, spec, report)
     with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            write_network_group(f.create_group("network"), net, spec, report)
+        with open(tmp, "wb") as out:
+            out.write(buf.getbuffer())
 
 
 def load_network(path: str) -> tuple[Network, dict]:

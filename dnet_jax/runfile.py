@@ -24,7 +24,9 @@ the exact checkpointed state, so the history is bitwise the same as an uninterru
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 
 import h5py
 import jax.numpy as jnp
@@ -390,25 +392,54 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
     """
     from .scenes.stretch import initial_state, stretch
 
-    if _resume:
-        writer, state, protocol = resume(path, type(protocol))
-        history = events_of(read_run(path))
-    else:
-        writer = RunWriter(path, net, protocol, spec, checkpoint_every,
-                           snapshot_strains=snapshot_strains)
-        state, history = initial_state(net), []
-    writer.every = checkpoint_every
+    with write_lock(path):
+        if _resume:
+            writer, state, protocol = resume(path, type(protocol))
+            history = events_of(read_run(path))
+        else:
+            writer = RunWriter(path, net, protocol, spec, checkpoint_every,
+                               snapshot_strains=snapshot_strains)
+            state, history = initial_state(net), []
+        writer.every = checkpoint_every
 
-    def record(st, ev, wall):
-        writer.write(st, ev, wall)
-        if callback is not None:
-            callback(st, ev, wall)
+        def record(st, ev, wall):
+            writer.write(st, ev, wall)
+            if callback is not None:
+                callback(st, ev, wall)
 
-    with writer:
-        state, _ = stretch(state.network, protocol, state, callback=record, history=history,
-                           renew_every=checkpoint_every)
-        writer.finish()
+        with writer:
+            state, _ = stretch(state.network, protocol, state, callback=record,
+                               history=history, renew_every=checkpoint_every)
+            writer.finish()
     return state
+
+
+@contextlib.contextmanager
+def write_lock(path):
+    """Hold ``path + ".lock"`` (an exclusive ``flock``) while a run file is written: a second
+    process that starts or resumes the same run file is refused with a `RunFileError` instead
+    of writing over the first. The lock dies with its process (a killed run leaves no stale
+    lock, only perhaps the empty lock file, which the next writer takes); a run that ends
+    removes the file. Where ``fcntl`` is missing (not POSIX) nothing is locked."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        yield
+        return
+    lock = f"{path}.lock"
+    fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise RunFileError(f"{path}: another process is writing this run file (it holds "
+                           f"{lock})")
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        os.close(fd)
 
 
 def events_of(run: dict) -> list:

@@ -203,3 +203,21 @@ def test_killed_at_20_random_moments_resumes_bitwise(tmp_path, double_net):
             assert np.array_equal(back["breaks"][f], ref["breaks"][f], equal_nan=True), (k, f)
     print("kills:", outcomes)
     assert outcomes.count("no file") < 20
+
+
+def test_a_second_writer_of_one_run_file_is_refused(tmp_path, double_net):
+    """While one process writes a run file (it holds the file's lock), starting or resuming
+    the same file elsewhere is a RunFileError naming it, and the file is untouched; the lock
+    is gone once the writer is."""
+    path = tmp_path / "run.h5"
+    proto = StretchProtocol(**{**PROTO, "max_strain": 0.05})
+    runfile.stretch_to_file(double_net, proto, str(path))
+    before = path.read_bytes()
+    assert not (tmp_path / "run.h5.lock").exists()  # removed at the end
+    with runfile.write_lock(str(path)):  # as another process writing it would hold it
+        with pytest.raises(runfile.RunFileError, match="another process is writing"):
+            runfile.stretch_to_file(double_net, proto, str(path))
+        with pytest.raises(runfile.RunFileError, match="another process is writing"):
+            runfile.resume_file(str(path))
+    assert path.read_bytes() == before
+    runfile.resume_file(str(path))  # free again (a finished run resumes to itself)

@@ -237,8 +237,12 @@ def cmd_stretch(args) -> int:
     else:
         import jax.numpy as jnp
         path = args.output
-        runfile.stretch_to_file(net.astype(jnp.dtype(args.dtype)), protocol, path, spec=spec,
-                                callback=progress, snapshot_strains=strains)
+        try:
+            runfile.stretch_to_file(net.astype(jnp.dtype(args.dtype)), protocol, path,
+                                    spec=spec, callback=progress, snapshot_strains=strains)
+        except runfile.RunFileError as e:  # another process is writing the same file
+            bar.close()
+            raise UsageError(str(e))
     bar.close()
     out, params = _summary(path, time.perf_counter() - t0)
     out["output"] = path
