@@ -278,3 +278,34 @@ def write_any(path: str, net: Network, meta: dict | None = None):
         write_lammps_data(path, net)
     else:
         raise ValueError(f"unknown output extension {ext!r} (expected .h5, .bin or .data)")
+
+
+# --- propagator results ---------------------------------------------------------------------
+
+PROPAGATOR_SCHEMA = "dnet_jax.propagator/1"
+
+
+def propagator_settings_dict(settings) -> dict:
+    """The settings as a JSON-able dict (the CG settings flattened with a ``cg_`` prefix)."""
+    out = {k: getattr(settings, k) for k in settings.__dataclass_fields__ if k != "cg"}
+    out.update({f"cg_{k}": getattr(settings.cg, k) for k in settings.cg.__dataclass_fields__})
+    return out
+
+
+def write_propagator(path: str, result: dict, settings, source: str = ""):
+    """Write a `propagator.propagator` result (with its `propagator.PropagatorSettings`) to
+    HDF5 (schema ``dnet_jax.propagator/1``): the maps, their standard errors, the y = 0
+    profiles, the origin bonds, the settings and provenance. Written to a temporary file and
+    renamed, so no half-written file is ever left."""
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = PROPAGATOR_SCHEMA
+            f.attrs["settings"] = json.dumps(propagator_settings_dict(settings))
+            f.attrs["source"] = source
+            for k, v in provenance().items():
+                f.attrs[k] = v
+            for k, v in result.items():
+                if isinstance(v, np.ndarray):
+                    f.create_dataset(k, data=v)
+                else:
+                    f.attrs[k] = v

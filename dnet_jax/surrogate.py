@@ -28,8 +28,8 @@ from jaxtyping import Array, Float, Int
 from .bond_removal import removal_propagators, stiffness_lu
 from .network import SACRIFICIAL, Network
 from .response import CGSettings
-from .scenes.propagator import (PropagatorSettings, _squares, choose_origins,
-                                linear_prestrain_direct)
+from .propagator import (PropagatorSettings, choose_origins, linear_prestrain_direct,
+                         square_indices)
 
 
 class NeighbourWeights(eqx.Module):
@@ -58,7 +58,7 @@ def neighbour_setup(net: Network, settings: PropagatorSettings = PropagatorSetti
         origins = choose_origins(net, s, box, settings)
     origins = np.sort(np.asarray(origins, int))
     h = max(max(abs(x), abs(y)) for x, y in squares)
-    ix, iy = _squares(net, s, box, origins, h)
+    ix, iy = square_indices(net, s, box, origins, h)
     use = (np.asarray(net.active) & (np.asarray(net.kind) == SACRIFICIAL))[None, :].repeat(
         len(origins), 0)
     use[np.arange(len(origins)), origins] = False

@@ -27,7 +27,7 @@ import numpy as np  # noqa: E402
 
 from _bench import best_of, machine, write_json  # noqa: E402
 from dnet_jax import energy, generate, implicit, relax, response, surrogate  # noqa: E402
-from dnet_jax.scenes.propagator import PropagatorSettings  # noqa: E402
+from dnet_jax.propagator import PropagatorSettings  # noqa: E402
 
 
 def check(name, f, x0, steps, rows):

@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
 from dnet_jax import design, generate, plot, surrogate  # noqa: E402
-from dnet_jax.scenes.propagator import PropagatorSettings  # noqa: E402
+from dnet_jax.propagator import PropagatorSettings  # noqa: E402
 from dnet_jax.scenes.stretch import preset  # noqa: E402
 from surrogate_ranking import failure_of  # noqa: E402
 

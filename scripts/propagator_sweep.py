@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
 from dnet_jax import analysis, generate, implicit, plot, response  # noqa: E402
-from dnet_jax.scenes.propagator import PropagatorSettings, propagator  # noqa: E402
+from dnet_jax.propagator import PropagatorSettings, propagator  # noqa: E402
 
 
 def sem(v):

@@ -25,7 +25,7 @@ from scipy.stats import spearmanr  # noqa: E402
 
 from _bench import write_json  # noqa: E402
 from dnet_jax import analysis, design, generate, implicit, surrogate  # noqa: E402
-from dnet_jax.scenes.propagator import PropagatorSettings  # noqa: E402
+from dnet_jax.propagator import PropagatorSettings  # noqa: E402
 from dnet_jax.scenes.stretch import preset, stretch  # noqa: E402
 
 

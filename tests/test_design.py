@@ -7,7 +7,7 @@ import pytest
 
 from dnet_jax import design, surrogate
 from dnet_jax.network import MATRIX, SACRIFICIAL
-from dnet_jax.scenes.propagator import PropagatorSettings
+from dnet_jax.propagator import PropagatorSettings
 
 
 @pytest.fixture(scope="module")

@@ -182,7 +182,7 @@ def _vocabulary(tmp_path, run_file):
 
 def test_fuzzed_command_lines(tmp_path, run_file, monkeypatch):
     from dnet_jax import generate, plot, response, sweep
-    from dnet_jax.scenes import propagator
+    from dnet_jax import propagator
 
     def reached(*a, **k):
         raise _Reached

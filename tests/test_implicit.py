@@ -14,7 +14,7 @@ import pytest
 
 from dnet_jax import energy, implicit, relax, response, surrogate
 from dnet_jax.network import MATRIX, SACRIFICIAL
-from dnet_jax.scenes.propagator import PropagatorSettings, propagator
+from dnet_jax.propagator import PropagatorSettings, propagator
 
 RTOL = 1e-5
 

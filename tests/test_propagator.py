@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from dnet_jax import bond_removal, energy, relax
-from dnet_jax.scenes.propagator import (PropagatorSettings, origin_candidates, prestrained_state,
-                                        propagator)
+from dnet_jax.propagator import (PropagatorSettings, origin_candidates, prestrained_state,
+                                 propagator)
 
 
 @pytest.fixture(scope="module")
@@ -87,7 +87,7 @@ def test_direct_and_cg_propagators_agree(double_net):
     """The Sherman-Morrison propagators per unit origin tension from the sparse LU and from the
     vmapped CG agree to the CG tolerance, and the scene gives the same maps with either."""
     warnings.simplefilter("ignore", RuntimeWarning)
-    from dnet_jax.scenes.propagator import linear_prestrain
+    from dnet_jax.propagator import linear_prestrain
     s, box = linear_prestrain(double_net, 1e-3)
     origins = origin_candidates(double_net, s, box)[:4]
     direct = bond_removal.removal_propagators_direct(double_net, origins)

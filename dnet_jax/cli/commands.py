@@ -339,7 +339,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_propagator(args) -> int:
-    from ..scenes.propagator import PropagatorSettings
+    from ..propagator import PropagatorSettings
     try:
         settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,
                                       max_angle=args.max_angle, half_width=args.half_width,
@@ -352,7 +352,8 @@ def cmd_propagator(args) -> int:
     _setup_jax()
     import warnings
 
-    from ..scenes.propagator import propagator, write_propagator
+    from ..io import write_propagator
+    from ..propagator import propagator
     net, _ = _read(args.network_file)
     t0 = time.perf_counter()
     with warnings.catch_warnings():

@@ -1,267 +1,29 @@
-"""The stress propagator (paper Fig. 3, ``docs/model.md``): how the stress that one broken
-sacrificial bond carried is redistributed over the network.
+"""The stress propagator scene (the paper's Fig. 3): measure the propagator of a network and
+write it to a file. The measurement itself is the library module `dnet_jax.propagator`
+(origins, binning, linear and nonlinear changes, maps; its docstring explains the method);
+the file layout is `io.write_propagator` (schema ``dnet_jax.propagator/1``).
 
-At a small pre-strain ``eps0`` (the linear regime) the network is relaxed to force balance.
-An *origin* is an intact sacrificial bond under tension within ``max_angle`` of the stretch axis
-y. Removing it leaves a force dipole on its nodes; the relaxed response changes every other
-bond's Kirkwood contribution ``delta Sigma_yy`` and every other sacrificial bond's stress
-``delta sigma_sb``. Each change is normalised by the origin's ``sigma_sb`` before removal (the
-Kirkwood term is taken per bond, ``T l e_y**2``, without the ``1/A`` of the box average, so the
-map does not shrink with system size; its unit is the sacrificial bond length), and
-bond midpoints are binned into origin-centred squares of side 1 (the typical sacrificial bond
-length), averaged over the bonds in each square and then over origins.
+Examples (not run here: a propagator takes seconds)::
 
-By default the response is linear, in the limit ``eps0 -> 0``: the stress-free Hessian is
-shared by all origins and Sherman-Morrison turns each removal into one solve with it: one sparse
-LU factorisation (`bond_removal.removal_propagators_direct`, the default) or a CG vmapped over
-right-hand sides (`bond_removal.removal_propagators`, differentiable). ``nonlinear=True``
-deletes each origin at ``eps0`` and relaxes with FIRE instead; it agrees to ``O(eps0)`` and is
-the check on the linear answer. Origins are chosen from the linear state at ``eps0`` in both
-modes, so the two use the same bonds.
+    from dnet_jax.scenes.propagator import PropagatorSettings, measure_to_file
+    result = measure_to_file(net, PropagatorSettings(n_origins=200), "prop.h5")
 """
 
 from __future__ import annotations
 
-import equinox as eqx
-import jax
-import jax.numpy as jnp
-import numpy as np
-
-from ..energy import (area, bond_stress_contributions, bond_tensions, bond_vectors,
-                      strained_box)
-from ..network import SACRIFICIAL, Network
-from ..relax import FireSettings, relax
-from ..bond_removal import removal_propagators, removal_propagators_direct, stiffness_lu
-from ..response import CGSettings, affine_force, newton_polish, strain_response
+from ..io import PROPAGATOR_SCHEMA as SCHEMA  # noqa: F401
+from ..io import propagator_settings_dict as settings_dict  # noqa: F401
+from ..io import write_propagator
+from ..network import Network
+from ..propagator import (PropagatorSettings, choose_origins, linear_prestrain,  # noqa: F401
+                          linear_prestrain_direct, origin_candidates, prestrained_state,
+                          propagator)
 
 
-class PropagatorSettings(eqx.Module):
-    """Settings of a propagator measurement.
-
-    Attributes:
-        eps0: pre-strain (linear regime; the changes scale with it and are normalised away).
-        n_origins: number of origin bonds, drawn without replacement (all if fewer qualify).
-        max_angle: largest angle (degrees) between an origin bond and the y axis.
-        half_width: the maps cover squares ``-half_width .. half_width`` in x and y.
-        seed: seed of the origin draw.
-        nonlinear: delete each origin and relax with FIRE instead of linear response.
-        batch: origins per vmapped CG solve (memory against speed).
-        solver: ``"direct"`` (one sparse LU factorisation of the stress-free Hessian, SciPy,
-            host-side: fast) or ``"cg"`` (vmapped CG in JAX: jittable and differentiable).
-        cg: CG settings of the linear solves; force_tol: FIRE tolerance of the relaxations.
-    """
-
-    eps0: float = eqx.field(static=True, default=1e-3)
-    n_origins: int = eqx.field(static=True, default=200)
-    max_angle: float = eqx.field(static=True, default=20.0)
-    half_width: int = eqx.field(static=True, default=6)
-    seed: int = eqx.field(static=True, default=0)
-    nonlinear: bool = eqx.field(static=True, default=False)
-    batch: int = eqx.field(static=True, default=50)
-    solver: str = eqx.field(static=True, default="direct")
-    cg: CGSettings = CGSettings()
-    force_tol: float = eqx.field(static=True, default=1e-11)
-
-    def __check_init__(self):
-        checks = [(0 < self.eps0 <= 0.05, f"eps0 must lie in (0, 0.05], got {self.eps0}"),
-                  (self.n_origins >= 1, f"n_origins must be >= 1, got {self.n_origins}"),
-                  (0 < self.max_angle <= 90,
-                   f"max_angle must lie in (0, 90], got {self.max_angle}"),
-                  (self.half_width >= 1, f"half_width must be >= 1, got {self.half_width}"),
-                  (self.batch >= 1, f"batch must be >= 1, got {self.batch}"),
-                  (self.solver in ("direct", "cg"),
-                   f"solver must be 'direct' or 'cg', got {self.solver!r}")]
-        for ok, msg in checks:
-            if not ok:
-                raise ValueError(msg)
-
-
-def prestrained_state(net: Network, eps0: float, force_tol: float = 1e-11):
-    """Relax ``net`` at strain ``eps0`` (FIRE, then Newton to round-off); returns
-    ``(positions, box)``."""
-    box = strained_box(net.box, eps0)
-    r = jax.jit(relax)(net, box, None, FireSettings(force_tol=force_tol, max_steps=1_000_000))
-    s, _ = newton_polish(net, r.positions, box)
-    return s, box
-
-
-def origin_candidates(net: Network, positions, box, max_angle: float = 20.0) -> np.ndarray:
-    """Indices of intact sacrificial bonds under tension within ``max_angle`` degrees of y."""
-    d = np.asarray(bond_vectors(net, positions, box))
-    t = np.asarray(bond_tensions(net, positions, box))
-    cos = np.abs(d[:, 1]) / np.maximum(np.linalg.norm(d, axis=1), 1e-300)
-    ok = (np.asarray(net.active) & (np.asarray(net.kind) == SACRIFICIAL) & (t > 0)
-          & (cos >= np.cos(np.deg2rad(max_angle))))
-    return np.flatnonzero(ok)
-
-
-def linear_prestrain(net: Network, eps0: float, settings: CGSettings = CGSettings()):
-    """``(positions, box)`` at strain ``eps0`` to first order (the zero-strain state plus
-    ``eps0`` times the non-affine strain response): cheap, and enough to tell which bonds a
-    small stretch puts under tension."""
-    du = strain_response(net, None, 0.0, settings).x
-    return _displaced(net, eps0 * du), strained_box(net.box, eps0)
-
-
-def _displaced(net, u):
-    """Fractional positions of the zero-strain state moved by the real displacement ``u``."""
-    return net.positions + jnp.linalg.solve(net.box, jnp.asarray(u).T).T
-
-
-def linear_prestrain_direct(net: Network, eps0: float, lu=None):
-    """:func:`linear_prestrain` with the sparse factorisation ``lu`` of the stress-free
-    stiffness matrix (`bond_removal.stiffness_lu`; host-side)."""
-    lu = stiffness_lu(net) if lu is None else lu
-    du = lu.solve(np.asarray(affine_force(net)).reshape(-1))
-    return _displaced(net, eps0 * du.reshape(-1, 2)), strained_box(net.box, eps0)
-
-
-def _changes_linear(net, origins, settings, lu=None):
-    """Normalised changes ``(o, b)`` of sigma_sb and of the per-bond ``T l e_y^2`` in the
-    eps0 -> 0 limit: solves with the common stress-free Hessian (sparse LU or batched CG)."""
-    d = np.asarray(bond_vectors(net, net.positions, net.box))
-    l = np.linalg.norm(d, axis=1)
-    ey2 = (d[:, 1] / np.where(l > 0, l, 1.0)) ** 2
-    if settings.solver == "direct":
-        dt, ok = removal_propagators_direct(net, origins, lu), True
-    else:
-        solve = jax.jit(lambda o: removal_propagators(net, o, settings.cg))
-        dts, oks = [], []
-        for k in range(0, len(origins), settings.batch):
-            dt, sol = solve(jnp.asarray(origins[k:k + settings.batch]))
-            dts.append(np.asarray(dt))
-            oks.append(np.asarray(sol.converged))
-        dt, ok = np.concatenate(dts), bool(np.all(np.concatenate(oks)))
-    return dt * (l * ey2)[None, :], dt, ok
-
-
-def _changes_nonlinear(net, origins, settings):
-    """The same from deleting each origin at eps0 and relaxing with FIRE, divided by its
-    tension before removal."""
-    s, box = prestrained_state(net, settings.eps0, settings.force_tol)
-    fire = FireSettings(force_tol=settings.force_tol, max_steps=1_000_000)
-    a = float(area(box))
-    c_old = bond_stress_contributions(net, s, box)[:, 1, 1] * a
-    t_old = bond_tensions(net, s, box)
-
-    @jax.jit
-    def one(b):
-        removed = net.with_intact(net.intact.at[b].set(False))
-        r = relax(removed, box, s, fire)
-        dc = bond_stress_contributions(removed, r.positions, box)[:, 1, 1] * a - c_old
-        dt = bond_tensions(removed, r.positions, box) - t_old
-        return dc / t_old[b], dt / t_old[b], r.converged
-
-    res = [one(int(b)) for b in origins]
-    return (np.stack([np.asarray(r[0]) for r in res]), np.stack([np.asarray(r[1]) for r in res]),
-            all(bool(r[2]) for r in res))
-
-
-def _squares(net: Network, positions, box, origins, half_width: int):
-    """Grid-square indices ``(ix, iy)``, shape ``(o, b)`` each, of every bond's midpoint
-    relative to each origin's midpoint (minimum image, real units, squares of side 1,
-    ``0 .. 2 half_width``; the origin's square is ``(half_width, half_width)``)."""
-    sf = np.asarray(positions)
-    b = np.asarray(net.bonds)
-    d = sf[b[:, 1]] - sf[b[:, 0]]
-    mid = sf[b[:, 0]] + 0.5 * (d - np.round(d))
-    rel = mid[None, :, :] - mid[np.asarray(origins)][:, None, :]
-    rel = (rel - np.round(rel)) @ np.asarray(box).T
-    return (np.rint(rel[..., 0]).astype(int) + half_width,
-            np.rint(rel[..., 1]).astype(int) + half_width)
-
-
-def choose_origins(net: Network, positions, box, settings: PropagatorSettings) -> np.ndarray:
-    """``settings.n_origins`` origin bonds drawn (seeded, without replacement, sorted) from
-    :func:`origin_candidates` at the pre-strained state ``(positions, box)``."""
-    cand = origin_candidates(net, positions, box, settings.max_angle)
-    if cand.size == 0:
-        raise ValueError("no origin bond: no tensed sacrificial bond within max_angle of y")
-    rng = np.random.default_rng(settings.seed)
-    return np.sort(rng.choice(cand, size=min(settings.n_origins, cand.size), replace=False))
-
-
-def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings(),
-               origins=None) -> dict:
-    """Measure the stress propagator of ``net`` (a relaxed network at zero strain).
-
-    ``origins`` (bond indices) overrides the seeded draw, e.g. to reuse the same origin bonds
-    for networks that differ only in their stiffnesses (a paired comparison).
-
-    Returns a dict of host arrays: ``x`` (square centres, ``(w,)``, ``w = 2 half_width + 1``),
-    ``dsigma_yy`` (per-bond ``T l e_y**2``) and ``dsigma_sb`` maps ``(w, w)`` indexed ``[y, x]``
-    (origin-averaged,
-    normalised by the origin's ``sigma_sb``; the origin bond itself excluded), their standard
-    errors over origins, the ``y = 0`` profiles, ``n_origins``, ``origins`` (bond indices),
-    ``converged`` and the settings' values.
-    """
-    lu = stiffness_lu(net) if settings.solver == "direct" else None
-    s, box = (linear_prestrain_direct(net, settings.eps0, lu) if lu is not None
-              else linear_prestrain(net, settings.eps0, settings.cg))
-    if origins is None:
-        origins = choose_origins(net, s, box, settings)
-    origins = np.sort(np.asarray(origins, int))
-    # changes normalised by the origin's sigma_sb
-    dc, dt, converged = (_changes_nonlinear(net, origins, settings) if settings.nonlinear
-                         else _changes_linear(net, origins, settings, lu))
-    h = settings.half_width
-    w = 2 * h + 1
-    ix, iy = _squares(net, s, box, origins, h)
-    inside = (ix >= 0) & (ix < w) & (iy >= 0) & (iy < w)
-    active = np.asarray(net.active)
-    not_origin = np.ones((len(origins), net.n_bonds), bool)
-    not_origin[np.arange(len(origins)), origins] = False
-    sac = np.asarray(net.kind) == SACRIFICIAL
-    out = {"x": np.arange(-h, h + 1, dtype=float), "n_origins": int(len(origins)),
-           "origins": origins, "converged": converged}
-    for name, val, sel in (("dsigma_yy", dc, active), ("dsigma_sb", dt, active & sac)):
-        use = inside & sel[None, :] & not_origin
-        per = np.full((len(origins), w, w), np.nan)
-        for o in range(len(origins)):  # host-side binning (an analysis, O(origins x bonds))
-            u = use[o]
-            cell = iy[o, u] * w + ix[o, u]
-            sums = np.bincount(cell, weights=val[o, u], minlength=w * w)
-            counts = np.bincount(cell, minlength=w * w)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                per[o] = (sums / counts).reshape(w, w)
-        n = np.sum(~np.isnan(per), axis=0)
-        mean = np.nanmean(per, axis=0) if len(origins) else per[0]
-        sem = np.nanstd(per, axis=0, ddof=1) / np.sqrt(np.maximum(n, 1)) if len(origins) > 1 \
-            else np.full((w, w), np.nan)
-        out[name], out[f"{name}_sem"] = mean, sem
-        out[f"{name}_profile"], out[f"{name}_profile_sem"] = mean[h], sem[h]
-    return out
-
-
-SCHEMA = "dnet_jax.propagator/1"
-
-
-def settings_dict(settings: PropagatorSettings) -> dict:
-    """The settings as a JSON-able dict (the CG settings flattened with a ``cg_`` prefix)."""
-    out = {k: getattr(settings, k) for k in settings.__dataclass_fields__ if k != "cg"}
-    out.update({f"cg_{k}": getattr(settings.cg, k) for k in settings.cg.__dataclass_fields__})
-    return out
-
-
-def write_propagator(path: str, result: dict, settings: PropagatorSettings, source: str = ""):
-    """Write a :func:`propagator` result to HDF5 (schema ``dnet_jax.propagator/1``): the maps,
-    their standard errors, the y = 0 profiles, the origin bonds, the settings and provenance.
-    Written to a temporary file and renamed, so no half-written file is ever left."""
-    import json
-
-    import h5py
-
-    from ..io import atomic_path, provenance
-
-    with atomic_path(path) as tmp:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["schema"] = SCHEMA
-            f.attrs["settings"] = json.dumps(settings_dict(settings))
-            f.attrs["source"] = source
-            for k, v in provenance().items():
-                f.attrs[k] = v
-            for k, v in result.items():
-                if isinstance(v, np.ndarray):
-                    f.create_dataset(k, data=v)
-                else:
-                    f.attrs[k] = v
+def measure_to_file(net: Network, settings: PropagatorSettings, path: str,
+                    source: str = "") -> dict:
+    """The propagator of ``net`` (`propagator.propagator`), written to ``path``
+    (`io.write_propagator`, atomically); returns the result."""
+    result = propagator(net, settings)
+    write_propagator(path, result, settings, source)
+    return result

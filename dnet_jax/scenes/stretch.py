@@ -29,6 +29,7 @@ minimisations; no shape changes and nothing recompiles.
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -40,6 +41,30 @@ from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL, Network
 from .protocol import (DENSE_STRAIN, FACTORS, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
                        StretchProtocol, check_precision, preset, should_stop)
+
+
+class _Search(eqx.Module):
+    """The carry of an event's step-and-search loop (`advance_warm`): a bracket ``(lo, hi)``
+    of strains with no bond over threshold at ``lo`` and some at ``hi``, and what the next
+    probe needs."""
+
+    lo: Array  # strain with no bond over threshold
+    hi: Array  # strain with some over (before the first pass: the step's top)
+    s_lo: Array  # relaxed positions at lo, (n, 2)
+    q_lo: Array  # strain / lam of every bond at lo, (b,)
+    r: Any  # the relaxation at hi (`relax.RelaxResult`)
+    q: Array  # strain / lam at hi
+    n: Array  # bonds over threshold at hi
+    k: Array  # probes so far
+    ok: Array  # every relaxation so far converged
+    sign: Array  # the side (+1, -1) of the last secant probe's shift
+    w_ref: Array  # bracket width at its last halving
+    j: Array  # probes since the bracket last halved (2: bisect)
+    steps: Array  # minimiser steps so far
+    need: Array  # the crossing must be located below the grid
+    warm: Any  # the minimiser's warm start (Newton: the factor)
+    work: Array  # solves and factorisations so far, (2,)
+    first: Array  # the next pass is the step itself
 
 
 class StretchState(eqx.Module):
@@ -255,12 +280,13 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         return grid | (sub_step(lo, hi, n, need) & (hi - lo > protocol.root_tol))
 
     def cond(c):
-        lo, hi, n, k, need, first = c[0], c[1], c[6], c[7], c[13], c[16]
-        return first | (left(lo, hi, n, need) & (k < protocol.max_root_trials))
+        return c.first | (left(c.lo, c.hi, c.n, c.need) & (c.k < protocol.max_root_trials))
 
     def body(c):
-        lo, hi, s_lo, q_lo, r, q, n, k, ok, sign, w_ref, j, steps, need, warm, work, first = c
-        need = sub_step(lo, hi, n, need)
+        lo, hi, s_lo, q_lo, r, q, n, k = c.lo, c.hi, c.s_lo, c.q_lo, c.r, c.q, c.n, c.k
+        sign, w_ref, j, steps, warm, first = c.sign, c.w_ref, c.j, c.steps, c.warm, c.first
+        ok = c.ok
+        need = sub_step(lo, hi, n, c.need)
         if secant:
             # Per-bond linear interpolation of strain / lam between the bracket ends; the first
             # predicted crossing, shifted by delta to the side that the last probe did not
@@ -296,15 +322,16 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         stepped = (eps0, eps0 + step, s_acc, q_acc, r_p, q_p, n_p, k, r_p.converged,
                    -jnp.ones((), dtype), step, j, r_p.steps, jnp.zeros((), bool))
         out = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), stepped, probe)
-        return out + (warm, work + work_counts(r_p), jnp.zeros((), bool))
+        return _Search(*out, warm, c.work + work_counts(r_p), jnp.zeros((), bool))
 
     zero = jnp.zeros((), jnp.int32)
     none_over = jnp.sum(q_acc > jnp.inf)  # the dtype of a count of bonds over
-    init = (eps0, eps0 + step, s_acc, q_acc, _unrelaxed(s_acc), q_acc, none_over, zero,
-            jnp.ones((), bool), -jnp.ones((), dtype), step, zero, zero, jnp.zeros((), bool),
-            warm0, jnp.zeros(2, jnp.int32), jnp.ones((), bool))
-    (lo, eps_hi, _, _, r_hi, _, n_hi, k, ok, _, _, _, steps, need, warm,
-     work, _) = jax.lax.while_loop(cond, body, init)
+    init = _Search(eps0, eps0 + step, s_acc, q_acc, _unrelaxed(s_acc), q_acc, none_over, zero,
+                   jnp.ones((), bool), -jnp.ones((), dtype), step, zero, zero,
+                   jnp.zeros((), bool), warm0, jnp.zeros(2, jnp.int32), jnp.ones((), bool))
+    found = jax.lax.while_loop(cond, body, init)
+    lo, eps_hi, r_hi, n_hi, k, ok = found.lo, found.hi, found.r, found.n, found.k, found.ok
+    steps, need, warm, work = found.steps, found.need, found.warm, found.work
     unfinished = left(lo, eps_hi, n_hi, need)
     bracket = jnp.where((k > 0) & (eps_hi - lo < 0.5 * d), eps_hi - lo, 0.0)
     box = strained_box(net.box, eps_hi)
