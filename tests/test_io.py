@@ -104,33 +104,28 @@ def test_lammps_export(tmp_path, double_net):
 
 
 def test_a_write_that_fails_midway_leaves_the_old_file(tmp_path):
-    """A network written over an existing file by a process whose file-size limit is hit
-    midway (RLIMIT_FSIZE, as on a full disk): the write fails with an OSError, the old file is
-    intact and no temporary file is left."""
+    """A network written over an existing file when the file-size limit is hit midway
+    (RLIMIT_FSIZE, as on a full disk; set for this call only): the write fails with an
+    OSError, the old file is intact and no temporary file is left."""
     import os
+    import resource
     import shutil
-    import subprocess
-    import sys
+    import signal
 
     from conftest import NETWORK_FILES
 
     path = tmp_path / "net.h5"
     shutil.copy(NETWORK_FILES["single-s"], path)
     before = path.read_bytes()
-    child = f"""
-import resource, signal, sys
-signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a killed process
-from dnet_jax import io
-net, meta = io.load_network({NETWORK_FILES["double"]!r})
-resource.setrlimit(resource.RLIMIT_FSIZE, (20000, 20000))
-try:
-    io.save_network({str(path)!r}, net)
-except OSError as e:
-    print("refused:", type(e).__name__)
-    sys.exit(3)
-"""
-    done = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True,
-                          timeout=300)
-    assert done.returncode == 3, done.stdout + done.stderr[-2000:]
+    net, _ = io.load_network(NETWORK_FILES["double"])
+    limits = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a kill
+    try:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (20000, limits[1]))
+        with pytest.raises(OSError):
+            io.save_network(str(path), net)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, limits)
+        signal.signal(signal.SIGXFSZ, handler)
     assert path.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["net.h5"]
