@@ -349,3 +349,36 @@ def test_table_is_written_as_points_finish(finished, tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         sweep.run_sweep(str(tmp_path), manifest, workers=0, progress=False)
     assert _comparable(sweep.read_table(str(tmp_path / "summary.csv"))) == _comparable(rows[:1])
+
+
+GRID_222 = {"mu_m": [0.2, 0.3], "lam_m": [2.5, 3.0]}
+
+
+@pytest.mark.slow  # 24 stretches and a vmapped batch of 8: 3.3 min here (beside a sweep)
+def test_a_2x2x2_sweep_gives_one_table_on_every_backend(tmp_path):
+    """mu_m x lam_m x two seeds at N_M = 100, M = 2 (two packings of different bond counts, so the
+    vmapped batch pads its members to one shape): in this process, on a Dask LocalCluster
+    (threads) and as one vmapped batch of all 8, the same table (the batch's floats to 1e-7,
+    its integers and flags exactly). Worker processes: the slow tests above."""
+    proto = spec_dict(StretchProtocol(**PROTO))
+    points = sweep.grid_points(GRID_222, [1, 2], {"n_matrix": 100, "M": 2.0})
+    tables = {}
+    for name in ("one", "dask", "batch"):
+        out = tmp_path / name
+        manifest = sweep.open_sweep(str(out), proto, points)
+        if name == "one" or name == "batch":
+            rows = sweep.run_sweep(str(out), manifest, workers=0, progress=False,
+                                   batch=8 if name == "batch" else 0)
+        else:
+            with workers.dask_executor("local", workers=1, processes=False) as ex:
+                rows = sweep.run_sweep(str(out), manifest, executor=ex, progress=False)
+        assert [r["status"] for r in rows] == ["done"] * 8, [r["error"] for r in rows]
+        tables[name] = _comparable(rows)
+    assert len({r["n_matrix"] for r in tables["one"]}) == 1
+    assert tables["dask"] == tables["one"]
+    for a, b in zip(tables["batch"], tables["one"]):
+        for k in b:
+            if isinstance(b[k], float):
+                assert a[k] == pytest.approx(b[k], rel=1e-7, abs=1e-12), k
+            else:
+                assert a[k] == b[k], k
