@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import time
 
 import jax
 
@@ -26,7 +25,7 @@ import equinox as eqx  # noqa: E402
 import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
-from dnet_jax import analysis, generate, plot, runfile  # noqa: E402
+from dnet_jax import analysis, generate, plot, run, runfile  # noqa: E402
 from dnet_jax.energy import strained_box  # noqa: E402
 from dnet_jax.network import SACRIFICIAL  # noqa: E402
 from dnet_jax.scenes.stretch import preset  # noqa: E402
@@ -35,36 +34,24 @@ NETWORKS = ("single-s", "single-m", "double")
 
 
 def one_run(network, n, seed, protocol, out):
+    """One network kind and seed stretched to failure (an existing finished run file is
+    reused): `run.summarise`'s row, plus where the sacrificial breaks lie."""
     path = os.path.join(out, f"{network}_s{seed}.h5")
     spec = generate.NetworkSpec(network=network, n_matrix=n * n, M=3.0, mu_m=0.2, lam_m=3.0,
                                 seed=seed)
-    wall = float("nan")
-    if not (os.path.exists(path) and "end" in runfile.read_run(path)["snapshots"]):
+    if runfile.run_status(path) != "done":
         net, _ = generate.build(spec)
-        t = time.perf_counter()
         runfile.stretch_to_file(net, protocol, path, spec=spec)
-        wall = time.perf_counter() - t
-    run = runfile.read_run(path)
-    net = run["network"]
-    kind = np.asarray(net.kind)
-    n0 = [int((np.asarray(net.active) & (kind == k)).sum()) for k in (0, 1)]
-    ev = runfile.events_of(run)
-    out_row = {k: v for k, v in analysis.failure(ev, net).items() if not k.startswith("cascade_")}
-    out_row.update(network=network, seed=seed, wall_s=wall, path=path,
-                   relaxations=int(run["events"]["relaxations"].sum()),
-                   fire_steps=int(run["events"]["fire_steps"].sum()),
-                   events=int(run["events"]["eps"].size),
-                   breaks=int(run["events"]["broke"].sum()))
+    r = run.load_run(path)
+    row = {**run.summarise(r), "network": network, "seed": seed, "path": path}
+    net = r.network
+    kind, active = np.asarray(net.kind), np.asarray(net.active)
     for name in ("peak", "end"):
-        snap = run["snapshots"][name]
-        intact = snap["intact"]
-        out_row[f"percolates_{name}"] = (analysis.percolates(
-            net.with_intact(intact), snap["positions"], kind=SACRIFICIAL) if n0[0] else None)
-        broken_s = np.asarray(net.active) & ~intact & (kind == SACRIFICIAL)
+        broken_s = active & ~r.snapshots[name]["intact"] & (kind == SACRIFICIAL)
         # where in the material (zero-strain positions: a broken-off piece relaxes and moves)
-        out_row[f"localisation_{name}"] = analysis.localisation(net, net.positions, broken_s)
-        out_row[f"n_broken_s_{name}"] = int(broken_s.sum())
-    return out_row, run
+        row[f"localisation_{name}"] = analysis.localisation(net, net.positions, broken_s)
+        row[f"n_broken_s_{name}"] = int(broken_s.sum())
+    return row, r
 
 
 def figures(runs, out):
@@ -75,7 +62,7 @@ def figures(runs, out):
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), sharey=False)
     for ax, network in zip(axes, NETWORKS):
         run = runs[network]
-        plot.stress_strain(run["events"]["eps"], run["events"]["stress"][:, :, 1, 1], ax=ax)
+        plot.stress_strain(run.events["eps"], run.events["stress"][:, :, 1, 1], ax=ax)
         ax.set_title(network)
     fig.tight_layout()
     fig.savefig(os.path.join(out, "stress_strain.png"), dpi=110)
@@ -85,8 +72,8 @@ def figures(runs, out):
               ("double", "peak", False)]
     for ax, (network, name, damage) in zip(axes, panels):
         run = runs[network]
-        snap = run["snapshots"][name]
-        net = run["network"].with_intact(snap["intact"])
+        snap = run.snapshots[name]
+        net = run.network.with_intact(snap["intact"])
         if damage:  # the sacrificial network at zero strain: intact red, broken grey
             sac = eqx.tree_at(lambda n: n.bond_valid, net,
                               net.bond_valid & (net.kind == SACRIFICIAL))
@@ -115,8 +102,8 @@ def main(argv=None):
     rows, first = [], {}
     for network in args.networks:
         for seed in args.seeds:
-            row, run = one_run(network, args.n, seed, protocol, args.out)
-            first.setdefault(network, run)
+            row, record = one_run(network, args.n, seed, protocol, args.out)
+            first.setdefault(network, record)
             rows.append(row)
             print(json.dumps(row), flush=True)
     write_json(os.path.join(args.out, "physics.json"),
@@ -131,9 +118,12 @@ def main(argv=None):
         sel = [r for r in rows if r["network"] == network]
         cells = []
         for k in keys:
-            v = np.array([r[k] for r in sel], float)
-            cells.append(f"{np.nanmean(v):.3f} ± {np.nanstd(v) / np.sqrt(max(len(v) - 1, 1)):.3f}")
-        perc = "/".join(str([r[f"percolates_{n}"] for r in sel]) for n in ("peak", "end"))
+            v = np.array([np.nan if r[k] is None else r[k] for r in sel], float)
+            v = v[np.isfinite(v)]
+            cells.append(f"{v.mean():.3f} ± {np.nan_to_num(analysis.standard_error(v)):.3f}"
+                         if v.size else "–")
+        perc = "/".join(str([r[f"percolates_sacrificial_{n}"] for r in sel])
+                        for n in ("peak", "end"))
         print(f"| {network} | " + " | ".join(cells) + f" | {perc} |")
 
 
