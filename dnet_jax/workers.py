@@ -222,10 +222,18 @@ def dask_executor(scheduler: str, workers: int | None = None, processes: bool = 
         raise SweepError("a Dask scheduler needs Dask's distributed package: "
                          "pip install 'dnet-jax[cluster]'")
     if scheduler == "local":
+        import dask
+
         n = workers or os.cpu_count()
         kwargs = {"env": _one_thread_env()} if processes else {}
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
-                          dashboard_address=None, **kwargs) as cluster, \
+        # Dask's nannies give their workers MALLOC_TRIM_THRESHOLD_=65536 (glibc then returns
+        # freed memory to the system at once); a point ran 1.19x slower with it (two 64^2
+        # points in two processes: 163.5 s against 137.2 s), so it is unset here (a value
+        # in this process's environment is still passed on).
+        with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
+                              None}), \
+                LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
+                             dashboard_address=None, **kwargs) as cluster, \
                 Client(cluster) as client:
             yield client.get_executor()
     else:
