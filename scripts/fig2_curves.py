@@ -64,9 +64,6 @@ def main():
         label = "undiluted" if z is None else f"z_m = {z:g}"
         plot.fig2(runs["single-s"], runs["single-m"], runs["double"], axes=row_axes,
                   title=f"{label}, seed {args.seed}")
-        cols = {y: {g["hue"]: g for g in analysis.seed_means(group, "seed", y, hue="network",
-                                                             network=None)}
-                for y in ("eps_star", "sigma_star", "G")}
         for network in ("single-s", "single-m", "double"):
             if network == "single-s" and z is not levels[0]:
                 continue  # the same runs in every row
@@ -75,10 +72,8 @@ def main():
                               for r in mine])
             cells = []
             for y in ("eps_star", "sigma_star", "G"):
-                vals = cols[y][network]["mean"]  # one value per seed
-                m, s = vals.mean(), vals.std(ddof=1) / np.sqrt(vals.size) if vals.size > 1 \
-                    else float("nan")
-                cells.append(f"{m:.4g} ± {s:.2g}")
+                vals = np.array([r[y] for r in mine], float)  # one value per seed
+                cells.append(f"{vals.mean():.4g} ± {analysis.standard_error(vals):.2g}")
             target = "–" if network == "single-s" else ("none" if z is None else f"{z:g}")
             measured = "–" if network == "single-s" else f"{z_meas:.3f}"
             lines.append(f"| {network} | {target} | {measured} | {len(mine)} | "

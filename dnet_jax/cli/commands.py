@@ -10,8 +10,7 @@ import os
 import sys
 import time
 
-from .common import (PRESET_NAMES, UsageError, _emit, _read, _save,  # noqa: F401
-                     _setup_jax)
+from .common import UsageError, _emit, _read, _save, _setup_jax
 
 
 def _info_dict(net, meta) -> dict:

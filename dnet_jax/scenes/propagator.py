@@ -11,13 +11,11 @@ Examples (not run here: a propagator takes seconds)::
 
 from __future__ import annotations
 
-from ..io import PROPAGATOR_SCHEMA as SCHEMA  # noqa: F401
-from ..io import propagator_settings_dict as settings_dict  # noqa: F401
 from ..io import write_propagator
 from ..network import Network
-from ..propagator import (PropagatorSettings, choose_origins, linear_prestrain,  # noqa: F401
-                          linear_prestrain_direct, origin_candidates, prestrained_state,
-                          propagator)
+from ..propagator import PropagatorSettings, propagator
+
+__all__ = ["PropagatorSettings", "measure_to_file", "propagator"]
 
 
 def measure_to_file(net: Network, settings: PropagatorSettings, path: str,
