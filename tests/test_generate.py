@@ -13,13 +13,22 @@ FIELDS = ("positions", "box", "bonds", "l0", "mu", "lam", "kind", "intact", "in_
           "in_matrix")
 
 
-def test_same_seed_is_bitwise_identical(double_built, double_net, sacrificial_net):
-    """Generation is deterministic across processes and versions: seed 11 gives, bit for bit,
-    the networks stored in tests/data when they were made (the other tests' fixtures)."""
+EXACT = ("box", "bonds", "mu", "lam", "kind", "intact", "in_sacrificial", "in_matrix")
+
+
+def test_same_seed_gives_the_stored_networks(double_built, double_net, sacrificial_net):
+    """Seed 11 gives the networks stored in tests/data (the other tests' fixtures): the same
+    bonds, kinds and parameters exactly, positions and rest lengths to 1e-12 (box side 6.6).
+    Bit for bit holds on one machine (test_determinism.py); the files were written on an
+    Intel Xeon, and XLA's kernels for another CPU round differently (7.8e-16 in positions on
+    an AMD EPYC)."""
     single = generate.build(generate.NetworkSpec(network="single-s", seed=11, **SMALL))[0]
     for again, stored in ((double_built[0], double_net), (single, sacrificial_net)):
-        for f in FIELDS:
+        for f in EXACT:
             assert np.array_equal(np.asarray(getattr(again, f)), np.asarray(getattr(stored, f))), f
+        for f in ("positions", "l0"):
+            np.testing.assert_allclose(np.asarray(getattr(again, f)),
+                                       np.asarray(getattr(stored, f)), rtol=0, atol=1e-12)
 
 
 def test_bond_parameters_do_not_enter_the_geometry(double_built):
