@@ -1,6 +1,8 @@
 """Determinism: the same seed and settings give bit for bit the same network, history and
-summary in a fresh process on one thread (one XLA thread, one core) as in this process (XLA's
-default thread pool over the machine's cores)."""
+summary in a fresh process on one thread as in this process (XLA's thread pool over the
+machine's cores). The child is pinned to one core before JAX starts, so XLA's pool has one
+thread (it sizes the pool from the cores the process may use) and BLAS is held to one thread;
+its XLA flags are this process's, so it loads what this run has compiled."""
 
 import json
 import os
@@ -11,7 +13,7 @@ import h5py
 import numpy as np
 
 from dnet_jax.cli import main
-from dnet_jax.workers import ONE_THREAD_BLAS, ONE_THREAD_XLA
+from dnet_jax.workers import ONE_THREAD_BLAS
 
 from conftest import NETWORK_FILES
 
@@ -52,8 +54,7 @@ def test_fresh_process_on_one_thread_is_bitwise_the_same(tmp_path, capsys):
         "from dnet_jax.cli import main; a = sys.argv[1:];"
         "k = a.index('--');"
         "sys.exit(main(a[:k]) or main(a[k + 1:]))")
-    env = {**os.environ, **ONE_THREAD_BLAS,
-           "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {ONE_THREAD_XLA}".strip()}
+    env = {**os.environ, **ONE_THREAD_BLAS}
     one = tmp_path / "one"
     one.mkdir()
     proc = subprocess.run(

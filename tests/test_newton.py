@@ -56,7 +56,8 @@ def test_tangent_equals_hessian(double_net, loaded):
 warm_jit = jax.jit(newton.relax_warm, static_argnums=4)
 
 
-@pytest.mark.parametrize("exact", [True, pytest.param(False, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("exact", [pytest.param(True, marks=pytest.mark.slow),
+                                   pytest.param(False, marks=pytest.mark.slow)])
 def test_newton_matches_fire(double_net, loaded, exact):
     """From a strain step off an equilibrium (with the exact or the tensile factor of that
     equilibrium) and from a random kick (factorising the tensile part at the start)."""

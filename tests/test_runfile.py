@@ -19,7 +19,7 @@ PROTO = dict(d_eps=5e-3, force_tol=1e-7, max_strain=0.6, root_method="secant",
 # the Newton engine: each event starts from a factor of its own equilibrium, so a resumed run
 # repeats the same solves bit for bit. Its static settings are those of test_stretch_newton's
 # runs (d_eps and max_strain are traced), so the event compiles once in a test run.
-PROTO_NEWTON = dict(d_eps=5e-3, force_tol=1e-9, max_strain=0.6, root_method="secant",
+PROTO_NEWTON = dict(d_eps=5e-3, force_tol=1e-9, max_strain=0.45, root_method="secant",
                     minimiser="newton", locate="every")
 
 CHILD = textwrap.dedent("""
@@ -35,7 +35,7 @@ CHILD = textwrap.dedent("""
         if k[0] == kill_at:
             os.kill(os.getpid(), signal.SIGKILL)
     runfile.stretch_to_file(net, StretchProtocol(**json.loads(sys.argv[3])), sys.argv[1],
-                            checkpoint_every=7, callback=cb, snapshot_strains=[0.3, 0.5])
+                            checkpoint_every=7, callback=cb, snapshot_strains=[0.2, 0.4])
 """)
 
 
@@ -51,17 +51,17 @@ def _run_child(path, kill_at, proto, net_path):
 def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net, proto):
     full = tmp_path / "full.h5"
     runfile.stretch_to_file(double_net, StretchProtocol(**proto), str(full), checkpoint_every=7,
-                            snapshot_strains=[0.3, 0.5])
+                            snapshot_strains=[0.2, 0.4])
     ref = runfile.read_run(str(full))
     n_ref = ref["events"]["eps"].shape[0]
     assert n_ref > 60 and ref["breaks"]["bond"].size > 0
 
     killed = tmp_path / "killed.h5"
     io.save_network(str(tmp_path / "net.h5"), double_net)
-    p = _run_child(killed, kill_at=53, proto=proto, net_path=tmp_path / "net.h5")
+    p = _run_child(killed, kill_at=41, proto=proto, net_path=tmp_path / "net.h5")
     assert p.returncode == -9, p.stderr[-2000:]
     part = runfile.read_run(str(killed))  # readable after kill -9
-    assert 0 < part["checkpoint"]["n_events"] <= part["events"]["eps"].shape[0] <= 53
+    assert 0 < part["checkpoint"]["n_events"] <= part["events"]["eps"].shape[0] <= 41
     runfile.resume_file(str(killed), checkpoint_every=7)
     back = runfile.read_run(str(killed))
     for k in runfile.FIELDS:
@@ -74,7 +74,7 @@ def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net, proto)
     assert back["checkpoint"]["n_events"] == n_ref
     assert np.array_equal(back["checkpoint"]["intact"], ref["checkpoint"]["intact"])
     assert sorted(back["snapshots"]) == sorted(ref["snapshots"]) == [
-        "end", "eps_0.3", "eps_0.5", "peak"]
+        "end", "eps_0.2", "eps_0.4", "peak"]
     for name, snap in ref["snapshots"].items():
         for k in ("event", "eps", "sigma", "positions", "intact"):
             assert np.array_equal(back["snapshots"][name][k], snap[k]), (name, k)

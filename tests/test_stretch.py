@@ -83,18 +83,26 @@ def test_secant_isolates_the_same_break_in_fewer_trials():
     assert not bool(state.network.intact[2]) and bool(state.network.intact[4])
 
 
+@jax.jit
+def _equilibrium_residuals(net, positions, eps):
+    """``(any intact bond over threshold, rms force)`` at strain ``eps`` (one compiled call
+    per event instead of a few dozen eager operations)."""
+    from dnet_jax.relax import force_norms
+    box = energy.strained_box(net.box, eps)
+    over = breaking.over_threshold(net, positions, box).any()
+    return over, force_norms(net, energy.real_forces(net, positions, box))[0]
+
+
 def _check_equilibria(net, proto):
     """Run ``proto`` and check every recorded equilibrium: relaxed below ``force_tol``, no
     intact bond over threshold; every root finding left exactly one bond over within
     ``root_tol``. Returns the events."""
-    from dnet_jax.relax import force_norms
     seen = []
 
     def check(state, ev, wall):
-        box = energy.strained_box(net.box, state.eps)
-        assert not bool(breaking.over_threshold(state.network, state.positions, box).any())
-        f = energy.real_forces(state.network, state.positions, box)
-        assert float(force_norms(state.network, f)[0]) < proto.force_tol
+        over, fnorm = _equilibrium_residuals(state.network, state.positions, state.eps)
+        assert not bool(over)
+        assert float(fnorm) < proto.force_tol
         if float(ev.bracket) > 0:
             assert int(ev.n_over) == 1 and float(ev.bracket) <= proto.root_tol
         seen.append(ev)
@@ -172,7 +180,7 @@ def test_float32_refuses_a_root_tol_below_its_resolution(double_net):
 
 
 def test_double_network_events_are_consistent(double_net):
-    proto = StretchProtocol(d_eps=5e-3, force_tol=1e-7, max_strain=0.6)
+    proto = StretchProtocol(d_eps=5e-3, force_tol=1e-9, max_strain=0.6)
     state, events = stretch(double_net, proto)
     intact = np.asarray(double_net.intact).sum()
     total_broken = sum(int(np.sum(e.n_broken)) for e in events)
@@ -229,10 +237,11 @@ def test_failure_analysis_of_the_chain():
 
 def test_initial_slope_equals_the_linear_response_modulus(double_net):
     """G from the stretch curve (fit over eps <= 0.01) against the exact linear-response
-    modulus: they differ by the force tolerance's stress error (~1e-6 here) and the O(eps^2)
-    term the quadratic fit leaves (~1e-5 of G)."""
+    modulus: they differ by the O(eps^2) term the quadratic fit leaves (measured 2.6e-5 of G,
+    7e-5 of G_M) and the force tolerance's stress error (1.4e-7 of G between force_tol 1e-9,
+    used here, and 1e-10)."""
     from dnet_jax import analysis, response
-    _, events = stretch(double_net, StretchProtocol(d_eps=1e-3, force_tol=1e-10,
+    _, events = stretch(double_net, StretchProtocol(d_eps=1e-3, force_tol=1e-9,
                                                     max_strain=0.01))
     out = analysis.failure(events, (1, 1))
     exact = response.moduli(double_net)
