@@ -2,10 +2,59 @@
 
 import json
 import os
+import shutil
 
+import numpy as np
 import pytest
 
 from dnet_jax.cli import main
+
+from conftest import DATA, NETWORK_FILES
+
+GOLDEN = os.path.join(DATA, "golden")
+WORK = {"fire_steps", "relaxations", "cg_iterations.full", "cg_iterations.S", "cg_iterations.M"}
+RENAMED = {"all_converged": "converged"}
+
+
+def _flat(row, pre=""):
+    out = {}
+    for k, v in row.items():
+        out.update(_flat(v, f"{pre}{k}.") if isinstance(v, dict) else {pre + k: v})
+    return out
+
+
+def _close(name, got, want):
+    if isinstance(want, (bool, str)) or want is None:
+        assert got == want, name
+    elif name in WORK:  # solver work: exact here, within 1 % where another CPU rounds
+        assert abs(got - want) <= 0.01 * abs(want), (name, got, want)
+    else:
+        np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-12,
+                                   atol=1e-300, err_msg=name)
+        if isinstance(want, int):
+            assert got == want, name
+
+
+def _matches_golden(command, row, h5=None):
+    """``row`` (a command's --json output) and its output file ``h5`` equal the reference that
+    tests/data/golden/make_golden.py recorded with the code before the layout's refactoring
+    (bit for bit on the machine that made them): every recorded field (columns renamed since
+    under their new names), floats to 1e-12 relative, integers and flags exactly, solver work
+    counts to 1 % (another CPU rounds differently, which can move a stopping test by a step)."""
+    with open(os.path.join(GOLDEN, "cli_outputs.json")) as f:
+        want = _flat(json.load(f)[command])
+    got = _flat(row)
+    if "broken_at_end" in want:
+        got["broken_at_end"] = [got["broken_sacrificial"], got["broken_matrix"]]
+    for k, v in want.items():
+        _close(k, got[RENAMED.get(k, k)], v)
+    if h5 is not None:
+        import h5py
+        ref = np.load(os.path.join(GOLDEN, f"{command}.npz"))
+        with h5py.File(h5, "r") as f:
+            for k in ref.files:
+                _close(k, f[k.replace(".", "/")][()].tolist(), ref[k].tolist())
+    return len(want)
 
 
 def _json(capsys):
@@ -17,12 +66,14 @@ def _json(capsys):
 
 @pytest.fixture(scope="module")
 def net_file(tmp_path_factory):
+    """The stored test network (what ``dnet generate --n-matrix 400 --M 3 --seed 11`` writes;
+    test_determinism.py runs that command)."""
     p = tmp_path_factory.mktemp("cli") / "net.h5"
-    assert main(["generate", "--n-matrix", "400", "--M", "3", "--seed", "11", "-o", str(p)]) == 0
+    shutil.copy(NETWORK_FILES["double"], p)
     return p
 
 
-def test_generate_info_modulus_json(net_file, capsys):
+def test_info_and_modulus_json(net_file, capsys):
     capsys.readouterr()
     assert main(["info", str(net_file), "--json"]) == 0
     info = _json(capsys)
@@ -33,6 +84,7 @@ def test_generate_info_modulus_json(net_file, capsys):
     mod = _json(capsys)
     assert abs(mod["G_D"] - mod["G_S"] - mod["G_M"]) < 1e-12
     assert mod["G_D/G_S"] > 1 and mod["G_D/G_M"] > 1
+    assert _matches_golden("modulus", mod) >= 14
 
 
 def test_convert_round_trip_and_single_network_modulus(net_file, tmp_path, capsys):
@@ -47,12 +99,11 @@ def test_convert_round_trip_and_single_network_modulus(net_file, tmp_path, capsy
     assert main(["modulus", str(h), "--json"]) == 0
     c = _json(capsys)
     assert abs(a["G_D"] - c["G_D"]) < 1e-10 * a["G_D"]
-    s = tmp_path / "s.h5"
-    assert main(["generate", "--network", "single-s", "--n-matrix", "400", "-o", str(s)]) == 0
     capsys.readouterr()
-    assert main(["modulus", str(s), "--json"]) == 0
+    assert main(["modulus", NETWORK_FILES["single-s"], "--json"]) == 0
     single = _json(capsys)
     assert set(single) >= {"G"} and "G_D" not in single
+    assert _matches_golden("modulus_single", single) >= 4
 
 
 @pytest.mark.parametrize("args, word", [
@@ -114,7 +165,6 @@ def test_unwritable_output_and_unresumable_run_exit_2_before_any_work(net_file, 
 def test_modulus_of_a_loaded_off_equilibrium_binv2(net_file, tmp_path, capsys):
     """A BinV2 network whose nodes are displaced from equilibrium is relaxed (FIRE + Newton)
     before the linear response; the modulus equals that of the original network."""
-    import numpy as np
 
     from dnet_jax import io
     net, _ = io.load_network(str(net_file))
@@ -148,6 +198,7 @@ def test_stretch_json_plots_and_resume(net_file, tmp_path, capsys):
         assert k in out
     assert out["converged"] and out["events"] >= 100
     assert out["d_eps"] == 5e-3 and out["max_strain"] == 0.5  # the protocol's columns
+    assert _matches_golden("stretch", out, run) >= 15
     for p in out["plots"]:
         assert (tmp_path / p.split("/")[-1]).exists()
     # a finished run resumes to itself
@@ -208,7 +259,6 @@ def test_stretch_on_the_newton_engine(net_file, tmp_path, capsys):
 
 def test_propagator_command(net_file, tmp_path, capsys):
     import h5py
-    import numpy as np
     out = tmp_path / "prop.h5"
     res = _ok_json(capsys, ["propagator", str(net_file), "--n-origins", "5", "--half-width", "3",
                             "-o", str(out)])
@@ -219,6 +269,7 @@ def test_propagator_command(net_file, tmp_path, capsys):
         assert f.attrs["schema"] == "dnet_jax.propagator/1"
         assert f["dsigma_sb"].shape == (7, 7) and f["origins"].shape == (5,)
         np.testing.assert_allclose(f["dsigma_sb_profile"][()], res["dsigma_sb"])
+    assert _matches_golden("propagator", res, out) >= 7
     bad = tmp_path / "bad.h5"
     assert main(["propagator", str(net_file), "--eps0", "1", "-o", str(bad)]) == 2
     assert not bad.exists()

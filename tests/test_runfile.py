@@ -46,7 +46,8 @@ def _run_child(path, kill_at, proto, net_path):
                           text=True, timeout=600)
 
 
-@pytest.mark.parametrize("proto", [pytest.param(PROTO, marks=pytest.mark.slow), PROTO_NEWTON],
+# FIRE (the default engine) in the default suite; the Newton engine's resume in the slow one
+@pytest.mark.parametrize("proto", [PROTO, pytest.param(PROTO_NEWTON, marks=pytest.mark.slow)],
                          ids=["fire", "newton"])
 def test_killed_run_is_readable_and_resumes_bitwise(tmp_path, double_net, proto):
     full = tmp_path / "full.h5"
