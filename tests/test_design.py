@@ -51,6 +51,7 @@ def test_uniform_optimum_is_the_inverse_of_the_front(double_net, setup):
         design.optimise(double_net, setup, -1.0)
 
 
+@pytest.mark.slow  # the implicit gradients it composes are checked in test_implicit.py
 def test_objective_gradients(double_net, setup):
     """The stiffness gain G_D/G_M_alone and the share G_S/G_D against central differences in
     the level and in a feature weight; both fall as the matrix stiffens."""

@@ -24,24 +24,40 @@ def breaks(events):
     return [(float(e.eps), np.asarray(e.n_broken).tolist()) for e in events if bool(e.broke)]
 
 
+def _lone_break(net, proto):
+    _, events = stretch(net, proto)
+    (ev,) = [e for e in events if bool(e.broke)]
+    return ev
+
+
+CHAIN = dict(lam=(0.1, 0.1, 0.055, 0.1, 0.1, 0.1))  # one weak bond: a lone crossing at 0.055
+
+
+def test_located_crossing_on_the_chain():
+    """A lone crossing is located to root_tol under locate="every" (by bisection with FIRE),
+    at the grid strain 0.06 under "multiple"."""
+    net = chain(**CHAIN)
+    proto = StretchProtocol(**{**BASE, "root_method": "bisect", "max_strain": 0.2})
+    ev = _lone_break(net, proto)
+    assert 0.055 < float(ev.eps) <= 0.055 + proto.root_tol
+    literal = StretchProtocol(**{**BASE, "locate": "multiple", "max_strain": 0.2})
+    assert abs(float(_lone_break(net, literal).eps) - 0.06) < 1e-12
+
+
+@pytest.mark.slow  # compiles a Newton event for the chain (Newton's located breaks are checked
+# against FIRE's on the double network in the default suite)
 def test_predicted_crossing_on_the_chain():
-    """A lone crossing is located to root_tol under locate="every" (at the grid strain 0.06
-    under "multiple"), by bisection with FIRE and by the tangent's prediction with Newton,
-    which needs no grid step: it steps straight to the predicted crossing."""
-    net = chain(lam=(0.1, 0.1, 0.055, 0.1, 0.1, 0.1))
+    """Newton locates the lone crossing by the tangent's prediction, with no grid step: to
+    root_tol, where bisection puts it, in at most 4 relaxations (bisection needs more)."""
+    net = chain(**CHAIN)
     runs = {}
     for name, knobs in {"fire-bisect": dict(root_method="bisect"),
                         "newton": dict(minimiser="newton")}.items():
         proto = StretchProtocol(**{**BASE, **knobs, "max_strain": 0.2})
-        _, events = stretch(net, proto)
-        (ev,) = [e for e in events if bool(e.broke)]
+        runs[name] = ev = _lone_break(net, proto)
         assert 0.055 < float(ev.eps) <= 0.055 + proto.root_tol
-        runs[name] = ev
     assert abs(float(runs["newton"].eps) - float(runs["fire-bisect"].eps)) < 1e-8
     assert int(runs["newton"].relaxations) <= 4 < int(runs["fire-bisect"].relaxations)
-    literal = StretchProtocol(**{**BASE, "locate": "multiple", "max_strain": 0.2})
-    _, events = stretch(net, literal)
-    assert abs(float([e for e in events if bool(e.broke)][0].eps) - 0.06) < 1e-12
 
 
 @pytest.fixture(scope="module")

@@ -260,6 +260,7 @@ def test_dask_worker_processes_give_the_same_table(finished, tmp_path):
     assert _comparable(got) == _comparable(rows)
 
 
+@pytest.mark.slow  # compiles a vmapped event; the slow 2 x 2 x 2 sweep runs a batch of 8 too
 def test_vmapped_batch_gives_the_same_table(finished, tmp_path):
     """Both points as one vmapped batch (`--batch 2`): the same events as the separate runs
     (strains to 1e-12, counts exactly; the batch's reductions may order sums differently, so
