@@ -29,6 +29,8 @@ Examples:
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import equinox as eqx
 import numpy as np
 
@@ -167,7 +169,7 @@ class Recorder:
 _FAILURE = ("G", "G_S", "G_M", "eps_star", "sigma_star", "eps_drop10", "first_break_strain", "f",
             "n_cascades")
 _WORK = ("events", "break_events", "relaxations", "fire_steps", "solves", "factorizations",
-         "psd_retries", "unconverged_events", "converged", "wall_s")
+         "psd_retries", "unconverged_events", "converged", "stop_reason", "wall_s")
 _PERCOLATION = tuple(f"percolates{part}_{name}" for name in ("peak", "end")
                      for part in ("", "_sacrificial", "_matrix"))
 
@@ -185,7 +187,8 @@ def summarise(run: Run) -> dict:
     ``f``, ...; stress units of ``mu_s``), bonds broken by the end, whether the intact network
     (all bonds, sacrificial, matrix) percolates along the stretch at the peak and at the end,
     the work (events, relaxations, minimiser steps, sparse solves, ...), whether every event
-    converged, the wall time (s) and the versions that produced it. Values are plain Python
+    converged, why the run stopped (:func:`stop_reason`), the wall time (s) and the versions
+    that produced it. Values are plain Python
     numbers, strings and bools (``None`` where a snapshot is missing).
     """
     clash = set(run.spec) & set(run.protocol)
@@ -208,10 +211,27 @@ def summarise(run: Run) -> dict:
                factorizations=int(np.sum(ev["factorizations"])),
                psd_retries=int(np.sum(ev["psd_retry"])),
                unconverged_events=int(np.sum(~ev["converged"].astype(bool))),
-               converged=bool(np.all(ev["converged"])), wall_s=float(run.wall_s))
+               converged=bool(np.all(ev["converged"])), stop_reason=stop_reason(run),
+               wall_s=float(run.wall_s))
     row["dnet_jax_version"] = str(run.provenance.get("dnet_jax_version", ""))
     row["jax_version"] = str(run.provenance.get("jax_version", ""))
     return row
+
+
+def stop_reason(run: Run) -> str:
+    """Why ``run`` stopped: one of `scenes.protocol.STOP_REASONS` (the stop rule replayed on
+    its events), or ``"unfinished"`` for a run that was interrupted before its rule stopped
+    it (``"no_events"`` if it has none)."""
+    from .scenes.protocol import StopRule, StretchProtocol
+    if run.n_events == 0:
+        return "no_events"
+    ev = run.events
+    rule = StopRule(StretchProtocol(**run.protocol))
+    for k in range(run.n_events):
+        rule.update(SimpleNamespace(eps=ev["eps"][k], stress=ev["stress"][k],
+                                    broke=ev["broke"][k], converged=ev["converged"][k],
+                                    n_intact=ev["n_intact"][k]))
+    return rule.reason if rule.stop else "unfinished"
 
 
 def _plain(v):

@@ -5,7 +5,7 @@ import pytest
 
 from dnet_jax import analysis, runfile
 from dnet_jax.network import MATRIX, SACRIFICIAL
-from dnet_jax.run import Recorder, load_run, summarise, summary_columns
+from dnet_jax.run import Recorder, load_run, stop_reason, summarise, summary_columns
 from dnet_jax.scenes import StretchProtocol, stretch
 
 from test_runfile import PROTO as _PROTO
@@ -80,3 +80,22 @@ def test_killed_run_ends_at_its_checkpoint(tmp_path, double_net):
     run = load_run(str(path))
     assert run.snapshots["end"]["event"] == run.n_events - 1
     assert summarise(run)["percolates_end"] is True
+
+
+def test_every_run_states_why_it_stopped(runs, tmp_path, double_net):
+    """The summary names the rule that stopped the run: the strain limit here; a network with
+    no intact bond stops at its first event with zero stress and no NaN; a run cut short
+    before its rule stopped it is "unfinished"."""
+    import jax.numpy as jnp
+    assert summarise(runs[1])["stop_reason"] == "max_strain"
+    broken = double_net.with_intact(jnp.zeros_like(double_net.intact))
+    path = tmp_path / "broken.h5"
+    runfile.stretch_to_file(broken, StretchProtocol(**{**PROTO, "max_strain": 10.0}), str(path))
+    run = load_run(str(path))
+    assert run.n_events == 1 and summarise(run)["stop_reason"] == "no_intact_bonds"
+    assert float(run.events["stress"][0, 0, 1, 1]) == 0.0
+    assert not np.isnan(run.snapshots["end"]["positions"]).any()
+    import equinox as eqx
+    whole = runs[1]
+    cut = eqx.tree_at(lambda r: r.events, whole, {k: v[:5] for k, v in whole.events.items()})
+    assert stop_reason(cut) == "unfinished"

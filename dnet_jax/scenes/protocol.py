@@ -19,6 +19,7 @@ import dataclasses
 
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
 from ..breaking import CASCADE_RULES
 from ..newton import CHOLMOD_MODES
@@ -247,16 +248,37 @@ def check_precision(protocol: StretchProtocol, dtype) -> None:
                          f"use root_tol >= {resolution:.1g}")
 
 
+STOP_REASONS = ("no_intact_bonds", "stalled", "stress_drop", "max_strain")
+"""Why a stretch stopped (`StopRule.reason`), in the order the rule tests them: no intact bond
+is left; ``max_unconverged`` consecutive unconverged events after the first break; the stress
+fell below ``stop_fraction`` of its peak after a break; ``max_strain`` reached."""
+
+
 class StopRule:
-    """The stop rule, fed one event at a time (constant cost per event): stop at ``max_strain``,
-    once the stress has fallen below ``stop_fraction`` of its peak after at least one break, or
-    after ``max_unconverged`` consecutive unconverged events after the first break.
+    """The stop rule, fed one event at a time (constant cost per event): stop when no intact
+    bond is left, at ``max_strain``, once the stress has fallen below ``stop_fraction`` of its
+    peak after at least one break, or after ``max_unconverged`` consecutive unconverged events
+    after the first break. ``reason`` names the rule that stopped the run (`STOP_REASONS`;
+    ``None`` while it runs).
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> import numpy as np
+        >>> rule = StopRule(StretchProtocol(max_strain=0.02))
+        >>> def event(eps, sigma, broke=False):
+        ...     return SimpleNamespace(eps=eps, stress=np.full((3, 2, 2), sigma), broke=broke,
+        ...                            converged=True, n_intact=np.array([10, 20]))
+        >>> rule.update(event(0.01, 1.0)), rule.reason
+        (False, None)
+        >>> rule.update(event(0.02, 2.0)), rule.reason
+        (True, 'max_strain')
     """
 
     def __init__(self, protocol: StretchProtocol, events=()):
         self.protocol = protocol
         self.peak, self.broke, self.stop = -float("inf"), False, False
         self.unconverged = 0
+        self.reason = None
         for e in events:
             self.update(e)
 
@@ -266,9 +288,14 @@ class StopRule:
         self.broke = self.broke or bool(event.broke)
         p = self.protocol
         self.unconverged = 0 if bool(event.converged) else self.unconverged + 1
-        stalled = self.broke and p.max_unconverged > 0 and self.unconverged >= p.max_unconverged
-        self.stop = (float(event.eps) >= p.max_strain or stalled or (
-            self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak))
+        tests = {
+            "no_intact_bonds": int(np.sum(event.n_intact)) == 0,
+            "stalled": (self.broke and p.max_unconverged > 0
+                        and self.unconverged >= p.max_unconverged),
+            "stress_drop": self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak,
+            "max_strain": float(event.eps) >= p.max_strain}
+        self.reason = next((name for name in STOP_REASONS if tests[name]), None)
+        self.stop = self.reason is not None
         return self.stop
 
 
