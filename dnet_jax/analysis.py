@@ -103,6 +103,18 @@ def percolates(net, positions=None, kind=None, axis: int = 1) -> bool:
     have a non-zero winding along that axis.
 
     Host-side union-find with image offsets, ``O(bonds)``; an analysis, not a hot path.
+
+    Examples:
+        A ring of springs that wraps the box along y, and not along x:
+
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> percolates(ring), percolates(ring, axis=0)
+        (True, False)
+        >>> percolates(ring.with_intact(np.array([True, False, True])))   # cut once
+        False
     """
     s = np.asarray(net.positions if positions is None else positions)
     bonds = np.asarray(net.bonds)

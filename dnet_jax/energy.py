@@ -32,7 +32,14 @@ from .network import MATRIX, SACRIFICIAL, Network
 
 
 def strained_box(box0: Float[Array, "2 2"], eps) -> Float[Array, "2 2"]:
-    """Box after a constant-area uniaxial stretch ``eps`` along y (affine map of box0)."""
+    """Box after a constant-area uniaxial stretch ``eps`` along y (affine map of box0):
+    ``diag(1 / (1 + eps), 1 + eps) @ box0``.
+
+    Examples:
+        >>> import numpy as np
+        >>> np.asarray(strained_box(2.0 * np.eye(2), 0.25)).round(3).tolist()
+        [[1.6, 0.0], [0.0, 2.5]]
+    """
     one = jnp.ones_like(eps)
     stretch = jnp.diag(jnp.stack([one / (1.0 + eps), one * (1.0 + eps)]))
     return stretch @ box0
@@ -63,7 +70,18 @@ def energy_fn(net: Network, box, bond_mask=None):
 
 
 def total_energy(net: Network, positions, box) -> Array:
-    """Total spring energy at fractional ``positions`` (shape ``(n, 2)``) in ``box``."""
+    """Total spring energy at fractional ``positions`` (shape ``(n, 2)``) in ``box``:
+    ``sum (1/2) (mu / l0) (l - l0)**2`` over intact bonds (units of ``mu_s`` times length).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y
+        >>> box = strained_box(net.box, 0.1)
+        >>> round(float(total_energy(net, net.positions, box)), 12)   # 0.5 / 0.6 * 0.06**2
+        0.003
+    """
     return energy_fn(net, box)(positions)
 
 
@@ -90,12 +108,35 @@ def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:
 
 
 def bond_strains(net: Network, positions, box) -> Float[Array, " b"]:
-    """Bond strain ``(l - l0) / l0`` for every bond (broken ones included), shape ``(b,)``."""
+    """Bond strain ``(l - l0) / l0`` for every bond (broken ones included), shape ``(b,)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y
+        >>> box = strained_box(net.box, 0.1)
+        >>> np.asarray(bond_strains(net, net.positions, box)).round(12).tolist()
+        [0.1]
+    """
     return bond_lengths(net, positions, box) / net.l0 - 1.0
 
 
 def bond_tensions(net: Network, positions, box) -> Float[Array, " b"]:
-    """Bond stress ``sigma_sb = T = mu (l - l0) / l0``, zero for broken bonds, shape ``(b,)``."""
+    """Bond stress ``sigma_sb = T = mu (l - l0) / l0``, zero for broken bonds, shape ``(b,)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y
+        >>> box = strained_box(net.box, 0.1)
+        >>> np.asarray(bond_tensions(net, net.positions, box)).round(12).tolist()
+        [0.1]
+        >>> broken = net.with_intact(np.array([False]))
+        >>> np.asarray(bond_tensions(broken, net.positions, box)).tolist()
+        [0.0]
+    """
     return jnp.where(net.active, net.mu * bond_strains(net, positions, box), 0.0)
 
 
@@ -125,6 +166,17 @@ def stress(net: Network, positions, box) -> dict:
 
 
 def stress_yy(net: Network, positions, box) -> Array:
-    """``(Sigma_yy total, sacrificial, matrix)`` as a shape ``(3,)`` array."""
+    """``(Sigma_yy total, sacrificial, matrix)`` as a shape ``(3,)`` array (units of ``mu_s``;
+    the Kirkwood sum ``T l e_y e_y / A`` over intact bonds of each kind).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y
+        >>> box = strained_box(net.box, 0.1)
+        >>> np.asarray(stress_yy(net, net.positions, box)).round(12).tolist()   # 0.1 * 0.66 / 4
+        [0.0165, 0.0165, 0.0]
+    """
     s = stress(net, positions, box)
     return jnp.stack([s["total"][1, 1], s["sacrificial"][1, 1], s["matrix"][1, 1]])

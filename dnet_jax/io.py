@@ -129,7 +129,24 @@ def save_network(path: str, net: Network, spec=None, report=None):
 
 def load_network(path: str) -> tuple[Network, dict]:
     """Load a network from HDF5. Returns ``(network, meta)`` with ``spec``, ``report`` and
-    provenance. Raises `NetworkFileError` on a truncated, foreign or corrupt file."""
+    provenance. Raises `NetworkFileError` on a truncated, foreign or corrupt file, and on a
+    well-formed file whose network is not valid (`network.validate`).
+
+    Examples:
+        >>> import os, tempfile
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.1, 0.1], [0.4, 0.1]], np.eye(2), [[0, 1]], 0.3, 1.0, 0.5, 0)
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.h5")
+        >>> save_network(path, net)
+        >>> back, meta = load_network(path)
+        >>> bool(np.array_equal(back.positions, net.positions)), back.n_bonds
+        (True, 1)
+        >>> load_network(os.path.join(tempfile.mkdtemp(), "missing.h5"))
+        Traceback (most recent call last):
+        ...
+        dnet_jax.io.NetworkFileError: ...
+    """
     try:
         with h5py.File(path, "r") as f:
             if "network" not in f:

@@ -108,6 +108,25 @@ def make_network(positions, box, bonds, l0, mu, lam, kind, intact=None, in_sacri
     ``in_sacrificial`` / ``in_matrix`` default to the nodes touched by a bond of that kind, or
     to every node when the network has bonds of one kind only. ``dtype`` defaults to the
     current default float (float64 when x64 is enabled).
+
+    Args:
+        positions: fractional node positions in ``[0, 1]``, shape ``(n, 2)``.
+        box: box matrix (columns are the box vectors), shape ``(2, 2)``; lengths in the
+            model's unit (about one sacrificial bond).
+        bonds: node index pairs, shape ``(b, 2)``.
+        l0, mu, lam: rest length, stiffness (units of ``mu_s``) and breaking threshold of the
+            bond strain, per bond ``(b,)`` or one value for all.
+        kind: 0 (sacrificial) or 1 (matrix), per bond or one value.
+
+    Examples:
+        A ring of three unit springs that wraps a box of side 3 along y:
+
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> ring.n_nodes, ring.n_bonds, bool(ring.intact.all())
+        (3, 3, True)
     """
     dtype = dtype or jnp.zeros(()).dtype
     positions = np.asarray(positions, np.float64)
@@ -279,6 +298,14 @@ def coordination(net: Network) -> dict:
     ``z = 2 B / N`` over the nodes that belong to each network (``in_sacrificial``,
     ``in_matrix``) and its active bonds; rattlers are member nodes with fewer than 3 active
     bonds of that kind (isolated nodes included).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> coordination(ring)
+        {'n_nodes_s': 3, 'n_bonds_s': 3, 'z_s': 2.0, 'rattlers_s': 3}
     """
     bonds = np.asarray(net.bonds)
     kind = np.asarray(net.kind)

@@ -223,6 +223,21 @@ def relax(net: Network, box, positions=None,
     Returns:
         A `RelaxResult`. Jit-compatible and vmappable; wrap in ``jax.jit`` (or use
         :func:`relax_jit`) for speed.
+
+    Examples:
+        A ring of three springs along y, stretched by 10 % from a displaced start, relaxes
+        to the uniform state: ``Sigma_yy = 3 T l / A = 3 (0.1) (1.1) / 9``.
+
+        >>> import numpy as np
+        >>> from dnet_jax.energy import strained_box, stress_yy
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> box = strained_box(ring.box, 0.1)
+        >>> r = relax(ring, box, ring.positions + np.array([[0.0, 0.01], [0, 0], [0, 0]]),
+        ...           FireSettings(force_tol=1e-10))
+        >>> bool(r.converged), round(float(stress_yy(ring, r.positions, box)[0]), 9)
+        (True, 0.036666667)
     """
     s0 = net.positions if positions is None else positions
     _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=True)

@@ -317,6 +317,19 @@ def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSett
     """``dSigma_yy/deps`` of the total stress and of its sacrificial and matrix parts.
 
     Jit-compatible and vmappable. For one network alone, pass ``net.only_kind(kind)``.
+    Units of ``mu_s``; the solve of the non-affine response is in ``Moduli.solve``.
+
+    Examples:
+        A ring of three springs along y, in a box of side ``L = 3``, deforms affinely:
+        ``G = mu / L``.
+
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> m = moduli(ring)
+        >>> round(float(m.G), 12), float(m.G_matrix), bool(m.solve.converged)
+        (0.333333333333, 0.0, True)
     """
     s_star = net.positions if positions is None else positions
     sol = strain_response(net, s_star, eps0, settings)

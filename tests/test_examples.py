@@ -36,5 +36,5 @@ def test_docstring_examples(name):
 
     jax.config.update("jax_enable_x64", True)  # what the entry points choose
     result = doctest.testmod(importlib.import_module(name),
-                             optionflags=doctest.NORMALIZE_WHITESPACE)
+                             optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0

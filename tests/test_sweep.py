@@ -386,3 +386,61 @@ def test_a_2x2x2_sweep_gives_one_table_on_every_backend(tmp_path):
                 assert a[k] == pytest.approx(b[k], rel=1e-7, abs=1e-12), k
             else:
                 assert a[k] == b[k], k
+
+
+@pytest.mark.slow  # 21 sweeps in fresh interpreters: about 15 min here
+def test_sweep_killed_at_20_random_moments_resumes_bitwise(tmp_path):
+    """SIGKILL of a `dnet sweep` (its whole process group, as a batch scheduler kills a job) at
+    20 seeded random moments: rerunning the same command finishes the sweep, and its table and
+    every point's run file equal the uninterrupted sweep's bit for bit (wall times aside). Two
+    points (lam_m = 2, 3) on one generated network, run in the sweep's process."""
+    import csv
+    import random
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+
+    def command(out):
+        return [sys.executable, "-m", "dnet_jax.cli", "sweep", "--network", "double",
+                "--n-matrix", "400", "--M", "3", "--mu-m", "0.2", "--lam-m", "2", "3",
+                "--seeds", "11", "--preset", "fast", "--max-strain", "0.3", "--workers", "0",
+                "-o", str(out)]
+
+    def table(out):
+        with open(out / "summary.csv") as f:
+            return [{k: v for k, v in r.items() if k != "wall_s"} for r in csv.DictReader(f)]
+
+    def histories(out):
+        got = {}
+        for path in sorted((out / "runs").glob("*.h5")):
+            with h5py.File(path, "r") as f:
+                f.visititems(lambda n, o: got.__setitem__(
+                    (path.name, n), o[()].tobytes()) if isinstance(o, h5py.Dataset)
+                    and not n.endswith("wall_s") else None)
+        return got
+
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    t0 = time.perf_counter()
+    subprocess.run(command(tmp_path / "ref"), check=True, timeout=900, **quiet)
+    duration = time.perf_counter() - t0
+    ref_table, ref_runs = table(tmp_path / "ref"), histories(tmp_path / "ref")
+    assert len(ref_table) == 2 and all(r["status"] == "done" for r in ref_table)
+    rng = random.Random(20261217)
+    outcomes = []
+    for k in range(20):
+        out = tmp_path / f"k{k}"
+        p = subprocess.Popen(command(out), start_new_session=True, **quiet)
+        time.sleep(rng.uniform(0.2, duration))
+        os.killpg(p.pid, signal.SIGKILL)
+        p.wait()
+        outcomes.append(len(list((out / "runs").glob("*.h5"))) if out.exists() else -1)
+        subprocess.run(command(out), check=True, timeout=900, **quiet)
+        assert table(out) == ref_table, k
+        got = histories(out)
+        assert got.keys() == ref_runs.keys(), k
+        assert all(got[key] == ref_runs[key] for key in ref_runs), k
+    print("run files present at each kill:", outcomes)
+    assert len(set(outcomes)) > 1  # the kills fell at different stages
