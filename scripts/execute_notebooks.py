@@ -44,7 +44,8 @@ def main(argv=None) -> int:
             print(f"error: --env takes NAME=VALUE, got {item!r}", file=sys.stderr)
             return 2
         os.environ[name] = value
-    os.environ.setdefault("MPLBACKEND", "Agg")
+    # figures as image outputs of their cells, as in Jupyter (not a window, not nothing)
+    os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
     out = pathlib.Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     for path in paths:
