@@ -319,7 +319,7 @@ def test_stop_rule_stops_a_stalled_run():
 
     def ev(eps, broke, converged, sigma=1.0):
         return SimpleNamespace(eps=eps, broke=broke, converged=converged,
-                               stress=np.full((3, 2, 2), sigma))
+                               stress=np.full((3, 2, 2), sigma), n_intact=np.array([5, 7]))
 
     rule = StopRule(StretchProtocol(max_unconverged=3))
     assert not any(rule.update(ev(0.1 * i, False, False)) for i in range(5))  # no break yet
@@ -327,7 +327,8 @@ def test_stop_rule_stops_a_stalled_run():
     assert not rule.update(ev(0.7, False, False)) and not rule.update(ev(0.8, False, False))
     assert not rule.update(ev(0.9, False, True))  # converged again: the count restarts
     assert not rule.update(ev(1.0, False, False)) and not rule.update(ev(1.1, False, False))
-    assert rule.update(ev(1.2, False, False))
+    assert rule.reason is None and rule.update(ev(1.2, False, False))
+    assert rule.reason == "stalled"
     off = StopRule(StretchProtocol(max_unconverged=0), [ev(0.6, True, True)])
     assert not any(off.update(ev(1.0 + 0.1 * i, False, False)) for i in range(5))
     with pytest.raises(ValueError, match="max_unconverged"):
