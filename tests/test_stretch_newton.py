@@ -44,6 +44,20 @@ def test_located_crossing_on_the_chain():
     assert abs(float(_lone_break(net, literal).eps) - 0.06) < 1e-12
 
 
+def test_a_bond_over_threshold_at_the_start_never_steps_the_strain_back():
+    """locate="every" predicts the next crossing from each bond's distance to threshold; a
+    bond already over at the start of an event (as after a cascade that did not converge)
+    must not predict a crossing behind: the strain only grows (a 400-node run on the Newton
+    preset once stepped from 2.014 back to 1.428)."""
+    net = chain(**CHAIN)
+    state = initial_state(net, 0.06)  # the uniform chain at 0.06: its weak bond is over
+    proto = StretchProtocol(**{**BASE, "warm_start": "extrapolate", "max_strain": 0.1})
+    _, events = stretch(net, proto, state=state)
+    eps = [float(e.eps) for e in events]
+    assert eps[0] > 0.06 and all(b > a for a, b in zip(eps, eps[1:]))
+    assert bool(events[0].broke) and sum(int(np.sum(e.n_broken)) for e in events) == 1
+
+
 @pytest.mark.slow  # compiles a Newton event for the chain (Newton's located breaks are checked
 # against FIRE's on the double network in the default suite)
 def test_predicted_crossing_on_the_chain():

@@ -257,8 +257,11 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         m = 1.0
     step = m * d
     if every and (newton or extrapolate):
-        # A crossing predicted before the next grid strain: step just past it instead.
-        step = jnp.where(dist + delta < step, dist + delta, step)
+        # A crossing predicted before the next grid strain: step just past it instead. A bond
+        # already over threshold at the start (after a cascade that did not converge) predicts
+        # a crossing behind: the step is then delta, never backwards.
+        ahead = jnp.maximum(dist, 0.0) + delta
+        step = jnp.where(ahead < step, ahead, step)
     step = jnp.where(state.done, 0.0, step).astype(dtype)
     start0 = s_acc + velocity * step if (extrapolate or newton) else s_acc
 
