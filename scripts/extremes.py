@@ -8,6 +8,7 @@ reference, and the reference with every bond broken; each stretched to strain 10
 that FIRE does not converge is run again on the Newton engine (``newton`` preset).
 
     python scripts/extremes.py -o docs/extremes            # writes extremes.json and .md
+    python scripts/extremes.py -o docs/extremes --cases "M = 2" --keep rows.jsonl   # rerun some
 
 Each run's row: converged, stop reason, events, bonds broken, eps*, Sigma*, whether any NaN
 appeared (stress, strain, final positions), wall time.
@@ -93,14 +94,38 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("-o", "--output", required=True, help="output stem (.json and .md)")
     ap.add_argument("--cases", nargs="*", default=list(CASES), help="subset of the cases")
+    ap.add_argument("--dtypes", nargs="*", default=["float64", "float32"])
+    ap.add_argument("--presets", nargs="*", default=["fast", "newton"],
+                    help="newton runs only where float64 fast did not converge")
+    ap.add_argument("--keep", metavar="JSONL", help="rows of an earlier run (one JSON object "
+                    "per line, as this script prints them) to keep where not run again")
     args = ap.parse_args(argv)
+    unknown = set(args.cases) - set(CASES)
+    if unknown:
+        print(f"error: --cases: unknown {sorted(unknown)}; known: {list(CASES)}",
+              file=sys.stderr)
+        return 2
+    kept = []
+    if args.keep:
+        with open(args.keep) as f:
+            kept = [json.loads(line) for line in f if line.strip()]
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.cases:
-            for dtype in ("float64", "float32"):
-                rows.append(one(name, CASES[name], dtype, "fast", tmp))
-                if dtype == "float64" and not rows[-1]["converged"]:
+            for dtype in args.dtypes:
+                fast = None
+                if "fast" in args.presets:
+                    rows.append(fast := one(name, CASES[name], dtype, "fast", tmp))
+                else:
+                    fast = next((r for r in kept if (r["case"], r["dtype"], r["preset"])
+                                 == (name, dtype, "fast")), None)
+                if ("newton" in args.presets and dtype == "float64" and fast is not None
+                        and not fast["converged"]):
                     rows.append(one(name, CASES[name], dtype, "newton", tmp))
+    done = {(r["case"], r["dtype"], r["preset"]) for r in rows}
+    rows += [r for r in kept if (r["case"], r["dtype"], r["preset"]) not in done]
+    order = {name: i for i, name in enumerate(CASES)}
+    rows.sort(key=lambda r: (order[r["case"]], r["dtype"] != "float64", r["preset"] != "fast"))
     with open(args.output + ".json", "w") as f:
         json.dump(rows, f, indent=1)
     with open(args.output + ".md", "w") as f:
