@@ -123,8 +123,11 @@ class RunWriter:
                 _create(tmp, net, protocol, spec, snapshot_strains).close()
             _file = h5py.File(path, "r+", libver="latest")
         self.f = _file
-        self.targets = json.loads(self.f["run"].attrs.get("snapshot_strains", "[]"))
+        # SWMR before any object of the file is opened: HDF5 refuses to start it while an
+        # attribute is open, and a group that another thread has not yet released (h5py may
+        # defer closing it) kept one open: a Dask thread worker failed so once in many runs
         self.f.swmr_mode = True
+        self.targets = json.loads(self.f["run"].attrs.get("snapshot_strains", "[]"))
         self.every = checkpoint_every
         self.n = self.f["events/eps"].shape[0]
         self.slot = 0
