@@ -234,8 +234,8 @@ def relax(net: Network, box, positions=None,
         >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
         ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
         >>> box = strained_box(ring.box, 0.1)
-        >>> r = relax(ring, box, ring.positions + np.array([[0.0, 0.01], [0, 0], [0, 0]]),
-        ...           FireSettings(force_tol=1e-10))
+        >>> r = relax_jit(ring, box, ring.positions + np.array([[0.0, 0.01], [0, 0], [0, 0]]),
+        ...               FireSettings(force_tol=1e-10))     # relax, compiled once
         >>> bool(r.converged), round(float(stress_yy(ring, r.positions, box)[0]), 9)
         (True, 0.036666667)
     """

@@ -327,7 +327,7 @@ def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSett
         >>> from dnet_jax.network import make_network
         >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
         ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
-        >>> m = moduli(ring)
+        >>> m = moduli_jit(ring)                    # moduli, compiled once
         >>> round(float(m.G), 12), float(m.G_matrix), bool(m.solve.converged)
         (0.333333333333, 0.0, True)
     """
