@@ -47,8 +47,8 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     Returns a dict: ``G`` (initial slope of ``Sigma_yy``, a fit ``G eps + b eps^2`` over the
     elastic events up to ``g_strain``) and ``G_S``, ``G_M`` (the same fit of its sacrificial
     and matrix parts; ``G = G_S + G_M``), ``eps_star``, ``sigma_star`` (the stress maximum:
-    failure), ``eps_drop10`` (first strain past the peak with the stress below 10 % of it),
-    ``first_break_strain``, ``f`` (fraction of sacrificial bonds broken at the peak),
+    failure; NaN for a network that carries no load), ``eps_drop10`` (first strain past the
+    peak with the stress below 10 % of it), ``first_break_strain``, ``f`` (fraction of sacrificial bonds broken at the peak),
     ``broken_at_end``, and the cascades (count, sizes, strains, stress drops).
     """
     if hasattr(run, "event_records"):
@@ -83,8 +83,9 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     drops = (c["sigma_before"][cascades, 0] - sig[cascades])
     return {
         "G": float(G), "G_S": float(G_S), "G_M": float(G_M),
-        "eps_star": float(eps[i]),
-        "sigma_star": float(sig[i]),
+        # a network that carries no load at any strain (fully broken) has no failure point
+        "eps_star": float(eps[i]) if sig[i] > 0 else float("nan"),
+        "sigma_star": float(sig[i]) if sig[i] > 0 else float("nan"),
         "eps_drop10": float(eps[after[0]]) if after.size else float("nan"),
         "first_break_strain": float(eps[first_break]) if first_break < eps.size else float("nan"),
         "f": float(1.0 - c["n_intact"][i, 0] / n0[0]) if n0[0] > 0 else float("nan"),

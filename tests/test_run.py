@@ -92,7 +92,9 @@ def test_every_run_states_why_it_stopped(runs, tmp_path, double_net):
     path = tmp_path / "broken.h5"
     runfile.stretch_to_file(broken, StretchProtocol(**{**PROTO, "max_strain": 10.0}), str(path))
     run = load_run(str(path))
-    assert run.n_events == 1 and summarise(run)["stop_reason"] == "no_intact_bonds"
+    row = summarise(run)
+    assert run.n_events == 1 and row["stop_reason"] == "no_intact_bonds"
+    assert row["eps_star"] != row["eps_star"] and row["sigma_star"] != row["sigma_star"]  # NaN
     assert float(run.events["stress"][0, 0, 1, 1]) == 0.0
     assert not np.isnan(run.snapshots["end"]["positions"]).any()
     import equinox as eqx
