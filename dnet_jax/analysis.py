@@ -48,8 +48,9 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     elastic events up to ``g_strain``) and ``G_S``, ``G_M`` (the same fit of its sacrificial
     and matrix parts; ``G = G_S + G_M``), ``eps_star``, ``sigma_star`` (the stress maximum:
     failure; NaN for a network that carries no load), ``eps_drop10`` (first strain past the
-    peak with the stress below 10 % of it), ``first_break_strain``, ``f`` (fraction of sacrificial bonds broken at the peak),
-    ``broken_at_end``, and the cascades (count, sizes, strains, stress drops).
+    peak with the stress below 10 % of it), ``first_break_strain``, ``f`` (fraction of
+    sacrificial bonds broken at the peak), ``broken_at_end``, and the cascades (count, sizes,
+    strains, stress drops).
     """
     if hasattr(run, "event_records"):
         events, n_intact0 = run.event_records(), run.n_intact0
