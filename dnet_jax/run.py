@@ -188,8 +188,8 @@ def summarise(run: Run) -> dict:
     (all bonds, sacrificial, matrix) percolates along the stretch at the peak and at the end,
     the work (events, relaxations, minimiser steps, sparse solves, ...), whether every event
     converged, why the run stopped (:func:`stop_reason`), the wall time (s) and the versions
-    that produced it. Values are plain Python
-    numbers, strings and bools (``None`` where a snapshot is missing).
+    that produced it. Values are plain Python numbers, strings and bools (``None`` where a
+    snapshot is missing).
     """
     clash = set(run.spec) & set(run.protocol)
     if clash:

@@ -48,11 +48,12 @@ def main(argv=None) -> int:
     os.environ["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
     out = pathlib.Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
+    sweep_dir = os.environ.get("DNET_SWEEP_DIR")  # given by the user, or one per notebook
     for path in paths:
         nb = nbformat.read(str(path), as_version=4)
         t = time.perf_counter()
         with tempfile.TemporaryDirectory() as cwd:
-            os.environ.setdefault("DNET_SWEEP_DIR", os.path.join(cwd, "sweep"))
+            os.environ["DNET_SWEEP_DIR"] = sweep_dir or os.path.join(cwd, "sweep")
             NotebookClient(nb, timeout=3600, kernel_name="python3",
                            resources={"metadata": {"path": cwd}}).execute()
         target = out / path.name

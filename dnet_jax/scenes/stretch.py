@@ -244,7 +244,10 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         # exact tangent): the predicted strain distance to the first crossing.
         q1 = load_ratio(net, s_acc + velocity * d, strained_box(net.box, eps0 + d))
         dq = (q1 - q_acc) / d
-        dist = jnp.min(jnp.where(jnp.isfinite(q_acc) & (dq > 0), (1.0 - q_acc) / dq, jnp.inf))
+        # (zero, not negative, for a bond already over threshold at the start, as after a
+        # cascade that did not converge: a crossing is never predicted behind the strain)
+        dist = jnp.maximum(jnp.min(jnp.where(jnp.isfinite(q_acc) & (dq > 0),
+                                             (1.0 - q_acc) / dq, jnp.inf)), 0.0)
     else:
         dist = jnp.inf
     if protocol.max_skip > 1:
@@ -257,11 +260,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         m = 1.0
     step = m * d
     if every and (newton or extrapolate):
-        # A crossing predicted before the next grid strain: step just past it instead. A bond
-        # already over threshold at the start (after a cascade that did not converge) predicts
-        # a crossing behind: the step is then delta, never backwards.
-        ahead = jnp.maximum(dist, 0.0) + delta
-        step = jnp.where(ahead < step, ahead, step)
+        # A crossing predicted before the next grid strain: step just past it instead.
+        step = jnp.where(dist + delta < step, dist + delta, step)
     step = jnp.where(state.done, 0.0, step).astype(dtype)
     start0 = s_acc + velocity * step if (extrapolate or newton) else s_acc
 
