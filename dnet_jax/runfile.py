@@ -20,18 +20,30 @@ invalidates the older checkpoint slot (``n_events = -1``), writes its state, the
 event count. :func:`resume` reads the newest valid slot, keeps the events up to it and copies
 everything into a fresh file that replaces the old one atomically; the run then continues from
 the exact checkpointed state, so the history is bitwise the same as an uninterrupted run's.
+
+A full disk (or a file-size limit): the fixed-size parts of the file (network, checkpoint slots,
+snapshots) are written when it is created, before it appears at its path; after that the file
+grows only by chunks of ``EVENT_CHUNK`` events and ``BREAK_CHUNK`` breaks. Before every write
+the writer checks that the file can still grow by ``ROOM`` bytes (`dnet_jax.disk.room`); if not,
+it closes the file as a kill would leave it (`dnet_jax.disk.abandon`: nothing more is written)
+and raises `RunWriteError`, and the run resumes from its last checkpoint once there is room.
+A write that fails inside HDF5 all the same (another process filled the disk between the check
+and the write) is reported the same way, but HDF5 may then crash when the process exits.
 """
 
 from __future__ import annotations
 
 import contextlib
+import gc
 import json
 import os
+import traceback
 
 import h5py
 import jax.numpy as jnp
 import numpy as np
 
+from . import disk
 from .io import atomic_path, provenance, read_network_group, spec_dict, write_network_group
 from .run import event_records, new_breaks
 
@@ -46,10 +58,23 @@ FIELDS = {
     "wall_s": ((), "f8"),
 }
 BREAK_FIELDS = {"event": "i8", "bond": "i8", "kind": "i1", "ratio": "f8"}
+EVENT_CHUNK, BREAK_CHUNK = 64, 1024  # rows per HDF5 chunk: the file grows by one at a time
+# Room a write must find on disk before it starts: one chunk of every event and break field
+# (what the file grows by) and HDF5's metadata (object headers, chunk indices) around it
+ROOM_METADATA = 64 * 1024
+ROOM = (EVENT_CHUNK * sum(np.dtype(dt).itemsize * int(np.prod(shape))
+                          for shape, dt in FIELDS.values())
+        + BREAK_CHUNK * sum(np.dtype(dt).itemsize for dt in BREAK_FIELDS.values())
+        + ROOM_METADATA)
 
 
 class RunFileError(ValueError):
-    """A run file that cannot be read or resumed."""
+    """A run file that cannot be read, resumed or written."""
+
+
+class RunWriteError(RunFileError):
+    """A write to a run file that failed midway (a full disk, a file-size limit, an I/O
+    error). The file keeps its last checkpoint, from which ``resume_file`` continues."""
 
 
 def _snapshot_name(x: float) -> str:
@@ -62,8 +87,8 @@ def _new_snapshot(f, name, n, b):
     g.create_dataset("event", data=np.array([-1], "i8"))
     g.create_dataset("eps", data=np.zeros(1))
     g.create_dataset("sigma", data=np.zeros(1))
-    g.create_dataset("positions", shape=(n, 2), dtype="f8")
-    g.create_dataset("intact", shape=(b,), dtype="u1")
+    g.create_dataset("positions", data=np.zeros((n, 2)))  # written now: allocated now
+    g.create_dataset("intact", data=np.zeros(b, "u1"))
     return g
 
 
@@ -88,19 +113,19 @@ def _create(path, net, protocol, spec=None, snapshot_strains=()):
     ev = f.create_group("events")
     for name, (shape, dt) in FIELDS.items():
         ev.create_dataset(name, shape=(0,) + shape, maxshape=(None,) + shape, dtype=dt,
-                          chunks=(256,) + shape)
+                          chunks=(EVENT_CHUNK,) + shape)
     br = f.create_group("breaks")
     for name, dt in BREAK_FIELDS.items():
-        br.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt, chunks=(1024,))
+        br.create_dataset(name, shape=(0,), maxshape=(None,), dtype=dt, chunks=(BREAK_CHUNK,))
     n = net.n_nodes
     for slot in ("0", "1"):
         g = f.create_group(f"checkpoint/{slot}")
         g.create_dataset("n_events", data=np.array([-1], "i8"))
         g.create_dataset("eps", data=np.zeros(1))
-        g.create_dataset("positions", shape=(n, 2), dtype="f8")
-        g.create_dataset("intact", shape=(net.n_bonds,), dtype="u1")
-        g.create_dataset("break_ratio", shape=(net.n_bonds,), dtype="f8")
-        g.create_dataset("velocity", shape=(n, 2), dtype="f8")
+        g.create_dataset("positions", data=np.zeros((n, 2)))
+        g.create_dataset("intact", data=np.zeros(net.n_bonds, "u1"))
+        g.create_dataset("break_ratio", data=np.zeros(net.n_bonds))
+        g.create_dataset("velocity", data=np.zeros((n, 2)))
     for name in ["peak", "end"] + [_snapshot_name(x) for x in snapshot_strains]:
         _new_snapshot(f, name, n, net.n_bonds)
     return f
@@ -119,10 +144,14 @@ class RunWriter:
                  snapshot_strains=()):
         self.path = path
         if _file is None:  # the header is complete before the file appears at ``path``
-            with atomic_path(path) as tmp:
-                _create(tmp, net, protocol, spec, snapshot_strains).close()
+            try:
+                with atomic_path(path) as tmp:
+                    _create(tmp, net, protocol, spec, snapshot_strains).close()
+            except (OSError, RuntimeError) as e:
+                raise RunWriteError(f"{path}: could not write the run file ({e})") from e
             _file = h5py.File(path, "r+", libver="latest")
         self.f = _file
+        self.failed = None
         # SWMR before any object of the file is opened: HDF5 refuses to start it while an
         # attribute is open, and a group that another thread has not yet released (h5py may
         # defer closing it) kept one open: a Dask thread worker failed so once in many runs
@@ -137,7 +166,40 @@ class RunWriter:
         g = self.f["snapshots/peak"]
         self.peak = float(g["sigma"][0]) if int(g["valid"][0]) else -np.inf
 
+    @contextlib.contextmanager
+    def _guard(self):
+        """Turn a failed HDF5 write into a `RunWriteError` naming the file; after one, the
+        writer writes nothing more (HDF5's in-memory state no longer matches the file, and
+        the file's last stamped checkpoint is what a resume needs)."""
+        if self.failed is not None:
+            raise self.failed
+        room = disk.room(self.f)
+        if room < ROOM:  # stop as a kill would, before HDF5 meets a write it cannot finish
+            self.failed = RunWriteError(
+                f"{self.path}: no room for the run file to grow ({room} bytes left, a write "
+                f"needs {ROOM}); its last checkpoint is kept: continue with --resume once "
+                f"there is space")
+            self._abandon()
+            raise self.failed
+        with disk.quiet_h5py_deallocs():
+            try:
+                yield
+                return
+            except (OSError, RuntimeError) as e:  # h5py reports a failed extend as either
+                self.failed = RunWriteError(
+                    f"{self.path}: writing the run file failed ({disk.first_line(e)}); its last "
+                    f"checkpoint is kept: continue with --resume once there is space")
+                traceback.clear_frames(e.__traceback__)  # release the failed objects here
+                del e
+                gc.collect()
+                self._abandon()
+        raise self.failed
+
     def write(self, state, event, wall_s=0.0):
+        with self._guard():
+            self._write(state, event, wall_s)
+
+    def _write(self, state, event, wall_s):
         ev = self.f["events"]
         for name in FIELDS:
             d = ev[name]
@@ -169,9 +231,14 @@ class RunWriter:
                 _put_snapshot(g, *snap)
         self._last = snap
         if self.pending >= self.every:
-            self.checkpoint()
+            self._checkpoint()
 
     def checkpoint(self):
+        """Store the state in the older slot (invalidated first, stamped last)."""
+        with self._guard():
+            self._checkpoint()
+
+    def _checkpoint(self):
         if self._state is None:
             return
         g = self.f[f"checkpoint/{self.slot}"]
@@ -191,11 +258,27 @@ class RunWriter:
     def finish(self):
         """Store the ``end`` snapshot (the last event's state)."""
         if getattr(self, "_last", None) is not None:
-            _put_snapshot(self.f["snapshots/end"], *self._last)
+            with self._guard():
+                _put_snapshot(self.f["snapshots/end"], *self._last)
 
     def close(self):
-        self.checkpoint()
-        self.f.close()
+        """Checkpoint and close; after a failed write only release the file (writing more
+        could overwrite the stamped checkpoint with a torn one)."""
+        if self.failed is None:
+            try:
+                self.checkpoint()
+            finally:
+                self._release()
+        else:
+            self._release()
+
+    def _release(self):
+        with contextlib.suppress(OSError, RuntimeError):
+            self.f.close()
+
+    def _abandon(self):
+        """Close the file without writing to it again (`disk.abandon`)."""
+        disk.abandon(self.f)
 
     def __enter__(self):
         return self
@@ -324,6 +407,35 @@ def _read_events(group) -> dict:
             for k in FIELDS}
 
 
+def _rebuild(tmp, run, protocol, k):
+    """Write the run up to its checkpoint (``k`` events) into a fresh file ``tmp``."""
+    cp, net = run["checkpoint"], run["network"]
+    breaks_keep = run["breaks"]["event"] < k
+    f = _create(tmp, net, protocol, None, run["snapshot_strains"])
+    f["network"].attrs["spec"] = json.dumps(run["spec"])
+    for name in FIELDS:
+        d = f["events"][name]
+        d.resize(k, axis=0)
+        d[...] = run["events"][name][:k]
+    for name in BREAK_FIELDS:
+        d = f["breaks"][name]
+        vals = run["breaks"][name][breaks_keep]
+        d.resize(vals.shape[0], axis=0)
+        d[...] = vals
+    g = f["checkpoint/0"]
+    g["positions"][...] = cp["positions"]
+    g["intact"][...] = cp["intact"]
+    g["break_ratio"][...] = cp["break_ratio"]
+    g["velocity"][...] = cp["velocity"]
+    g["eps"][0] = cp["eps"]
+    g["n_events"][0] = k
+    for name, snap in run["snapshots"].items():  # those of the kept events
+        if name != "end" and snap["event"] < k:
+            _put_snapshot(f[f"snapshots/{name}"], snap["event"], snap["eps"], snap["sigma"],
+                          snap["positions"], snap["intact"])
+    f.close()
+
+
 def resume(path, protocol_cls):
     """Reopen a run file for writing from its newest checkpoint.
 
@@ -340,31 +452,12 @@ def resume(path, protocol_cls):
     protocol = protocol_cls(**run["protocol"])
     net = run["network"]
     dtype = run["dtype"]
-    breaks_keep = run["breaks"]["event"] < k
-    with atomic_path(path) as tmp:  # the rebuilt file replaces the old one atomically
-        f = _create(tmp, net, protocol, None, run["snapshot_strains"])
-        f["network"].attrs["spec"] = json.dumps(run["spec"])
-        for name in FIELDS:
-            d = f["events"][name]
-            d.resize(k, axis=0)
-            d[...] = run["events"][name][:k]
-        for name in BREAK_FIELDS:
-            d = f["breaks"][name]
-            vals = run["breaks"][name][breaks_keep]
-            d.resize(vals.shape[0], axis=0)
-            d[...] = vals
-        g = f["checkpoint/0"]
-        g["positions"][...] = cp["positions"]
-        g["intact"][...] = cp["intact"]
-        g["break_ratio"][...] = cp["break_ratio"]
-        g["velocity"][...] = cp["velocity"]
-        g["eps"][0] = cp["eps"]
-        g["n_events"][0] = k
-        for name, snap in run["snapshots"].items():  # those of the kept events
-            if name != "end" and snap["event"] < k:
-                _put_snapshot(f[f"snapshots/{name}"], snap["event"], snap["eps"], snap["sigma"],
-                              snap["positions"], snap["intact"])
-        f.close()
+    try:  # the rebuilt file replaces the old one atomically
+        with atomic_path(path) as tmp:
+            _rebuild(tmp, run, protocol, k)
+    except (OSError, RuntimeError) as e:
+        raise RunWriteError(f"{path}: could not rebuild the run file to resume it "
+                            f"({disk.first_line(e)}); the file is unchanged") from e
     run_net = net.astype(jnp.dtype(dtype))
     state = StretchState(run_net.with_intact(jnp.asarray(cp["intact"])),
                          *(jnp.asarray(cp[k], dtype) for k in ("positions", "eps")),
@@ -443,6 +536,8 @@ def write_lock(path):
         with contextlib.suppress(OSError):
             os.unlink(lock)
         os.close(fd)
+
+
 
 
 def events_of(run: dict) -> list:

@@ -207,6 +207,36 @@ def test_stretch_json_plots_and_resume(net_file, tmp_path, capsys):
     assert again["events"] == out["events"] and again["eps_star"] == out["eps_star"]
     assert main(["stretch", "--d-eps", "-1", "-o", str(tmp_path / "bad.h5")]) == 2
     assert not (tmp_path / "bad.h5").exists()
+    _stretch_on_a_full_disk(net_file, tmp_path, capsys)
+
+
+def _stretch_on_a_full_disk(net_file, tmp_path, capsys):
+    """No room for the run file to grow past its first event (a file-size limit, as on a
+    full disk): one line naming the file, exit 2, and the file (if it was created) is a
+    readable run file. (The resume from such a file: test_runfile.)"""
+    import resource
+    import signal
+
+    from dnet_jax import io, runfile
+    from dnet_jax.scenes import StretchProtocol
+    header = tmp_path / "header.h5"
+    runfile.RunWriter(str(header), io.load_network(str(net_file))[0], StretchProtocol()).close()
+    full = tmp_path / "full_disk.h5"
+    limits = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    capsys.readouterr()
+    try:
+        resource.setrlimit(resource.RLIMIT_FSIZE,
+                           (header.stat().st_size + runfile.ROOM - 1, limits[1]))
+        rc = main(["stretch", str(net_file), "--d-eps", "5e-3", "--max-strain", "0.5",
+                   "--no-plots", "-o", str(full)])
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, limits)
+        signal.signal(signal.SIGXFSZ, handler)
+    err = capsys.readouterr().err  # (the progress bar, then the error)
+    assert rc == 2 and "Traceback" not in err and err.count("dnet: error") == 1, err
+    assert err.strip().splitlines()[-1].startswith(f"dnet: error: {full}: "), err
+    assert not full.exists() or runfile.run_status(str(full)) in ("todo", "partial")
 
 
 def test_stretch_preset_options_and_snapshots(net_file, tmp_path, capsys):

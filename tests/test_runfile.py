@@ -222,3 +222,47 @@ def test_a_second_writer_of_one_run_file_is_refused(tmp_path, double_net):
             runfile.resume_file(str(path))
     assert path.read_bytes() == before
     runfile.resume_file(str(path))  # free again (a finished run resumes to itself)
+
+
+def test_a_full_disk_stops_the_run_at_a_checkpoint_and_it_resumes_bitwise(tmp_path,
+                                                                          double_net):
+    """A run whose file cannot grow (a file-size limit, RLIMIT_FSIZE, as on a full disk; set
+    for this call only) stops with a `RunWriteError` naming the file before HDF5 meets a
+    write it cannot finish; the file is left as a kill would leave it (readable, its last
+    checkpoint stamped), and once there is room it resumes to the uninterrupted run's
+    events and breaks bit for bit."""
+    import resource
+    import signal
+
+    proto = StretchProtocol(**PROTO)
+    full = tmp_path / "full.h5"
+    runfile.stretch_to_file(double_net, proto, str(full), checkpoint_every=7)
+    ref = runfile.read_run(str(full))
+    header = tmp_path / "header.h5"  # the file as created, before any event
+    runfile.RunWriter(str(header), double_net, proto).close()
+    start, end = header.stat().st_size, full.stat().st_size
+    assert end - start > 2 * 1024  # the file grows during the run (by chunks of events)
+    limit = start + runfile.ROOM + (end - start) // 2  # room for about half of the growth
+
+    path = tmp_path / "run.h5"
+    limits = resource.getrlimit(resource.RLIMIT_FSIZE)
+    handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a failed write, not a kill
+    try:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limits[1]))
+        with pytest.raises(runfile.RunWriteError, match="run.h5: no room for the run file"):
+            runfile.stretch_to_file(double_net, proto, str(path), checkpoint_every=7)
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, limits)
+        signal.signal(signal.SIGXFSZ, handler)
+    assert path.stat().st_size <= limit
+    part = runfile.read_run(str(path))
+    assert runfile.run_status(str(path)) == "partial"
+    assert 0 < part["checkpoint"]["n_events"] < ref["events"]["eps"].shape[0]
+    assert sorted(os.listdir(tmp_path)) == ["full.h5", "header.h5", "run.h5"]  # no lock left
+    runfile.resume_file(str(path), checkpoint_every=7)
+    back = runfile.read_run(str(path))
+    for k in runfile.FIELDS:
+        if k != "wall_s":
+            assert np.array_equal(back["events"][k], ref["events"][k]), k
+    for k in runfile.BREAK_FIELDS:
+        assert np.array_equal(back["breaks"][k], ref["breaks"][k], equal_nan=True), k

@@ -311,8 +311,8 @@ def test_unknown_cascade_rule_is_refused():
 
 
 def test_stop_rule_stops_a_stalled_run():
-    """Past a break, ``max_unconverged`` consecutive unconverged events stop the run; before
-    any break, or when convergence returns in between, they do not."""
+    """``max_unconverged`` consecutive unconverged events stop the run, before a break as
+    after one; when convergence returns in between, they do not."""
     from types import SimpleNamespace
 
     from dnet_jax.scenes.protocol import StopRule, StretchProtocol
@@ -321,8 +321,11 @@ def test_stop_rule_stops_a_stalled_run():
         return SimpleNamespace(eps=eps, broke=broke, converged=converged,
                                stress=np.full((3, 2, 2), sigma), n_intact=np.array([5, 7]))
 
+    early = StopRule(StretchProtocol(max_unconverged=3))
+    assert [early.update(ev(0.1 * i, False, False)) for i in range(3)] == [False, False, True]
+    assert early.reason == "stalled"  # no bond broken yet: stalled all the same
     rule = StopRule(StretchProtocol(max_unconverged=3))
-    assert not any(rule.update(ev(0.1 * i, False, False)) for i in range(5))  # no break yet
+    assert not rule.update(ev(0.5, False, False))
     assert not rule.update(ev(0.6, True, True))
     assert not rule.update(ev(0.7, False, False)) and not rule.update(ev(0.8, False, False))
     assert not rule.update(ev(0.9, False, True))  # converged again: the count restarts
@@ -333,3 +336,22 @@ def test_stop_rule_stops_a_stalled_run():
     assert not any(off.update(ev(1.0 + 0.1 * i, False, False)) for i in range(5))
     with pytest.raises(ValueError, match="max_unconverged"):
         StretchProtocol(max_unconverged=-1)
+
+
+def test_an_event_breaks_a_bond_when_it_says_it_broke():
+    """``Event.broke`` means a bond broke. A bond over threshold in a state whose relaxation
+    missed its tolerance (here a displaced node and a 5-step FIRE limit) can fall back below
+    it when the cascade's first pass relaxes that state: then nothing broke, and the event
+    says so (it said ``broke`` with no bond broken before)."""
+    import equinox as eqx
+
+    from dnet_jax.scenes.stretch import advance, initial_state
+    from test_breaking import chain
+
+    net = chain()  # weak bond 2 (nodes 2-3), threshold 0.05
+    state = initial_state(net, 0.03)
+    state = eqx.tree_at(lambda s: s.positions, state, state.positions.at[3, 1].add(0.03))
+    proto = StretchProtocol(d_eps=1e-2, force_tol=1e-9, max_fire_steps=5, max_strain=0.1)
+    _, ev = advance(state, proto)[:2]
+    assert int(ev.n_over) == 1 and not bool(ev.converged)  # over at the unconverged probe
+    assert np.sum(ev.n_broken) == 0 and not bool(ev.broke)

@@ -46,8 +46,8 @@ class StretchProtocol(eqx.Module):
         max_strain: stop at this strain.
         stop_fraction: stop once the stress after the peak falls below this fraction of it.
         max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
-        max_unconverged: stop after this many consecutive events, after the first break, whose
-            relaxations did not converge (0: never). Past a large cascade a nearly broken
+        max_unconverged: stop after this many consecutive events whose relaxations did not
+            converge (0: never). Past a large cascade a nearly broken
             network can creep with no equilibrium in reach: FIRE stalls at the step limit while
             the strain advances by ``root_tol`` per event, and the run would crawl on.
         cascade: ``"quasistatic"`` (break the most strained, relax, repeat: the paper's rule),
@@ -250,16 +250,18 @@ def check_precision(protocol: StretchProtocol, dtype) -> None:
 
 STOP_REASONS = ("no_intact_bonds", "stalled", "stress_drop", "max_strain")
 """Why a stretch stopped (`StopRule.reason`), in the order the rule tests them: no intact bond
-is left; ``max_unconverged`` consecutive unconverged events after the first break; the stress
-fell below ``stop_fraction`` of its peak after a break; ``max_strain`` reached."""
+is left; ``max_unconverged`` consecutive unconverged events (the minimiser cannot follow the
+network); the stress fell below ``stop_fraction`` of its peak after a break; ``max_strain``
+reached."""
 
 
 class StopRule:
     """The stop rule, fed one event at a time (constant cost per event): stop when no intact
     bond is left, at ``max_strain``, once the stress has fallen below ``stop_fraction`` of its
     peak after at least one break, or after ``max_unconverged`` consecutive unconverged events
-    after the first break. ``reason`` names the rule that stopped the run (`STOP_REASONS`;
-    ``None`` while it runs).
+    (before or after the first break: a relaxation that misses its tolerance is no
+    equilibrium, whether or not a bond broke). ``reason`` names the rule that stopped the
+    run (`STOP_REASONS`; ``None`` while it runs).
 
     Examples:
         >>> from types import SimpleNamespace
@@ -290,8 +292,7 @@ class StopRule:
         self.unconverged = 0 if bool(event.converged) else self.unconverged + 1
         tests = {
             "no_intact_bonds": int(np.sum(event.n_intact)) == 0,
-            "stalled": (self.broke and p.max_unconverged > 0
-                        and self.unconverged >= p.max_unconverged),
+            "stalled": p.max_unconverged > 0 and self.unconverged >= p.max_unconverged,
             "stress_drop": self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak,
             "max_strain": float(event.eps) >= p.max_strain}
         self.reason = next((name for name in STOP_REASONS if tests[name]), None)

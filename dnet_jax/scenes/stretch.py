@@ -98,7 +98,7 @@ class Event(eqx.Module):
 
     Attributes:
         eps: strain of the equilibrium.
-        broke: whether a cascade happened at this strain.
+        broke: whether a bond broke at this strain (a cascade of at least one bond).
         sigma_before: ``Sigma_yy`` (total, sacrificial, matrix) just before the first break.
         stress: stress tensors after the event, ``(3, 2, 2)``: total, sacrificial, matrix.
         energy: spring energy after the event.
@@ -341,7 +341,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
 
     # The cascade (a no-op when nothing is over threshold).
-    broke = n_hi > 0
+    over = n_hi > 0
     extra = (dict(handoff=protocol.handoff, handoff_margin=protocol.handoff_margin)
              if protocol.cascade == "overdamped" else {})
     # The cascade's relaxations by the protocol's minimiser, or by FIRE (``cascade_minimiser``;
@@ -350,7 +350,10 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, cascade_relaxer,
                                         break_ratio=state.break_ratio, warm=warm, **extra)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
-    cascade_relax = broke.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
+    cascade_relax = over.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
+    # A cascade happened if it broke a bond: a bond over threshold in a state that was not
+    # converged can fall back below it when the cascade's first pass relaxes that state.
+    broke = jnp.sum(c.n_broken) > 0
     new = c.network
     kind = new.kind
     n_intact = jnp.stack([jnp.sum(new.active & (kind == SACRIFICIAL)),
