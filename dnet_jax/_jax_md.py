@@ -49,6 +49,6 @@ def _register_lazy_package() -> None:
 
 _register_lazy_package()
 
-from jax_md import energy, minimize, partition, space  # noqa: E402
+from jax_md import energy, minimize, partition, space, util  # noqa: E402
 
-__all__ = ["energy", "minimize", "partition", "space"]
+__all__ = ["energy", "minimize", "partition", "space", "util"]

@@ -4,7 +4,8 @@ Each active bond ``b`` (valid and intact) is a Hookean spring of rest length ``l
 stiffness ``mu`` in stress units, with tension ``T = mu (l - l0) / l0`` and energy
 ``mu l0 / 2 ((l - l0) / l0)**2``: a spring constant ``k = mu / l0``. It is built as jax-md's
 ``energy.simple_spring_bond`` (``epsilon = k * active``, ``length = l0``) over
-``space.periodic_general`` with fractional coordinates, so a constant-area uniaxial stretch
+``space.periodic_general`` with fractional coordinates, each bond on the periodic image fixed
+by the network's reference state (:func:`image_shifts`), so a constant-area uniaxial stretch
 
     L_y = L_y0 (1 + eps),  L_x = L_x0 / (1 + eps)
 
@@ -22,10 +23,12 @@ that ``Sigma_yy - Sigma_xx = (1/A) dE/deps`` at fixed fractional positions.
 
 from __future__ import annotations
 
+
 import jax
 import jax.numpy as jnp
 from ._jax_md import energy as jmd_energy
 from ._jax_md import space
+from ._jax_md import util as jmd_util
 from jaxtyping import Array, Float
 
 from .network import MATRIX, SACRIFICIAL, Network
@@ -53,6 +56,10 @@ def spring_constants(net: Network) -> Float[Array, " b"]:
 def energy_fn(net: Network, box, bond_mask=None):
     """The network's energy as a function of fractional positions, a jax-md bonded potential.
 
+    jax-md's spring (``energy.simple_spring``, ``epsilon = k``, ``length = l0``) of each
+    bond's length on ``space.periodic_general``, summed as ``smap.bond`` sums it, with each
+    bond's periodic image taken from the network's reference state (:func:`image_shifts`).
+
     Args:
         net: the network (its bonds, ``l0``, ``mu`` and intact mask are used).
         box: the current box, shape ``(2, 2)``.
@@ -66,7 +73,63 @@ def energy_fn(net: Network, box, bond_mask=None):
     if bond_mask is not None:
         k = jnp.where(bond_mask, k, 0.0)
     displacement, _ = space.periodic_general(box, fractional_coordinates=True)
-    return jmd_energy.simple_spring_bond(displacement, net.bonds, length=net.l0, epsilon=k)
+
+    def energy(positions, perturbation=None, **kwargs):
+        # jax-md's periodic_general displacement r_i - r_j, written out so that the raw
+        # fractional separation is at hand for the image ...
+        raw = positions[net.bonds[:, 0]] - positions[net.bonds[:, 1]]
+        d = space.periodic_displacement(1.0, raw)
+        # ... moved to the bond's reference image (a zero shift changes nothing, bit for bit)
+        d = space.transform(box, d + _shifts(raw, -_reference_separations(net)))
+        if perturbation is not None:
+            d = space.raw_transform(perturbation, d)
+        dr = space.distance(d)
+        return jmd_util.high_precision_sum(jmd_energy.simple_spring(dr, length=net.l0,
+                                                                    epsilon=k))
+
+    return energy
+
+
+def image_shifts(net: Network, positions) -> Float[Array, "b 2"]:
+    """Integer shifts (fractional, shape ``(b, 2)``, zero almost always) from each bond's
+    minimum image to its *reference image*: the image nearest to the bond's separation in the
+    network's reference positions ``net.positions`` (where every bond spans well under half
+    the box). ``bond_vectors`` is the minimum image plus this shift.
+
+    An affine strain changes the box and not the fractional positions, so the minimum image
+    is right until a bond's fractional extent reaches 1/2; the reference image stays right
+    until its *change* since the reference does. That matters at large strain in small boxes:
+    at ``N_M = 400`` and ``eps = 2`` the box is 2.2 wide in x, and after the failure cascade a
+    bond spanned half of it, where the minimum image flips and the force jumps (FIRE then
+    cannot converge: ``docs/model.md``).
+
+    Examples:
+        A bond of fractional extent 0.3 along x, stretched non-affinely to 0.6: the minimum
+        image would be -0.4, the reference image is +0.6.
+
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.2, 0.5], [0.5, 0.5]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)
+        >>> moved = net.positions.at[1, 0].set(0.8)
+        >>> np.asarray(image_shifts(net, moved)).tolist()
+        [[1.0, 0.0]]
+        >>> np.asarray(bond_vectors(net, moved, net.box)).round(12).tolist()
+        [[1.2, 0.0]]
+    """
+    d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
+    return _shifts(d, _reference_separations(net))
+
+
+def _reference_separations(net: Network):
+    """Minimum-image fractional separations ``s_j - s_i`` in the reference positions."""
+    ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
+    return jax.lax.stop_gradient(ref - jnp.round(ref))
+
+
+def _shifts(d, ref):
+    """From the minimum image of separations ``d`` to the image nearest ``ref``."""
+    return jax.lax.stop_gradient(jnp.round(d) - jnp.round(d - ref))
 
 
 def total_energy(net: Network, positions, box) -> Array:
@@ -98,9 +161,10 @@ def real_forces(net: Network, positions, box) -> Float[Array, "n 2"]:
 
 
 def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
-    """Real minimum-image bond vectors ``r_j - r_i``, shape ``(b, 2)``."""
+    """Real bond vectors ``r_j - r_i`` of each bond's reference image (:func:`image_shifts`),
+    shape ``(b, 2)``."""
     d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
-    return space.transform(box, d - jnp.round(d))
+    return space.transform(box, d - jnp.round(d) + _shifts(d, _reference_separations(net)))
 
 
 def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:

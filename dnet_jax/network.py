@@ -11,10 +11,11 @@ Breaking a bond flips ``intact``; array shapes never change, so jitted code neve
 ``node_valid`` and ``bond_valid`` mark real entries, so networks of different sizes can be padded
 to one shape (:func:`pad`) and stacked for ``jax.vmap`` (:func:`stack`).
 
-The bond vector is the minimum image of the fractional separation. Because an affine strain
-changes the box and not ``s``, that image stays correct at any macroscopic strain as long as a
-bond's *non-affine* fractional separation stays below one half of the box (checked by
-:func:`max_fractional_extent`).
+The bond vector is the fractional separation on the bond's reference image: the image nearest
+to its separation in the reference positions ``net.positions`` (`dnet_jax.energy.image_shifts`).
+Because an affine strain changes the box and not ``s``, that image stays correct at any
+macroscopic strain as long as a bond's *non-affine* fractional displacement since the reference
+stays below one half of the box (measured by :func:`max_fractional_extent`).
 """
 
 from __future__ import annotations
@@ -328,12 +329,22 @@ def coordination(net: Network) -> dict:
 
 
 def max_fractional_extent(net: Network, positions=None) -> Array:
-    """Largest component of an active bond's minimum-image fractional separation.
+    """Largest change of an active bond's fractional separation from its reference one (in
+    ``net.positions``), on the bond's reference image.
 
-    The minimum-image convention is exact while this is below 0.5; it is the quantity to watch
-    at very large strain or after a crack opens.
+    The bond vectors (`dnet_jax.energy.bond_vectors`) are exact while this is below 0.5; it is
+    the quantity to watch at very large strain in a small box, or after a crack opens.
+
+    Examples:
+        >>> import numpy as np
+        >>> net = make_network([[0.2, 0.5], [0.5, 0.5]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)
+        >>> round(float(max_fractional_extent(net, net.positions.at[1, 0].set(0.8))), 6)
+        0.3
     """
     s = net.positions if positions is None else positions
+    ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
+    ref = ref - jnp.round(ref)
     d = s[net.bonds[:, 1]] - s[net.bonds[:, 0]]
-    d = d - jnp.round(d)
+    d = d - jnp.round(d - ref) - ref
     return jnp.max(jnp.where(net.active[:, None], jnp.abs(d), 0.0))

@@ -124,3 +124,31 @@ def test_float32_energy_close_to_float64(double_net):
     e32 = energy.total_energy(net32, s.astype(jnp.float32), box.astype(jnp.float32))
     assert e32.dtype == jnp.float32
     assert abs(float(e32) - float(e64)) < 1e-4 * float(e64)
+
+
+def _long_bond():
+    """One bond along x in a 2 x 2 box, spanning 0.3 of it at the reference, rest length 1.2:
+    its equilibrium spans 0.6 of the box, past the half where the minimum image flips."""
+    from dnet_jax.network import make_network
+    return make_network([[0.2, 0.5], [0.5, 0.5]], 2.0 * np.eye(2), [[0, 1]], l0=1.2,
+                        mu=1.0, lam=5.0, kind=0, dtype=jnp.float64)
+
+
+def test_a_bond_keeps_its_reference_image_past_half_the_box():
+    """The bond vector is the image nearest to the reference state's, so energy and force are
+    smooth where the fractional extent passes 1/2 (the minimum image would flip the force
+    there): central differences agree with the force on both sides, and FIRE relaxes the
+    bond to its rest length 1.2 (with the minimum image it could not converge: the
+    N_M = 400 reference double network stalled so after its failure cascade at eps = 2)."""
+    from dnet_jax import relax
+    net = _long_bond()
+    box, h = net.box, 1e-6
+    for x in (0.499, 0.5, 0.501):  # node 1 at fractional x: extent 0.299 .. 0.301 + 0.2
+        s = net.positions.at[1, 0].set(x + 0.2)
+        f = float(energy.real_forces(net, s, box)[1, 0])
+        e = lambda dx: float(energy.total_energy(net, s.at[1, 0].add(dx / 2.0), box))
+        assert abs(f + (e(h) - e(-h)) / (2 * h)) < 1e-8   # O(h^2) k l: about 1e-12
+        assert f > 0  # compressed (1.0 < 1.2): pushed apart, never pulled through the flip
+    r = relax.relax_jit(net, box, net.positions, relax.FireSettings(force_tol=1e-10))
+    assert bool(r.converged)
+    np.testing.assert_allclose(energy.bond_lengths(net, r.positions, box), [1.2], rtol=1e-9)
