@@ -30,7 +30,17 @@ def curves(events) -> dict:
 
 
 def intact_counts(net) -> tuple[int, int]:
-    """Intact ``(sacrificial, matrix)`` bonds of ``net`` (padding excluded)."""
+    """Intact ``(sacrificial, matrix)`` bonds of ``net`` (padding excluded).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> intact_counts(net), intact_counts(net.with_intact(net.intact & False))
+        ((1, 0), (0, 0))
+    """
     active, kind = np.asarray(net.active), np.asarray(net.kind)
     return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
 
@@ -284,6 +294,13 @@ def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None
     its ``hue`` value: ``{"hue", "x", "mean", "sem", "n"}`` with arrays over the sorted ``x``
     values (numbers, or names such as the ``network``); ``sem`` is the sample standard deviation
     over ``sqrt(n)`` (NaN for one seed).
+
+    Examples:
+        >>> rows = [{"M": 2, "seed": s, "eps_star": e, "network": "double", "status": "done"}
+        ...         for s, e in enumerate([1.0, 1.2])]
+        >>> [(g["x"].tolist(), g["mean"].round(6).tolist(), g["n"].tolist())
+        ...  for g in seed_means(rows, "M", "eps_star")]
+        [([2], [1.1], [2])]
     """
     keep = [r for r in rows
             if r.get("status", "done") == "done"

@@ -30,18 +30,57 @@ def load_ratio(net: Network, positions, box) -> Float[Array, " b"]:
     """``strain / lam`` for active bonds and ``-inf`` for broken or padding ones, shape ``(b,)``.
 
     A bond is over its threshold where this exceeds 1.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> from dnet_jax.energy import strained_box
+        >>> box = strained_box(net.box, 0.6)
+        >>> np.asarray(load_ratio(net, net.positions, box)).round(12).tolist()
+        [1.2]
+        >>> broken = net.with_intact(net.intact & False)
+        >>> np.asarray(load_ratio(broken, net.positions, net.box)).tolist()
+        [-inf]
     """
     return jnp.where(net.active, bond_strains(net, positions, box) / net.lam, -jnp.inf)
 
 
 def over_threshold(net: Network, positions, box) -> Bool[Array, " b"]:
-    """Active bonds whose strain exceeds their threshold, shape ``(b,)``."""
+    """Active bonds whose strain exceeds their threshold, shape ``(b,)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> from dnet_jax.energy import strained_box
+        >>> [np.asarray(over_threshold(net, net.positions, strained_box(net.box, e))).tolist()
+        ...  for e in (0.4, 0.6)]                      # threshold lam = 0.5
+        [[False], [True]]
+    """
     return load_ratio(net, positions, box) > 1.0
 
 
 def most_strained(net: Network, positions, box):
     """``(index, over, ratio)``: the active bond with the largest ``strain / lam``, whether that
-    ratio exceeds 1, and the ratio."""
+    ratio exceeds 1, and the ratio.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.energy import strained_box
+        >>> i, over, ratio = most_strained(ring, ring.positions, strained_box(ring.box, 0.3))
+        >>> int(i), bool(over), round(float(ratio), 12)     # the weak bond: 0.3 / 0.2
+        (1, True, 1.5)
+    """
     r = load_ratio(net, positions, box)
     i = jnp.argmax(r)
     return i, r[i] > 1.0, r[i]
@@ -130,6 +169,22 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
     any minimiser (`relax.FireSettings`, `newton.NewtonSettings`); ``warm`` what it starts from
     (its ``prepare``; made here when ``None``); ``break_ratio`` (``(b,)``, NaN for unbroken
     bonds) is carried over from earlier cascades. Jit-compatible and vmappable.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.relax import FireSettings
+        >>> c = quasistatic_cascade(ring, ring.positions, strained_box(ring.box, 0.3),
+        ...                         FireSettings(force_tol=1e-10))
+        >>> np.asarray(c.network.intact).tolist(), np.asarray(c.n_broken).tolist()
+        ([True, False, True], [1, 0])
+        >>> bool(c.completed), round(float(c.relax.energy), 12)   # the open chain carries nothing
+        (True, 0.0)
     """
     def unfinished(n, s):
         return most_strained(n, s, box)[1]
@@ -144,7 +199,15 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
 
 
 def work_counts(r: RelaxResult):
-    """``(solves, factorizations)`` of a relaxation as one int32 array."""
+    """``(solves, factorizations)`` of a relaxation as one int32 array.
+
+    Examples:
+        >>> from dnet_jax.relax import relax_result
+        >>> r = relax_result(None, 0.0, 0.0, 0.0, steps=5, converged=True, solves=12,
+        ...                  factorizations=2)
+        >>> work_counts(r).tolist()
+        [12, 2]
+    """
     return jnp.stack([r.solves, r.factorizations]).astype(jnp.int32)
 
 
@@ -155,6 +218,20 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
     Fewer relaxations than the quasistatic rule, at the price of breaking bonds that the
     quasistatic rule would have unloaded first (it can only break more). Same arguments and
     result type as :func:`quasistatic_cascade`.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.relax import FireSettings
+        >>> c = all_cascade(ring, ring.positions, strained_box(ring.box, 0.6),
+        ...                 FireSettings(force_tol=1e-10))   # every bond over: all break at once
+        >>> np.asarray(c.network.intact).tolist(), int(c.rounds)
+        ([False, False, False], 1)
     """
     def unfinished(n, s):
         return jnp.any(over_threshold(n, s, box))

@@ -42,7 +42,14 @@ import sys
 
 
 def first_line(e: BaseException) -> str:
-    """The first line of an exception's message (HDF5's run over several)."""
+    """The first line of an exception's message (HDF5's run over several).
+
+    Examples:
+        >>> first_line(OSError("Unable to write" + chr(10) + "(details)"))
+        'Unable to write'
+        >>> first_line(ValueError())
+        'ValueError'
+    """
     return str(e).splitlines()[0] if str(e) else type(e).__name__
 
 
@@ -76,7 +83,15 @@ def quiet_h5py_deallocs():
 def room(f) -> int:
     """Bytes the open HDF5 file ``f`` can still grow by: the free disk space less what HDF5
     has allocated and not yet written, and the soft file-size limit (RLIMIT_FSIZE) less the
-    file's allocated size."""
+    file's allocated size.
+
+    Examples:
+        >>> import h5py, os, tempfile
+        >>> f = h5py.File(os.path.join(tempfile.mkdtemp(), "f.h5"), "w")
+        >>> room(f) > 0           # free disk space (and any file-size limit) left to grow by
+        True
+        >>> f.close()
+    """
     fd = f.id.get_vfd_handle()
     allocated = f.id.get_filesize()
     st = os.fstat(fd)

@@ -49,7 +49,19 @@ def strained_box(box0: Float[Array, "2 2"], eps) -> Float[Array, "2 2"]:
 
 
 def spring_constants(net: Network) -> Float[Array, " b"]:
-    """``k = mu / l0`` for active bonds, 0 for broken or padding bonds."""
+    """``k = mu / l0`` for active bonds, 0 for broken or padding bonds.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> np.asarray(spring_constants(net)).round(6).tolist()         # mu / l0
+        [1.666667]
+        >>> np.asarray(spring_constants(net.with_intact(net.intact & False))).tolist()
+        [0.0]
+    """
     return jnp.where(net.active, net.mu / net.l0, 0.0)
 
 
@@ -68,6 +80,16 @@ def energy_fn(net: Network, box, bond_mask=None):
     Returns:
         ``E(positions, **kwargs)``: energy in units of ``mu_s * L_unit**2``; accepts jax-md's
         ``perturbation=`` keyword (used by ``quantity.stress``).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> e = energy_fn(net, strained_box(net.box, 0.1))     # 10 % stretch: l = 0.66
+        >>> round(float(e(net.positions)), 12)                 # (1/2)(1 / 0.6)(0.06)**2
+        0.003
     """
     k = spring_constants(net)
     if bond_mask is not None:
@@ -156,18 +178,51 @@ def real_forces(net: Network, positions, box) -> Float[Array, "n 2"]:
     positions already is the real-space gradient ``dE/dr``. Every bond vector in this package
     is built with ``space.transform`` so that all derivatives share that convention: a tangent
     ``v`` of the fractional positions means the real displacement ``v``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> f = real_forces(net, net.positions, strained_box(net.box, 0.1))
+        >>> (np.asarray(f) + 0.0).round(12).tolist()   # tension 0.1 pulls the nodes together
+        [[0.0, 0.1], [0.0, -0.1]]
     """
     return -jax.grad(energy_fn(net, box))(positions)
 
 
 def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
     """Real bond vectors ``r_j - r_i`` of each bond's reference image (:func:`image_shifts`),
-    shape ``(b, 2)``."""
+    shape ``(b, 2)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> box = strained_box(net.box, 0.1)
+        >>> np.asarray(bond_vectors(net, net.positions, box)).round(12).tolist()
+        [[0.0, 0.66]]
+    """
     d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
     return space.transform(box, d - jnp.round(d) + _shifts(d, _reference_separations(net)))
 
 
 def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:
+    """Bond lengths ``|r_j - r_i|`` (real units), shape ``(b,)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> box = strained_box(net.box, 0.1)
+        >>> np.asarray(bond_lengths(net, net.positions, box)).round(12).tolist()
+        [0.66]
+    """
     return jnp.linalg.norm(bond_vectors(net, positions, box), axis=-1)
 
 
@@ -205,11 +260,29 @@ def bond_tensions(net: Network, positions, box) -> Float[Array, " b"]:
 
 
 def area(box) -> Array:
+    """Area ``|det box|`` of the periodic cell (real units squared).
+
+    Examples:
+        >>> import numpy as np
+        >>> round(float(area(strained_box(2.0 * np.eye(2), 0.1))), 12)   # the stretch keeps it
+        4.0
+    """
     return jnp.abs(jnp.linalg.det(box))
 
 
 def bond_stress_contributions(net: Network, positions, box) -> Float[Array, "b 2 2"]:
-    """Each bond's Kirkwood term ``T l (e outer e) / A``, shape ``(b, 2, 2)``."""
+    """Each bond's Kirkwood term ``T l (e outer e) / A``, shape ``(b, 2, 2)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> c = bond_stress_contributions(net, net.positions, strained_box(net.box, 0.1))
+        >>> np.asarray(c).round(12).tolist()     # T l / A = 0.1 * 0.66 / 4 along yy
+        [[[0.0, 0.0], [0.0, 0.0165]]]
+    """
     d = bond_vectors(net, positions, box)
     l = jnp.linalg.norm(d, axis=-1)
     t = jnp.where(net.active, net.mu * (l / net.l0 - 1.0), 0.0)
@@ -222,6 +295,18 @@ def stress(net: Network, positions, box) -> dict:
 
     Returns a dict with ``total``, ``sacrificial`` and ``matrix``; the parts add up to the
     total. ``Sigma_yy = out["total"][1, 1]`` is "the stress" of the paper.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> s = stress(net, net.positions, strained_box(net.box, 0.1))
+        >>> sorted(s), np.asarray(s["total"]).round(12).tolist()
+        (['matrix', 'sacrificial', 'total'], [[0.0, 0.0], [0.0, 0.0165]])
+        >>> float(s["matrix"][1, 1])           # the one bond is sacrificial
+        0.0
     """
     c = bond_stress_contributions(net, positions, box)
     sac = jnp.sum(jnp.where((net.kind == SACRIFICIAL)[:, None, None], c, 0.0), axis=0)

@@ -64,6 +64,15 @@ class NetworkSpec(eqx.Module):
         seed: PRNG seed (an int); everything random derives from it.
         z_m: optional target matrix coordination for dilution (None: no dilution).
         packing_tol: FIRE stop on ``max |F|`` of the disk packings.
+
+    Examples:
+        >>> spec = NetworkSpec(n_matrix=400, M=3.0, seed=1)
+        >>> spec.network, spec.mu_m, spec.lam_m
+        ('double', 0.2, 3.0)
+        >>> NetworkSpec(M=0.5)
+        Traceback (most recent call last):
+        ...
+        ValueError: M must be a finite number > 1, got 0.5
     """
 
     network: str = eqx.field(static=True, default="double")
@@ -113,7 +122,14 @@ class NetworkSpec(eqx.Module):
 
 
 def disk_radius(n: int, side: float) -> float:
-    """Small radius R of ``n`` bidisperse disks (R, 1.4 R, equal numbers) at area fraction 1."""
+    """Small radius R of ``n`` bidisperse disks (R, 1.4 R, equal numbers) at area fraction 1.
+
+    Examples:
+        >>> import numpy as np
+        >>> R = disk_radius(100, 10.0)             # 50 disks of R and 50 of 1.4 R fill 10 x 10
+        >>> round(R, 6), round(float(50 * np.pi * (R**2 + (1.4 * R)**2)), 9)
+        (0.463761, 100.0)
+    """
     return side / math.sqrt(math.pi * (n / 2) * (1.0 + SIZE_RATIO**2))
 
 

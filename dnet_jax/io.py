@@ -49,7 +49,18 @@ class NetworkFileError(ValueError):
 
 @contextlib.contextmanager
 def atomic_path(path: str):
-    """Yield a temporary path next to ``path``; rename it to ``path`` only on success."""
+    """Yield a temporary path next to ``path``; rename it to ``path`` only on success.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "out.txt")
+        >>> with atomic_path(path) as tmp:
+        ...     _ = open(tmp, "w").write("done")
+        ...     os.path.exists(path)                  # nothing at path until the block succeeds
+        False
+        >>> open(path).read()
+        'done'
+    """
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
     os.close(fd)
@@ -65,12 +76,20 @@ def atomic_path(path: str):
 
 
 def provenance() -> dict:
+    """Versions and creation time (UTC, ISO 8601) stored with every file written."""
     return {"dnet_jax_version": __version__, "jax_version": jax.__version__,
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat()}
 
 
 def spec_dict(spec) -> dict:
-    """A `NetworkSpec` (or any eqx.Module of plain fields, or a dict) as a JSON-able dict."""
+    """A `NetworkSpec` (or any eqx.Module of plain fields, or a dict) as a JSON-able dict.
+
+    Examples:
+        >>> from dnet_jax.generate import NetworkSpec
+        >>> d = spec_dict(NetworkSpec(n_matrix=400))
+        >>> d["n_matrix"], d["network"], spec_dict(None)
+        (400, 'double', {})
+    """
     if spec is None:
         return {}
     if isinstance(spec, dict):
@@ -277,7 +296,22 @@ def read_any(path: str) -> tuple[Network, dict]:
 
 
 def write_any(path: str, net: Network, meta: dict | None = None):
-    """Write ``.h5`` (native), ``.bin`` (BinV2) or ``.data`` (LAMMPS, export only)."""
+    """Write ``.h5`` (native), ``.bin`` (BinV2) or ``.data`` (LAMMPS, export only).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import os, tempfile
+        >>> folder = tempfile.mkdtemp()
+        >>> for name in ("net.h5", "net.bin"):
+        ...     write_any(os.path.join(folder, name), net)
+        >>> back, meta = read_any(os.path.join(folder, "net.bin"))
+        >>> back.n_bonds, np.allclose(back.positions, net.positions)
+        (1, True)
+    """
     ext = os.path.splitext(path)[1].lower()
     meta = meta or {}
     if ext in (".h5", ".hdf5"):

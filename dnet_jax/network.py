@@ -253,6 +253,16 @@ def pad(net: Network, n_nodes: int, n_bonds: int) -> Network:
     Padding nodes sit at the origin with no bonds; padding bonds join node 0 to itself, have
     ``l0 = mu = lam = 1`` (harmless values) and are neither valid nor intact, so they contribute
     exactly zero energy, force and stress.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> p = pad(net, n_nodes=4, n_bonds=3)
+        >>> p.positions.shape, np.asarray(p.node_valid).tolist(), np.asarray(p.bond_valid).tolist()
+        ((4, 2), [True, True, False, False], [True, False, False])
     """
     dn, db = n_nodes - net.n_nodes, n_bonds - net.n_bonds
     if dn < 0 or db < 0:
@@ -274,7 +284,18 @@ def pad(net: Network, n_nodes: int, n_bonds: int) -> Network:
 
 
 def stack(nets: list[Network]) -> Network:
-    """Pad networks to a common shape and stack them along a new leading axis (for vmap)."""
+    """Pad networks to a common shape and stack them along a new leading axis (for vmap).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> batch = stack([net, pad(net, 3, 2)])      # padded to the larger, then stacked
+        >>> batch.positions.shape, batch.bonds.shape
+        ((2, 3, 2), (2, 2, 2))
+    """
     n = max(x.n_nodes for x in nets)
     b = max(x.n_bonds for x in nets)
     padded = [pad(x, n, b) for x in nets]
@@ -282,7 +303,18 @@ def stack(nets: list[Network]) -> Network:
 
 
 def unpad(net: Network) -> Network:
-    """Drop padding entries (host-side; inverse of :func:`pad` for unstacked networks)."""
+    """Drop padding entries (host-side; inverse of :func:`pad` for unstacked networks).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> back = unpad(pad(net, n_nodes=4, n_bonds=3))
+        >>> back.positions.shape, back.bonds.shape
+        ((2, 2), (1, 2))
+    """
     nv = np.asarray(net.node_valid)
     bv = np.asarray(net.bond_valid)
     if not nv[: nv.sum()].all() or not bv[: bv.sum()].all():

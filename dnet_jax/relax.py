@@ -63,6 +63,15 @@ class FireSettings(eqx.Module):
         stable_dt: cap the time step below the velocity-Verlet stability limit of the
             network's stiffest mode (:func:`stability_mass`); without it a stiff matrix
             (``mu_m`` of 1 and more) at large strain makes FIRE oscillate without converging.
+
+    Examples:
+        >>> s = FireSettings(force_tol=1e-10)
+        >>> s.force_tol, s.max_steps, s.dt_max
+        (1e-10, 200000, 0.4)
+        >>> FireSettings(force_tol=-1.0)
+        Traceback (most recent call last):
+        ...
+        ValueError: force_tol must lie in (0, 1), got -1.0
     """
 
     force_tol: float = eqx.field(static=True, default=1e-6)
@@ -157,7 +166,18 @@ def relax_result(positions, energy, rms_force, max_force, steps, converged, solv
 
 
 def force_norms(net: Network, forces) -> tuple[Array, Array]:
-    """``(rms, max)`` of the node force magnitudes over valid nodes."""
+    """``(rms, max)`` of the node force magnitudes over valid nodes.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> rms, biggest = force_norms(net, np.array([[0.0, 0.1], [0.0, -0.1]]))
+        >>> round(float(rms), 12), round(float(biggest), 12)
+        (0.1, 0.1)
+    """
     f2 = jnp.where(net.node_valid, jnp.sum(forces**2, axis=-1), 0.0)
     n = jnp.maximum(jnp.sum(net.node_valid), 1)
     return jnp.sqrt(jnp.sum(f2) / n), jnp.sqrt(jnp.max(f2))
@@ -175,6 +195,19 @@ def stability_mass(net: Network, positions, box, dt_max: float):
     slack: it is the smallest value at which the default networks (``mu_m = 0.2``, up to
     ``eps = 2``) keep ``m = 1``, so their runs are unchanged, while ``mu_m = 1`` gets ``m`` of
     about 1.3 at rest and 2.4 at ``eps = 2`` (where ``dt_max = 0.4`` made FIRE oscillate).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> float(stability_mass(net, net.positions, net.box, dt_max=0.4))   # soft: no cap
+        1.0
+        >>> stiff = make_network(net.positions, net.box, net.bonds, l0=0.6, mu=100.0, lam=0.5,
+        ...                      kind=0)
+        >>> round(float(stability_mass(stiff, net.positions, net.box, dt_max=0.4)), 3)
+        9.259
     """
     from .energy import bond_vectors, spring_constants
 

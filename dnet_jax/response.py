@@ -41,6 +41,10 @@ class CGSettings(eqx.Module):
     every device) or ``"cholmod"`` (a sparse Cholesky factor of the Hessian's tensile part,
     exact at a stress-free state: CG then converges in a few iterations; CPU, float64;
     :func:`preconditioner`, measured in ``docs/results.md``).
+
+    Examples:
+        >>> CGSettings().rtol, CGSettings(preconditioner="cholmod").preconditioner
+        (1e-10, 'cholmod')
     """
 
     rtol: float = eqx.field(static=True, default=1e-10)

@@ -175,7 +175,13 @@ _PERCOLATION = tuple(f"percolates{part}_{name}" for name in ("peak", "end")
 
 
 def summary_columns(spec_keys=(), protocol_keys=()) -> list[str]:
-    """The columns of :func:`summarise`'s row, in order (parameters first)."""
+    """The columns of :func:`summarise`'s row, in order (parameters first).
+
+    Examples:
+        >>> cols = summary_columns(spec_keys=["seed"], protocol_keys=["d_eps"])
+        >>> cols[:2], "eps_star" in cols, "stop_reason" in cols
+        (['seed', 'd_eps'], True, True)
+    """
     return (list(spec_keys) + list(protocol_keys) + list(_FAILURE)
             + ["broken_sacrificial", "broken_matrix"] + list(_PERCOLATION) + list(_WORK)
             + ["dnet_jax_version", "jax_version"])

@@ -382,7 +382,13 @@ def _check_shapes(run: dict):
 def run_status(path) -> str:
     """``"done"`` (the run wrote its end), ``"partial"`` (it stopped with a checkpoint to
     resume from) or ``"todo"`` (no file, not a run file, a damaged one, or nothing to
-    resume), read from the file's flags alone (not its events)."""
+    resume), read from the file's flags alone (not its events).
+
+    Examples:
+        >>> import os, tempfile
+        >>> run_status(os.path.join(tempfile.mkdtemp(), "none.h5"))
+        'todo'
+    """
     try:
         f = h5py.File(path, "r", swmr=True)
     except (OSError, FileNotFoundError):

@@ -57,7 +57,12 @@ class SweepError(ValueError):
 
 
 def parse_seeds(text: str) -> list[int]:
-    """Seeds from ``"0-4"``, ``"0,3,5"``, ``"0-2,7"`` or ``"3"`` (sorted, no repeats)."""
+    """Seeds from ``"0-4"``, ``"0,3,5"``, ``"0-2,7"`` or ``"3"`` (sorted, no repeats).
+
+    Examples:
+        >>> parse_seeds("0-2,7"), parse_seeds("5,3,3")
+        ([0, 1, 2, 7], [3, 5])
+    """
     seeds = set()
     for part in str(text).replace(" ", ",").split(","):
         if not part:
@@ -115,14 +120,27 @@ def _digest(obj) -> str:
 
 
 def point_id(spec: dict, protocol: dict) -> str:
-    """The file name stem of a point: a hash of its network spec and the protocol."""
+    """The file name stem of a point: a hash of its network spec and the protocol.
+
+    Examples:
+        >>> a = point_id({"n_matrix": 400, "seed": 0}, {"d_eps": 1e-3})
+        >>> a == point_id({"seed": 0, "n_matrix": 400}, {"d_eps": 1e-3})     # order-free
+        True
+        >>> a == point_id({"n_matrix": 400, "seed": 1}, {"d_eps": 1e-3})
+        False
+    """
     return _digest({"spec": spec, "protocol": protocol})
 
 
 def geometry_id(spec: dict) -> str:
     """The file name stem of a point's network: a hash of its spec without the bond
     parameters (`generate.BOND_PARAMETERS`), so points differing only in ``mu_m``, ``lam_m``,
-    ... share one generated network."""
+    ... share one generated network.
+
+    Examples:
+        >>> geometry_id({"n_matrix": 400, "mu_m": 0.2}) == geometry_id({"n_matrix": 400, "mu_m": 1})
+        True
+    """
     from .generate import BOND_PARAMETERS
 
     return _digest({k: v for k, v in spec.items() if k not in BOND_PARAMETERS})
@@ -259,7 +277,15 @@ def _complete(row) -> bool:
 
 def write_table(path: str, rows: list[dict]):
     """One CSV row per point (columns: the union of the rows' keys, first-seen order),
-    written atomically."""
+    written atomically.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "summary.csv")
+        >>> write_table(path, [{"seed": 0, "eps_star": 1.8}, {"seed": 1, "f": float("nan")}])
+        >>> open(path).read().splitlines()
+        ['seed,eps_star,f', '0,1.8,', '1,,nan']
+    """
     columns = []
     for r in rows:
         columns += [k for k in r if k not in columns and k != "traceback"]
@@ -273,7 +299,15 @@ def write_table(path: str, rows: list[dict]):
 
 def read_table(path: str) -> list[dict]:
     """The rows of a ``summary.csv``: numbers as ints or floats (``nan`` too), booleans as
-    bools, empty cells as None, anything else as text."""
+    bools, empty cells as None, anything else as text.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "summary.csv")
+        >>> write_table(path, [{"seed": 0, "status": "done", "converged": True, "eps_star": 1.8}])
+        >>> read_table(path)
+        [{'seed': 0, 'status': 'done', 'converged': True, 'eps_star': 1.8}]
+    """
     def value(text):
         if text == "":
             return None

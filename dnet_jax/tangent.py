@@ -53,6 +53,19 @@ def bond_blocks(net: Network, positions, box, psd: bool = False,
     ``psd=True`` drops the geometric term of compressed bonds (``f < 0``); otherwise it is
     weighted by ``compression`` (1: the exact tangent). Broken and padding bonds give zero
     blocks.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> from dnet_jax.energy import strained_box
+        >>> np.asarray(bond_blocks(net, net.positions, net.box)).round(6).tolist()   # k e e^T
+        [[[0.0, 0.0], [0.0, 1.666667]]]
+        >>> b = bond_blocks(net, net.positions, strained_box(net.box, 0.1))   # + (f / l) e_x e_x
+        >>> np.asarray(b).round(6).tolist()
+        [[[0.151515, 0.0], [0.0, 1.666667]]]
     """
     d = bond_vectors(net, positions, box)
     l = jnp.linalg.norm(d, axis=-1)
@@ -74,6 +87,18 @@ def coo_pattern(net: Network) -> tuple[Int[Array, " nnz"], Int[Array, " nnz"]]:
 
     The order is: per bond the 3 entries of node i's block, the 3 of node j's, the 4 of the
     coupling block (oriented so that row <= column), then the ``2 n`` diagonal entries.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> rows, cols = coo_pattern(net)
+        >>> len(rows)                              # 10 per bond + 2 per node
+        14
+        >>> bool((rows <= cols).all())             # the upper triangle
+        True
     """
     i, j = net.bonds[:, 0], net.bonds[:, 1]
     lo, hi = jnp.minimum(i, j), jnp.maximum(i, j)
@@ -105,6 +130,18 @@ def tangent_values(net: Network, positions, box, psd: bool = False,
             ``(2 n,)``.
         compression: weight of the compressed bonds' (negative) geometric term when not
             ``psd`` (1: exact).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> rows, cols = coo_pattern(net)
+        >>> vals = tangent_values(net, net.positions, net.box)
+        >>> K = (np.asarray(dense(rows, cols, vals, 4)) + 0.0).round(6)   # dof x0 y0 x1 y1
+        >>> K[1].tolist(), K[3].tolist(), bool((K[[0, 2]] == 0).all())   # k = 1 / 0.6 along y
+        ([0.0, 1.666667, 0.0, -1.666667], [0.0, -1.666667, 0.0, 1.666667], True)
     """
     kb = bond_blocks(net, positions, box, psd, compression)
     i, j = net.bonds[:, 0], net.bonds[:, 1]
@@ -117,7 +154,17 @@ def tangent_values(net: Network, positions, box, psd: bool = False,
 
 
 def diagonal(net: Network, positions, box, psd: bool = False) -> Float[Array, " n2"]:
-    """The matrix diagonal, shape ``(2 n,)`` (its scale sets the relative shift)."""
+    """The matrix diagonal, shape ``(2 n,)`` (its scale sets the relative shift).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> np.asarray(diagonal(net, net.positions, net.box)).round(6).tolist()
+        [0.0, 1.666667, 0.0, 1.666667]
+    """
     kb = bond_blocks(net, positions, box, psd)
     n = net.n_nodes
     dd = jnp.stack([kb[:, 0, 0], kb[:, 1, 1]], axis=1)
@@ -127,13 +174,37 @@ def diagonal(net: Network, positions, box, psd: bool = False) -> Float[Array, " 
 
 
 def dense(rows, cols, vals, n_dof: int) -> Float[Array, "m m"]:
-    """The full symmetric matrix of upper-triangle COO triplets (small systems, tests)."""
+    """The full symmetric matrix of upper-triangle COO triplets (small systems, tests).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> rows, cols = coo_pattern(net)
+        >>> K = dense(rows, cols, tangent_values(net, net.positions, net.box, shift=1.0), 4)
+        >>> bool(np.allclose(K, K.T)), np.asarray(np.diag(K)).round(6).tolist()
+        (True, [1.0, 2.666667, 1.0, 2.666667])
+    """
     upper = jnp.zeros((n_dof, n_dof), vals.dtype).at[rows, cols].add(vals)
     return upper + jnp.triu(upper, 1).T
 
 
 def to_scipy(rows, cols, vals, n_dof: int):
-    """The full symmetric matrix as ``scipy.sparse.csc_matrix`` (host side)."""
+    """The full symmetric matrix as ``scipy.sparse.csc_matrix`` (host side).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> rows, cols = coo_pattern(net)
+        >>> K = to_scipy(rows, cols, tangent_values(net, net.positions, net.box), 4)
+        >>> K.shape, K.format, round(float(K[1, 3]), 6)
+        ((4, 4), 'csc', -1.666667)
+    """
     import numpy as np
     import scipy.sparse as sp
 

@@ -106,6 +106,15 @@ class StretchProtocol(eqx.Module):
         renew_cg: Newton only: 0 (default) factorises afresh at every event; above 0 an event
             keeps the factor carried over from the last event while its ``ds/deps`` solve takes
             at most this many CG iterations (`newton.NewtonSettings.renew_cg`).
+
+    Examples:
+        >>> p = StretchProtocol(d_eps=5e-3, max_strain=1.0)     # the strict protocol otherwise
+        >>> p.cascade, p.locate, p.minimiser
+        ('quasistatic', 'multiple', 'fire')
+        >>> StretchProtocol(cascade="avalanche")
+        Traceback (most recent call last):
+        ...
+        ValueError: cascade must be one of ['all', 'overdamped', 'quasistatic'], got 'avalanche'
     """
 
     d_eps: float = 1e-3
@@ -228,7 +237,15 @@ error of each against the strict protocol and a converged reference are in
 
 
 def preset(name: str = "strict", **overrides) -> StretchProtocol:
-    """The protocol of a named preset (``PRESETS``), with any field overridden."""
+    """The protocol of a named preset (``PRESETS``), with any field overridden.
+
+    Examples:
+        >>> p = preset("fast", max_strain=1.0)
+        >>> p.force_tol, p.root_method, p.max_skip, p.max_strain
+        (1e-06, 'secant', 50, 1.0)
+        >>> sorted(PRESETS)
+        ['accurate', 'fast', 'newton', 'strict']
+    """
     if name not in PRESETS:
         raise ValueError(f"preset must be one of {sorted(PRESETS)}, got {name!r}")
     return StretchProtocol(**{**PRESETS[name], **overrides})
@@ -237,7 +254,16 @@ def preset(name: str = "strict", **overrides) -> StretchProtocol:
 def check_precision(protocol: StretchProtocol, dtype) -> None:
     """Raise if ``root_tol`` is below the strain resolution of ``dtype`` at ``max_strain``
     (float32 resolves about 1e-7 in strain at eps ~ 1; a tighter bracket cannot close), or if
-    the Newton minimiser is asked for in another precision than float64."""
+    the Newton minimiser is asked for in another precision than float64.
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> check_precision(StretchProtocol(root_tol=1e-5), jnp.float32)    # fine: returns None
+        >>> check_precision(StretchProtocol(), jnp.float32)
+        Traceback (most recent call last):
+        ...
+        ValueError: root_tol = 1e-08 is below the strain resolution of float32 ... >= 3e-06
+    """
     if protocol.minimiser == "newton" and jnp.dtype(dtype) != jnp.float64:
         raise ValueError(f"minimiser 'newton' needs float64 (CHOLMOD is double precision), "
                          f"got {jnp.dtype(dtype).name}; use minimiser 'fire'")
@@ -301,5 +327,18 @@ class StopRule:
 
 
 def should_stop(events, protocol: StretchProtocol) -> bool:
-    """The stop rule on a whole event list (see `StopRule`)."""
+    """The stop rule on a whole event list (see `StopRule`).
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> import numpy as np
+        >>> ev = lambda eps, s, broke: SimpleNamespace(eps=eps, stress=np.full((3, 2, 2), s),
+        ...                                           broke=broke, converged=True,
+        ...                                           n_intact=np.array([5, 9]))
+        >>> should_stop([ev(0.1, 1.0, False), ev(0.2, 2.0, True)], StretchProtocol())
+        False
+        >>> should_stop([ev(0.1, 1.0, False), ev(0.2, 2.0, True), ev(0.3, 1e-4, True)],
+        ...             StretchProtocol())                   # below 1e-3 of the peak
+        True
+    """
     return StopRule(protocol, events).stop
