@@ -18,7 +18,18 @@ from .network import MATRIX, SACRIFICIAL
 
 def curves(events) -> dict:
     """Host arrays over events: ``eps``, ``sigma`` (total, sacrificial, matrix ``Sigma_yy``),
-    ``n_intact`` ``(k, 2)``, ``n_broken`` ``(k, 2)``, ``broke``, ``sigma_before``."""
+    ``n_intact`` ``(k, 2)``, ``n_broken`` ``(k, 2)``, ``broke``, ``sigma_before``.
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> import numpy as np
+        >>> ev = [SimpleNamespace(eps=e, stress=np.full((3, 2, 2), s), n_intact=np.array([3, 0]),
+        ...                       n_broken=np.array([0, 0]), broke=False, sigma_before=np.zeros(3))
+        ...       for e, s in [(0.1, 1.0), (0.2, 2.0)]]
+        >>> c = curves(ev)
+        >>> c["eps"].tolist(), c["sigma"].shape
+        ([0.1, 0.2], (2, 3))
+    """
     return {
         "eps": np.array([float(e.eps) for e in events]),
         "sigma": np.array([np.asarray(e.stress)[:, 1, 1] for e in events]).reshape(-1, 3),
@@ -170,6 +181,18 @@ def localisation(net, positions, bonds, axis: int = 1) -> float:
     (``bonds``: a boolean mask ``(b,)``): near 1 for breaks lying on one line across the
     stretch (a crack), about ``1 / sqrt(n)`` for ``n`` breaks spread uniformly (diffuse damage).
     NaN for an empty selection.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> y = np.array([0.1, 0.3, 0.5, 0.7, 0.9])     # five short bonds along x, one per row
+        >>> pos = np.stack([np.r_[np.full(5, 0.4), np.full(5, 0.6)], np.r_[y, y]], 1)
+        >>> net = make_network(pos, 10.0 * np.eye(2), [[i, i + 5] for i in range(5)], l0=2.0,
+        ...                    mu=1.0, lam=0.5, kind=0)
+        >>> round(localisation(net, net.positions, np.array([1, 1, 0, 0, 0], bool)), 6)
+        0.809017
+        >>> round(localisation(net, net.positions, np.ones(5, bool)), 12)   # spread evenly
+        0.0
     """
     s = np.asarray(positions)
     b = np.asarray(net.bonds)[np.asarray(bonds, bool)]

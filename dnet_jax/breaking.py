@@ -101,6 +101,11 @@ class CascadeResult(eqx.Module):
         break_ratio: ``strain / lam`` of each bond when it broke (NaN if it has not), ``(b,)``.
         warm: what the minimiser ended with (its ``relax_warm`` state; None for FIRE), for
             the relaxations that follow.
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(CascadeResult)][:4]
+        ['network', 'relax', 'n_broken', 'rounds']
     """
 
     network: Network

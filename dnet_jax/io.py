@@ -135,7 +135,21 @@ def save_network(path: str, net: Network, spec=None, report=None):
     The file is built in memory and then written with one plain write, so a write that fails
     (a full disk, a file-size limit) is an ``OSError`` that leaves any previous file at
     ``path`` intact and no temporary file (HDF5 itself can crash the process when its own
-    writes fail)."""
+    writes fail).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.h5")
+        >>> save_network(path, net)
+        >>> back, meta = load_network(path)
+        >>> back.n_bonds, bool(np.array_equal(back.positions, net.positions))
+        (1, True)
+    """
     import io as _io
 
     buf = _io.BytesIO()
@@ -196,6 +210,15 @@ def read_binv2(path: str) -> Network:
     """Import a BinV2 network. Its box (``Lx``, ``Ly``) becomes the zero-strain box.
 
     Raises `NetworkFileError` if the file is truncated or inconsistent, or has a non-zero shear.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "short.bin")
+        >>> _ = open(path, "wb").write(b"BinV2")
+        >>> read_binv2(path)
+        Traceback (most recent call last):
+        ...
+        dnet_jax.io.NetworkFileError: ...short.bin...
     """
     raw = open(path, "rb").read()
     if len(raw) < _HEADER.itemsize:
@@ -225,7 +248,21 @@ def read_binv2(path: str) -> Network:
 
 
 def write_binv2(path: str, net: Network, positions=None):
-    """Export a network (valid entries only) to BinV2, atomically."""
+    """Export a network (valid entries only) to BinV2, atomically.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.bin")
+        >>> write_binv2(path, net)
+        >>> back = read_binv2(path)
+        >>> back.n_bonds, np.asarray(back.box).tolist()
+        (1, [[2.0, 0.0], [0.0, 2.0]])
+    """
     box = np.asarray(net.box)
     if abs(box[0, 1]) > 0 or abs(box[1, 0]) > 0:
         raise ValueError("BinV2 export needs a rectangular box")

@@ -49,6 +49,17 @@ class Network(eqx.Module):
         in_sacrificial: node belongs to the sacrificial network, shape ``(n,)``.
         in_matrix: node belongs to the matrix network, shape ``(n,)``. In a double network
             the sacrificial nodes belong to both.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> net.n_nodes, net.n_bonds, net.positions.shape, np.asarray(net.kind).tolist()
+        (2, 1, (2, 2), [0])
+        >>> np.asarray(net.with_intact(net.intact & False).active).tolist()   # broken: inactive
+        [False]
     """
 
     positions: Float[Array, "n 2"]

@@ -141,6 +141,12 @@ class RelaxResult(eqx.Module):
         fallback: Newton gave up (step limit or no descent) and FIRE finished the relaxation.
         indefinite: Newton iterations whose tangent showed negative curvature (an unstable
             state, a saddle or a snap-through on the way).
+
+    Examples:
+        >>> import numpy as np
+        >>> r = relax_result(np.zeros((2, 2)), 0.0, 1e-12, 2e-12, steps=3, converged=True)
+        >>> bool(r.converged), int(r.steps), int(r.solves), bool(r.fallback)   # FIRE: no solves
+        (True, 3, 0, False)
     """
 
     positions: Float[Array, "n 2"]
@@ -157,7 +163,13 @@ class RelaxResult(eqx.Module):
 
 def relax_result(positions, energy, rms_force, max_force, steps, converged, solves=0,
                  factorizations=0, fallback=False, indefinite=0) -> RelaxResult:
-    """A `RelaxResult` with the solver counters as int32/bool arrays (zero for FIRE)."""
+    """A `RelaxResult` with the solver counters as int32/bool arrays (zero for FIRE).
+
+    Examples:
+        >>> r = relax_result(None, 1.5, 0.0, 0.0, steps=7, converged=False)
+        >>> r.steps.dtype.name, bool(r.converged), float(r.energy)
+        ('int32', False, 1.5)
+    """
     i32 = lambda x: jnp.asarray(x, jnp.int32)
     return RelaxResult(positions=positions, energy=energy, rms_force=rms_force,
                        max_force=max_force, steps=i32(steps), converged=jnp.asarray(converged),

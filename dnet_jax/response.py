@@ -108,6 +108,16 @@ def hvp_fn(net: Network, positions, box):
     """``v -> H v``: the real-space Hessian of the energy at fractional ``positions`` in ``box``.
 
     ``v`` has shape ``(n, 2)`` and is a real displacement (jax-md's transform convention).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> hv = hvp_fn(net, net.positions, net.box)
+        >>> (np.asarray(hv(np.array([[0.0, 1.0], [0.0, 0.0]]))) + 0.0).round(6).tolist()
+        [[0.0, 1.666667], [0.0, -1.666667]]
     """
     grad_s = jax.grad(lambda x: total_energy(net, x, box))
     return lambda v: jax.jvp(grad_s, (positions,), (v,))[1]
@@ -294,7 +304,17 @@ def equilibrate(net: Network, force_tol: float = 1e-10) -> tuple[Network, dict]:
 
 def affine_force(net: Network, positions=None, eps0=0.0) -> Float[Array, "n 2"]:
     """The node forces per unit strain that an affine strain step puts on a relaxed state
-    (``-d/deps grad_u E``), shape ``(n, 2)``: the right-hand side of the strain response."""
+    (``-d/deps grad_u E``), shape ``(n, 2)``: the right-hand side of the strain response.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> (np.asarray(affine_force(net)) + 0.0).round(6).tolist()  # k l0 on each end, inwards
+        [[0.0, 1.0], [0.0, -1.0]]
+    """
     s_star = net.positions if positions is None else positions
     f = _energy_of(net, s_star, eps0)
     zero_u = jnp.zeros_like(s_star)
@@ -309,6 +329,17 @@ def strain_response(net: Network, positions=None, eps0=0.0,
 
     ``positions`` must be a relaxed state at strain ``eps0`` (default: the network's own
     positions at zero strain, where a generated network is exactly stress-free).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> r = strain_response(ring)          # a uniform ring stretches affinely: du/deps = 0
+        >>> bool(r.converged), float(np.abs(np.asarray(r.x)).max()) < 1e-15
+        (True, True)
     """
     s_star = net.positions if positions is None else positions
     b = affine_force(net, s_star, eps0)

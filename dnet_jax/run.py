@@ -83,7 +83,14 @@ class _Row:
 
 def event_records(events: dict) -> list:
     """Records with `scenes.stretch.Event`'s field names, one per row of ``events`` (field ->
-    array with one row per event)."""
+    array with one row per event).
+
+    Examples:
+        >>> import numpy as np
+        >>> recs = event_records({"eps": np.array([0.1, 0.2]), "broke": np.array([0, 1])})
+        >>> [(float(r.eps), bool(r.broke)) for r in recs]
+        [(0.1, False), (0.2, True)]
+    """
     n = events["eps"].shape[0]
     return [_Row(**{k: v[i] for k, v in events.items()}) for i in range(n)]
 
@@ -121,7 +128,25 @@ def new_breaks(prev_intact, state, event_index: int) -> dict:
 class Recorder:
     """Collect a :class:`Run` in memory: pass it as ``callback`` to ``stretch``, then call
     :meth:`run`. Keeps the same breaks and snapshots as a run file (``peak``, ``end`` and the
-    first event at or beyond each of ``snapshot_strains``)."""
+    first event at or beyond each of ``snapshot_strains``).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> from dnet_jax.scenes import stretch
+        >>> recorder = Recorder(ring, protocol)
+        >>> _ = stretch(ring, protocol, callback=recorder)
+        >>> run = recorder.run()
+        >>> run.n_events, run.breaks["bond"].tolist(), sorted(run.snapshots)
+        (5, [1], ['end', 'peak'])
+    """
 
     def __init__(self, net: Network, protocol, spec=None, snapshot_strains=()):
         from .io import provenance, spec_dict
@@ -196,6 +221,23 @@ def summarise(run: Run) -> dict:
     converged, why the run stopped (:func:`stop_reason`), the wall time (s) and the versions
     that produced it. Values are plain Python numbers, strings and bools (``None`` where a
     snapshot is missing).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> from dnet_jax.scenes import stretch
+        >>> recorder = Recorder(ring, protocol)
+        >>> _ = stretch(ring, protocol, callback=recorder)
+        >>> row = summarise(recorder.run())
+        >>> round(row["eps_star"], 6), round(row["sigma_star"], 6), row["stop_reason"]
+        (0.2, 0.08, 'stress_drop')
     """
     clash = set(run.spec) & set(run.protocol)
     if clash:
@@ -227,7 +269,24 @@ def summarise(run: Run) -> dict:
 def stop_reason(run: Run) -> str:
     """Why ``run`` stopped: one of `scenes.protocol.STOP_REASONS` (the stop rule replayed on
     its events), or ``"unfinished"`` for a run that was interrupted before its rule stopped
-    it (``"no_events"`` if it has none)."""
+    it (``"no_events"`` if it has none).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> from dnet_jax.scenes import stretch
+        >>> recorder = Recorder(ring, protocol)
+        >>> _ = stretch(ring, protocol, callback=recorder)
+        >>> stop_reason(recorder.run())        # the stress fell below 1e-3 of its peak
+        'stress_drop'
+    """
     from .scenes.protocol import StopRule, StretchProtocol
     if run.n_events == 0:
         return "no_events"

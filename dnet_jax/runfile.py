@@ -289,7 +289,17 @@ class RunWriter:
 
 def read_run(path) -> dict:
     """Read a run file (also one left by a killed run): network, protocol, events, breaks, and
-    the newest valid checkpoint (``None`` if none was written)."""
+    the newest valid checkpoint (``None`` if none was written).
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "junk.h5")
+        >>> _ = open(path, "w").write("not HDF5")
+        >>> read_run(path)
+        Traceback (most recent call last):
+        ...
+        dnet_jax.runfile.RunFileError: ...junk.h5: not a readable run file (...)
+    """
     try:
         f = h5py.File(path, "r", swmr=True)
     except OSError as e:
@@ -491,6 +501,25 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
     float32), which is recorded and kept on resume. ``snapshot_strains``: strains at which to
     keep a snapshot besides the peak and the end. With ``_resume`` (see :func:`resume_file`)
     the run continues from the file's checkpoint. Returns the final state.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> state = stretch_to_file(ring, protocol, path)
+        >>> run = read_run(path)
+        >>> run["events"]["eps"].round(6).tolist(), run["breaks"]["bond"].tolist()
+        ([0.05, 0.1, 0.15, 0.2, 0.25], [1])
+        >>> run_status(path)
+        'done'
     """
     from .scenes.stretch import initial_state, stretch
 
@@ -556,7 +585,25 @@ def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=No
 
     A run killed before its first checkpoint (its file holds the network, the protocol and
     perhaps a few events) starts again from the beginning with the file's network, protocol,
-    spec and snapshot strains: the same run as the one that was killed."""
+    spec and snapshot strains: the same run as the one that was killed.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> _ = stretch_to_file(ring, protocol, path)
+        >>> _ = resume_file(path)              # a finished run resumes to itself
+        >>> read_run(path)["events"]["eps"].shape
+        (5,)
+    """
     from .scenes.stretch import StretchProtocol
 
     cls = protocol_cls or StretchProtocol

@@ -73,7 +73,13 @@ class StretchState(eqx.Module):
     stopped member of a vmapped batch takes zero-length steps that cost a few force
     evaluations and change nothing), each bond's ``strain / lam`` when it broke (NaN while
     intact) and the non-affine velocity ``ds/deps`` ``(n, 2)`` of the last plain step (zero after
-    a break; used by ``warm_start="extrapolate"``)."""
+    a break; used by ``warm_start="extrapolate"``).
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(StretchState)]
+        ['network', 'positions', 'eps', 'done', 'break_ratio', 'velocity']
+    """
 
     network: Network
     positions: Float[Array, "n 2"]
@@ -114,6 +120,11 @@ class Event(eqx.Module):
         solves, factorizations: sparse solves and Cholesky factorisations (Newton; 0 for FIRE).
         psd_retry: Newton only: CHOLMOD rejected a factor somewhere in the event, which was
             recomputed with a safer one (:func:`advance_host`).
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(Event)][:5]
+        ['eps', 'broke', 'sigma_before', 'stress', 'energy']
     """
 
     eps: Float[Array, ""]
@@ -191,6 +202,20 @@ def _event_start(net, s_acc, eps0, warm, relaxer):
 
 def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     """Move to the next recorded equilibrium. Returns ``(new_state, event)``. Pure and jittable.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> state, event = advance(initial_state(ring), protocol)[:2]
+        >>> round(float(event.eps), 12), bool(event.broke), bool(event.converged)
+        (0.05, False, True)
     """
     return advance_warm(state, protocol, _no_factor(state, protocol))[:2]
 
@@ -428,7 +453,19 @@ advance_warm_jit = jax.jit(advance_warm)
 
 
 def initial_state(net: Network, eps: float = 0.0) -> StretchState:
-    """A stretch state at strain ``eps`` from the network's own (relaxed) positions."""
+    """A stretch state at strain ``eps`` from the network's own (relaxed) positions.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> s = initial_state(ring, 0.1)
+        >>> round(float(s.eps), 12), s.positions.shape, bool(s.done)
+        (0.1, (3, 2), False)
+    """
     return StretchState(net, net.positions, jnp.asarray(eps, net.positions.dtype),
                         jnp.zeros((), bool), jnp.full(net.l0.shape, jnp.nan, net.l0.dtype),
                         jnp.zeros_like(net.positions))
@@ -459,6 +496,24 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
 
     Returns:
         ``(state, events)``: the final state and the list of `Event` records (host arrays).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> state, events = stretch(ring, protocol)
+        >>> [(round(float(e.eps), 6), bool(e.broke)) for e in events]   # found over at 0.25
+        [(0.05, False), (0.1, False), (0.15, False), (0.2, False), (0.25, True)]
+        >>> [round(float(e.stress[0, 1, 1]), 6) + 0.0 for e in events]  # 3 T l / A, then open
+        [0.0175, 0.036667, 0.0575, 0.08, 0.0]
+        >>> np.asarray(state.network.intact).tolist()
+        [True, False, True]
     """
     state = initial_state(net) if state is None else state
     check_precision(protocol, state.positions.dtype)
