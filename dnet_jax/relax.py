@@ -33,7 +33,13 @@ Two details of jax-md's FIRE matter here and are handled:
 
 jax-md stores FIRE's constants at the smallest float type that holds them (``util.static_cast``:
 ``f_alpha = 0.99`` becomes float16 0.9897, ``f_inc = 1.1`` becomes 1.0996); that changes the
-FIRE constants in the third digit, not the minimum it converges to.
+FIRE constants in the third digit, not the minimum it converges to. The time step is a float16
+too (``dt_start / sqrt(force_scale) = 1e-4``): where the force is discontinuous, FIRE's repeated
+halvings underflow it to zero and FIRE stops moving. The forces here are smooth (each bond keeps
+its reference image, `dnet_jax.energy.image_shifts`), so that does not happen in practice; with
+the time step in float64 the 400-node reference run took 28,234 FIRE steps instead of 29,104
+and a different path past eps = 1.9 (a state with two equilibria), so jax-md's arithmetic is
+kept.
 """
 
 from __future__ import annotations
