@@ -286,6 +286,13 @@ def overlapping_pairs(positions, species, radius: float, side: float):
 
     Returns ``(pairs, lengths)``: int array ``(b, 2)`` with ``i < j`` and their lengths, sorted
     by ``(i, j)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> pos = np.array([[1.0, 5.0], [2.5, 5.0], [7.0, 5.0]])     # in a 10 x 10 box
+        >>> pairs, lengths = overlapping_pairs(pos, np.array([0, 0, 0]), radius=1.0, side=10.0)
+        >>> pairs.tolist(), lengths.round(12).tolist()    # 1.5 < 2 R; the third is far away
+        ([[0, 1]], [1.5])
     """
     from scipy.spatial import cKDTree
 
@@ -320,7 +327,17 @@ def _keys(seed: int):
 
 
 def dilute(pairs_kind: np.ndarray, n_nodes: int, z_target: float, key) -> np.ndarray:
-    """Indices of matrix bonds to keep so that ``2 B_m / n_nodes`` is ``z_target`` (seeded)."""
+    """Which bonds to keep (a boolean mask over all pairs, shape ``(b,)``): every
+    non-matrix pair, and a seeded random choice of the matrix pairs (``pairs_kind ==
+    MATRIX``) such that ``2 B_m / n_nodes`` is ``z_target``.
+
+    Examples:
+        >>> import jax, numpy as np
+        >>> kinds = np.full(100, MATRIX)             # 100 matrix bonds among 40 nodes: z = 5
+        >>> keep = dilute(kinds, 40, 4.0, jax.random.PRNGKey(0))
+        >>> keep.shape, int(keep.sum()), 2 * int(keep.sum()) / 40
+        ((100,), 80, 4.0)
+    """
     matrix = np.flatnonzero(pairs_kind == MATRIX)
     n_keep = int(round(z_target * n_nodes / 2))
     _require(n_keep < matrix.size, f"z_m must be below the undiluted matrix coordination "

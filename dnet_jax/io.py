@@ -44,7 +44,17 @@ _KIND_NAMES = {"f": "floating point", "iu": "integer", "b": "boolean"}
 
 
 class NetworkFileError(ValueError):
-    """A file that is not a readable network of the expected format."""
+    """A file that is not a readable network of the expected format.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "junk.h5")
+        >>> _ = open(path, "w").write("not HDF5")
+        >>> read_any(path)
+        Traceback (most recent call last):
+        ...
+        dnet_jax.io.NetworkFileError: ...junk.h5...
+    """
 
 
 @contextlib.contextmanager
@@ -98,7 +108,23 @@ def spec_dict(spec) -> dict:
 
 
 def write_network_group(group: h5py.Group, net: Network, spec=None, report=None):
-    """Write ``net`` (and its generation spec and report) into an open HDF5 group."""
+    """Write ``net`` (and its generation spec and report) into an open HDF5 group.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import h5py, os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "group.h5")
+        >>> with h5py.File(path, "w") as f:
+        ...     write_network_group(f.create_group("net"), net)
+        >>> with h5py.File(path, "r") as f:
+        ...     back = read_network_group(f["net"])
+        >>> back.n_bonds, bool(np.array_equal(back.l0, net.l0))
+        (1, True)
+    """
     for name in _FIELDS:
         group.create_dataset(name, data=np.asarray(getattr(net, name)))
     group.attrs["schema"] = SCHEMA
@@ -294,6 +320,18 @@ def write_lammps_data(path: str, net: Network, positions=None):
     One bond type per bond with ``K = mu / (2 l0)`` (LAMMPS' harmonic is ``K (r - r0)**2``) and
     ``r0 = l0``; atom type 1 (sacrificial node) or 2 (matrix-only node), mass 1. A 2D run needs
     ``dimension 2`` and ``boundary p p p`` in the input script.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.data")
+        >>> write_lammps_data(path, net)
+        >>> [line for line in open(path).read().splitlines() if line.endswith(("atoms", "bonds"))]
+        ['2 atoms', '1 bonds']
     """
     box = np.asarray(net.box)
     if abs(box[0, 1]) > 0 or abs(box[1, 0]) > 0:
@@ -321,7 +359,21 @@ def write_lammps_data(path: str, net: Network, positions=None):
 
 
 def read_any(path: str) -> tuple[Network, dict]:
-    """Read ``.h5``/``.hdf5`` (native) or ``.bin`` (BinV2) by extension."""
+    """Read ``.h5``/``.hdf5`` (native) or ``.bin`` (BinV2) by extension.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.bin")
+        >>> write_any(path, net)
+        >>> back, meta = read_any(path)
+        >>> back.n_nodes, back.n_bonds
+        (2, 1)
+    """
     ext = os.path.splitext(path)[1].lower()
     if not os.path.exists(path):
         raise NetworkFileError(f"{path}: no such file")
@@ -374,7 +426,14 @@ PROPAGATOR_SCHEMA = "dnet_jax.propagator/1"
 
 
 def propagator_settings_dict(settings) -> dict:
-    """The settings as a JSON-able dict (the CG settings flattened with a ``cg_`` prefix)."""
+    """The settings as a JSON-able dict (the CG settings flattened with a ``cg_`` prefix).
+
+    Examples:
+        >>> from dnet_jax.propagator import PropagatorSettings
+        >>> d = propagator_settings_dict(PropagatorSettings())
+        >>> d["eps0"], "cg_rtol" in d, "cg" in d
+        (0.001, True, False)
+    """
     out = {k: getattr(settings, k) for k in settings.__dataclass_fields__ if k != "cg"}
     out.update({f"cg_{k}": getattr(settings.cg, k) for k in settings.cg.__dataclass_fields__})
     return out

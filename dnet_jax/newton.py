@@ -103,6 +103,11 @@ class NewtonSettings(eqx.Module):
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
+
+    Examples:
+        >>> s = NewtonSettings(force_tol=1e-10)
+        >>> s.force_tol, s.fallback, s.max_displacement
+        (1e-10, True, 0.3)
     """
 
     force_tol: float = eqx.field(static=True, default=1e-6)

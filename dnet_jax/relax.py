@@ -120,7 +120,13 @@ class FireSettings(eqx.Module):
 
 
 class Minimiser(Protocol):
-    """The minimiser interface (module docstring): `FireSettings`, `newton.NewtonSettings`."""
+    """The minimiser interface (module docstring): `FireSettings`, `newton.NewtonSettings`.
+
+    Examples:
+        >>> from dnet_jax.newton import NewtonSettings
+        >>> [callable(getattr(m, "relax_warm")) for m in (FireSettings(), NewtonSettings())]
+        [True, True]
+    """
 
     force_tol: float
 

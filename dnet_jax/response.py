@@ -65,7 +65,15 @@ PRECONDITIONERS = ("jacobi", "cholmod")
 
 
 class LinearSolve(eqx.Module):
-    """Result of a CG solve ``H x = b``: solution, iterations, relative residual, converged."""
+    """Result of a CG solve ``H x = b``: solution, iterations, relative residual, converged.
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> b = jnp.ones((2, 2))
+        >>> r = cg_solve(lambda v: 2.0 * v, b, lambda r: r)     # H = 2 I
+        >>> type(r).__name__, r.x.tolist(), bool(r.converged)
+        ('LinearSolve', [[0.5, 0.5], [0.5, 0.5]], True)
+    """
 
     x: Float[Array, "n 2"]
     iterations: Int[Array, ""]
@@ -81,6 +89,11 @@ class Moduli(eqx.Module):
         G_sacrificial, G_matrix: slopes of the sacrificial and matrix parts of that stress
             (they add up to ``G``); in a double network these are the paper's ``G_S``, ``G_M``.
         solve: the CG solve behind them.
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(Moduli)]
+        ['G', 'G_sacrificial', 'G_matrix', 'solve']
     """
 
     G: Float[Array, ""]
@@ -127,6 +140,15 @@ def block_jacobi(net: Network, positions, box) -> Float[Array, "n 2 2"]:
     """Inverse 2x2 diagonal blocks of the Hessian (pseudo-inverse where a block is singular).
 
     Each active bond adds ``k e e^T + max(T, 0) / l (I - e e^T)`` to both end nodes.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> (np.asarray(block_jacobi(net, net.positions, net.box)) + 0.0).round(6).tolist()
+        [[[0.0, 0.0], [0.0, 0.6]], [[0.0, 0.0], [0.0, 0.6]]]
     """
     d = bond_vectors(net, positions, box)
     l = jnp.linalg.norm(d, axis=-1)
@@ -218,6 +240,14 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
         b: right-hand side, shape ``(n, 2)``.
         precond: ``r -> z`` (:func:`preconditioner`; it only speeds CG up, so it carries no
             derivative).
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> H = jnp.diag(jnp.array([1.0, 2.0, 4.0, 8.0]))
+        >>> hvp = lambda v: (H @ v.reshape(-1)).reshape(2, 2)
+        >>> r = cg_solve(hvp, jnp.ones((2, 2)), lambda r: r, CGSettings(rtol=1e-12))
+        >>> r.x.reshape(-1).round(12).tolist(), int(r.iterations) <= 4
+        ([1.0, 0.5, 0.25, 0.125], True)
     """
 
     def solve(matvec, rhs):

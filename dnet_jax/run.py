@@ -50,6 +50,11 @@ class Run(eqx.Module):
         snapshots: name -> ``{event, eps, sigma, positions, intact}``.
         wall_s: wall time of the stretch (sum over events), s.
         provenance: versions and creation time.
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(Run)][:6]
+        ['network', 'protocol', 'spec', 'events', 'breaks', 'snapshots']
     """
 
     network: Network
@@ -98,7 +103,15 @@ def event_records(events: dict) -> list:
 def load_run(path) -> Run:
     """Read a run file (``runfile``) into a :class:`Run`; a run killed before its end gets its
     newest checkpoint as the ``end`` snapshot. Raises ``runfile.RunFileError`` if ``path``
-    is not a readable run file."""
+    is not a readable run file.
+
+    Examples:
+        >>> import os, tempfile
+        >>> load_run(os.path.join(tempfile.mkdtemp(), "missing.h5"))
+        Traceback (most recent call last):
+        ...
+        dnet_jax.runfile.RunFileError: ...missing.h5: not a readable run file (...)
+    """
     from .runfile import read_run
 
     r = read_run(path)

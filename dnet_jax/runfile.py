@@ -69,12 +69,22 @@ ROOM = (EVENT_CHUNK * sum(np.dtype(dt).itemsize * int(np.prod(shape))
 
 
 class RunFileError(ValueError):
-    """A run file that cannot be read, resumed or written."""
+    """A run file that cannot be read, resumed or written.
+
+    Examples:
+        >>> issubclass(RunWriteError, RunFileError), issubclass(RunFileError, ValueError)
+        (True, True)
+    """
 
 
 class RunWriteError(RunFileError):
     """A write to a run file that failed midway (a full disk, a file-size limit, an I/O
-    error). The file keeps its last checkpoint, from which ``resume_file`` continues."""
+    error). The file keeps its last checkpoint, from which ``resume_file`` continues.
+
+    Examples:
+        >>> str(RunWriteError("run.h5: no room for the run file to grow"))
+        'run.h5: no room for the run file to grow'
+    """
 
 
 def _snapshot_name(x: float) -> str:
@@ -138,6 +148,21 @@ class RunWriter:
     checkpointed every ``checkpoint_every`` events and on close. ``finish()`` stores the ``end``
     snapshot. ``snapshot_strains``: strains at which to keep a snapshot (the first event at or
     beyond each).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import os, tempfile
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> with RunWriter(path, net, StretchProtocol()) as writer:   # the header, no event yet
+        ...     writer.n
+        0
+        >>> run_status(path), read_run(path)["protocol"]["d_eps"]
+        ('todo', 0.001)
     """
 
     def __init__(self, path, net, protocol, spec=None, checkpoint_every: int = 20, _file=None,
@@ -551,7 +576,20 @@ def write_lock(path):
     process that starts or resumes the same run file is refused with a `RunFileError` instead
     of writing over the first. The lock dies with its process (a killed run leaves no stale
     lock, only perhaps the empty lock file, which the next writer takes); a run that ends
-    removes the file. Where ``fcntl`` is missing (not POSIX) nothing is locked."""
+    removes the file. Where ``fcntl`` is missing (not POSIX) nothing is locked.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> with write_lock(path):
+        ...     with write_lock(path):            # as a second process would
+        ...         pass
+        Traceback (most recent call last):
+        ...
+        dnet_jax.runfile.RunFileError: ...run.h5: another process is writing this run file (...)
+        >>> os.path.exists(path + ".lock")        # released
+        False
+    """
     try:
         import fcntl
     except ImportError:  # pragma: no cover
@@ -576,7 +614,14 @@ def write_lock(path):
 
 
 def events_of(run: dict) -> list:
-    """The events of a run read by :func:`read_run`, as records with `Event`'s field names."""
+    """The events of a run read by :func:`read_run`, as records with `Event`'s field names.
+
+    Examples:
+        >>> import numpy as np
+        >>> run = {"events": {"eps": np.array([0.1, 0.2]), "broke": np.array([0, 1], "u1")}}
+        >>> [(float(e.eps), bool(e.broke)) for e in events_of(run)]
+        [(0.1, False), (0.2, True)]
+    """
     return event_records(run["events"])
 
 

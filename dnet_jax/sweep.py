@@ -53,7 +53,14 @@ AXES = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m")
 
 
 class SweepError(ValueError):
-    """A sweep that cannot be defined, opened or run as asked (bad grid, foreign directory)."""
+    """A sweep that cannot be defined, opened or run as asked (bad grid, foreign directory).
+
+    Examples:
+        >>> grid_points({"M": [0.5]}, [0])
+        Traceback (most recent call last):
+        ...
+        dnet_jax.sweep.SweepError: ...M...
+    """
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -84,7 +91,13 @@ def parse_seeds(text: str) -> list[int]:
 def grid_points(grid: dict, seeds, base: dict | None = None) -> list[dict]:
     """Every network spec of ``grid`` (axis -> list of values) x ``seeds``, over ``base``
     (fixed spec fields), as dicts of `generate.NetworkSpec` fields, checked by building the
-    spec (so a bad value is reported before anything runs)."""
+    spec (so a bad value is reported before anything runs).
+
+    Examples:
+        >>> pts = grid_points({"mu_m": [0.1, 0.2]}, [0, 1], base={"n_matrix": 400})
+        >>> len(pts), [(p["mu_m"], p["seed"]) for p in pts]
+        (4, [(0.1, 0), (0.1, 1), (0.2, 0), (0.2, 1)])
+    """
     from .generate import NetworkSpec
 
     base = dict(base or {})
@@ -180,7 +193,13 @@ def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
 
 
 def point_status(out_dir: str, pid: str) -> str:
-    """``"done"``, ``"partial"`` or ``"todo"`` (`runfile.run_status`)."""
+    """``"done"``, ``"partial"`` or ``"todo"`` (`runfile.run_status`).
+
+    Examples:
+        >>> import tempfile
+        >>> point_status(tempfile.mkdtemp(), "abc123")      # no run file yet
+        'todo'
+    """
     from .runfile import run_status
 
     return run_status(os.path.join(out_dir, "runs", f"{pid}.h5"))
