@@ -72,6 +72,19 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     peak with the stress below 10 % of it), ``first_break_strain``, ``f`` (fraction of
     sacrificial bonds broken at the peak), ``broken_at_end``, and the cascades (count, sizes,
     strains, stress drops).
+
+    Examples:
+        >>> from types import SimpleNamespace
+        >>> import numpy as np
+        >>> def ev(eps, sigma, broke, n_intact):
+        ...     return SimpleNamespace(eps=eps, stress=np.full((3, 2, 2), sigma), broke=broke,
+        ...                            n_intact=np.array(n_intact), n_broken=np.array([0, 0]),
+        ...                            sigma_before=np.full(3, sigma), converged=True)
+        >>> events = [ev(0.005, 0.005, False, [10, 20]), ev(0.01, 0.01, False, [10, 20]),
+        ...           ev(0.5, 0.4, True, [6, 20]), ev(0.6, 0.0, True, [0, 0])]
+        >>> out = failure(events, n_intact0=(10, 20))
+        >>> out["eps_star"], out["sigma_star"], out["f"], round(out["G"], 9)
+        (0.5, 0.4, 0.4, 1.0)
     """
     if hasattr(run, "event_records"):
         events, n_intact0 = run.event_records(), run.n_intact0
@@ -211,6 +224,13 @@ def decay_exponent(x, values, sem=None, x_max: float | None = None, min_snr: flo
     most ``x_max``, positive and at least ``min_snr`` standard errors from zero enter a
     least-squares fit of ``log P`` against ``log |x|``, weighted by ``P / sem``. Returns
     ``p``, its standard error ``p_err`` (from the weights), ``a`` and the ``|x|`` used.
+
+    Examples:
+        >>> import numpy as np
+        >>> x = np.arange(-6, 7)
+        >>> fit = decay_exponent(x, 3.0 / np.maximum(np.abs(x), 1) ** 2)   # an exact 3 |x|**-2
+        >>> round(fit["p"], 9), round(fit["a"], 9), fit["x"]
+        (2.0, 3.0, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     """
     from .plot import folded_profile
 

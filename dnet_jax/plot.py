@@ -27,6 +27,16 @@ def network(net: Network, positions=None, box=None, ax=None, show_broken=False, 
         positions: fractional positions, shape ``(n, 2)`` (default: ``net.positions``).
         box: box to draw in, shape ``(2, 2)`` (default: ``net.box``, zero strain).
         show_broken: also draw broken bonds, light grey.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> ax = network(net)                         # the one sacrificial bond, red
+        >>> type(ax).__name__, ax.get_aspect()
+        ('Axes', 1.0)
     """
     from matplotlib.collections import LineCollection
 
@@ -69,6 +79,15 @@ def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None
         parts: with ``(k, 3)`` input, also draw the sacrificial (red dashed) and matrix (blue
             dotted) parts.
         mark_failure: mark the maximum (``eps*``, ``Sigma*``).
+
+    Examples:
+        >>> import numpy as np
+        >>> eps = np.linspace(0.0, 1.0, 11)
+        >>> sigma = np.outer(eps * (1 - eps), [1.0, 0.6, 0.4])   # total, sacrificial, matrix
+
+        >>> ax = stress_strain(eps, sigma)            # total, its two parts, the failure point
+        >>> ax.get_xlabel().startswith("strain"), len(ax.lines)
+        (True, 4)
     """
     ax = _axes(ax)
     eps = np.asarray(eps)
@@ -88,7 +107,14 @@ def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None
 
 
 def cascade_sizes(sizes, ax=None):
-    """Histogram of cascade sizes (bonds broken per event), log-binned."""
+    """Histogram of cascade sizes (bonds broken per event), log-binned.
+
+    Examples:
+        >>> import numpy as np
+        >>> ax = cascade_sizes(np.array([1, 1, 2, 5, 30]))
+        >>> ax.get_xscale(), ax.get_xlabel()
+        ('log', 'cascade size (bonds)')
+    """
     ax = _axes(ax)
     sizes = np.asarray(sizes)
     if sizes.size:
@@ -104,7 +130,15 @@ def cascade_sizes(sizes, ax=None):
 def propagator_map(x, values, ax=None, label=r"$\delta\sigma_{sb} / \sigma_{sb}^{0}$"):
     """A propagator map (paper Fig. 3a-d): ``values[y, x]`` on origin-centred unit squares
     with centres ``x`` (the same along y), diverging colours centred on zero; empty squares
-    blank."""
+    blank.
+
+    Examples:
+        >>> import numpy as np
+        >>> x = np.arange(-2, 3)
+        >>> ax = propagator_map(x, np.outer(np.ones(5), 1.0 / np.maximum(np.abs(x), 1) ** 2))
+        >>> type(ax).__name__
+        'Axes'
+    """
     ax = _axes(ax)
     v = np.asarray(values, float)
     x = np.asarray(x, float)
@@ -119,7 +153,15 @@ def propagator_map(x, values, ax=None, label=r"$\delta\sigma_{sb} / \sigma_{sb}^
 
 
 def propagator_profile(x, values, sem=None, ax=None, label=None):
-    """A propagator profile along x at y = 0 (paper Fig. 3e, f), with standard-error bars."""
+    """A propagator profile along x at y = 0 (paper Fig. 3e, f), with standard-error bars.
+
+    Examples:
+        >>> import numpy as np
+        >>> x = np.arange(-3, 4)
+        >>> ax = propagator_profile(x, 1.0 / np.maximum(np.abs(x), 1) ** 2, sem=0.01 * np.ones(7))
+        >>> type(ax).__name__
+        'Axes'
+    """
     ax = _axes(ax)
     ax.errorbar(np.asarray(x), np.asarray(values), yerr=None if sem is None else np.asarray(sem),
                 marker="o", ms=4, capsize=2, label=label)
@@ -132,7 +174,15 @@ def propagator_profile(x, values, sem=None, ax=None, label=None):
 
 
 def folded_profile(x, values, sem=None):
-    """Mean of a y = 0 profile over ``+x`` and ``-x`` for ``x >= 1``: ``(|x|, value, sem)``."""
+    """Mean of a y = 0 profile over ``+x`` and ``-x`` for ``x >= 1``: ``(|x|, value, sem)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> x = np.arange(-2, 3)
+        >>> ax_x, value, sem = folded_profile(x, np.array([0.2, 1.0, 5.0, 1.2, 0.3]))
+        >>> ax_x.tolist(), value.round(12).tolist()          # means of +-1 and of +-2
+        ([1.0, 2.0], [1.1, 0.25])
+    """
     x = np.asarray(x, float)
     v = np.asarray(values, float)
     s = np.zeros_like(v) if sem is None else np.asarray(sem, float)
@@ -144,7 +194,15 @@ def folded_profile(x, values, sem=None):
 def propagator_decay(x, values, sem=None, ax=None, label=None, guide=True):
     """The decay of a propagator profile with distance (log-log), folded over ``+-x``, with the
     Eshelby ``x**-2`` form through the ``|x| = 1`` point as a guide; non-positive points are
-    left out of the log axes."""
+    left out of the log axes.
+
+    Examples:
+        >>> import numpy as np
+        >>> x = np.arange(-6, 7)
+        >>> ax = propagator_decay(x, 3.0 / np.maximum(np.abs(x), 1) ** 2)
+        >>> ax.get_xscale(), ax.get_yscale()
+        ('log', 'log')
+    """
     ax = _axes(ax)
     r, v, s = folded_profile(x, values, sem)
     keep = v > 0
@@ -162,7 +220,14 @@ def propagator_decay(x, values, sem=None, ax=None, label=None, guide=True):
 
 
 def modulus_ratio(param, ratio, sem=None, ax=None, xlabel="M", label=None):
-    """``G_S / G_D`` against a parameter (paper Fig. 4e, f), with standard-error bars."""
+    """``G_S / G_D`` against a parameter (paper Fig. 4e, f), with standard-error bars.
+
+    Examples:
+        >>> import numpy as np
+        >>> ax = modulus_ratio(np.array([2, 3, 5]), np.array([0.3, 0.4, 0.5]))
+        >>> ax.get_xlabel()
+        'M'
+    """
     ax = _axes(ax)
     ax.errorbar(np.asarray(param), np.asarray(ratio), yerr=None if sem is None else sem,
                 marker="o", ms=5, capsize=2, color="k", label=label)
@@ -178,7 +243,14 @@ def design_front(amplitude, stiffness, ax=None, label=None, style="o",
                  ylabel=r"stiffness gain $G_D / G_M^{alone}$"):
     """A stiffness-versus-toughness front: a stiffness objective (default the gain
     ``G_D / G_M_alone``; up: stiffer than the matrix) against the surrogate ``A`` (left: less
-    stress propagated, tougher). ``style`` is a matplotlib format string."""
+    stress propagated, tougher). ``style`` is a matplotlib format string.
+
+    Examples:
+        >>> import numpy as np
+        >>> ax = design_front(np.array([0.2, 0.3, 0.5]), np.array([1.5, 2.0, 2.8]), label="front")
+        >>> len(ax.lines), ax.get_ylabel()
+        (1, 'stiffness gain $G_D / G_M^{alone}$')
+    """
     ax = _axes(ax)
     a = np.asarray(amplitude)
     order = np.argsort(a) if style == "-" else np.arange(a.size)

@@ -114,7 +114,13 @@ def _compile_cache(out_dir):
 def host_id() -> str:
     """A short hash of this host's CPU (model and instruction-set flags): the compilation
     cache keeps one folder per kind of host, so cluster nodes that share a sweep directory
-    never load code compiled for another CPU."""
+    never load code compiled for another CPU.
+
+    Examples:
+        >>> h = host_id()
+        >>> len(h), h == host_id()               # 10 hex digits, the same on every call
+        (10, True)
+    """
     import platform
 
     info = [platform.machine(), platform.processor()]
@@ -247,7 +253,13 @@ def dask_executor(scheduler: str, workers: int | None = None, processes: bool = 
 
 def process_executor(workers: int):
     """``workers`` local worker processes (``concurrent.futures.ProcessPoolExecutor``, fresh
-    interpreters: the initializer runs before any JAX work), one thread each."""
+    interpreters: the initializer runs before any JAX work), one thread each.
+
+    Examples:
+        >>> with process_executor(1) as pool:
+        ...     pool.submit(abs, -3).result()
+        3
+    """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 

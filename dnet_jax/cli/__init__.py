@@ -79,6 +79,16 @@ def _protocol_options(st):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``dnet`` argument parser: one subcommand per job (generate, info, modulus,
+    convert, stretch, sweep, propagator, plot).
+
+    Examples:
+        >>> parser = build_parser()
+        >>> parser.prog, len(parser._subparsers._group_actions[0].choices)
+        ('dnet', 8)
+        >>> parser.parse_args(["stretch", "--preset", "fast"]).preset
+        'fast'
+    """
     p = _Parser(prog="dnet", description="Double-network spring models in JAX.")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -175,6 +185,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run the ``dnet`` command line on ``argv`` (default: ``sys.argv[1:]``); returns the exit
+    status: 0, or 2 for bad input (reported in one line on standard error).
+
+    Examples:
+        >>> main(["generate", "--n-matrix", "-1"])
+        2
+    """
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

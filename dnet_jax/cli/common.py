@@ -15,7 +15,13 @@ PRESET_NAMES = ("strict", "fast", "accurate", "newton")
 
 
 class UsageError(Exception):
-    """Bad user input: reported in one line, exit status 2."""
+    """Bad user input: reported in one line, exit status 2.
+
+    Examples:
+        >>> from dnet_jax.cli import main
+        >>> main(["stretch", "--d-eps", "-1"])       # one line on standard error, status 2
+        2
+    """
 
 
 def _float(name):
