@@ -36,6 +36,11 @@ class RemovalResponse(eqx.Module):
             (the removed bond's is minus its old tension).
         tension0: the removed bond's ``sigma_sb`` before removal.
         solve: the CG solve behind ``du``.
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(RemovalResponse)]
+        ['du', 'd_sigma_yy', 'd_tension', 'tension0', 'solve']
     """
 
     du: Float[Array, "n 2"]
@@ -91,6 +96,16 @@ def stiffness_hvp(net: Network, positions, box):
 
     At a stress-free state (a generated network at zero strain) this *is* the Hessian; under
     tension the full Hessian adds ``T_b / l_b (I - e_b e_b^T)``, which is ``O(strain)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> kv = stiffness_hvp(net, net.positions, net.box)
+        >>> (np.asarray(kv(np.array([[0.0, 1.0], [0.0, 0.0]]))) + 0.0).round(6).tolist()
+        [[0.0, 1.666667], [0.0, -1.666667]]
     """
     e, _, k, i, j = _bond_frame(net, positions, box)
     n = positions.shape[0]
@@ -136,7 +151,18 @@ def removal_propagators(net: Network, origins, settings: CGSettings = CGSettings
 def stiffness_matrix(net: Network, positions=None, box=None):
     """The stiffness Hessian ``sum_b k_b q_b q_b^T`` as a SciPy sparse matrix ``(2n, 2n)``
     (degree of freedom ``2 * node + axis``), built on the host. At a stress-free state it is
-    the Hessian; see :func:`stiffness_hvp`."""
+    the Hessian; see :func:`stiffness_hvp`.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> K = stiffness_matrix(net)                  # dof 2 * node + axis; k = 1 / 0.6 along y
+        >>> K.shape, K.toarray()[1].round(6).tolist()
+        ((4, 4), [0.0, 1.666667, 0.0, -1.666667])
+    """
     import numpy as np
     import scipy.sparse as sp
 

@@ -109,7 +109,15 @@ def room(f) -> int:
 
 @contextlib.contextmanager
 def file_size_unlimited():
-    """Lift the soft file-size limit to the hard one for a moment (POSIX; else nothing)."""
+    """Lift the soft file-size limit to the hard one for a moment (POSIX; else nothing).
+
+    Examples:
+        >>> import resource
+        >>> with file_size_unlimited():
+        ...     soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+        ...     soft == hard
+        True
+    """
     try:
         import resource
         limits = resource.getrlimit(resource.RLIMIT_FSIZE)

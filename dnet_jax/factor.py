@@ -102,6 +102,10 @@ def use_cholmod(mode: str = "simplicial", n_nodes: int | None = None) -> str:
     ``mode`` is one of :data:`CHOLMOD_MODES`; ``"by_size"`` needs ``n_nodes`` and is resolved
     by :func:`cholmod_for`; ``"auto"`` leaves the choice to CHOLMOD. sparsax's setting is
     global and clears its cache, so it is changed only when it differs.
+
+    Examples:
+        >>> use_cholmod("simplicial"), use_cholmod("by_size", n_nodes=100)
+        ('simplicial', 'simplicial')
     """
     import sparsax
 
@@ -126,6 +130,10 @@ def release_factors(limit_mb: float = FACTOR_MEMORY_MB) -> bool:
     strong reference), so a long run would accumulate one factor per factorisation (about
     7 MB each at N_M = 64^2). Clearing also drops the cached symbolic analysis, which the
     next factorisation redoes (one ordering), so it is done only when memory calls for it.
+
+    Examples:
+        >>> release_factors(limit_mb=1e9)            # far below the limit: nothing freed
+        False
     """
     import sparsax
 
@@ -178,6 +186,11 @@ class Preconditioner(eqx.Module):
         used: columns in use, ``()`` int32.
         valid: whether ``token`` is a factor (False: :func:`empty`, a placeholder of the same
             shapes, so that jitted code takes "no factor yet" without recompiling).
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(Preconditioner)][:4]
+        ['token', 'positions', 'intact', 'compression']
     """
 
     token: Array
@@ -214,7 +227,18 @@ def wrap(token, net: Network, positions, compression=0.0, rank: int = 0,
 
 
 def empty(net: Network, positions, rank: int = 0) -> Preconditioner:
-    """A placeholder with no factor (``valid = False``), shaped like :func:`build`'s."""
+    """A placeholder with no factor (``valid = False``), shaped like :func:`build`'s.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> pc = empty(net, net.positions, rank=4)   # the shapes of a factor, without one
+        >>> bool(pc.valid), pc.w.shape
+        (False, (4, 4))
+    """
     return wrap(jnp.zeros((2,), jnp.int64), net, positions, 0.0, rank, valid=False)
 
 

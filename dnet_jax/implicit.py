@@ -48,6 +48,11 @@ class EquilibriumSettings(eqx.Module):
         newton_steps: Newton steps after FIRE (each one CG solve), which take the force from
             ``fire.force_tol`` to round-off; a step is kept only if it lowers the rms force.
         cg: CG settings of the Newton steps and of the tangent (gradient) solves.
+
+    Examples:
+        >>> s = EquilibriumSettings()
+        >>> s.fire.force_tol, s.newton_steps, s.cg.rtol
+        (1e-10, 3, 1e-10)
     """
 
     fire: FireSettings = FireSettings(force_tol=1e-10, max_steps=1_000_000)
@@ -99,7 +104,18 @@ def equilibrium(net: Network, box, positions=None,
 def with_stiffness(net: Network, mu_m=None, mu_s=None, field=None) -> Network:
     """``net`` with matrix stiffness ``mu_m``, sacrificial stiffness ``mu_s`` and/or a
     per-bond multiplicative ``field`` (shape ``(b,)``, applied on top): a differentiable
-    parametrisation for design studies (``mu_s = 1`` is the stress unit)."""
+    parametrisation for design studies (``mu_s = 1`` is the stress unit).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> np.asarray(with_stiffness(ring, mu_s=2.0).mu).tolist()    # every bond sacrificial
+        [2.0, 2.0, 2.0]
+    """
     mu = net.mu
     if mu_m is not None:
         mu = jnp.where(net.kind == MATRIX, mu_m, mu)
@@ -114,7 +130,24 @@ def relaxed_stress(net: Network, eps, positions=None,
                    settings: EquilibriumSettings = EquilibriumSettings()):
     """``Sigma_yy`` (total, sacrificial, matrix; shape ``(3,)``) of ``net`` relaxed at strain
     ``eps`` with its current intact mask; differentiable in ``eps`` and in ``net``'s
-    parameters. Returns ``(sigma, rms_force)``."""
+    parameters. Returns ``(sigma, rms_force)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> import jax
+        >>> sigma, rms = relaxed_stress(ring, 0.1)   # 3 T l / A = 3 (0.1)(1.1) / 9
+        >>> np.asarray(sigma).round(6).tolist(), float(rms) < 1e-10
+        ([0.036667, 0.036667, 0.0], True)
+        >>> def sigma_of(mu):                        # the total stress at stiffness mu_s
+        ...     return relaxed_stress(with_stiffness(ring, mu_s=mu), 0.1)[0][0]
+        >>> round(float(jax.grad(sigma_of)(1.0)), 9)  # dSigma/dmu_s = Sigma / mu_s, implicitly
+        0.036666667
+    """
     box = strained_box(net.box, eps)
     s, rms = equilibrium(net, box, positions, settings)
     return stress_yy(net, s, box), rms

@@ -54,6 +54,11 @@ class PropagatorSettings(eqx.Module):
         solver: ``"direct"`` (one sparse LU factorisation of the stress-free Hessian, SciPy,
             host-side: fast) or ``"cg"`` (vmapped CG in JAX: jittable and differentiable).
         cg: CG settings of the linear solves; force_tol: FIRE tolerance of the relaxations.
+
+    Examples:
+        >>> s = PropagatorSettings(n_origins=50)
+        >>> s.eps0, s.n_origins, s.max_angle, s.solver
+        (0.001, 50, 20.0, 'direct')
     """
 
     eps0: float = eqx.field(static=True, default=1e-3)
@@ -91,7 +96,21 @@ def prestrained_state(net: Network, eps0: float, force_tol: float = 1e-11):
 
 
 def origin_candidates(net: Network, positions, box, max_angle: float = 20.0) -> np.ndarray:
-    """Indices of intact sacrificial bonds under tension within ``max_angle`` degrees of y."""
+    """Indices of intact sacrificial bonds under tension within ``max_angle`` degrees of y.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.energy import strained_box
+        >>> origin_candidates(ring, ring.positions, strained_box(ring.box, 0.01)).tolist()
+        [0, 1, 2]
+        >>> origin_candidates(ring, ring.positions, ring.box).tolist()     # no tension: none
+        []
+    """
     d = np.asarray(bond_vectors(net, positions, box))
     t = np.asarray(bond_tensions(net, positions, box))
     cos = np.abs(d[:, 1]) / np.maximum(np.linalg.norm(d, axis=1), 1e-300)

@@ -24,13 +24,17 @@ def _modules_with_examples():
 
 
 MODULES = _modules_with_examples()
+# modules whose examples compile large programs (the implicit-gradient example: FIRE, Newton
+# and CG, forward and backward, 10 s): in the slow suite, to keep the default one under 4 min
+SLOW = {"dnet_jax.implicit"}
 
 
 def test_the_package_has_examples():
     assert {"dnet_jax.sweep", "dnet_jax.workers", "dnet_jax.analysis"} <= set(MODULES)
 
 
-@pytest.mark.parametrize("name", MODULES)
+@pytest.mark.parametrize("name", [pytest.param(m, marks=pytest.mark.slow) if m in SLOW else m
+                                  for m in MODULES])
 def test_docstring_examples(name):
     import jax
 
