@@ -355,6 +355,11 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
     Returns:
         ``(network, report)``; ``report`` holds ``N_S``, ``N_M``, ``L``, the radii, the effective
         ``M = sqrt(N_M / N_S)`` and the packings' final residuals and FIRE steps.
+
+    Examples:
+        >>> net, report = build(NetworkSpec(network="single-s", n_matrix=576))   # N_S = 64
+        >>> net.n_nodes, report["N_S"], round(report["L"], 12)
+        (64, 64, 8.0)
     """
     k_s, k_m, k_z = _keys(spec.seed)
     n_s, n_m, side = spec.n_sacrificial, spec.n_matrix, spec.box_side
@@ -443,7 +448,12 @@ def double_network(seed: int = 0, **kwargs) -> Network:
 
 
 def sacrificial_network(seed: int = 0, **kwargs) -> Network:
-    """A single sacrificial network, the paper's M = 0 (same box and seed as the double one)."""
+    """A single sacrificial network, the paper's M = 0 (same box and seed as the double one).
+
+    Examples:
+        >>> sacrificial_network(seed=0, n_matrix=576).n_nodes     # N_S = N_M / M**2 = 64
+        64
+    """
     return build(NetworkSpec(network="single-s", seed=seed, **kwargs))[0]
 
 

@@ -182,6 +182,16 @@ def preconditioner(net: Network, positions, box, settings: CGSettings = CGSettin
     study, the propagator's ``eps0 -> 0`` limit) that is the Hessian itself, so CG converges
     in one to three iterations; at a loaded state it is close to it. A batch of right-hand
     sides (``jax.vmap`` over ``r``) shares the one factor.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> apply = preconditioner(net, net.positions, net.box)     # block Jacobi
+        >>> (np.asarray(apply(np.array([[1.0, 1.0], [0.0, 1.0]]))) + 0.0).round(6).tolist()
+        [[0.0, 0.6], [0.0, 0.6]]
     """
     net, positions, box = jax.lax.stop_gradient((net, positions, box))
     if settings.preconditioner == "jacobi":
@@ -417,6 +427,17 @@ def modulus_report(net: Network, settings: CGSettings = CGSettings()) -> dict:
     ratios ``G_D/G_S`` and ``G_D/G_M``, and each network stretched alone
     (``G_S_alone``, ``G_M_alone``). For a single network: its ``G``. Each entry records whether
     its CG solve converged.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> report = modulus_report(ring)          # all bonds sacrificial: a single network
+        >>> round(report["G"], 9), report["cg_converged"]
+        (0.333333333, {'full': True})
     """
     kinds = set(int(k) for k in jnp.unique(net.kind[net.active]))
     out = {}

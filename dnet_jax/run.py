@@ -130,7 +130,21 @@ def load_run(path) -> Run:
 
 def new_breaks(prev_intact, state, event_index: int) -> dict:
     """The rows of ``breaks`` for the bonds intact in ``prev_intact`` and broken in
-    ``state`` (a `StretchState` after event ``event_index``)."""
+    ``state`` (a `StretchState` after event ``event_index``).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes.stretch import initial_state
+        >>> state = initial_state(ring.with_intact(np.array([True, False, True])))
+        >>> rows = new_breaks(np.ones(3, bool), state, event_index=4)
+        >>> rows["bond"].tolist(), rows["event"].tolist(), rows["kind"].tolist()
+        ([1], [4], [0])
+    """
     intact = np.asarray(state.network.intact)
     new = np.flatnonzero(np.asarray(prev_intact) & ~intact)
     return {"event": np.full(new.size, event_index, np.int64), "bond": new.astype(np.int64),

@@ -482,6 +482,22 @@ def resume(path, protocol_cls):
 
     Returns ``(writer, state, protocol)``; events after the checkpoint are dropped (they are
     recomputed identically).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> import os, tempfile
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> _ = stretch_to_file(ring, StretchProtocol(d_eps=0.05, max_strain=0.5), path)
+        >>> writer, state, protocol = resume(path, StretchProtocol)   # from the last checkpoint
+        >>> round(float(state.eps), 6), protocol.d_eps
+        (0.25, 0.05)
+        >>> writer.close()
     """
     from .scenes.stretch import StretchState
 

@@ -44,6 +44,7 @@ def _spec_from_args(args):
 
 
 def cmd_generate(args) -> int:
+    """``dnet generate``: build a network from its spec and save it (HDF5)."""
     spec = _spec_from_args(args)
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
         raise UsageError(f"-o/--output must end in .h5 or .hdf5, got {args.output!r}")
@@ -67,6 +68,29 @@ def cmd_generate(args) -> int:
 
 
 def cmd_info(args) -> int:
+    """``dnet info``: sizes, coordination and rattlers of a network file.
+
+    Examples:
+        >>> import contextlib, io, json, os, tempfile
+        >>> import numpy as np
+        >>> from dnet_jax import io as dio
+        >>> from dnet_jax.cli import main
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> folder = tempfile.mkdtemp()
+        >>> path = os.path.join(folder, "ring.h5")
+        >>> dio.save_network(path, ring)
+        >>> def run(args):                          # the command's exit status and printed JSON
+        ...     out = io.StringIO()
+        ...     with contextlib.redirect_stdout(out):
+        ...         rc = main(args)
+        ...     return rc, out.getvalue()
+
+        >>> rc, out = run(["info", path, "--json"])
+        >>> rc, json.loads(out)["bonds"], json.loads(out)["z_s"]
+        (0, 3, 2.0)
+    """
     _setup_jax()
     net, meta = _read(args.network_file)
     info = _info_dict(net, meta)
@@ -75,6 +99,30 @@ def cmd_info(args) -> int:
 
 
 def cmd_modulus(args) -> int:
+    """``dnet modulus``: the linear-response moduli of a network file (relaxed first if
+    it is not at force balance).
+
+    Examples:
+        >>> import contextlib, io, json, os, tempfile
+        >>> import numpy as np
+        >>> from dnet_jax import io as dio
+        >>> from dnet_jax.cli import main
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> folder = tempfile.mkdtemp()
+        >>> path = os.path.join(folder, "ring.h5")
+        >>> dio.save_network(path, ring)
+        >>> def run(args):                          # the command's exit status and printed JSON
+        ...     out = io.StringIO()
+        ...     with contextlib.redirect_stdout(out):
+        ...         rc = main(args)
+        ...     return rc, out.getvalue()
+
+        >>> rc, out = run(["modulus", path, "--json"])
+        >>> rc, round(json.loads(out)["G"], 9)          # mu / L for a ring along y
+        (0, 0.333333333)
+    """
     _setup_jax()
     from ..response import CGSettings, equilibrate, modulus_report
     if not (0 < args.cg_rtol < 1):
@@ -91,6 +139,29 @@ def cmd_modulus(args) -> int:
 
 
 def cmd_convert(args) -> int:
+    """``dnet convert``: a network file to another format (HDF5, BinV2, LAMMPS data).
+
+    Examples:
+        >>> import contextlib, io, json, os, tempfile
+        >>> import numpy as np
+        >>> from dnet_jax import io as dio
+        >>> from dnet_jax.cli import main
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> folder = tempfile.mkdtemp()
+        >>> path = os.path.join(folder, "ring.h5")
+        >>> dio.save_network(path, ring)
+        >>> def run(args):                          # the command's exit status and printed JSON
+        ...     out = io.StringIO()
+        ...     with contextlib.redirect_stdout(out):
+        ...         rc = main(args)
+        ...     return rc, out.getvalue()
+
+        >>> rc, out = run(["convert", path, os.path.join(folder, "ring.bin")])
+        >>> rc, dio.read_binv2(os.path.join(folder, "ring.bin")).n_bonds
+        (0, 3)
+    """
     out_ext = os.path.splitext(args.output)[1].lower()
     if out_ext not in (".h5", ".hdf5", ".bin", ".data"):
         raise UsageError(f"OUT must end in .h5, .bin or .data, got {args.output!r}")
@@ -129,6 +200,7 @@ def plot_run(path, stem) -> list[str]:
 
 
 def cmd_plot(args) -> int:
+    """``dnet plot``: draw a network file, or a run file's curves and snapshots."""
     if os.path.splitext(args.output)[1].lower() not in (".png", ".pdf", ".svg"):
         raise UsageError(f"-o/--output must end in .png, .pdf or .svg, got {args.output!r}")
     _setup_jax()
@@ -180,6 +252,7 @@ def _protocol_from_args(args):
 
 
 def cmd_stretch(args) -> int:
+    """``dnet stretch``: stretch a network to failure into a run file (or resume one)."""
     given, protocol = _protocol_from_args(args)
     strains = sorted(set(args.snapshot_strain or []))
     if any(not 0 < x <= protocol.max_strain for x in strains):
@@ -303,6 +376,7 @@ def _sweep_definition(args):
 
 
 def cmd_sweep(args) -> int:
+    """``dnet sweep``: run a grid of networks and protocols into a sweep directory."""
     from .. import sweep, workers
     from ..io import spec_dict
     grid, fixed, seeds, protocol = _sweep_definition(args)
@@ -338,6 +412,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_propagator(args) -> int:
+    """``dnet propagator``: the stress propagator of one broken sacrificial bond."""
     from ..propagator import PropagatorSettings
     try:
         settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,

@@ -420,6 +420,19 @@ def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool =
     ``(new_state, event, warm)`` is returned. CHOLMOD's factors are freed when memory calls
     for it (`factor.release_factors`), which invalidates every factor: only where no ``warm``
     is carried in.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> state, event = advance_host(initial_state(ring), StretchProtocol(d_eps=0.05,
+        ...                                                                   max_strain=0.5))[:2]
+        >>> round(float(event.eps), 12), bool(event.psd_retry)
+        (0.05, False)
     """
     if batched:
         step = lambda st, p, w: (*advance_batch(st, p), None)
