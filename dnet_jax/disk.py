@@ -62,7 +62,17 @@ def quiet_h5py_deallocs():
     """Hold back the reports of h5py objects whose release fails: on a full disk HDF5 tries
     to flush each released object of the file, and h5py (Cython) prints a traceback per
     object through ``sys.excepthook`` and ``sys.unraisablehook``. The failure itself is
-    reported once, by the caller; every other report still shows."""
+    reported once, by the caller; every other report still shows.
+
+    Examples:
+        >>> import sys
+        >>> hooks = sys.excepthook, sys.unraisablehook
+        >>> with quiet_h5py_deallocs():
+        ...     (sys.excepthook, sys.unraisablehook) != hooks     # filtering hooks installed
+        True
+        >>> (sys.excepthook, sys.unraisablehook) == hooks        # and restored
+        True
+    """
     excepthook, unraisablehook = sys.excepthook, sys.unraisablehook
 
     def quiet_except(kind, value, tb):
@@ -138,6 +148,16 @@ def abandon(f) -> None:
     where it crashes), so its descriptor is first pointed at an anonymous in-memory file,
     which takes those writes. What is on disk stays as the last completed write left it
     (like a kill at that moment). Nothing is raised.
+
+    Examples:
+        >>> import h5py, os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "f.h5")
+        >>> f = h5py.File(path, "w")
+        >>> f["x"] = [1.0]
+        >>> f.flush()                            # (what was never flushed is not kept)
+        >>> abandon(f)                           # closed, nothing raised
+        >>> bool(f.id.valid), h5py.File(path, "r")["x"][()].tolist()
+        (False, [1.0])
     """
     with contextlib.suppress(OSError, RuntimeError, ValueError, AttributeError):
         fd = f.id.get_vfd_handle()

@@ -86,7 +86,12 @@ def atomic_path(path: str):
 
 
 def provenance() -> dict:
-    """Versions and creation time (UTC, ISO 8601) stored with every file written."""
+    """Versions and creation time (UTC, ISO 8601) stored with every file written.
+
+    Examples:
+        >>> sorted(provenance())
+        ['created', 'dnet_jax_version', 'jax_version']
+    """
     return {"dnet_jax_version": __version__, "jax_version": jax.__version__,
             "created": datetime.datetime.now(datetime.timezone.utc).isoformat()}
 
@@ -135,6 +140,21 @@ def write_network_group(group: h5py.Group, net: Network, spec=None, report=None)
 
 
 def read_network_group(group: h5py.Group) -> Network:
+    """The network stored in an open HDF5 group (:func:`write_network_group`'s layout).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+
+        >>> import h5py, os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.h5")
+        >>> save_network(path, net)
+        >>> with h5py.File(path, "r") as f:
+        ...     read_network_group(f["network"]).n_bonds
+        1
+    """
     if group.attrs.get("schema") != SCHEMA:
         raise NetworkFileError(f"unknown network schema {group.attrs.get('schema')!r} "
                                f"(expected {SCHEMA!r})")

@@ -278,6 +278,15 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
     the one ``x`` where the table has them at one (a single matrix network's failure stress
     grows with ``M`` in units of ``mu_s``: shorter bonds); one per ``hue`` value where they
     have several (the single matrix network of each ``lam_m``).
+
+    Examples:
+        >>> rows = [{"network": "double", "M": M, "lam_m": 3.0, "seed": s, "status": "done",
+        ...          "eps_star": e, "sigma_star": 2 * e, "G_S / G": 0.5}
+        ...         for M, s, e in [(2, 0, 1.0), (2, 1, 1.2), (3, 0, 1.5), (3, 1, 1.7)]]
+
+        >>> ax = failure_vs(rows, x="M", y="eps_star")   # one curve per lam_m, seed means
+        >>> len(ax.lines) >= 1, ax.get_xlabel()
+        (True, '$M$')
     """
     from .analysis import UNUSED_PARAMETERS, seed_means
 
@@ -321,7 +330,17 @@ def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
     ``Sigma*`` and the sacrificial share of the modulus ``G_S / G_D`` (double networks; the
     table's ``G_S / G``) against ``x``, one curve per ``hue`` value (:func:`failure_vs`); the
     share is one curve where ``hue`` is a threshold (the modulus does not depend on it).
-    ``axes``: three axes (default: a new 1 x 3 figure). Returns the axes."""
+    ``axes``: three axes (default: a new 1 x 3 figure). Returns the axes.
+
+    Examples:
+        >>> rows = [{"network": "double", "M": M, "lam_m": 3.0, "seed": s, "status": "done",
+        ...          "eps_star": e, "sigma_star": 2 * e, "G_S / G": 0.5}
+        ...         for M, s, e in [(2, 0, 1.0), (2, 1, 1.2), (3, 0, 1.5), (3, 1, 1.7)]]
+
+        >>> axes = failure_panels(rows)                  # eps*, Sigma*, G_S / G_D against M
+        >>> len(axes)
+        3
+    """
     from .analysis import with_modulus_share
 
     if axes is None:
@@ -370,7 +389,23 @@ def run_figures(run, title: str | None = None) -> dict:
     """Every figure of one run (`run.Run`), each on its own new axes: ``"stress_strain"`` (the
     curve with its parts and failure point), one per snapshot (``"peak"``, ``"end"``, requested
     strains: the intact network in its strained box) and ``"cascades"`` (bonds broken per
-    event). Returns name -> axes, in that order (what ``dnet plot run.h5`` saves)."""
+    event). Returns name -> axes, in that order (what ``dnet plot run.h5`` saves).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.run import Recorder
+        >>> from dnet_jax.scenes import StretchProtocol, stretch
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)
+        >>> recorder = Recorder(ring, protocol)
+        >>> _ = stretch(ring, protocol, callback=recorder)
+        >>> sorted(run_figures(recorder.run()))
+        ['cascades', 'end', 'peak', 'stress_strain']
+    """
     from .energy import strained_box
 
     ev = run.events

@@ -162,7 +162,20 @@ def geometry_id(spec: dict) -> str:
 def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
     """Create or extend the sweep in ``out_dir``; returns the manifest (``points``: id ->
     spec, old and new). Raises :class:`SweepError`, writing nothing, if the directory holds
-    something else or a sweep with another protocol."""
+    something else or a sweep with another protocol.
+
+    Examples:
+        >>> import os, tempfile
+        >>> out = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> points = grid_points({"mu_m": [0.1, 0.2]}, [0], base={"n_matrix": 400})
+        >>> manifest = open_sweep(out, {"d_eps": 1e-3}, points)
+        >>> len(manifest["points"]), sorted(os.listdir(out))[:1]
+        (2, ['manifest.json'])
+        >>> open_sweep(out, {"d_eps": 5e-3}, points)
+        Traceback (most recent call last):
+        ...
+        dnet_jax.sweep.SweepError: ...
+    """
     path = os.path.join(out_dir, "manifest.json")
     if os.path.exists(path):
         try:

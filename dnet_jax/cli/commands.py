@@ -200,7 +200,24 @@ def plot_run(path, stem) -> list[str]:
 
 
 def cmd_plot(args) -> int:
-    """``dnet plot``: draw a network file, or a run file's curves and snapshots."""
+    """``dnet plot``: draw a network file, or a run file's curves and snapshots.
+
+    Examples:
+        >>> import contextlib, io, os, tempfile
+        >>> import numpy as np
+        >>> from dnet_jax import io as dio
+        >>> from dnet_jax.cli import main
+        >>> from dnet_jax.network import make_network
+        >>> folder = tempfile.mkdtemp()
+        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]], l0=0.6,
+        ...                    mu=1.0, lam=0.5, kind=0)
+        >>> src, png = os.path.join(folder, "net.h5"), os.path.join(folder, "net.png")
+        >>> dio.save_network(src, net)
+        >>> with contextlib.redirect_stdout(io.StringIO()):
+        ...     rc = main(["plot", src, "-o", png])
+        >>> rc, os.path.exists(png)
+        (0, True)
+    """
     if os.path.splitext(args.output)[1].lower() not in (".png", ".pdf", ".svg"):
         raise UsageError(f"-o/--output must end in .png, .pdf or .svg, got {args.output!r}")
     _setup_jax()
