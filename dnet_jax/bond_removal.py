@@ -187,7 +187,19 @@ def stiffness_lu(net: Network, regularisation: float = 1e-10):
     ``regularisation`` times its mean diagonal, which lifts the zero modes (translations,
     rattlers, padding). Right-hand sides orthogonal to them (dipoles on well-connected nodes,
     affine forces) change by about ``regularisation``. One factorisation serves every solve
-    with the same network (:func:`removal_propagators_direct`, the strain response)."""
+    with the same network (:func:`removal_propagators_direct`, the strain response).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> lu = stiffness_lu(ring)              # SciPy SuperLU of K + 1e-10 <diag K> I
+        >>> lu.shape
+        (6, 6)
+    """
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
@@ -201,6 +213,16 @@ def removal_propagators_direct(net: Network, origins, lu=None):
     ``lu`` if given) instead of CG. Host-side and not differentiable; the CG version is the one
     to jit, vmap and differentiate. Returns the change of every bond's tension per unit
     ``T0``, shape ``(o, b)``, as a NumPy array.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> (np.asarray(removal_propagators_direct(ring, np.array([0]))) + 0.0).round(9).tolist()
+        [[-1.0, -1.0, -1.0]]
     """
     import numpy as np
 

@@ -54,6 +54,16 @@ def matrix_features(net: Network) -> Float[Array, "b 2"]:
     optimiser make the matrix soft along the stretch only: the matrix alone then has almost
     no modulus in that one direction and any stiffness ratio blows up (observed: gains of
     -160 to +130 on verification networks), a design that is not stiffer in any useful sense.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> np.asarray(matrix_features(ring)).tolist()     # no matrix bonds: all zero
+        [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]
     """
     b = np.asarray(net.bonds)
     in_s = np.asarray(net.in_sacrificial)

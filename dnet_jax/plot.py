@@ -363,7 +363,25 @@ def fig2(single_s, single_m, double, axes=None, title: str | None = None):
     left, the single sacrificial (red) and single matrix (blue) networks; right, the double
     network (black) with its sacrificial (dashed) and matrix (dotted) parts of ``Sigma_yy``;
     failure points (the stress maxima) circled. ``axes``: two axes (default: a new 1 x 2
-    figure). Returns the axes."""
+    figure). Returns the axes.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.run import Recorder
+        >>> from dnet_jax.scenes import StretchProtocol, stretch
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)
+        >>> recorder = Recorder(ring, protocol)
+        >>> _ = stretch(ring, protocol, callback=recorder)
+        >>> run = recorder.run()                   # (the same run three times, for the layout)
+        >>> axes = fig2(run, run, run)
+        >>> len(axes)
+        2
+    """
     if axes is None:
         import matplotlib.pyplot as plt
         _, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)

@@ -88,7 +88,19 @@ class PropagatorSettings(eqx.Module):
 
 def prestrained_state(net: Network, eps0: float, force_tol: float = 1e-11):
     """Relax ``net`` at strain ``eps0`` (FIRE, then Newton to round-off); returns
-    ``(positions, box)``."""
+    ``(positions, box)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> positions, box = prestrained_state(ring, 1e-3)
+        >>> np.asarray(box).round(6).tolist()              # diag(L / (1 + eps0), L (1 + eps0))
+        [[2.997003, 0.0], [0.0, 3.003]]
+    """
     box = strained_box(net.box, eps0)
     r = jax.jit(relax)(net, box, None, FireSettings(force_tol=force_tol, max_steps=1_000_000))
     s, _ = newton_polish(net, r.positions, box)
@@ -184,7 +196,20 @@ def _changes_nonlinear(net, origins, settings):
 def square_indices(net: Network, positions, box, origins, half_width: int):
     """Grid-square indices ``(ix, iy)``, shape ``(o, b)`` each, of every bond's midpoint
     relative to each origin's midpoint (minimum image, real units, squares of side 1,
-    ``0 .. 2 half_width``; the origin's square is ``(half_width, half_width)``)."""
+    ``0 .. 2 half_width``; the origin's square is ``(half_width, half_width)``).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.energy import strained_box
+        >>> ix, iy = square_indices(ring, ring.positions, ring.box, np.array([0]), half_width=2)
+        >>> ix.tolist(), iy.tolist()      # the origin's square (2, 2); the others one up, one down
+        ([[2, 2, 2]], [[2, 3, 1]])
+    """
     sf = np.asarray(positions)
     b = np.asarray(net.bonds)
     d = sf[b[:, 1]] - sf[b[:, 0]]
@@ -197,7 +222,19 @@ def square_indices(net: Network, positions, box, origins, half_width: int):
 
 def choose_origins(net: Network, positions, box, settings: PropagatorSettings) -> np.ndarray:
     """``settings.n_origins`` origin bonds drawn (seeded, without replacement, sorted) from
-    :func:`origin_candidates` at the pre-strained state ``(positions, box)``."""
+    :func:`origin_candidates` at the pre-strained state ``(positions, box)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> positions, box = prestrained_state(ring, 1e-3)
+        >>> choose_origins(ring, positions, box, PropagatorSettings(n_origins=2)).tolist()
+        [1, 2]
+    """
     cand = origin_candidates(net, positions, box, settings.max_angle)
     if cand.size == 0:
         raise ValueError("no origin bond: no tensed sacrificial bond within max_angle of y")
@@ -218,6 +255,19 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
     normalised by the origin's ``sigma_sb``; the origin bond itself excluded), their standard
     errors over origins, the ``y = 0`` profiles, ``n_origins``, ``origins`` (bond indices),
     ``converged`` and the settings' values.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> out = propagator(ring, PropagatorSettings(n_origins=3, half_width=2))
+        >>> out["n_origins"], out["x"].tolist()
+        (3, [-2.0, -1.0, 0.0, 1.0, 2.0])
+        >>> out["dsigma_sb"][[1, 3], 2].round(6).tolist()   # cut the ring: the others lose it all
+        [-1.0, -1.0]
     """
     lu = stiffness_lu(net) if settings.solver == "direct" else None
     s, box = (linear_prestrain_direct(net, settings.eps0, lu) if lu is not None

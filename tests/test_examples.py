@@ -25,8 +25,9 @@ def _modules_with_examples():
 
 MODULES = _modules_with_examples()
 # modules whose examples compile large programs (the implicit-gradient example: FIRE, Newton
-# and CG, forward and backward, 10 s): in the slow suite, to keep the default one under 4 min
-SLOW = {"dnet_jax.implicit"}
+# and CG, forward and backward, 10 s; the propagator's: FIRE, Newton and the sparse response,
+# 7 s): in the slow suite, to keep the default one under 4 min
+SLOW = {"dnet_jax.implicit", "dnet_jax.propagator"}
 
 
 def test_the_package_has_examples():

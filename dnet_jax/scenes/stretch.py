@@ -235,7 +235,21 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     preconditioner, `factor.Preconditioner`, in use at the end of the event), so that the next
     event can start from it instead of a new factorisation. Returns
     ``(new_state, event, warm)``. FIRE: ``warm`` is None. Newton: a preconditioner, where
-    `factor.empty` (no factor) starts afresh."""
+    `factor.empty` (no factor) starts afresh.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> state, event, warm = advance_warm(initial_state(ring),
+        ...                                   StretchProtocol(d_eps=0.05, max_strain=0.5))
+        >>> round(float(event.eps), 12), warm is None       # FIRE carries nothing
+        (0.05, True)
+    """
     net, s_acc, eps0 = state.network, state.positions, state.eps
     relaxer = protocol.relaxer
     newton = protocol.minimiser == "newton"
