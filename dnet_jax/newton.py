@@ -237,6 +237,20 @@ def relax(net: Network, box, positions=None, settings: NewtonSettings = NewtonSe
         A `RelaxResult`: ``steps`` counts Newton iterations (plus FIRE steps of a fallback),
         ``solves`` and ``factorizations`` the sparse work, ``indefinite`` the iterations that
         met negative curvature, ``fallback`` whether FIRE had to finish. Jit-compatible.
+
+    Examples:
+        >>> import jax, numpy as np
+        >>> jax.config.update("jax_enable_x64", True)
+        >>> from dnet_jax.energy import bond_strains, strained_box
+        >>> from dnet_jax.network import make_network
+        >>> pos = np.array([[0.5, 0.125], [0.5, 0.3], [0.5, 0.625], [0.5, 0.875]])
+        >>> net = make_network(pos, 4 * np.eye(2), [[0, 1], [1, 2], [2, 3], [3, 0]],
+        ...                    1.0, 1.0, 10.0, 0)
+        >>> box = strained_box(net.box, 0.1)            # a chain of 4 springs, node 1 displaced
+
+        >>> res = relax(net, box, settings=NewtonSettings(force_tol=1e-12))
+        >>> bool(res.converged), np.asarray(bond_strains(net, res.positions, box)).round(6).tolist()
+        (True, [0.1, 0.1, 0.1, 0.1])
     """
     return relax_warm(net, box, positions, None, settings)[0]
 

@@ -309,7 +309,22 @@ _newton_refine_jit = jax.jit(newton_refine, static_argnums=(3, 4))
 
 def newton_polish(net: Network, positions, box, iterations: int = 5,
                   settings: CGSettings = CGSettings(rtol=1e-6)):
-    """:func:`newton_refine`, jitted, with 5 steps by default (for host-side callers)."""
+    """:func:`newton_refine`, jitted, with 5 steps by default (for host-side callers).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
+        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
+        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.energy import real_forces, strained_box
+        >>> box = strained_box(ring.box, 0.1)
+        >>> near = ring.positions + np.array([[0.0, 1e-4], [0.0, 0.0], [0.0, 0.0]])   # off by 3e-4
+        >>> s, rms = newton_polish(ring, near, box)        # (positions, rms force)
+        >>> float(rms) < 1e-12, float(np.abs(np.asarray(real_forces(ring, s, box))).max()) < 1e-12
+        (True, True)
+    """
     return _newton_refine_jit(net, positions, box, iterations, settings)
 
 
