@@ -40,6 +40,11 @@ import contextlib
 import os
 import sys
 
+try:
+    import resource
+except ImportError:  # pragma: no cover (not POSIX)
+    resource = None
+
 
 def first_line(e: BaseException) -> str:
     """The first line of an exception's message (HDF5's run over several).
@@ -107,13 +112,10 @@ def room(f) -> int:
     st = os.fstat(fd)
     vfs = os.fstatvfs(fd)
     room = vfs.f_bavail * vfs.f_frsize - max(0, allocated - st.st_size)
-    try:
-        import resource
+    if resource is not None:
         soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
         if soft != resource.RLIM_INFINITY:
             room = min(room, soft - allocated)
-    except ImportError:  # pragma: no cover (not POSIX)
-        pass
     return int(room)
 
 
@@ -129,10 +131,9 @@ def file_size_unlimited():
         True
     """
     try:
-        import resource
         limits = resource.getrlimit(resource.RLIMIT_FSIZE)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limits[1], limits[1]))
-    except (ImportError, OSError, ValueError):
+    except (AttributeError, OSError, ValueError):  # (AttributeError: no resource module)
         yield
         return
     try:

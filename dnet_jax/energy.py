@@ -31,7 +31,7 @@ from ._jax_md import space
 from ._jax_md import util as jmd_util
 from jaxtyping import Array, Float
 
-from .network import MATRIX, SACRIFICIAL, Network
+from .network import MATRIX, SACRIFICIAL, Network, reference_separations
 
 
 def strained_box(box0: Float[Array, "2 2"], eps) -> Float[Array, "2 2"]:
@@ -102,7 +102,7 @@ def energy_fn(net: Network, box, bond_mask=None):
         raw = positions[net.bonds[:, 0]] - positions[net.bonds[:, 1]]
         d = space.periodic_displacement(1.0, raw)
         # ... moved to the bond's reference image (a zero shift changes nothing, bit for bit)
-        d = space.transform(box, d + _shifts(raw, -_reference_separations(net)))
+        d = space.transform(box, d + _shifts(raw, -reference_separations(net)))
         if perturbation is not None:
             d = space.raw_transform(perturbation, d)
         dr = space.distance(d)
@@ -140,13 +140,7 @@ def image_shifts(net: Network, positions) -> Float[Array, "b 2"]:
         [[1.2, 0.0]]
     """
     d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
-    return _shifts(d, _reference_separations(net))
-
-
-def _reference_separations(net: Network):
-    """Minimum-image fractional separations ``s_j - s_i`` in the reference positions."""
-    ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
-    return jax.lax.stop_gradient(ref - jnp.round(ref))
+    return _shifts(d, reference_separations(net))
 
 
 def _shifts(d, ref):
@@ -207,7 +201,7 @@ def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
         [[0.0, 0.66]]
     """
     d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
-    return space.transform(box, d - jnp.round(d) + _shifts(d, _reference_separations(net)))
+    return space.transform(box, d - jnp.round(d) + _shifts(d, reference_separations(net)))
 
 
 def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:

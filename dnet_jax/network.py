@@ -386,8 +386,23 @@ def max_fractional_extent(net: Network, positions=None) -> Array:
         0.3
     """
     s = net.positions if positions is None else positions
-    ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
-    ref = ref - jnp.round(ref)
+    ref = reference_separations(net)
     d = s[net.bonds[:, 1]] - s[net.bonds[:, 0]]
     d = d - jnp.round(d - ref) - ref
     return jnp.max(jnp.where(net.active[:, None], jnp.abs(d), 0.0))
+
+
+def reference_separations(net: Network) -> Array:
+    """Minimum-image fractional separations ``s_j - s_i`` of the bonds in the reference
+    positions ``net.positions``, shape ``(b, 2)``: what fixes each bond's periodic image
+    (`dnet_jax.energy.image_shifts`). No derivative flows through them.
+
+    Examples:
+        >>> import numpy as np
+        >>> net = make_network([[0.1, 0.5], [0.9, 0.5]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.4, mu=1.0, lam=0.5, kind=0)    # across the boundary
+        >>> np.asarray(reference_separations(net)).round(6).tolist()
+        [[-0.2, 0.0]]
+    """
+    ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
+    return jax.lax.stop_gradient(ref - jnp.round(ref))

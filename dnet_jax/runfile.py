@@ -204,7 +204,7 @@ class RunWriter:
                 f"{self.path}: no room for the run file to grow ({room} bytes left, a write "
                 f"needs {ROOM}); its last checkpoint is kept: continue with --resume once "
                 f"there is space")
-            self._abandon()
+            disk.abandon(self.f)
             raise self.failed
         with disk.quiet_h5py_deallocs():
             try:
@@ -217,7 +217,7 @@ class RunWriter:
                 traceback.clear_frames(e.__traceback__)  # release the failed objects here
                 del e
                 gc.collect()
-                self._abandon()
+                disk.abandon(self.f)
         raise self.failed
 
     def write(self, state, event, wall_s=0.0):
@@ -287,23 +287,12 @@ class RunWriter:
                 _put_snapshot(self.f["snapshots/end"], *self._last)
 
     def close(self):
-        """Checkpoint and close; after a failed write only release the file (writing more
-        could overwrite the stamped checkpoint with a torn one)."""
+        """Checkpoint and close. After a failed write `_guard` has already closed the file
+        without writing to it again (writing more could tear the stamped checkpoint)."""
         if self.failed is None:
-            try:
-                self.checkpoint()
-            finally:
-                self._release()
-        else:
-            self._release()
-
-    def _release(self):
-        with contextlib.suppress(OSError, RuntimeError):
+            self.checkpoint()
+        if self.failed is None:
             self.f.close()
-
-    def _abandon(self):
-        """Close the file without writing to it again (`disk.abandon`)."""
-        disk.abandon(self.f)
 
     def __enter__(self):
         return self
