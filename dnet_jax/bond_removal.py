@@ -99,9 +99,8 @@ def stiffness_hvp(net: Network, positions, box):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> kv = stiffness_hvp(net, net.positions, net.box)
         >>> (np.asarray(kv(np.array([[0.0, 1.0], [0.0, 0.0]]))) + 0.0).round(6).tolist()
@@ -155,9 +154,8 @@ def stiffness_matrix(net: Network, positions=None, box=None):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> K = stiffness_matrix(net)                  # dof 2 * node + axis; k = 1 / 0.6 along y
         >>> K.shape, K.toarray()[1].round(6).tolist()
@@ -191,10 +189,8 @@ def stiffness_lu(net: Network, regularisation: float = 1e-10):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> lu = stiffness_lu(ring)              # SciPy SuperLU of K + 1e-10 <diag K> I
         >>> lu.shape
@@ -216,10 +212,8 @@ def removal_propagators_direct(net: Network, origins, lu=None):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> (np.asarray(removal_propagators_direct(ring, np.array([0]))) + 0.0).round(9).tolist()
         [[-1.0, -1.0, -1.0]]

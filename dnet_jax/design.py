@@ -57,10 +57,8 @@ def matrix_features(net: Network) -> Float[Array, "b 2"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> np.asarray(matrix_features(ring)).tolist()     # no matrix bonds: all zero
         [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]

@@ -53,9 +53,8 @@ def spring_constants(net: Network) -> Float[Array, " b"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> np.asarray(spring_constants(net)).round(6).tolist()         # mu / l0
         [1.666667]
@@ -83,9 +82,8 @@ def energy_fn(net: Network, box, bond_mask=None):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> e = energy_fn(net, strained_box(net.box, 0.1))     # 10 % stretch: l = 0.66
         >>> round(float(e(net.positions)), 12)                 # (1/2)(1 / 0.6)(0.06)**2
@@ -175,9 +173,8 @@ def real_forces(net: Network, positions, box) -> Float[Array, "n 2"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> f = real_forces(net, net.positions, strained_box(net.box, 0.1))
         >>> (np.asarray(f) + 0.0).round(12).tolist()   # tension 0.1 pulls the nodes together
@@ -192,9 +189,8 @@ def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> box = strained_box(net.box, 0.1)
         >>> np.asarray(bond_vectors(net, net.positions, box)).round(12).tolist()
@@ -209,9 +205,8 @@ def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> box = strained_box(net.box, 0.1)
         >>> np.asarray(bond_lengths(net, net.positions, box)).round(12).tolist()
@@ -269,9 +264,8 @@ def bond_stress_contributions(net: Network, positions, box) -> Float[Array, "b 2
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> c = bond_stress_contributions(net, net.positions, strained_box(net.box, 0.1))
         >>> np.asarray(c).round(12).tolist()     # T l / A = 0.1 * 0.66 / 4 along yy
@@ -292,9 +286,8 @@ def stress(net: Network, positions, box) -> dict:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> s = stress(net, net.positions, strained_box(net.box, 0.1))
         >>> sorted(s), np.asarray(s["total"]).round(12).tolist()

@@ -231,9 +231,8 @@ def empty(net: Network, positions, rank: int = 0) -> Preconditioner:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> pc = empty(net, net.positions, rank=4)   # the shapes of a factor, without one
         >>> bool(pc.valid), pc.w.shape

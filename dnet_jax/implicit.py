@@ -108,10 +108,8 @@ def with_stiffness(net: Network, mu_m=None, mu_s=None, field=None) -> Network:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> np.asarray(with_stiffness(ring, mu_s=2.0).mu).tolist()    # every bond sacrificial
         [2.0, 2.0, 2.0]
@@ -134,10 +132,8 @@ def relaxed_stress(net: Network, eps, positions=None,
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> import jax
         >>> sigma, rms = relaxed_stress(ring, 0.1)   # 3 T l / A = 3 (0.1)(1.1) / 9

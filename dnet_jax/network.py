@@ -52,9 +52,8 @@ class Network(eqx.Module):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> net.n_nodes, net.n_bonds, net.positions.shape, np.asarray(net.kind).tolist()
         (2, 1, (2, 2), [0])
@@ -267,9 +266,8 @@ def pad(net: Network, n_nodes: int, n_bonds: int) -> Network:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> p = pad(net, n_nodes=4, n_bonds=3)
         >>> p.positions.shape, np.asarray(p.node_valid).tolist(), np.asarray(p.bond_valid).tolist()
@@ -299,9 +297,8 @@ def stack(nets: list[Network]) -> Network:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> batch = stack([net, pad(net, 3, 2)])      # padded to the larger, then stacked
         >>> batch.positions.shape, batch.bonds.shape
@@ -318,9 +315,8 @@ def unpad(net: Network) -> Network:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> back = unpad(pad(net, n_nodes=4, n_bonds=3))
         >>> back.positions.shape, back.bonds.shape

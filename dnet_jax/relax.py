@@ -194,9 +194,8 @@ def force_norms(net: Network, forces) -> tuple[Array, Array]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> rms, biggest = force_norms(net, np.array([[0.0, 0.1], [0.0, -0.1]]))
         >>> round(float(rms), 12), round(float(biggest), 12)
@@ -222,12 +221,12 @@ def stability_mass(net: Network, positions, box, dt_max: float):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> float(stability_mass(net, net.positions, net.box, dt_max=0.4))   # soft: no cap
         1.0
+        >>> from dnet_jax.network import make_network
         >>> stiff = make_network(net.positions, net.box, net.bonds, l0=0.6, mu=100.0, lam=0.5,
         ...                      kind=0)
         >>> round(float(stability_mass(stiff, net.positions, net.box, dt_max=0.4)), 3)

@@ -124,9 +124,8 @@ def hvp_fn(net: Network, positions, box):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> hv = hvp_fn(net, net.positions, net.box)
         >>> (np.asarray(hv(np.array([[0.0, 1.0], [0.0, 0.0]]))) + 0.0).round(6).tolist()
@@ -143,9 +142,8 @@ def block_jacobi(net: Network, positions, box) -> Float[Array, "n 2 2"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> (np.asarray(block_jacobi(net, net.positions, net.box)) + 0.0).round(6).tolist()
         [[[0.0, 0.0], [0.0, 0.6]], [[0.0, 0.0], [0.0, 0.6]]]
@@ -185,9 +183,8 @@ def preconditioner(net: Network, positions, box, settings: CGSettings = CGSettin
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> apply = preconditioner(net, net.positions, net.box)     # block Jacobi
         >>> (np.asarray(apply(np.array([[1.0, 1.0], [0.0, 1.0]]))) + 0.0).round(6).tolist()
@@ -313,10 +310,8 @@ def newton_polish(net: Network, positions, box, iterations: int = 5,
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> from dnet_jax.energy import real_forces, strained_box
         >>> box = strained_box(ring.box, 0.1)
@@ -363,9 +358,8 @@ def affine_force(net: Network, positions=None, eps0=0.0) -> Float[Array, "n 2"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> (np.asarray(affine_force(net)) + 0.0).round(6).tolist()  # k l0 on each end, inwards
         [[0.0, 1.0], [0.0, -1.0]]
@@ -387,10 +381,8 @@ def strain_response(net: Network, positions=None, eps0=0.0,
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> r = strain_response(ring)          # a uniform ring stretches affinely: du/deps = 0
         >>> bool(r.converged), float(np.abs(np.asarray(r.x)).max()) < 1e-15
@@ -445,10 +437,8 @@ def modulus_report(net: Network, settings: CGSettings = CGSettings()) -> dict:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> report = modulus_report(ring)          # all bonds sacrificial: a single network
         >>> round(report["G"], 9), report["cg_converged"]

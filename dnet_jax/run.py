@@ -134,10 +134,8 @@ def new_breaks(prev_intact, state, event_index: int) -> dict:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> from dnet_jax.scenes.stretch import initial_state
         >>> state = initial_state(ring.with_intact(np.array([True, False, True])))
@@ -159,10 +157,8 @@ class Recorder:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> from dnet_jax.scenes import StretchProtocol
         >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
@@ -251,10 +247,8 @@ def summarise(run: Run) -> dict:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> from dnet_jax.scenes import StretchProtocol
         >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
@@ -300,10 +294,8 @@ def stop_reason(run: Run) -> str:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0,
-        ...                     lam=[0.5, 0.2, 0.5], kind=0)       # a ring of 3 along y, one weak
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> from dnet_jax.scenes import StretchProtocol
         >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps

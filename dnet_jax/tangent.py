@@ -56,9 +56,8 @@ def bond_blocks(net: Network, positions, box, psd: bool = False,
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> from dnet_jax.energy import strained_box
         >>> np.asarray(bond_blocks(net, net.positions, net.box)).round(6).tolist()   # k e e^T
@@ -90,9 +89,8 @@ def coo_pattern(net: Network) -> tuple[Int[Array, " nnz"], Int[Array, " nnz"]]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> rows, cols = coo_pattern(net)
         >>> len(rows)                              # 10 per bond + 2 per node
@@ -133,9 +131,8 @@ def tangent_values(net: Network, positions, box, psd: bool = False,
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> rows, cols = coo_pattern(net)
         >>> vals = tangent_values(net, net.positions, net.box)
@@ -158,9 +155,8 @@ def diagonal(net: Network, positions, box, psd: bool = False) -> Float[Array, " 
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> np.asarray(diagonal(net, net.positions, net.box)).round(6).tolist()
         [0.0, 1.666667, 0.0, 1.666667]
@@ -178,9 +174,8 @@ def dense(rows, cols, vals, n_dof: int) -> Float[Array, "m m"]:
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> rows, cols = coo_pattern(net)
         >>> K = dense(rows, cols, tangent_values(net, net.positions, net.box, shift=1.0), 4)
@@ -196,9 +191,8 @@ def to_scipy(rows, cols, vals, n_dof: int):
 
     Examples:
         >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)    # one bond along y, at rest
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
 
         >>> rows, cols = coo_pattern(net)
         >>> K = to_scipy(rows, cols, tangent_values(net, net.positions, net.box), 4)
