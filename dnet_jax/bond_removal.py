@@ -59,6 +59,20 @@ def removal_response(net: Network, positions, box, bond,
     without the bond gives the displacement, and the bond quantities change by their
     directional derivatives along ``du``. Jit-compatible; ``jax.vmap`` over ``bond`` batches
     many origins (each a different mask, so a different Hessian).
+
+    Examples:
+        Cutting the weak bond of a stretched ring: nothing carries load after, so every bond's
+        tension falls by its old value (0.1 at a 10 % stretch).
+
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import strained_box
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+        >>> box = strained_box(ring.box, 0.1)       # the affine state is an equilibrium
+
+        >>> r = jax.jit(removal_response)(ring, ring.positions, box, 1)     # (compiled: faster)
+        >>> round(float(r.tension0), 9), np.asarray(r.d_tension).round(9).tolist()
+        (0.1, [-0.1, -0.1, -0.1])
     """
     from .energy import bond_stress_contributions, bond_tensions, real_forces
 
@@ -129,6 +143,18 @@ def removal_propagators(net: Network, origins, settings: CGSettings = CGSettings
     so every origin needs one solve with the *same* ``K``: one vmapped CG over right-hand
     sides. Returns ``(d_tension, solve)``: the change of every bond's tension per unit
     ``T0``, shape ``(o, b)`` (the origin's own is -1), and the batched `LinearSolve`.
+
+    Examples:
+        The ring again, at rest: removing any one of its three bonds unloads the other two
+        entirely (-1 per unit of the removed bond's tension).
+
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> dt, sol = removal_propagators(ring, [0, 1])
+        >>> np.asarray(dt).round(9).tolist(), bool(sol.converged.all())
+        ([[-1.0, -1.0, -1.0], [-1.0, -1.0, -1.0]], True)
     """
     s, box = net.positions, net.box
     e, _, k, i, j = _bond_frame(net, s, box)

@@ -272,6 +272,27 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     after a hand-off; at rms force ``handoff`` the remaining motion is slow and near-monotone,
     and ``docs/engine.md`` measures the difference (the margin keeps bonds near threshold under
     the dynamics). ``handoff = 0`` integrates to the end.
+
+    Examples:
+        The ring stretched to 0.3: its weak bond breaks and the open chain relaxes, as under the
+        quasistatic rule. At 0.6 every bond is over threshold: the quasistatic rule breaks one
+        and the relaxation unloads the others, but the dynamics breaks them all before they have
+        moved (each bond's strain relaxes in time, not at once).
+
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.relax import FireSettings
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> c = overdamped_cascade(ring, ring.positions, strained_box(ring.box, 0.3),
+        ...                        FireSettings(force_tol=1e-10))
+        >>> np.asarray(c.network.intact).tolist(), bool(c.completed)
+        ([True, False, True], True)
+        >>> c = overdamped_cascade(ring, ring.positions, strained_box(ring.box, 0.6),
+        ...                        FireSettings(force_tol=1e-10))
+        >>> np.asarray(c.n_broken).tolist()
+        [3, 0]
     """
     tol = settings.force_tol
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio

@@ -78,6 +78,18 @@ class Design(eqx.Module):
     Attributes:
         log_mu_m: log of the uniform matrix stiffness (``mu_s = 1`` is the unit).
         weights: feature weights, shape ``(2,)`` (see :data:`FEATURES`); zeros: uniform matrix.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.double_network()   # the stored N_M = 400 double network (mu_m = 0.2)
+
+        >>> d = Design.uniform(0.5)                  # the paper's uniform matrix: no field
+        >>> {k: round(v, 12) for k, v in d.as_dict().items()}
+        {'mu_m': 0.5, 'w_touches_sacrificial': 0.0, 'w_rest_length': 0.0}
+        >>> mu = np.asarray(d.apply(net).mu)
+        >>> sorted(set(mu.round(12).tolist()))       # sacrificial bonds keep mu_s = 1
+        [0.5, 1.0]
     """
 
     log_mu_m: Float[Array, ""]
@@ -111,6 +123,11 @@ class Objectives(eqx.Module):
             can turn negative and the share exceed 1.
         G_D, G_M_alone: the double network's and the matrix network's moduli (stress units).
         converged: every CG solve behind them converged.
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(Objectives)]
+        ['gain', 'amplitude', 'share', 'G_D', 'G_M_alone', 'converged']
     """
 
     gain: Float[Array, ""]
@@ -123,7 +140,24 @@ class Objectives(eqx.Module):
 
 def objectives(net: Network, setup: NeighbourWeights,
                cg: CGSettings = CGSettings(rtol=1e-10)) -> Objectives:
-    """Both objectives of ``net`` by linear response (differentiable in its stiffnesses)."""
+    """Both objectives of ``net`` by linear response (differentiable in its stiffnesses).
+
+    Examples:
+        The paper's compromise (``mu_m = 0.2``) on the stored network: the double network is
+        about 3.2 times stiffer than its matrix alone (the paper: 3.11 at N_M = 320^2).
+
+        >>> import jax
+        >>> from dnet_jax import toy, surrogate
+        >>> from dnet_jax.propagator import PropagatorSettings
+        >>> net = toy.double_network()   # the stored N_M = 400 double network (mu_m = 0.2)
+        >>> setup = surrogate.neighbour_setup(net, PropagatorSettings(n_origins=20, half_width=1))
+
+        >>> ob = jax.jit(objectives)(net, setup)
+        >>> round(float(ob.gain), 3), round(float(ob.share), 3), round(float(ob.amplitude), 4)
+        (3.205, 0.663, 0.0769)
+        >>> round(float(ob.G_D / ob.G_M_alone - ob.gain), 12), bool(ob.converged)
+        (0.0, True)
+    """
     m = moduli(net, settings=cg)
     alone = moduli(net.only_kind(MATRIX), settings=cg)
     a, ok = neighbour_amplitude(net, setup, cg)
@@ -140,7 +174,17 @@ class DesignSettings(eqx.Module):
     settings (tolerance 1e-8: the objectives to ~1e-8, ample for an optimiser; the final
     objectives are re-evaluated with it too; preconditioned by a CHOLMOD factor of the
     stress-free Hessian, 22x faster than block Jacobi for the surrogate at N_M = 48^2,
-    ``docs/results.md``; ``"jacobi"`` where no CHOLMOD runs, e.g. on a GPU)."""
+    ``docs/results.md``; ``"jacobi"`` where no CHOLMOD runs, e.g. on a GPU).
+
+    Examples:
+        >>> s = DesignSettings(steps=20)
+        >>> s.steps, s.learning_rate, s.penalty, s.cg.preconditioner
+        (20, 0.1, 20.0, 'cholmod')
+        >>> DesignSettings(mu_range=(1.0, 0.1))
+        Traceback (most recent call last):
+        ...
+        ValueError: mu_range must satisfy 0 < low < high, got (1.0, 0.1)
+    """
 
     steps: int = eqx.field(static=True, default=100)
     learning_rate: float = eqx.field(static=True, default=0.1)
@@ -201,6 +245,21 @@ def optimise(net: Network, setup: NeighbourWeights, amplitude_max: float,
     Returns ``(design, objectives, history)``; ``history`` is a list of per-step dicts
     (``gain``, ``share``, ``amplitude``, ``loss``). The level is clipped to
     ``settings.mu_range`` and the field to ``settings.max_spread``.
+
+    Examples:
+        Three Adam steps towards a surrogate 20 % below the compromise's: the design moves
+        ``A`` down from 0.0769, at a cost in stiffness gain (from 3.205).
+
+        >>> from dnet_jax import toy, surrogate
+        >>> from dnet_jax.propagator import PropagatorSettings
+        >>> net = toy.double_network()   # the stored N_M = 400 double network (mu_m = 0.2)
+        >>> setup = surrogate.neighbour_setup(net, PropagatorSettings(n_origins=20, half_width=1))
+
+        >>> d, ob, history = optimise(net, setup, 0.8 * 0.0769, settings=DesignSettings(steps=3))
+        >>> len(history), bool(ob.converged)
+        (3, True)
+        >>> bool(float(ob.amplitude) < 0.0769), bool(float(ob.gain) < 3.205)
+        (True, True)
     """
     if not amplitude_max > 0:
         raise ValueError(f"amplitude_max must be > 0, got {amplitude_max}")
@@ -224,7 +283,23 @@ def pareto_front(net: Network, setup: NeighbourWeights, bounds,
     """:func:`optimise` for each surrogate bound in ``bounds``, each from the previous
     optimum (a continuation along the front). Returns one dict per bound: the bound, the
     design (``mu_m`` and feature weights), ``gain``, ``share``, ``amplitude``, ``G_D``,
-    ``G_M_alone``, ``converged``."""
+    ``G_M_alone``, ``converged``.
+
+    Examples:
+        >>> from dnet_jax import toy, surrogate
+        >>> from dnet_jax.propagator import PropagatorSettings
+        >>> net = toy.double_network()   # the stored N_M = 400 double network (mu_m = 0.2)
+        >>> setup = surrogate.neighbour_setup(net, PropagatorSettings(n_origins=20, half_width=1))
+
+        >>> rows = pareto_front(net, setup, [0.07, 0.06], DesignSettings(steps=3, field=False))
+        >>> [r["bound"] for r in rows]                   # the loosest bound first
+        [0.07, 0.06]
+        >>> loose, tight = rows
+        >>> bool(loose["amplitude"] > tight["amplitude"]), bool(loose["gain"] > tight["gain"])
+        (True, True)
+
+        A tighter bound on the surrogate (more toughness) costs stiffness: the trade-off.
+    """
     rows, start = [], None
     for bound in sorted(bounds, reverse=True):
         design, ob, hist = optimise(net, setup, float(bound), start, settings)

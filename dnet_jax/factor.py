@@ -155,6 +155,22 @@ def factorise(net: Network, positions, box, shift: float = 1e-8, compression=0.0
     ``K+``, positive definite for every state and mask after the shift; 1: the exact tangent,
     rejected by CHOLMOD, which raises, at an unstable state). Valid inside the jitted
     computation that made it.
+
+    Examples:
+        The factor is a sparsax token, valid in the jitted computation that made it: solve with
+        it there (:func:`apply` on a `Preconditioner`, or ``sparsax.solve_factor``).
+
+        >>> import jax, numpy as np, sparsax
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest: k = mu / l0 = 5 / 3
+        >>> pull = np.array([0.0, -1.0, 0.0, 1.0])      # unit forces apart along y, flattened
+
+        >>> @jax.jit
+        ... def extension(f):
+        ...     u = sparsax.solve_factor(factorise(net, net.positions, net.box), f)
+        ...     return u[3] - u[1]
+        >>> round(float(extension(pull)), 6)            # T / k = 0.6
+        0.6
     """
     import sparsax
 
@@ -208,7 +224,21 @@ class Preconditioner(eqx.Module):
 def build(net: Network, positions, box, shift: float = 1e-8, compression=0.0,
           rank: int = 0) -> Preconditioner:
     """Factorise the tangent at ``positions`` (:func:`factorise`), with room for ``rank``
-    Woodbury columns (``rank // 2`` broken bonds)."""
+    Woodbury columns (``rank // 2`` broken bonds).
+
+    Examples:
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest: k = mu / l0 = 5 / 3
+        >>> pull = np.array([[0.0, -1.0], [0.0, 1.0]])     # unit forces apart along y
+
+        >>> @jax.jit
+        ... def extension(f):
+        ...     u = apply(build(net, net.positions, net.box), f)
+        ...     return u[1, 1] - u[0, 1]
+        >>> round(float(extension(pull)), 6)            # T / k = 0.6
+        0.6
+    """
     return wrap(factorise(net, positions, box, shift, compression), net, positions,
                 compression, rank)
 
@@ -216,7 +246,20 @@ def build(net: Network, positions, box, shift: float = 1e-8, compression=0.0,
 def wrap(token, net: Network, positions, compression=0.0, rank: int = 0,
          valid=True) -> Preconditioner:
     """A :class:`Preconditioner` around a factor ``token`` taken at ``positions`` (no
-    corrections yet)."""
+    corrections yet).
+
+    Examples:
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest: k = mu / l0 = 5 / 3
+
+        >>> @jax.jit
+        ... def made():
+        ...     pc = wrap(factorise(net, net.positions, net.box), net, net.positions, rank=2)
+        ...     return pc.valid, pc.used, pc.w.shape[0]
+        >>> [int(x) for x in made()]                    # a factor, no column in use, room for 2
+        [1, 0, 2]
+    """
     dt = positions.dtype
     return Preconditioner(
         token=token, positions=positions,
@@ -243,7 +286,24 @@ def empty(net: Network, positions, rank: int = 0) -> Preconditioner:
 
 def apply(pc: Preconditioner, r):
     """``(K0 - C C^T)^-1 r`` for ``r`` of shape ``(n, 2)``: the inverse of the factorised
-    tangent without the bonds broken since (one solve)."""
+    tangent without the bonds broken since (one solve).
+
+    Examples:
+        Solving the ring's tangent for a unit pull on the middle bond: the two other bonds
+        are in series with it, so the middle bond stretches by T / k_series = 1 / 1 * 2 / 3.
+
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()       # a ring of 3 along y, at rest, k = 1
+
+        >>> @jax.jit
+        ... def stretch_of_middle(f):
+        ...     u = apply(build(ring, ring.positions, ring.box), f)
+        ...     return u[2, 1] - u[1, 1]
+        >>> pull = np.array([[0.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
+        >>> round(float(stretch_of_middle(pull)), 6)
+        0.666667
+    """
     import sparsax
 
     flat = r.reshape(-1)
@@ -262,6 +322,26 @@ def remove_broken(pc: Preconditioner, net: Network, box):
     Returns ``(pc, solves, overflow)``: ``overflow`` when they do not fit in the free columns
     or ``pc`` holds no factor (``pc`` is then returned unchanged and should be replaced by a
     new factor).
+
+    Examples:
+        The factor of the intact ring, corrected by Woodbury columns for its broken middle bond,
+        solves as a fresh factor of the broken ring would: the two bonds left in series give
+        twice the stretch of the chain under a unit pull on its ends (k = 1 each, so 2).
+
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()       # a ring of 3 along y, at rest, k = 1
+        >>> broken = ring.with_intact(ring.intact.at[1].set(False))
+
+        >>> @jax.jit
+        ... def after_break(f):
+        ...     pc = build(ring, ring.positions, ring.box, rank=2)
+        ...     pc, solves, overflow = remove_broken(pc, broken, ring.box)
+        ...     u = apply(pc, f)
+        ...     return u[2, 1] - u[1, 1], overflow
+        >>> gap, overflow = after_break(np.array([[0.0, 0.0], [0.0, -1.0], [0.0, 1.0]]))
+        >>> round(float(gap), 6), bool(overflow)
+        (2.0, False)
     """
     rank = pc.w.shape[0]
     new = pc.intact & ~net.intact

@@ -443,7 +443,13 @@ def with_bond_parameters(net: Network, spec: NetworkSpec) -> Network:
 
 
 def double_network(seed: int = 0, **kwargs) -> Network:
-    """A double network (see `NetworkSpec` for the keywords)."""
+    """A double network (see `NetworkSpec` for the keywords).
+
+    Examples:
+        >>> net = double_network(seed=0, n_matrix=144)    # N_S = 144 / 3**2 = 16
+        >>> net.n_nodes, int(net.in_sacrificial.sum())
+        (144, 16)
+    """
     return build(NetworkSpec(network="double", seed=seed, **kwargs))[0]
 
 
@@ -458,5 +464,11 @@ def sacrificial_network(seed: int = 0, **kwargs) -> Network:
 
 
 def matrix_network(seed: int = 0, **kwargs) -> Network:
-    """A single, unpinned matrix network in the same box as the double network."""
+    """A single, unpinned matrix network in the same box as the double network.
+
+    Examples:
+        >>> net = matrix_network(seed=0, n_matrix=576)
+        >>> net.n_nodes, int((net.kind == 1).all())          # matrix bonds only
+        (576, 1)
+    """
     return build(NetworkSpec(network="single-m", seed=seed, **kwargs))[0]

@@ -79,6 +79,25 @@ def equilibrium(net: Network, box, positions=None,
         ``(positions, rms_force)``: shape ``(n, 2)`` and the rms force left after polishing
         (check it: a gradient at a state that is not force-balanced is not the gradient of
         anything). Tangents of ``positions`` are real displacements (module docstring).
+
+    Examples:
+        Three springs in series around a periodic box 3 high (rest lengths 1, ``mu = k =
+        (k_1, 2, 2)``), stretched by 10 %: they carry one tension ``T = 0.3 / (1 / k_1 +
+        1)``, so the first stretches by ``x_1 = T / k_1 = 0.3 / (1 + k_1)``: at ``k_1 = 1``,
+        ``l_1 = 1.15`` and ``dl_1/dk_1 = -0.3 / (1 + k_1)^2 = -0.075``.
+
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import bond_lengths, strained_box
+        >>> chain = toy.ring(weak=5.0).with_params(mu=np.array([1.0, 2.0, 2.0]))
+        >>> box = strained_box(chain.box, 0.1)
+
+        >>> def first_length(k1):
+        ...     net = chain.with_params(mu=chain.mu.at[0].set(k1))
+        ...     s, _ = equilibrium(net, box)
+        ...     return bond_lengths(net, s, box)[0]
+        >>> round(float(first_length(1.0)), 9), round(float(jax.grad(first_length)(1.0)), 9)
+        (1.15, -0.075)
     """
     s0 = net.positions if positions is None else positions
     s0 = jax.lax.stop_gradient(s0)

@@ -456,7 +456,21 @@ def write_propagator(path: str, result: dict, settings, source: str = ""):
     """Write a `propagator.propagator` result (with its `propagator.PropagatorSettings`) to
     HDF5 (schema ``dnet_jax.propagator/1``): the maps, their standard errors, the y = 0
     profiles, the origin bonds, the settings and provenance. Written to a temporary file and
-    renamed, so no half-written file is ever left."""
+    renamed, so no half-written file is ever left.
+
+    Examples:
+        >>> import os, tempfile, h5py
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.propagator import PropagatorSettings, propagator
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+        >>> settings = PropagatorSettings(n_origins=3, half_width=1)
+
+        >>> path = os.path.join(tempfile.mkdtemp(), "prop.h5")
+        >>> write_propagator(path, propagator(ring, settings), settings, source="toy ring")
+        >>> with h5py.File(path) as f:
+        ...     f.attrs["schema"], f.attrs["source"], f["dsigma_sb"].shape
+        ('dnet_jax.propagator/1', 'toy ring', (3, 3))
+    """
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["schema"] = PROPAGATOR_SCHEMA

@@ -262,6 +262,27 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
     (`factor.remove_broken`); where they do not fit, it is refactorised at ``positions``.
 
     Returns ``(RelaxResult, factor)``: the factor in use at the end, for the next relaxation.
+
+    Examples:
+        Two relaxations in one jitted computation, the second starting from the first's factor:
+        the ring stretched by 10 % and then by 20 %, each from a displaced start.
+
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import bond_strains, strained_box
+        >>> ring = toy.ring()       # a ring of 3 along y, one weak
+        >>> kick = ring.positions + np.array([[0.0, 0.01], [0.0, 0.0], [0.0, 0.0]])
+
+        >>> @jax.jit
+        ... def two_steps(s):
+        ...     first, pc = relax_warm(ring, strained_box(ring.box, 0.1), s, None)
+        ...     second, _ = relax_warm(ring, strained_box(ring.box, 0.2), first.positions, pc)
+        ...     return first.converged, second.converged, second.positions
+        >>> ok1, ok2, s = two_steps(kick)
+        >>> bool(ok1), bool(ok2)
+        (True, True)
+        >>> np.asarray(bond_strains(ring, s, strained_box(ring.box, 0.2))).round(9).tolist()
+        [0.2, 0.2, 0.2]
     """
     s0 = net.positions if positions is None else positions
     valid = net.node_valid[:, None]
@@ -389,6 +410,24 @@ def solve(net: Network, positions, box, b, factor, settings: NewtonSettings = Ne
     is projected out of both. Returns ``(x, iterations, converged)``; negative curvature
     (an unstable state, where the linear response is not defined) reports ``converged =
     False``.
+
+    Examples:
+        The linear response of the ring at rest to a unit pull on its middle bond, with the
+        exact Hessian and the factor as preconditioner: that bond stretches by 2/3 (in series
+        with the other two).
+
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax import factor as fct
+        >>> ring = toy.ring()       # a ring of 3 along y, at rest, k = 1
+
+        >>> @jax.jit
+        ... def response(b):
+        ...     pc = fct.build(ring, ring.positions, ring.box)
+        ...     return solve(ring, ring.positions, ring.box, b, pc)
+        >>> x, iterations, ok = response(np.array([[0.0, 0.0], [0.0, -1.0], [0.0, 1.0]]))
+        >>> round(float(x[2, 1] - x[1, 1]), 6), bool(ok)
+        (0.666667, True)
     """
     project = _projector(net)
     hvp = _hessian(net, positions, box)

@@ -130,7 +130,21 @@ def origin_candidates(net: Network, positions, box, max_angle: float = 20.0) -> 
 def linear_prestrain(net: Network, eps0: float, settings: CGSettings = CGSettings()):
     """``(positions, box)`` at strain ``eps0`` to first order (the zero-strain state plus
     ``eps0`` times the non-affine strain response): cheap, and enough to tell which bonds a
-    small stretch puts under tension."""
+    small stretch puts under tension.
+
+    Examples:
+        The ring's affine stretch is its equilibrium, so to first order every bond strains by
+        ``eps0`` exactly:
+
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import bond_strains
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> s, box = linear_prestrain(ring, 1e-3)
+        >>> np.asarray(bond_strains(ring, s, box)).round(12).tolist(), round(float(box[1, 1]), 12)
+        ([0.001, 0.001, 0.001], 3.003)
+    """
     du = strain_response(net, None, 0.0, settings).x
     return _displaced(net, eps0 * du), strained_box(net.box, eps0)
 
@@ -142,7 +156,18 @@ def _displaced(net, u):
 
 def linear_prestrain_direct(net: Network, eps0: float, lu=None):
     """:func:`linear_prestrain` with the sparse factorisation ``lu`` of the stress-free
-    stiffness matrix (`bond_removal.stiffness_lu`; host-side)."""
+    stiffness matrix (`bond_removal.stiffness_lu`; host-side).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import bond_strains
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> s, box = linear_prestrain_direct(ring, 1e-3)      # the same by a sparse LU
+        >>> np.asarray(bond_strains(ring, s, box)).round(12).tolist()
+        [0.001, 0.001, 0.001]
+    """
     lu = stiffness_lu(net) if lu is None else lu
     du = lu.solve(np.asarray(affine_force(net)).reshape(-1))
     return _displaced(net, eps0 * du.reshape(-1, 2)), strained_box(net.box, eps0)

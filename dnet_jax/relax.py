@@ -252,6 +252,21 @@ def fire_minimizer(force_fn, shift_fn, settings: FireSettings):
     """jax-md FIRE on ``force_fn`` with the trajectory-neutral force scaling of the settings.
 
     Returns ``(init_fn, apply_fn, unscale)``; ``unscale(state.force)`` is the physical force.
+
+    Examples:
+        FIRE on a single node in a harmonic well, ``F = -x`` (jax-md's free space):
+
+        >>> import jax.numpy as jnp
+        >>> from jax_md import space
+        >>> _, shift = space.free()
+        >>> init, apply, unscale = fire_minimizer(lambda x: -x, shift, FireSettings())
+
+        >>> state = init(jnp.array([[1.0, -0.5]]))
+        >>> for _ in range(200):
+        ...     state = apply(state)
+        >>> x, f = state.position, unscale(state.force)
+        >>> float(jnp.abs(x).max()) < 1e-6, float(jnp.abs(f).max()) < 1e-6
+        (True, True)
     """
     c = settings.force_scale
     root_c = c**0.5

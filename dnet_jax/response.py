@@ -279,6 +279,19 @@ def newton_refine(net: Network, positions, box, steps: int = 3,
     rms force (at round-off level the right-hand side is noise along the zero modes).
 
     Jit-compatible (``steps`` and ``settings`` static). Returns ``(positions, rms_force)``.
+
+    Examples:
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import bond_strains, strained_box
+        >>> ring = toy.ring()       # a ring of 3 along y, one weak
+        >>> box = strained_box(ring.box, 0.1)
+        >>> near = ring.positions + np.array([[0.0, 1e-4], [0.0, 0.0], [0.0, 0.0]])
+
+        >>> refine = jax.jit(newton_refine, static_argnums=(3,))
+        >>> s, rms = refine(ring, near, box, 3)         # three Newton steps
+        >>> float(rms) < 1e-12, np.asarray(bond_strains(ring, s, box)).round(12).tolist()
+        (True, [0.1, 0.1, 0.1])
     """
     from .energy import real_forces
     from .relax import force_norms
@@ -337,6 +350,25 @@ def equilibrate(net: Network, force_tol: float = 1e-10) -> tuple[Network, dict]:
     Returns the network (positions replaced if it was relaxed) and a report:
     ``initial_rms_force``, ``pre_relaxed``, and when relaxed ``fire_steps``, ``rms_force`` and
     ``pre_relax_converged`` (whether ``rms_force <= force_tol``). Forces in units of ``mu_s``.
+
+    Examples:
+        A ring written with one node displaced is brought back to force balance, every
+        bond at its rest length again (and a balanced one is returned as it is):
+
+        >>> import equinox as eqx, numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import bond_strains
+        >>> ring = toy.ring()       # a ring of 3 along y, at rest
+        >>> moved = eqx.tree_at(lambda n: n.positions, ring,
+        ...                     ring.positions + np.array([[0.0, 0.01], [0.0, 0.0], [0.0, 0.0]]))
+
+        >>> net, report = equilibrate(moved)
+        >>> report["pre_relaxed"], report["pre_relax_converged"]
+        (True, True)
+        >>> float(np.abs(np.asarray(bond_strains(net, net.positions, net.box))).max()) < 1e-12
+        True
+        >>> equilibrate(ring)[1]["pre_relaxed"]
+        False
     """
     from .energy import real_forces
     from .relax import FireSettings, force_norms, relax_jit

@@ -41,6 +41,11 @@ class NeighbourWeights(eqx.Module):
             ``1 / (n_squares * n_o(square))`` uniformly over the sacrificial bonds of each
             square, ``n_o`` being the number of origins with a bond in that square; this is
             exactly the origin-average of per-square bond means that ``propagator()`` reports.
+
+    Examples:
+        >>> import dataclasses
+        >>> [f.name for f in dataclasses.fields(NeighbourWeights)]
+        ['origins', 'weights']
     """
 
     origins: Int[Array, " o"]
@@ -52,7 +57,19 @@ def neighbour_setup(net: Network, settings: PropagatorSettings = PropagatorSetti
     """Choose origins (as ``propagator()`` does, or take ``origins``) and the weights that
     average the propagator over ``squares`` (``(x, y)`` offsets in units of the square side).
     Host-side; depends on the geometry and bond kinds only, so the same weights serve every
-    stiffness of the same network (a paired comparison)."""
+    stiffness of the same network (a paired comparison).
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.propagator import PropagatorSettings
+        >>> net = toy.double_network()   # the stored N_M = 400 double network
+
+        >>> setup = neighbour_setup(net, PropagatorSettings(n_origins=20, half_width=1))
+        >>> setup.origins.shape, setup.weights.shape      # all 16 origins that qualify; every bond
+        ((16,), (16, 1157))
+        >>> round(float(setup.weights.sum()), 12)         # an average: the weights sum to 1
+        1.0
+    """
     s, box = linear_prestrain_direct(net, settings.eps0, stiffness_lu(net))
     if origins is None:
         origins = choose_origins(net, s, box, settings)
@@ -80,6 +97,21 @@ def neighbour_amplitude(net: Network, setup: NeighbourWeights,
     """The surrogate ``A`` of ``net`` (its stiffnesses may be traced: differentiable).
 
     Returns ``(A, converged)``; ``converged`` says every origin's CG solve reached ``cg.rtol``.
+
+    Examples:
+        ``A`` is the propagator's mean over the squares at ``x = -1`` and ``+1`` (``y = 0``), by
+        CG instead of the propagator's sparse LU:
+
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.propagator import PropagatorSettings, propagator
+        >>> net = toy.double_network()   # the stored N_M = 400 double network
+        >>> settings = PropagatorSettings(n_origins=20, half_width=1)
+
+        >>> a, converged = neighbour_amplitude(net, neighbour_setup(net, settings))
+        >>> p = propagator(net, settings)["dsigma_sb"]         # rows y = -1, 0, 1; columns x
+        >>> mean_beside = (p[1, 0] + p[1, 2]) / 2
+        >>> round(float(a), 4), bool(converged), bool(abs(float(a) - mean_beside) < 1e-9)
+        (0.0769, True, True)
     """
     dt, sol = removal_propagators(net, setup.origins, cg)
     return jnp.sum(setup.weights * dt), jnp.all(sol.converged)

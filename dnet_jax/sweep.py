@@ -229,6 +229,25 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     example `workers.dask_executor`'s). ``batch``: run the points not started yet as vmapped
     batches of up to this many (`workers.batches`, `workers.run_batch`; for a device: on a CPU
     separate processes are faster), each batch one task; 0: one point a task.
+
+    Examples:
+        Two thresholds of one small generated network (``N_M = 144``; both points share its
+        packing: one network file), in this process:
+
+        >>> import os, tempfile
+        >>> from dnet_jax import toy
+        >>> out = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> manifest = toy.small_sweep(out)       # lam_m = 2 and 3 on one N_M = 144 network
+        >>> protocol = manifest["protocol"]
+
+        >>> rows = run_sweep(out, manifest, workers=0, progress=False)
+        >>> [(r["lam_m"], r["status"], r["stop_reason"]) for r in rows]
+        [(2.0, 'done', 'max_strain'), (3.0, 'done', 'max_strain')]
+        >>> rows[0]["G"] == rows[1]["G"], len(os.listdir(os.path.join(out, "networks")))
+        (True, 1)
+        >>> table = read_table(os.path.join(out, "summary.csv"))   # the rows, as a table
+        >>> [r["point"] for r in table] == list(manifest["points"])
+        True
     """
     from concurrent.futures import as_completed
 

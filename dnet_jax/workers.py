@@ -42,7 +42,24 @@ ONE_THREAD_BLAS = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM
 
 def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
     """Run (or resume, or just read) one point; returns its table row. Never raises: a
-    failure is a row with ``status = "failed"`` and the error."""
+    failure is a row with ``status = "failed"`` and the error.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import sweep, toy
+        >>> out = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> manifest = toy.small_sweep(out)       # lam_m = 2 and 3 on one N_M = 144 network
+        >>> protocol = manifest["protocol"]
+
+        >>> pid, spec = next(iter(manifest["points"].items()))
+        >>> row = run_point(out, pid, spec, protocol)
+        >>> row["status"], row["lam_m"], sweep.point_status(out, pid)
+        ('done', 2.0, 'done')
+        >>> run_point(out, pid, spec, protocol)["eps_star"] == row["eps_star"]   # read, not rerun
+        True
+        >>> run_point(out, "p", {**spec, "M": 0.5}, protocol)["status"]     # a failure: a row
+        'failed'
+    """
     try:
         import jax
 
@@ -156,7 +173,19 @@ def run_batch(out_dir: str, points: list[tuple[str, dict]], protocol: dict) -> l
     `network.stack`; FIRE only), each member writing its own run file as it goes; returns
     their rows.
     A killed batch leaves partial run files, which :func:`run_point` resumes one by one. A
-    batch that fails gives every member a failed row."""
+    batch that fails gives every member a failed row.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import toy
+        >>> out = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> manifest = toy.small_sweep(out)       # lam_m = 2 and 3 on one N_M = 144 network
+        >>> protocol = manifest["protocol"]
+
+        >>> rows = run_batch(out, list(manifest["points"].items()), protocol)
+        >>> [(r["lam_m"], r["status"]) for r in rows]
+        [(2.0, 'done'), (3.0, 'done')]
+    """
     try:
         import jax
 
@@ -221,6 +250,18 @@ def dask_executor(scheduler: str, workers: int | None = None, processes: bool = 
     ``timeout`` seconds is a :class:`SweepError`.
 
     Needs Dask's ``distributed`` (``pip install 'dnet-jax[cluster]'``).
+
+    Examples:
+        A local cluster of one worker thread (``processes=False``: in this process):
+
+        >>> with dask_executor("local", workers=1, processes=False) as pool:
+        ...     pool.submit(abs, -3).result()
+        3
+        >>> with dask_executor("tcp://127.0.0.1:1", timeout=1):      # no scheduler there
+        ...     pass
+        Traceback (most recent call last):
+        ...
+        dnet_jax.sweep.SweepError: scheduler 'tcp://127.0.0.1:1': cannot connect (...)
     """
     try:
         from distributed import Client, LocalCluster
@@ -268,7 +309,17 @@ def process_executor(workers: int):
 
 
 def run_unit(out_dir, points, protocol, batched):
-    """Rows of one unit of a sweep: ``points`` one by one, or (``batched``) as one batch."""
+    """Rows of one unit of a sweep: ``points`` one by one, or (``batched``) as one batch.
+
+    Examples:
+        A unit never raises: a point that cannot run is a failed row with its error.
+
+        >>> import tempfile
+        >>> unit = [("bad", {"network": "double", "n_matrix": 144, "M": 0.5})]
+        >>> [(r["point"], r["status"], r["error"]) for r in run_unit(tempfile.mkdtemp(), unit, {},
+        ...                                                          batched=False)]
+        [('bad', 'failed', 'ValueError: M must be a finite number > 1, got 0.5')]
+    """
     if batched:
         return run_batch(out_dir, points, protocol)
     return [run_point(out_dir, pid, spec, protocol) for pid, spec in points]

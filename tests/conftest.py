@@ -41,18 +41,17 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from dnet_jax import generate, io  # noqa: E402
+from dnet_jax import generate, io, toy  # noqa: E402
 from dnet_jax.network import make_network  # noqa: E402
 
 SMALL = dict(n_matrix=400, M=3.0, mu_m=0.2, lam_m=3.0)
 
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
-NETWORK_FILES = {"double": os.path.join(DATA, "double_400_seed11.h5"),
-                 "single-s": os.path.join(DATA, "single-s_400_seed11.h5")}
-"""The test networks, as `generate.build` makes them from ``SMALL`` and seed 11 (stored:
-generation costs each pytest worker about 20 s; test_generate checks that they are still what
-generation makes, bit for bit)."""
+NETWORK_FILES = toy.NETWORK_FILES
+"""The test networks, as `generate.build` makes them from ``SMALL`` and seed 11, shipped in
+the package (`dnet_jax.toy`: generation costs each pytest worker about 20 s; test_generate
+checks that they are still what generation makes)."""
 
 
 @pytest.fixture(scope="session")

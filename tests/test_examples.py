@@ -1,6 +1,7 @@
-"""The ``Examples:`` sections of the modules' docstrings run as tests (doctest): every module of
-the package whose docstrings have one (found by walking the package, so a new module's examples
-run without being listed here)."""
+"""The ``Examples:`` sections of the package's docstrings run as tests (doctest): every module
+of the package, found by walking it, so a new module's examples run without being listed here.
+Each module's examples run as one test, in the order doctest finds them; the few examples that
+compile large programs (``SLOW``) run as tests of their own in the slow suite."""
 
 import doctest
 import importlib
@@ -10,36 +11,67 @@ import pytest
 
 import dnet_jax
 
+# examples that compile large programs, in the slow suite to keep the default one under 4 min
+# (all examples run in one pytest worker: --dist loadfile). Times on this machine, one core:
+# the implicit gradient (FIRE, Newton and CG, forward and backward, 10 s); the propagator
+# (FIRE, Newton and the sparse response, 7 s); network generation (7 to 11 s); stretches,
+# sweeps, cascades and design steps (5 to 15 s each)
+SLOW = {
+    "dnet_jax.implicit", "dnet_jax.propagator", "dnet_jax.scenes.propagator",
+    "dnet_jax.breaking.overdamped_cascade", "dnet_jax.generate.double_network",
+    "dnet_jax.generate.matrix_network", "dnet_jax.newton.relax_warm",
+    "dnet_jax.response.equilibrate", "dnet_jax.scenes.stretch.stretch_batch",
+    "dnet_jax.surrogate.neighbour_setup", "dnet_jax.surrogate.neighbour_amplitude",
+    "dnet_jax.design.objectives", "dnet_jax.bond_removal.removal_propagators",
+    "dnet_jax.design.optimise", "dnet_jax.design.pareto_front",
+    "dnet_jax.sweep.run_sweep", "dnet_jax.workers.run_point", "dnet_jax.workers.run_batch",
+    "dnet_jax.workers.dask_executor",
+    "dnet_jax.cli.commands.cmd_generate", "dnet_jax.cli.commands.cmd_stretch",
+    "dnet_jax.cli.commands.cmd_sweep", "dnet_jax.cli.commands.cmd_propagator",
+    "dnet_jax.cli.commands.plot_run",
+}
 
-def _modules_with_examples():
+
+def _is_slow(test_name: str) -> bool:
+    return any(test_name == s or test_name.startswith(s + ".") for s in SLOW)
+
+
+def _examples():
+    """``(module, slow, [doctest names])`` for every module with examples."""
     names = [m.name for m in pkgutil.walk_packages(dnet_jax.__path__, "dnet_jax.")
              if not m.name.endswith(".__main__")]  # (importing it runs the command)
     out = []
     for name in sorted(names):
         module = importlib.import_module(name)
-        finder = doctest.DocTestFinder()
-        if any(t.examples for t in finder.find(module)):
-            out.append(name)
+        tests = [t.name for t in doctest.DocTestFinder().find(module) if t.examples]
+        fast = [t for t in tests if not _is_slow(t)]
+        if fast:
+            out.append(pytest.param(name, False, id=name))
+        for t in sorted(set(tests) - set(fast)):
+            out.append(pytest.param(name, True, id=t, marks=pytest.mark.slow))
     return out
 
 
-MODULES = _modules_with_examples()
-# modules whose examples compile large programs (the implicit-gradient example: FIRE, Newton
-# and CG, forward and backward, 10 s; the propagator's: FIRE, Newton and the sparse response,
-# 7 s): in the slow suite, to keep the default one under 4 min
-SLOW = {"dnet_jax.implicit", "dnet_jax.propagator"}
+EXAMPLES = _examples()
 
 
 def test_the_package_has_examples():
-    assert {"dnet_jax.sweep", "dnet_jax.workers", "dnet_jax.analysis"} <= set(MODULES)
+    ids = {p.id for p in EXAMPLES}
+    assert {"dnet_jax.sweep", "dnet_jax.workers", "dnet_jax.analysis"} <= ids
+    assert {"dnet_jax.design.optimise", "dnet_jax.implicit.equilibrium"} <= ids
 
 
-@pytest.mark.parametrize("name", [pytest.param(m, marks=pytest.mark.slow) if m in SLOW else m
-                                  for m in MODULES])
-def test_docstring_examples(name):
+@pytest.mark.parametrize("module, slow", EXAMPLES)
+def test_docstring_examples(module, slow, request):
     import jax
 
     jax.config.update("jax_enable_x64", True)  # what the entry points choose
-    result = doctest.testmod(importlib.import_module(name),
-                             optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
-    assert result.attempted > 0 and result.failed == 0
+    # the one slow docstring this test stands for, or all of the module's fast ones
+    want = request.node.callspec.id
+    tests = [t for t in doctest.DocTestFinder().find(importlib.import_module(module))
+             if t.examples and (t.name == want if slow else not _is_slow(t.name))]
+    runner = doctest.DocTestRunner(optionflags=doctest.NORMALIZE_WHITESPACE | doctest.ELLIPSIS)
+    for t in tests:
+        runner.run(t)
+    result = runner.summarize(verbose=False)
+    assert tests and result.attempted > 0 and result.failed == 0

@@ -17,9 +17,9 @@ EXACT = ("box", "bonds", "mu", "lam", "kind", "intact", "in_sacrificial", "in_ma
 
 
 def test_same_seed_gives_the_stored_networks(double_built, double_net, sacrificial_net):
-    """Seed 11 gives the networks stored in tests/data (the other tests' fixtures): the same
-    bonds, kinds and parameters exactly, positions and rest lengths to 1e-12 (box side 6.6).
-    Bit for bit holds on one machine (test_determinism.py); the files were written on an
+    """Seed 11 gives the networks stored in dnet_jax/data (`toy`; the other tests' fixtures):
+    the same bonds, kinds and parameters exactly, positions and rest lengths to 1e-12 (box
+    side 6.6). Bit for bit holds on one machine (test_determinism.py); the files were written on an
     Intel Xeon, and XLA's kernels for another CPU round differently (7.8e-16 in positions on
     an AMD EPYC)."""
     single = generate.build(generate.NetworkSpec(network="single-s", seed=11, **SMALL))[0]

@@ -203,5 +203,34 @@ def main(argv=None) -> int:
         return 2
 
 
+def call(argv) -> tuple[int, object]:
+    """Run ``dnet`` on ``argv`` in this process, as from Python (a notebook, a test): returns
+    ``(exit status, output)``, the output being what the command printed on standard output,
+    parsed from JSON when ``argv`` has ``--json``. Its standard error (progress bars, an error
+    line) is dropped; the exit status says whether it failed.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import io, toy
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> io.save_network(path, toy.ring())
+
+        >>> status, out = call(["info", path, "--json"])
+        >>> status, out["nodes"], out["bonds"]
+        (0, 3, 3)
+        >>> call(["info", path + ".missing"])[0]
+        2
+    """
+    import contextlib
+    import io
+    import json
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        status = main(list(argv))
+    text = out.getvalue()
+    return status, json.loads(text) if "--json" in argv and status == 0 and text else text
+
+
 if __name__ == "__main__":
     sys.exit(main())

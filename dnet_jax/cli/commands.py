@@ -44,7 +44,16 @@ def _spec_from_args(args):
 
 
 def cmd_generate(args) -> int:
-    """``dnet generate``: build a network from its spec and save it (HDF5)."""
+    """``dnet generate``: build a network from its spec and save it (HDF5).
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax.cli import call
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.h5")
+        >>> rc, out = call(["generate", "--n-matrix", "144", "--seed", "0", "-o", path, "--json"])
+        >>> rc, out["nodes"], out["n_nodes_s"], os.path.exists(path)    # N_S = 144 / 3**2
+        (0, 144, 16, True)
+    """
     spec = _spec_from_args(args)
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
         raise UsageError(f"-o/--output must end in .h5 or .hdf5, got {args.output!r}")
@@ -71,24 +80,14 @@ def cmd_info(args) -> int:
     """``dnet info``: sizes, coordination and rattlers of a network file.
 
     Examples:
-        >>> import contextlib, io, json, os, tempfile
-        >>> import numpy as np
-        >>> from dnet_jax import io as dio
-        >>> from dnet_jax.cli import main
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
-        >>> folder = tempfile.mkdtemp()
-        >>> path = os.path.join(folder, "ring.h5")
-        >>> dio.save_network(path, ring)
-        >>> def run(args):                          # the command's exit status and printed JSON
-        ...     out = io.StringIO()
-        ...     with contextlib.redirect_stdout(out):
-        ...         rc = main(args)
-        ...     return rc, out.getvalue()
+        >>> import os, tempfile
+        >>> from dnet_jax import io, toy
+        >>> from dnet_jax.cli import call
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> io.save_network(path, toy.ring())      # a ring of 3 along y, one weak
 
-        >>> rc, out = run(["info", path, "--json"])
-        >>> rc, json.loads(out)["bonds"], json.loads(out)["z_s"]
+        >>> rc, out = call(["info", path, "--json"])
+        >>> rc, out["bonds"], out["z_s"]
         (0, 3, 2.0)
     """
     _setup_jax()
@@ -103,24 +102,14 @@ def cmd_modulus(args) -> int:
     it is not at force balance).
 
     Examples:
-        >>> import contextlib, io, json, os, tempfile
-        >>> import numpy as np
-        >>> from dnet_jax import io as dio
-        >>> from dnet_jax.cli import main
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
-        >>> folder = tempfile.mkdtemp()
-        >>> path = os.path.join(folder, "ring.h5")
-        >>> dio.save_network(path, ring)
-        >>> def run(args):                          # the command's exit status and printed JSON
-        ...     out = io.StringIO()
-        ...     with contextlib.redirect_stdout(out):
-        ...         rc = main(args)
-        ...     return rc, out.getvalue()
+        >>> import os, tempfile
+        >>> from dnet_jax import io, toy
+        >>> from dnet_jax.cli import call
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> io.save_network(path, toy.ring())      # a ring of 3 along y, one weak
 
-        >>> rc, out = run(["modulus", path, "--json"])
-        >>> rc, round(json.loads(out)["G"], 9)          # mu / L for a ring along y
+        >>> rc, out = call(["modulus", path, "--json"])
+        >>> rc, round(out["G"], 9)          # mu / L for a ring along y
         (0, 0.333333333)
     """
     _setup_jax()
@@ -142,24 +131,14 @@ def cmd_convert(args) -> int:
     """``dnet convert``: a network file to another format (HDF5, BinV2, LAMMPS data).
 
     Examples:
-        >>> import contextlib, io, json, os, tempfile
-        >>> import numpy as np
-        >>> from dnet_jax import io as dio
-        >>> from dnet_jax.cli import main
-        >>> from dnet_jax.network import make_network
-        >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
-        ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)
-        >>> folder = tempfile.mkdtemp()
-        >>> path = os.path.join(folder, "ring.h5")
-        >>> dio.save_network(path, ring)
-        >>> def run(args):                          # the command's exit status and printed JSON
-        ...     out = io.StringIO()
-        ...     with contextlib.redirect_stdout(out):
-        ...         rc = main(args)
-        ...     return rc, out.getvalue()
+        >>> import os, tempfile
+        >>> from dnet_jax import io, toy
+        >>> from dnet_jax.cli import call
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> io.save_network(path, toy.ring())      # a ring of 3 along y, one weak
 
-        >>> rc, out = run(["convert", path, os.path.join(folder, "ring.bin")])
-        >>> rc, dio.read_binv2(os.path.join(folder, "ring.bin")).n_bonds
+        >>> rc, out = call(["convert", path, path.replace(".h5", ".bin")])
+        >>> rc, io.read_binv2(path.replace(".h5", ".bin")).n_bonds
         (0, 3)
     """
     out_ext = os.path.splitext(args.output)[1].lower()
@@ -186,7 +165,21 @@ def _is_run_file(path) -> bool:
 
 
 def plot_run(path, stem) -> list[str]:
-    """Every figure of a run file (`plot.run_figures`), saved as ``{stem}_{name}.png``."""
+    """Every figure of a run file (`plot.run_figures`), saved as ``{stem}_{name}.png``.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import runfile, toy
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> folder = tempfile.mkdtemp()
+        >>> path = os.path.join(folder, "run.h5")
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)
+        >>> _ = runfile.stretch_to_file(toy.ring(), protocol, path)
+
+        >>> files = plot_run(path, os.path.join(folder, "ring"))
+        >>> all(os.path.exists(f) for f in files), os.path.basename(files[0])
+        (True, 'ring_stress_strain.png')
+    """
     import matplotlib
     matplotlib.use("Agg")
 
@@ -203,18 +196,14 @@ def cmd_plot(args) -> int:
     """``dnet plot``: draw a network file, or a run file's curves and snapshots.
 
     Examples:
-        >>> import contextlib, io, os, tempfile
-        >>> import numpy as np
-        >>> from dnet_jax import io as dio
-        >>> from dnet_jax.cli import main
-        >>> from dnet_jax.network import make_network
-        >>> folder = tempfile.mkdtemp()
-        >>> net = make_network([[0.5, 0.1], [0.5, 0.4]], 2.0 * np.eye(2), [[0, 1]], l0=0.6,
-        ...                    mu=1.0, lam=0.5, kind=0)
-        >>> src, png = os.path.join(folder, "net.h5"), os.path.join(folder, "net.png")
-        >>> dio.save_network(src, net)
-        >>> with contextlib.redirect_stdout(io.StringIO()):
-        ...     rc = main(["plot", src, "-o", png])
+        >>> import os, tempfile
+        >>> from dnet_jax import io, toy
+        >>> from dnet_jax.cli import call
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> io.save_network(path, toy.ring())      # a ring of 3 along y, one weak
+
+        >>> png = path.replace(".h5", ".png")
+        >>> rc, out = call(["plot", path, "-o", png])
         >>> rc, os.path.exists(png)
         (0, True)
     """
@@ -269,7 +258,25 @@ def _protocol_from_args(args):
 
 
 def cmd_stretch(args) -> int:
-    """``dnet stretch``: stretch a network to failure into a run file (or resume one)."""
+    """``dnet stretch``: stretch a network to failure into a run file (or resume one).
+
+    Examples:
+        The ring of `dnet_jax.toy` stretched in coarse steps: its weak bond (threshold 0.2) is
+        found over threshold at eps = 0.25 and the open chain carries nothing after.
+
+        >>> import os, tempfile
+        >>> from dnet_jax import io, toy
+        >>> from dnet_jax.cli import call
+        >>> folder = tempfile.mkdtemp()
+        >>> io.save_network(os.path.join(folder, "ring.h5"), toy.ring())
+        >>> rc, out = call(["stretch", os.path.join(folder, "ring.h5"), "-o",
+        ...                os.path.join(folder, "run.h5"), "--d-eps", "0.05", "--max-strain", "0.5",
+        ...                "--json"])
+        >>> rc, out["eps_star"], out["broken_sacrificial"], out["stop_reason"]
+        (0, 0.2, 1, 'stress_drop')
+        >>> sorted(os.path.basename(p) for p in out["plots"])   # the run's figures
+        ['run_cascades.png', 'run_end.png', 'run_peak.png', 'run_stress_strain.png']
+    """
     given, protocol = _protocol_from_args(args)
     strains = sorted(set(args.snapshot_strain or []))
     if any(not 0 < x <= protocol.max_strain for x in strains):
@@ -393,7 +400,22 @@ def _sweep_definition(args):
 
 
 def cmd_sweep(args) -> int:
-    """``dnet sweep``: run a grid of networks and protocols into a sweep directory."""
+    """``dnet sweep``: run a grid of networks and protocols into a sweep directory.
+
+    Examples:
+        Two thresholds of one small generated network (``N_M = 144``), stretched in coarse steps
+        to eps = 0.3, in this process (``--workers 0``):
+
+        >>> import os, tempfile
+        >>> from dnet_jax.cli import call
+        >>> out_dir = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> rc, out = call(["sweep", "--n-matrix", "144", "--lam-m", "2", "3", "--d-eps", "0.05",
+        ...                "--max-strain", "0.3", "--workers", "0", "-o", out_dir, "--json"])
+        >>> rc, out["points"], out["done"], out["failed"]
+        (0, 2, 2, 0)
+        >>> sorted(os.listdir(out_dir))
+        ['manifest.json', 'networks', 'runs', 'summary.csv']
+    """
     from .. import sweep, workers
     from ..io import spec_dict
     grid, fixed, seeds, protocol = _sweep_definition(args)
@@ -429,7 +451,23 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_propagator(args) -> int:
-    """``dnet propagator``: the stress propagator of one broken sacrificial bond."""
+    """``dnet propagator``: the stress propagator of one broken sacrificial bond.
+
+    Examples:
+        The propagator of the stored double network (`dnet_jax.toy`), 20 origins asked (all 16
+        that qualify are used):
+
+        >>> import os, tempfile
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.cli import call
+        >>> path = os.path.join(tempfile.mkdtemp(), "prop.h5")
+        >>> rc, out = call(["propagator", toy.NETWORK_FILES["double"], "-o", path,
+        ...                "--n-origins", "20", "--half-width", "2", "--json"])
+        >>> rc, out["n_origins"], out["x"], os.path.exists(path)
+        (0, 16, [-2.0, -1.0, 0.0, 1.0, 2.0], True)
+        >>> [round(v, 3) for v in out["dsigma_sb"]]       # y = 0 row: the x-neighbours gain stress
+        [0.006, 0.085, 0.124, 0.069, 0.011]
+    """
     from ..propagator import PropagatorSettings
     try:
         settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,

@@ -21,7 +21,25 @@ __all__ = ["PropagatorSettings", "measure_to_file", "propagator"]
 def measure_to_file(net: Network, settings: PropagatorSettings, path: str,
                     source: str = "") -> dict:
     """The propagator of ``net`` (`propagator.propagator`), written to ``path``
-    (`io.write_propagator`, atomically); returns the result."""
+    (`io.write_propagator`, atomically); returns the result.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import io, toy
+        >>> from dnet_jax.propagator import PropagatorSettings
+        >>> net = toy.double_network()   # the stored N_M = 400 double network
+
+        >>> path = os.path.join(tempfile.mkdtemp(), "prop.h5")
+        >>> out = measure_to_file(net, PropagatorSettings(n_origins=20, half_width=2), path)
+        >>> out["n_origins"], out["dsigma_sb"].shape, os.path.exists(path)   # all 16 that qualify
+        (16, (5, 5), True)
+        >>> p = out["dsigma_sb"]       # rows: y = -2 .. 2, columns: x = -2 .. 2
+        >>> bool(p[2, 1] > 0 and p[2, 3] > 0), bool(p[1, 2] < 0 and p[3, 2] < 0)
+        (True, True)
+
+        The neighbours beside the cut bond (along x) take on stress; those above and below
+        it (along y, the stretch) are relieved of it (the paper's Fig. 3).
+    """
     result = propagator(net, settings)
     write_propagator(path, result, settings, source)
     return result

@@ -575,6 +575,22 @@ def stretch_batch(nets: Network, protocol: StretchProtocol = StretchProtocol(),
 
     Returns ``(states, histories)``: the batched final state (all members, in input order) and
     one event list per member.
+
+    Examples:
+        Two rings whose weak bond breaks at strain 0.2 and 0.33, stretched as one vmapped batch:
+        each member is found over threshold at its own grid step and stops by its own rule.
+
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.network import stack
+        >>> from dnet_jax.scenes import StretchProtocol
+
+        >>> states, histories = stretch_batch(stack([toy.ring(0.2), toy.ring(0.33)]),
+        ...                                   StretchProtocol(d_eps=0.05, max_strain=0.5))
+        >>> [[round(float(e.eps), 6) for e in h if e.broke] for h in histories]
+        [[0.25], [0.35]]
+        >>> np.asarray(states.network.intact).tolist()
+        [[True, False, True], [True, False, True]]
     """
     check_precision(protocol, nets.positions.dtype)
     b = nets.positions.shape[0]

@@ -23,8 +23,8 @@ import jax
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-NET = os.path.join(HERE, "..", "double_400_seed11.h5")
-SINGLE = os.path.join(HERE, "..", "single-s_400_seed11.h5")
+NET = os.path.join(HERE, "..", "..", "..", "dnet_jax", "data", "double_400_seed11.h5")
+SINGLE = os.path.join(HERE, "..", "..", "..", "dnet_jax", "data", "single-s_400_seed11.h5")
 COMMANDS = {  # the arguments test_cli.py uses
     "modulus": ["modulus", NET],
     "modulus_single": ["modulus", SINGLE],
