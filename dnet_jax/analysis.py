@@ -361,3 +361,36 @@ def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None
         out.append({"hue": h, "x": np.asarray(xs), "mean": np.array([v.mean() for v in vals]),
                     "sem": sem, "n": n})
     return out
+
+
+def fit_line(x, y, sem=None, at=()) -> dict:
+    """Least-squares line ``y = a + b x`` (weighted by ``1 / sem**2`` where every ``sem`` is
+    finite and positive), for a finite-size extrapolation in ``x = 1 / L``: ``a`` is the
+    value at infinite size. Returns ``a``, ``b`` and their standard errors (scaled by the
+    reduced chi-square when it exceeds 1, so that scatter beyond the error bars widens them),
+    ``chi2_dof`` (NaN with two points), and ``at``: ``[(x0, y0, y0_err)]`` for each ``x0``.
+
+    Examples:
+        >>> L = np.array([32.0, 48.0, 64.0])
+        >>> fit = fit_line(1 / L, 2.0 + 3.0 / L, at=[1 / 320])
+        >>> round(fit["a"], 9), round(fit["b"], 9), round(fit["at"][0][1], 9)
+        (2.0, 3.0, 2.009375)
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    s = None if sem is None else np.asarray(sem, float)
+    w = (1.0 / s**2 if s is not None and np.all(np.isfinite(s)) and np.all(s > 0)
+         else np.ones_like(x))
+    A = np.stack([np.ones_like(x), x], 1)
+    cov = np.linalg.inv(A.T @ (w[:, None] * A))
+    coef = cov @ (A.T @ (w * y))
+    dof = x.size - 2
+    chi2 = float(np.sum(w * (y - A @ coef) ** 2) / dof) if dof > 0 else float("nan")
+    if s is None or not np.all(np.isfinite(s)) or np.any(s <= 0):  # unweighted: residuals
+        cov = cov * (chi2 if dof > 0 else float("nan"))
+    elif chi2 > 1:
+        cov = cov * chi2
+    at_rows = [(float(x0), float(coef[0] + coef[1] * x0),
+                float(np.sqrt(cov[0, 0] + 2 * x0 * cov[0, 1] + x0**2 * cov[1, 1])))
+               for x0 in at]
+    return {"a": float(coef[0]), "a_err": float(np.sqrt(cov[0, 0])), "b": float(coef[1]),
+            "b_err": float(np.sqrt(cov[1, 1])), "chi2_dof": chi2, "at": at_rows}

@@ -263,7 +263,10 @@ def design_front(amplitude, stiffness, ax=None, label=None, style="o",
 
 LABELS = {"eps_star": r"$\epsilon^*$", "sigma_star": r"$\Sigma^*$ ($\mu_s$)", "f": "$f$",
           "G": r"$G$ ($\mu_s$)", "M": "$M$", "mu_m": r"$\mu_m$", "lam_m": r"$\lambda_m$",
-          "z_m": "$z_m$", "n_matrix": "$N_M$", "G_S/G_D": "$G_S / G_D$"}
+          "z_m": "$z_m$", "n_matrix": "$N_M$", "G_S/G_D": "$G_S / G_D$",
+          "inv_L": r"$1 / L = N_M^{-1/2}$", "rigidity_lost_eps": r"$\epsilon$ (S rigidity lost)",
+          "eps_ratio": r"$\epsilon^*_D / \epsilon^*_M$",
+          "max_cascade_before_peak": "largest cascade before the peak (bonds)"}
 
 
 def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m", ax=None,
@@ -433,3 +436,28 @@ def run_figures(run, title: str | None = None) -> dict:
         out[name] = ax
     out["cascades"] = cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1))
     return out
+
+
+def finite_size(rows, y: str, fit: dict | None = None, ax=None):
+    """``y`` of a finite-size sweep table against ``inv_L = 1 / sqrt(N_M)`` (:func:`failure_vs`:
+    the double networks with error bars, the single networks' bands), with the double
+    networks' fitted line ``a + b / L`` (`analysis.fit_line`) drawn down to ``1 / L = 0``
+    and its extrapolation there marked.
+
+    Examples:
+        >>> rows = [{"network": "double", "inv_L": 1 / n, "seed": s, "status": "done",
+        ...          "eps_star": 2.0 - 3.0 / n + 0.01 * s} for n in (32, 64) for s in (0, 1)]
+        >>> from dnet_jax.analysis import fit_line
+        >>> ax = finite_size(rows, "eps_star", fit_line([1 / 32, 1 / 64], [1.8, 1.9]))
+        >>> ax.get_xlabel(), bool(ax.get_xlim()[0] <= 0)
+        ('$1 / L = N_M^{-1/2}$', True)
+    """
+    ax = failure_vs(rows, x="inv_L", y=y, hue=None, ax=ax)
+    if fit is not None and np.isfinite(fit["a"]):
+        x_max = max(float(r["inv_L"]) for r in rows)
+        xs = np.array([0.0, x_max])
+        ax.plot(xs, fit["a"] + fit["b"] * xs, "k-", lw=0.8, label="fit $a + b / L$")
+        ax.errorbar([0.0], [fit["a"]], yerr=[fit["a_err"]], fmt="k*", capsize=3)
+        ax.set_xlim(left=-0.02 * x_max)
+        ax.legend()
+    return ax

@@ -348,18 +348,26 @@ def write_table(path: str, rows: list[dict]):
                 w.writerow({k: "" if r.get(k) is None else r.get(k) for k in columns})
 
 
+#: the columns of a sweep table that :func:`read_table` keeps as text
+TEXT_COLUMNS = ("point", "status", "error", "traceback")
+
+
 def read_table(path: str) -> list[dict]:
     """The rows of a ``summary.csv``: numbers as ints or floats (``nan`` too), booleans as
-    bools, empty cells as None, anything else as text.
+    bools, empty cells as None, anything else as text. The text columns (:data:`TEXT_COLUMNS`:
+    the point id, a hex digest that may be all digits, and the status and error) stay text.
 
     Examples:
         >>> import os, tempfile
         >>> path = os.path.join(tempfile.mkdtemp(), "summary.csv")
-        >>> write_table(path, [{"seed": 0, "status": "done", "converged": True, "eps_star": 1.8}])
+        >>> write_table(path, [{"point": "079971292718", "seed": 0, "status": "done",
+        ...                     "converged": True, "eps_star": 1.8}])
         >>> read_table(path)
-        [{'seed': 0, 'status': 'done', 'converged': True, 'eps_star': 1.8}]
+        [{'point': '079971292718', 'seed': 0, 'status': 'done', 'converged': True, 'eps_star': 1.8}]
     """
-    def value(text):
+    def value(key, text):
+        if key in TEXT_COLUMNS:
+            return text if text != "" or key == "point" else None
         if text == "":
             return None
         if text in ("True", "False"):
@@ -372,4 +380,4 @@ def read_table(path: str) -> list[dict]:
         return text  # e.g. a version "0.1.0" or a spec's network name
 
     with open(path, newline="") as f:
-        return [{k: value(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        return [{k: value(k, v) for k, v in row.items()} for row in csv.DictReader(f)]

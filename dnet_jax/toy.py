@@ -13,6 +13,9 @@ out by hand, and two generated ones shipped with the package.
   ``mu_m = 0.2``, ``lam_m = 3`` and seed 11 (``N_S = 44``, box side 6.6), stored in
   ``dnet_jax/data`` because generating them compiles for about 20 s. They are the test
   suite's networks too; ``tests/test_generate.py`` checks that generation still makes them.
+* :func:`ring_run`: the ring stretched in steps of 0.05, recorded (a `run.Run`): its weak
+  bond is found over threshold at eps = 0.25, the fifth event, after which the open chain
+  carries nothing and the run stops (stress drop).
 * :func:`small_sweep`: a two-point sweep directory (two matrix thresholds of one generated
   ``N_M = 144`` network, a coarse protocol to eps = 0.3), opened and not yet run.
 
@@ -115,3 +118,23 @@ def small_sweep(out_dir: str) -> dict:
 
     points = grid_points({"lam_m": [2.0, 3.0]}, [0], base={"n_matrix": 144})
     return open_sweep(out_dir, spec_dict(StretchProtocol(d_eps=0.05, max_strain=0.3)), points)
+
+
+def ring_run():
+    """:func:`ring` stretched by the strict protocol in steps of 0.05 (to at most eps = 0.5),
+    recorded in memory (`run.Recorder`): a `run.Run` whose stress peaks at eps = 0.2 and
+    whose one break (the weak bond, found over threshold at 0.25, event 4) ends the load and
+    the run.
+
+    Examples:
+        >>> run = ring_run()
+        >>> run.n_events, run.breaks["bond"].tolist(), run.breaks["event"].tolist()
+        (5, [1], [4])
+    """
+    from .run import Recorder
+    from .scenes import StretchProtocol, stretch
+
+    net, protocol = ring(), StretchProtocol(d_eps=0.05, max_strain=0.5)
+    recorder = Recorder(net, protocol)
+    stretch(net, protocol, callback=recorder)
+    return recorder.run()

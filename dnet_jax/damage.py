@@ -1,0 +1,290 @@
+"""The damage of a stretch run: its cascades, its microcracks, and whether what is left of a
+network still bears load.
+
+The paper's mechanism for the toughness of a double network is the *knock-on cascade*: in the
+sacrificial network alone, a broken bond overloads its neighbours, which break in the same
+event, and a crack runs across the sample; the matrix is said to suppress that, so that damage
+stays diffuse and the sacrificial network ends up broken into pieces (no longer percolating)
+at failure. This module measures each part of that story from a `run.Run`:
+
+* :func:`cascades`: every event that broke bonds, with how many of each kind, its strain and
+  stress drop, and its spatial extent (radius of gyration of the broken bonds' midpoints in
+  the zero-strain positions, in units of the sacrificial bond length).
+* :func:`microcracks`: the broken bonds of one kind at a snapshot (``peak``: failure), grouped
+  into cracks (bonds that share a node belong to one crack), largest first.
+* :func:`load_bearing`: whether the intact bonds of one kind, *alone*, still resist a stretch:
+  their uniaxial modulus ``C_yyyy = dSigma_yy/deps_yy`` in the zero-strain (stress-free)
+  geometry. This is rigidity percolation, exactly, for the network's generic geometry: it is
+  non-zero only if a rigid cluster spans the periodic box along the stretch. Connectivity
+  (`analysis.percolates`, what the run summaries report) can hold long after that: a chain of
+  bonds joined by hinges connects the box and carries nothing. The largest rigid cluster's size
+  (a pebble game) is not computed. :func:`rigidity_lost` finds the event after which it
+  stops (bonds only break, so the answer changes once: a bisection over the events).
+
+Examples:
+    >>> import numpy as np
+    >>> from dnet_jax import toy
+    >>> ring = toy.ring()      # a ring of 3 along y, one weak
+    >>> load_bearing(ring) > 0, load_bearing(ring, np.array([True, False, True]))   # cut once
+    (True, 0.0)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .network import SACRIFICIAL, Network, reference_separations
+
+#: the relaxed energy's fraction of the affine one (`load_bearing`) below which a network is
+#: floppy: LSQR solves to 1e-12, so a floppy network's comes out at 1e-20 or below
+FLOPPY = 1e-10
+
+
+def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
+                 tol: float = 1e-12) -> float:
+    """Uniaxial modulus ``C_yyyy = dSigma_yy/deps_yy`` (units of ``mu_s``; ``x`` held fixed)
+    of the bonds of ``kind`` (``None``: all) that are intact in ``intact`` (default
+    ``net.intact``), alone, at the network's zero-strain positions (taken as stress-free, as
+    a generated network is). It is 0.0 exactly when they are floppy along y: no rigid
+    cluster spans the box along the stretch.
+
+    A uniaxial strain ``eps`` along y extends bond ``b`` by ``eps (s_b + q_b . u)`` to first
+    order, with ``s_b = l_b n_y^2`` its affine part and ``u`` the non-affine displacement per
+    unit strain, which minimises the energy ``1/2 eps^2 sum_b k_b (s_b + q_b . u)^2``: a
+    sparse linear least-squares problem, solved by SciPy's LSQR (host-side; exact where
+    floppy modes make the Hessian singular). At the minimum ``A C_yyyy = sum_b k_b e_b^2 =
+    sum_b k_b e_b l_b n_y^2`` (``e_b`` the relaxed extensions): the energy and the Kirkwood
+    stress agree, and the modulus is never negative. It is reported as 0 below
+    :data:`FLOPPY` times the affine energy. (The protocol's area-preserving stretch also
+    compresses x: a cluster that spans the box along x only resists that, and its
+    ``dSigma_yy/deps`` can be negative; the uniaxial modulus does not see it.)
+
+    Examples:
+        A zigzag chain wraps the box along y: it is connected across (it percolates) and
+        bears no load (it straightens without stretching a bond). The ring of
+        `dnet_jax.toy` bears ``k / L = 1/3`` until a bond is cut:
+
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.analysis import percolates
+        >>> from dnet_jax.network import make_network
+        >>> zigzag = make_network([[0.4, 0.125], [0.6, 0.375], [0.4, 0.625], [0.6, 0.875]],
+        ...                       4.0 * np.eye(2), [[0, 1], [1, 2], [2, 3], [3, 0]],
+        ...                       l0=np.sqrt(0.8**2 + 1.0), mu=1.0, lam=0.5, kind=0)
+        >>> percolates(zigzag), load_bearing(zigzag)
+        (True, 0.0)
+        >>> ring = toy.ring()
+        >>> round(load_bearing(ring), 9), load_bearing(ring, np.array([True, False, True]))
+        (0.333333333, 0.0)
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.linalg import lsqr
+
+    intact = np.asarray(net.intact if intact is None else intact, bool)
+    sel = intact & np.asarray(net.bond_valid, bool)
+    if kind is not None:
+        sel &= np.asarray(net.kind) == kind
+    if not sel.any():
+        return 0.0
+    box = np.asarray(net.box, float)
+    d = np.asarray(reference_separations(net))[sel] @ box.T
+    l = np.linalg.norm(d, axis=1)
+    nrm = d / l[:, None]
+    k = np.asarray(net.mu)[sel] / np.asarray(net.l0)[sel]
+    w = np.sqrt(k)
+    s_aff = l * nrm[:, 1] ** 2
+    i, j = np.asarray(net.bonds)[sel].T
+    rows = np.repeat(np.arange(sel.sum()), 4)
+    cols = np.stack([2 * j, 2 * j + 1, 2 * i, 2 * i + 1], 1).ravel()
+    vals = (w[:, None] * np.concatenate([nrm, -nrm], 1)).ravel()
+    a = coo_matrix((vals, (rows, cols)), shape=(sel.sum(), 2 * net.n_nodes)).tocsr()
+    u = lsqr(a, -w * s_aff, atol=tol, btol=tol, iter_lim=50 * a.shape[1])[0]
+    e = s_aff + (a @ u) / w
+    energy = np.sum(k * e**2)
+    if energy <= FLOPPY * np.sum(k * s_aff**2):
+        return 0.0
+    return float(energy / abs(np.linalg.det(box)))
+
+
+def bond_midpoints(net: Network) -> np.ndarray:
+    """Midpoints of the bonds in the zero-strain positions, real coordinates, ``(b, 2)``
+    (each bond's reference image, `network.reference_separations`).
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> bond_midpoints(toy.one_bond()).round(6).tolist()    # nodes at y = 0.2 and 0.8
+        [[1.0, 0.5]]
+    """
+    s = np.asarray(net.positions)
+    d = np.asarray(reference_separations(net))
+    mid = s[np.asarray(net.bonds)[:, 0]] + 0.5 * d
+    return (mid % 1.0) @ np.asarray(net.box).T
+
+
+def _extent(points: np.ndarray, box: np.ndarray) -> float:
+    """Radius of gyration of ``points`` (real, ``(k, 2)``) in a periodic ``box``, each taken
+    at its minimum image from the first."""
+    if len(points) < 2:
+        return 0.0
+    inv = np.linalg.inv(box)
+    d = (points - points[0]) @ inv.T
+    d -= np.round(d)
+    r = d @ box.T
+    return float(np.sqrt(np.mean(np.sum((r - r.mean(0)) ** 2, axis=1))))
+
+
+def cascades(run) -> dict:
+    """Every event of ``run`` (a `run.Run`) that broke bonds, as arrays over those events:
+    ``event`` (index), ``eps``, ``size`` (bonds broken), ``sacrificial`` and ``matrix``
+    (broken of each kind), ``stress_drop`` (``Sigma_yy`` before minus after, units of
+    ``mu_s``) and ``extent`` (radius of gyration of the broken bonds' zero-strain midpoints,
+    real units: sacrificial bond lengths; 0 for one bond).
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+
+        >>> c = cascades(run)      # one event broke the weak bond, at eps = 0.25
+        >>> c["eps"].round(6).tolist(), c["size"].tolist(), c["extent"].tolist()
+        ([0.25], [1], [0.0])
+        >>> c["stress_drop"].round(6).tolist()      # all of 3 T l / A = 3 (0.25) (1.25) / 9
+        [0.104167]
+    """
+    ev, br = run.events, run.breaks
+    events = np.flatnonzero(np.asarray(ev["broke"], bool))
+    n_broken = np.asarray(ev["n_broken"]).reshape(-1, 2)[events]
+    sigma = np.asarray(ev["stress"])[events, 0, 1, 1]
+    before = np.asarray(ev["sigma_before"]).reshape(-1, 3)[events, 0]
+    mid = bond_midpoints(run.network)
+    box = np.asarray(run.network.box)
+    which, bonds = np.asarray(br["event"]), np.asarray(br["bond"])
+    extent = np.array([_extent(mid[bonds[which == k]], box) for k in events])
+    return {"event": events, "eps": np.asarray(ev["eps"])[events],
+            "size": n_broken.sum(1), "sacrificial": n_broken[:, 0], "matrix": n_broken[:, 1],
+            "stress_drop": before - sigma, "extent": extent}
+
+
+def microcracks(run, at: str = "peak", kind: int | None = SACRIFICIAL) -> np.ndarray:
+    """Sizes (bonds) of the cracks of ``run`` at snapshot ``at``, largest first: the bonds of
+    ``kind`` (``None``: all) broken by then, grouped by shared nodes (two broken bonds with a
+    common node are one crack).
+
+    Examples:
+        >>> import numpy as np
+        >>> from types import SimpleNamespace
+        >>> from dnet_jax.network import make_network
+        >>> chain = make_network(np.array([[0.5, y] for y in (0.1, 0.3, 0.5, 0.7, 0.9)]),
+        ...                      5.0 * np.eye(2), [[0, 1], [1, 2], [2, 3], [3, 4], [4, 0]],
+        ...                      l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> broken = np.array([True, True, False, True, False])     # bonds 0-1, 1-2 and 3-4
+        >>> run = SimpleNamespace(network=chain, snapshots={"peak": {"intact": ~broken}})
+        >>> microcracks(run).tolist()                 # bonds 0 and 1 share node 1
+        [2, 1]
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    net = run.network
+    if at not in run.snapshots:
+        raise ValueError(f"no snapshot {at!r} in the run (it has {sorted(run.snapshots)})")
+    broken = np.asarray(net.intact, bool) & ~np.asarray(run.snapshots[at]["intact"], bool)
+    if kind is not None:
+        broken &= np.asarray(net.kind) == kind
+    b = np.asarray(net.bonds)[broken]
+    if b.size == 0:
+        return np.zeros(0, int)
+    n = net.n_nodes
+    graph = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    return np.sort(np.bincount(label[b[:, 0]]))[::-1]
+
+
+def intact_after(run, event: int) -> np.ndarray:
+    """The intact bonds of ``run`` after its event ``event`` (``-1``: at the start), from its
+    record of breaks, ``(b,)`` bool.
+
+    Examples:
+        >>> import numpy as np
+        >>> from types import SimpleNamespace
+        >>> from dnet_jax import toy
+        >>> run = SimpleNamespace(network=toy.ring(), breaks={"event": np.array([4]),
+        ...                                                   "bond": np.array([1])})
+        >>> intact_after(run, 3).tolist(), intact_after(run, 4).tolist()
+        ([True, True, True], [True, False, True])
+    """
+    intact = np.asarray(run.network.intact, bool).copy()
+    which = np.asarray(run.breaks["event"])
+    intact[np.asarray(run.breaks["bond"])[which <= event]] = False
+    return intact
+
+
+def rigidity_lost(run, kind: int | None = SACRIFICIAL, tol: float = 1e-12) -> dict:
+    """When the intact bonds of ``kind`` alone stop bearing load (:func:`load_bearing`) in
+    ``run``: ``event`` (the first event after which they are floppy; ``None`` if they never
+    are), its strain ``eps`` (NaN if never), and the modulus ``G0`` at the start. A bisection
+    over the events that broke bonds of ``kind``: about ``log2(events)`` solves.
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+
+        >>> lost = rigidity_lost(run)       # the weak bond's break, at 0.25
+        >>> lost["event"], round(lost["eps"], 6), round(lost["G0"], 9)
+        (4, 0.25, 0.333333333)
+    """
+    net = run.network
+    kinds = np.asarray(run.breaks["kind"])
+    events = np.unique(np.asarray(run.breaks["event"])[
+        kinds == kind if kind is not None else slice(None)])
+    g0 = load_bearing(net, None, kind, tol)
+    out = {"event": None, "eps": float("nan"), "G0": g0}
+    if g0 == 0.0 or events.size == 0 or load_bearing(net, intact_after(run, events[-1]),
+                                                     kind, tol) > 0:
+        return out
+    lo, hi = -1, events.size - 1    # rigid after events[lo] (-1: the start); floppy after hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if load_bearing(net, intact_after(run, events[mid]), kind, tol) > 0:
+            lo = mid
+        else:
+            hi = mid
+    k = int(events[hi])
+    return {"event": k, "eps": float(np.asarray(run.events["eps"])[k]), "G0": g0}
+
+
+def damage_summary(run) -> dict:
+    """The damage columns of a run, for a sweep table: ``rigidity_lost_eps`` (the strain at
+    which the intact sacrificial bonds alone stop bearing load, :func:`rigidity_lost`; NaN if
+    they never do or there are none), ``rigid_peak`` (whether they still do at the stress
+    peak), ``max_cascade`` and ``max_cascade_before_peak`` (most bonds broken in one event;
+    before the peak: the knock-on cascades that precede failure), ``mean_cascade``,
+    ``max_extent_before_peak`` (largest radius of gyration of a cascade before the peak,
+    sacrificial bond lengths), and ``cracks_peak``, ``largest_crack_peak`` (the broken
+    sacrificial bonds at the peak, grouped by shared nodes: :func:`microcracks`).
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+
+        >>> row = damage_summary(run)    # the peak is at 0.2, before the break
+        >>> row["rigidity_lost_eps"], row["rigid_peak"], row["max_cascade"], row["cracks_peak"]
+        (0.25, True, 1, 0)
+    """
+    from .analysis import failure
+
+    c = cascades(run)
+    eps_star = failure(run)["eps_star"]
+    before = c["eps"] <= eps_star if np.isfinite(eps_star) else np.zeros(c["eps"].size, bool)
+    has_s = bool(np.any(np.asarray(run.network.kind) == SACRIFICIAL))
+    lost = rigidity_lost(run) if has_s else {"eps": float("nan")}
+    peak = run.snapshots.get("peak")
+    cracks = microcracks(run, "peak") if peak is not None else np.zeros(0, int)
+    rigid = (bool(load_bearing(run.network, np.asarray(peak["intact"], bool)) > 0)
+             if peak is not None and has_s else None)
+    return {"rigidity_lost_eps": lost["eps"], "rigid_peak": rigid,
+            "max_cascade": int(c["size"].max()) if c["size"].size else 0,
+            "max_cascade_before_peak": int(c["size"][before].max()) if before.any() else 0,
+            "mean_cascade": float(c["size"].mean()) if c["size"].size else 0.0,
+            "max_extent_before_peak": float(c["extent"][before].max()) if before.any() else 0.0,
+            "cracks_peak": int(cracks.size),
+            "largest_crack_peak": int(cracks[0]) if cracks.size else 0}

@@ -1,0 +1,122 @@
+"""Finite-size study from a sweep directory: failure and damage against 1 / L, fitted and
+extrapolated to the paper's N_M = 320^2 and to infinite size.
+
+Reads ``SWEEP_DIR/summary.csv`` and every run file of the sweep (``dnet sweep`` over
+``--network double single-s single-m`` and ``--n-matrix``), adds the damage columns of each run
+(`damage.damage_summary`: when the intact sacrificial bonds alone stop bearing load, the
+cascades, the microcracks at the peak) and ``eps*_D / eps*_M`` (double over single matrix of the
+same seed and size), and writes ``OUT.json`` (every row), ``OUT.md`` (means and standard errors
+over seeds per network and size, and the fits ``a + b / L`` with ``L = sqrt(N_M)``,
+`analysis.fit_line`) and ``OUT.png`` (`plot.finite_size` panels).
+
+    dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 \\
+        --seeds 0-3 --preset fast -o out/finite_size
+    python scripts/finite_size.py out/finite_size -o docs/finite_size
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+
+import numpy as np
+
+COLUMNS = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps",
+           "max_cascade_before_peak", "max_cascade", "mean_cascade", "max_extent_before_peak",
+           "cracks_peak", "largest_crack_peak")
+FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps")
+COUNTS = ("percolates_sacrificial_peak", "rigid_peak")
+
+
+def with_damage(sweep_dir: str, rows: list[dict]) -> list[dict]:
+    from dnet_jax.damage import damage_summary
+    from dnet_jax.run import load_run
+
+    out = []
+    for r in rows:
+        if r["status"] != "done":
+            continue
+        run = load_run(os.path.join(sweep_dir, "runs", f"{r['point']}.h5"))
+        out.append({**r, **damage_summary(run), "inv_L": 1.0 / math.sqrt(r["n_matrix"])})
+    matrix = {(r["n_matrix"], r["seed"]): r["eps_star"] for r in out if r["network"] == "single-m"}
+    for r in out:
+        m = matrix.get((r["n_matrix"], r["seed"]))
+        r["eps_ratio"] = (r["eps_star"] / m if r["network"] == "double" and m else None)
+    return out
+
+
+def summary(rows: list[dict]) -> tuple[list[str], dict]:
+    from dnet_jax import analysis
+
+    lines = ["| network | N_M | seeds | " + " | ".join(COLUMNS) + " | "
+             + " | ".join(COUNTS) + " |", "|---" * (3 + len(COLUMNS) + len(COUNTS)) + "|"]
+    fits = {}
+    for network in ("double", "single-s", "single-m"):
+        sizes = sorted({r["n_matrix"] for r in rows if r["network"] == network})
+        for n in sizes:
+            sel = [r for r in rows if r["network"] == network and r["n_matrix"] == n]
+            cells = []
+            for c in COLUMNS:
+                v = np.array([float(r[c]) for r in sel if r.get(c) is not None
+                              and np.isfinite(float(r[c]))])
+                cells.append("–" if v.size == 0 else
+                             f"{v.mean():.4g} ± {float(analysis.standard_error(v)):.2g}")
+            for c in COUNTS:
+                v = [r[c] for r in sel if r.get(c) is not None]
+                cells.append("–" if not v else f"{sum(bool(x) for x in v)}/{len(v)}")
+            lines.append(f"| {network} | {int(round(math.sqrt(n)))}^2 | {len(sel)} | "
+                         + " | ".join(cells) + " |")
+        for c in FIT:
+            g = analysis.seed_means(rows, "inv_L", c, network=network)
+            if not g or len(g[0]["x"]) < 2:
+                continue
+            g = g[0]
+            fits[(network, c)] = analysis.fit_line(g["x"], g["mean"], g["sem"],
+                                                   at=[1 / 320.0, 0.0])
+    return lines, fits
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("sweep_dir")
+    ap.add_argument("-o", "--out", default="docs/finite_size")
+    args = ap.parse_args()
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dnet_jax import plot
+    from dnet_jax.sweep import read_table
+
+    rows = with_damage(args.sweep_dir, read_table(os.path.join(args.sweep_dir,
+                                                                "summary.csv")))
+    lines, fits = summary(rows)
+    fit_lines = ["| network | quantity | a (infinite size) | b | at N_M = 320^2 | chi2/dof |",
+                 "|---|---|---|---|---|---|"]
+    for (network, c), f in fits.items():
+        x320 = f["at"][0]
+        fit_lines.append(f"| {network} | {c} | {f['a']:.4g} ± {f['a_err']:.2g} | "
+                         f"{f['b']:.3g} ± {f['b_err']:.2g} | {x320[1]:.4g} ± {x320[2]:.2g} | "
+                         f"{f['chi2_dof']:.2g} |")
+    with open(args.out + ".md", "w") as fh:
+        fh.write("\n".join(lines + [""] + fit_lines) + "\n")
+    with open(args.out + ".json", "w") as fh:
+        json.dump({"rows": rows, "fits": {f"{k[0]}:{k[1]}": v for k, v in fits.items()}}, fh,
+                  indent=1, default=float)
+    panels = ("eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps",
+              "max_cascade_before_peak")
+    fig, axes = plt.subplots(2, 3, figsize=(15, 9))
+    for ax, c in zip(axes.ravel(), panels):
+        plot.finite_size(rows, c, fits.get(("double", c)), ax=ax)
+    fig.tight_layout()
+    fig.savefig(args.out + ".png", dpi=110)
+    print("\n".join(lines + [""] + fit_lines))
+
+
+if __name__ == "__main__":
+    main()

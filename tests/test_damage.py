@@ -1,0 +1,101 @@
+"""Damage analysis (`dnet_jax.damage`): the load-bearing test against an independent
+relaxation, floppiness where a cut separates the box, the periodic extent of a cascade, and
+the single sacrificial network losing its load-bearing path exactly when it fails."""
+
+import numpy as np
+import pytest
+
+from dnet_jax import damage
+from dnet_jax.analysis import failure, percolates
+from dnet_jax.energy import stress_yy
+from dnet_jax.network import SACRIFICIAL, make_network
+from dnet_jax.relax import FireSettings, relax_jit
+
+
+def test_load_bearing_is_the_uniaxial_modulus_of_a_relaxed_stretch(sacrificial_net):
+    """The least-squares modulus equals Sigma_yy / eps of the network relaxed (by FIRE,
+    another path: energy minimisation of the full nonlinear springs) in a box stretched by
+    eps = 1e-5 along y with x fixed: to 1e-4 relative (the nonlinear correction is O(eps);
+    FIRE's residual rms force 1e-12 moves Sigma by far less)."""
+    g = damage.load_bearing(sacrificial_net)
+    eps = 1e-5
+    box = np.diag([1.0, 1.0 + eps]) @ np.asarray(sacrificial_net.box)
+    res = relax_jit(sacrificial_net, box, None, FireSettings(force_tol=1e-12))
+    assert bool(res.converged)
+    sigma = float(stress_yy(sacrificial_net, res.positions, box)[0])
+    assert g > 0.1
+    assert sigma / eps == pytest.approx(g, rel=1e-4)
+
+
+def test_a_cut_across_the_box_leaves_no_load_bearing_path(sacrificial_net):
+    """Every sacrificial bond that crosses the line y = 1/2 (in fractional zero-strain
+    positions) cut: no path is left along y, by connectivity or by rigidity; the same cut
+    along x leaves the modulus along y > 0 (the remaining strip along x does not matter)."""
+    s = np.asarray(sacrificial_net.positions)
+    b = np.asarray(sacrificial_net.bonds)
+    d = s[b[:, 1]] - s[b[:, 0]]
+    d -= np.round(d)
+
+    def crossing(axis):
+        a = s[b[:, 0], axis]
+        return ((a < 0.5) & (a + d[:, axis] >= 0.5)) | ((a >= 0.5) & (a + d[:, axis] < 0.5))
+
+    cut_y = np.asarray(sacrificial_net.intact) & ~crossing(1)
+    assert not percolates(sacrificial_net.with_intact(cut_y))
+    assert damage.load_bearing(sacrificial_net, cut_y) == 0.0
+    cut_x = np.asarray(sacrificial_net.intact) & ~crossing(0)
+    assert damage.load_bearing(sacrificial_net, cut_x) > 0.0
+
+
+def test_cascade_extent_takes_the_minimum_image():
+    """Two broken bonds with midpoints at x = 0.05 and 0.95 of a 10-wide box are 1 apart
+    across the boundary, not 9: radius of gyration 0.5."""
+    box = 10.0 * np.eye(2)
+    points = np.array([[0.5, 5.0], [9.5, 5.0]])
+    assert damage._extent(points, box) == pytest.approx(0.5, abs=1e-12)
+    assert damage._extent(points[:1], box) == 0.0
+
+
+def test_single_sacrificial_network_loses_its_path_when_it_fails(sacrificial_net):
+    """Stretched to failure (fast preset), the single sacrificial network stops bearing load
+    at its crack: the event where it loses rigidity is past the peak and no later than the
+    stress falls below 10 % of it, and no rigid path is left at the end."""
+    from dnet_jax.run import Recorder
+    from dnet_jax.scenes import preset, stretch
+
+    protocol = preset("fast", max_strain=1.5)
+    recorder = Recorder(sacrificial_net, protocol)
+    stretch(sacrificial_net, protocol, callback=recorder)
+    run = recorder.run()
+    out = failure(run)
+    lost = damage.rigidity_lost(run)
+    assert lost["G0"] > 0 and lost["event"] is not None
+    assert out["eps_star"] < lost["eps"] <= out["eps_drop10"]
+    end = np.asarray(run.snapshots["end"]["intact"], bool)
+    assert damage.load_bearing(run.network, end, SACRIFICIAL) == 0.0
+    row = damage.damage_summary(run)
+    assert row["rigid_peak"] is True and row["max_cascade"] >= 1
+
+
+def test_fit_line_weights_and_widens():
+    """A weighted line through three points with error bars: exact data give chi2 = 0 and
+    the weighted errors; scatter beyond the bars widens them by sqrt(chi2/dof)."""
+    from dnet_jax.analysis import fit_line
+
+    x = np.array([1 / 32, 1 / 48, 1 / 64])
+    exact = fit_line(x, 1.0 + 2.0 * x, sem=np.full(3, 0.01))
+    assert exact["chi2_dof"] == pytest.approx(0.0, abs=1e-18)
+    noisy = fit_line(x, 1.0 + 2.0 * x + np.array([0.05, -0.1, 0.05]), sem=np.full(3, 0.01))
+    assert noisy["chi2_dof"] > 1
+    assert noisy["a_err"] == pytest.approx(exact["a_err"] * np.sqrt(noisy["chi2_dof"]))
+
+
+def test_microcracks_needs_the_snapshot():
+    net = make_network([[0.5, 0.25], [0.5, 0.75]], 2.0 * np.eye(2), [[0, 1]], 1.0, 1.0, 0.5, 0)
+
+    class Run:
+        network = net
+        snapshots = {}
+
+    with pytest.raises(ValueError, match="no snapshot 'peak'"):
+        damage.microcracks(Run())
