@@ -461,3 +461,28 @@ def finite_size(rows, y: str, fit: dict | None = None, ax=None):
         ax.set_xlim(left=-0.02 * x_max)
         ax.legend()
     return ax
+
+
+def cascade_ccdf(groups: dict, ax=None):
+    """Cascade-size distributions as complementary cumulative fractions ``P(size >= s)``
+    (bonds broken per event), one curve per ``label -> sizes`` of ``groups``, log-log: a
+    knock-on cascade shows as a tail to large sizes.
+
+    Examples:
+        >>> import numpy as np
+        >>> ax = cascade_ccdf({"a": np.array([1, 1, 2, 5]), "b": np.array([1, 3])})
+        >>> len(ax.lines), ax.get_xscale(), ax.get_ylabel()
+        (2, 'log', 'P(size >= s)')
+    """
+    ax = _axes(ax)
+    for label, sizes in groups.items():
+        s = np.sort(np.asarray(sizes))
+        if s.size:
+            ax.step(s, 1.0 - np.arange(s.size) / s.size, where="post", label=label)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("cascade size s (bonds)")
+    ax.set_ylabel("P(size >= s)")
+    if groups:
+        ax.legend()
+    return ax

@@ -7,7 +7,8 @@ Reads ``SWEEP_DIR/summary.csv`` and every run file of the sweep (``dnet sweep`` 
 cascades, the microcracks at the peak) and ``eps*_D / eps*_M`` (double over single matrix of the
 same seed and size), and writes ``OUT.json`` (every row), ``OUT.md`` (means and standard errors
 over seeds per network and size, and the fits ``a + b / L`` with ``L = sqrt(N_M)``,
-`analysis.fit_line`) and ``OUT.png`` (`plot.finite_size` panels).
+`analysis.fit_line`), ``OUT.png`` (`plot.finite_size` panels) and ``OUT_cascades.png`` (the
+distribution of cascade sizes before the peak, `plot.cascade_ccdf`).
 
     dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 \\
         --seeds 0-3 --preset fast -o out/finite_size
@@ -23,28 +24,41 @@ import os
 
 import numpy as np
 
-COLUMNS = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps",
+COLUMNS = ("G", "G_M_pinned", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps",
            "max_cascade_before_peak", "max_cascade", "mean_cascade", "max_extent_before_peak",
            "cracks_peak", "largest_crack_peak")
 FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps")
 COUNTS = ("percolates_sacrificial_peak", "rigid_peak")
 
 
-def with_damage(sweep_dir: str, rows: list[dict]) -> list[dict]:
-    from dnet_jax.damage import damage_summary
+def with_damage(sweep_dir: str, rows: list[dict]) -> tuple[list[dict], dict]:
+    """The rows with their damage columns, ``G_M_pinned`` (the double network's matrix
+    bonds alone: pinned to the sacrificial nodes' positions, the paper's ``G_M``; the table's
+    single matrix network is an unpinned packing of its own) and ``inv_L``; and the cascade
+    sizes before the peak of each (network, N_M), pooled over seeds."""
+    from dnet_jax.analysis import failure
+    from dnet_jax.damage import cascades, damage_summary
+    from dnet_jax.network import MATRIX
+    from dnet_jax.response import moduli_jit
     from dnet_jax.run import load_run
 
-    out = []
+    out, sizes = [], {}
     for r in rows:
         if r["status"] != "done":
             continue
         run = load_run(os.path.join(sweep_dir, "runs", f"{r['point']}.h5"))
-        out.append({**r, **damage_summary(run), "inv_L": 1.0 / math.sqrt(r["n_matrix"])})
+        extra = {"G_M_pinned": float(moduli_jit(run.network.only_kind(MATRIX)).G)
+                 if r["network"] == "double" else None}
+        c = cascades(run)
+        before = c["eps"] <= failure(run)["eps_star"]
+        sizes.setdefault((r["network"], r["n_matrix"]), []).extend(c["size"][before].tolist())
+        out.append({**r, **damage_summary(run), **extra,
+                    "inv_L": 1.0 / math.sqrt(r["n_matrix"])})
     matrix = {(r["n_matrix"], r["seed"]): r["eps_star"] for r in out if r["network"] == "single-m"}
     for r in out:
         m = matrix.get((r["n_matrix"], r["seed"]))
         r["eps_ratio"] = (r["eps_star"] / m if r["network"] == "double" and m else None)
-    return out
+    return out, sizes
 
 
 def summary(rows: list[dict]) -> tuple[list[str], dict]:
@@ -93,8 +107,8 @@ def main():
     from dnet_jax import plot
     from dnet_jax.sweep import read_table
 
-    rows = with_damage(args.sweep_dir, read_table(os.path.join(args.sweep_dir,
-                                                                "summary.csv")))
+    rows, sizes = with_damage(args.sweep_dir, read_table(os.path.join(args.sweep_dir,
+                                                                       "summary.csv")))
     lines, fits = summary(rows)
     fit_lines = ["| network | quantity | a (infinite size) | b | at N_M = 320^2 | chi2/dof |",
                  "|---|---|---|---|---|---|"]
@@ -115,6 +129,12 @@ def main():
         plot.finite_size(rows, c, fits.get(("double", c)), ax=ax)
     fig.tight_layout()
     fig.savefig(args.out + ".png", dpi=110)
+    fig, ax = plt.subplots(figsize=(6, 5))
+    plot.cascade_ccdf({f"{net} {int(round(math.sqrt(n)))}^2": v
+                       for (net, n), v in sorted(sizes.items()) if net != "single-m"}, ax=ax)
+    ax.set_title("bonds broken per event before the peak (pooled over seeds)")
+    fig.tight_layout()
+    fig.savefig(args.out + "_cascades.png", dpi=110)
     print("\n".join(lines + [""] + fit_lines))
 
 
