@@ -9,6 +9,7 @@ __version__ = "0.1.0"
 
 from . import analysis, breaking, energy, generate, io, network, plot, relax, response  # noqa: E402
 from . import bond_removal, design, implicit, newton, run, runfile, scenes, surrogate, tangent  # noqa: E402
+from . import damage, toy  # noqa: E402
 from .generate import NetworkSpec  # noqa: E402
 from .network import MATRIX, SACRIFICIAL, Network  # noqa: E402
 from .newton import NewtonSettings  # noqa: E402
@@ -19,5 +20,5 @@ __all__ = ["analysis", "bond_removal", "breaking", "design", "implicit", "surrog
            "generate", "io", "network", "plot",
            "relax", "response", "run", "runfile", "scenes", "NetworkSpec",
            "Network", "SACRIFICIAL", "MATRIX", "FireSettings", "NewtonSettings", "RelaxResult",
-           "CGSettings", "newton", "tangent",
+           "CGSettings", "newton", "tangent", "damage", "toy",
            "Moduli", "__version__"]
