@@ -56,6 +56,7 @@ def test_cascade_extent_takes_the_minimum_image():
     assert damage._extent(points[:1], box) == 0.0
 
 
+@pytest.mark.slow
 def test_single_sacrificial_network_loses_its_path_when_it_fails(sacrificial_net):
     """Stretched to failure (fast preset), the single sacrificial network stops bearing load
     at its crack: the event where it loses rigidity is past the peak and no later than the
