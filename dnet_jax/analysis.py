@@ -378,15 +378,15 @@ def fit_line(x, y, sem=None, at=()) -> dict:
     """
     x, y = np.asarray(x, float), np.asarray(y, float)
     s = None if sem is None else np.asarray(sem, float)
-    w = (1.0 / s**2 if s is not None and np.all(np.isfinite(s)) and np.all(s > 0)
-         else np.ones_like(x))
+    weighted = s is not None and bool(np.all(np.isfinite(s)) and np.all(s > 0))
+    w = 1.0 / s**2 if weighted else np.ones_like(x)
     A = np.stack([np.ones_like(x), x], 1)
     cov = np.linalg.inv(A.T @ (w[:, None] * A))
     coef = cov @ (A.T @ (w * y))
     dof = x.size - 2
     chi2 = float(np.sum(w * (y - A @ coef) ** 2) / dof) if dof > 0 else float("nan")
-    if s is None or not np.all(np.isfinite(s)) or np.any(s <= 0):  # unweighted: residuals
-        cov = cov * (chi2 if dof > 0 else float("nan"))
+    if not weighted:  # errors from the residuals alone (NaN with two points)
+        cov = cov * chi2
     elif chi2 > 1:
         cov = cov * chi2
     at_rows = [(float(x0), float(coef[0] + coef[1] * x0),

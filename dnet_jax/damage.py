@@ -273,13 +273,13 @@ def damage_summary(run) -> dict:
     from .analysis import failure
 
     c = cascades(run)
-    eps_star = failure(run)["eps_star"]
-    before = c["eps"] <= eps_star if np.isfinite(eps_star) else np.zeros(c["eps"].size, bool)
+    before = c["eps"] <= failure(run)["eps_star"]    # (none when the peak is NaN)
     has_s = bool(np.any(np.asarray(run.network.kind) == SACRIFICIAL))
     lost = rigidity_lost(run) if has_s else {"eps": float("nan")}
     peak = run.snapshots.get("peak")
     cracks = microcracks(run, "peak") if peak is not None else np.zeros(0, int)
-    rigid = (bool(load_bearing(run.network, np.asarray(peak["intact"], bool)) > 0)
+    # rigid at the peak: rigid at the start and not lost by the peak's event (bonds only break)
+    rigid = (bool(lost["G0"] > 0 and (lost["event"] is None or lost["event"] > peak["event"]))
              if peak is not None and has_s else None)
     return {"rigidity_lost_eps": lost["eps"], "rigid_peak": rigid,
             "max_cascade": int(c["size"].max()) if c["size"].size else 0,

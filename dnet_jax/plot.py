@@ -368,17 +368,9 @@ def fig2(single_s, single_m, double, axes=None, title: str | None = None):
     figure). Returns the axes.
 
     Examples:
-        >>> import numpy as np
         >>> from dnet_jax import toy
-        >>> ring = toy.ring()      # a ring of 3 along y, one weak
-
-        >>> from dnet_jax.run import Recorder
-        >>> from dnet_jax.scenes import StretchProtocol, stretch
-        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)
-        >>> recorder = Recorder(ring, protocol)
-        >>> _ = stretch(ring, protocol, callback=recorder)
-        >>> run = recorder.run()                   # (the same run three times, for the layout)
-        >>> axes = fig2(run, run, run)
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+        >>> axes = fig2(run, run, run)     # (the same run three times, for the layout)
         >>> len(axes)
         2
     """
@@ -410,16 +402,9 @@ def run_figures(run, title: str | None = None) -> dict:
     event). Returns name -> axes, in that order (what ``dnet plot run.h5`` saves).
 
     Examples:
-        >>> import numpy as np
         >>> from dnet_jax import toy
-        >>> ring = toy.ring()      # a ring of 3 along y, one weak
-
-        >>> from dnet_jax.run import Recorder
-        >>> from dnet_jax.scenes import StretchProtocol, stretch
-        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)
-        >>> recorder = Recorder(ring, protocol)
-        >>> _ = stretch(ring, protocol, callback=recorder)
-        >>> sorted(run_figures(recorder.run()))
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+        >>> sorted(run_figures(run))
         ['cascades', 'end', 'peak', 'stress_strain']
     """
     from .energy import strained_box

@@ -246,17 +246,9 @@ def summarise(run: Run) -> dict:
     snapshot is missing).
 
     Examples:
-        >>> import numpy as np
         >>> from dnet_jax import toy
-        >>> ring = toy.ring()      # a ring of 3 along y, one weak
-
-        >>> from dnet_jax.scenes import StretchProtocol
-        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
-
-        >>> from dnet_jax.scenes import stretch
-        >>> recorder = Recorder(ring, protocol)
-        >>> _ = stretch(ring, protocol, callback=recorder)
-        >>> row = summarise(recorder.run())
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+        >>> row = summarise(run)
         >>> round(row["eps_star"], 6), round(row["sigma_star"], 6), row["stop_reason"]
         (0.2, 0.08, 'stress_drop')
     """
@@ -293,17 +285,9 @@ def stop_reason(run: Run) -> str:
     it (``"no_events"`` if it has none).
 
     Examples:
-        >>> import numpy as np
         >>> from dnet_jax import toy
-        >>> ring = toy.ring()      # a ring of 3 along y, one weak
-
-        >>> from dnet_jax.scenes import StretchProtocol
-        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
-
-        >>> from dnet_jax.scenes import stretch
-        >>> recorder = Recorder(ring, protocol)
-        >>> _ = stretch(ring, protocol, callback=recorder)
-        >>> stop_reason(recorder.run())        # the stress fell below 1e-3 of its peak
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+        >>> stop_reason(run)        # the stress fell below 1e-3 of its peak
         'stress_drop'
     """
     from .scenes.protocol import StopRule, StretchProtocol

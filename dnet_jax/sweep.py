@@ -367,7 +367,7 @@ def read_table(path: str) -> list[dict]:
     """
     def value(key, text):
         if key in TEXT_COLUMNS:
-            return text if text != "" or key == "point" else None
+            return text if text != "" else None
         if text == "":
             return None
         if text in ("True", "False"):

@@ -36,7 +36,6 @@ def with_damage(sweep_dir: str, rows: list[dict]) -> tuple[list[dict], dict]:
     bonds alone: pinned to the sacrificial nodes' positions, the paper's ``G_M``; the table's
     single matrix network is an unpinned packing of its own) and ``inv_L``; and the cascade
     sizes before the peak of each (network, N_M), pooled over seeds."""
-    from dnet_jax.analysis import failure
     from dnet_jax.damage import cascades, damage_summary
     from dnet_jax.network import MATRIX
     from dnet_jax.response import moduli_jit
@@ -50,7 +49,7 @@ def with_damage(sweep_dir: str, rows: list[dict]) -> tuple[list[dict], dict]:
         extra = {"G_M_pinned": float(moduli_jit(run.network.only_kind(MATRIX)).G)
                  if r["network"] == "double" else None}
         c = cascades(run)
-        before = c["eps"] <= failure(run)["eps_star"]
+        before = c["eps"] <= r["eps_star"]    # (the table's failure point; NaN: none)
         sizes.setdefault((r["network"], r["n_matrix"]), []).extend(c["size"][before].tolist())
         out.append({**r, **damage_summary(run), **extra,
                     "inv_L": 1.0 / math.sqrt(r["n_matrix"])})

@@ -8,7 +8,7 @@ import pytest
 from dnet_jax import damage
 from dnet_jax.analysis import failure, percolates
 from dnet_jax.energy import stress_yy
-from dnet_jax.network import SACRIFICIAL, make_network
+from dnet_jax.network import SACRIFICIAL, make_network, reference_separations
 from dnet_jax.relax import FireSettings, relax_jit
 
 
@@ -33,8 +33,7 @@ def test_a_cut_across_the_box_leaves_no_load_bearing_path(sacrificial_net):
     along x leaves the modulus along y > 0 (the remaining strip along x does not matter)."""
     s = np.asarray(sacrificial_net.positions)
     b = np.asarray(sacrificial_net.bonds)
-    d = s[b[:, 1]] - s[b[:, 0]]
-    d -= np.round(d)
+    d = np.asarray(reference_separations(sacrificial_net))
 
     def crossing(axis):
         a = s[b[:, 0], axis]

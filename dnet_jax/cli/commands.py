@@ -80,15 +80,13 @@ def cmd_info(args) -> int:
     """``dnet info``: sizes, coordination and rattlers of a network file.
 
     Examples:
-        >>> import os, tempfile
-        >>> from dnet_jax import io, toy
-        >>> from dnet_jax.cli import call
-        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
-        >>> io.save_network(path, toy.ring())      # a ring of 3 along y, one weak
+        The stored double network that the package ships (`dnet_jax.toy`):
 
-        >>> rc, out = call(["info", path, "--json"])
-        >>> rc, out["bonds"], out["z_s"]
-        (0, 3, 2.0)
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.cli import call
+        >>> rc, out = call(["info", toy.NETWORK_FILES["double"], "--json"])
+        >>> rc, out["nodes"], out["bonds"], out["n_nodes_s"]
+        (0, 400, 1157, 44)
     """
     _setup_jax()
     net, meta = _read(args.network_file)
@@ -134,12 +132,10 @@ def cmd_convert(args) -> int:
         >>> import os, tempfile
         >>> from dnet_jax import io, toy
         >>> from dnet_jax.cli import call
-        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
-        >>> io.save_network(path, toy.ring())      # a ring of 3 along y, one weak
-
-        >>> rc, out = call(["convert", path, path.replace(".h5", ".bin")])
-        >>> rc, io.read_binv2(path.replace(".h5", ".bin")).n_bonds
-        (0, 3)
+        >>> out = os.path.join(tempfile.mkdtemp(), "double.bin")
+        >>> rc, _ = call(["convert", toy.NETWORK_FILES["double"], out])
+        >>> rc, io.read_binv2(out).n_bonds
+        (0, 1157)
     """
     out_ext = os.path.splitext(args.output)[1].lower()
     if out_ext not in (".h5", ".hdf5", ".bin", ".data"):
@@ -197,13 +193,10 @@ def cmd_plot(args) -> int:
 
     Examples:
         >>> import os, tempfile
-        >>> from dnet_jax import io, toy
+        >>> from dnet_jax import toy
         >>> from dnet_jax.cli import call
-        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
-        >>> io.save_network(path, toy.ring())      # a ring of 3 along y, one weak
-
-        >>> png = path.replace(".h5", ".png")
-        >>> rc, out = call(["plot", path, "-o", png])
+        >>> png = os.path.join(tempfile.mkdtemp(), "double.png")
+        >>> rc, _ = call(["plot", toy.NETWORK_FILES["double"], "-o", png])
         >>> rc, os.path.exists(png)
         (0, True)
     """
