@@ -180,6 +180,9 @@ def microcracks(run, at: str = "peak", kind: int | None = SACRIFICIAL) -> np.nda
         >>> run = SimpleNamespace(network=chain, snapshots={"peak": {"intact": ~broken}})
         >>> microcracks(run).tolist()                 # bonds 0 and 1 share node 1
         [2, 1]
+        >>> run.snapshots["peak"]["intact"] = ~np.array([True, False, False, True, False])
+        >>> microcracks(run).tolist()                 # 0-1 and 3-4: node 2 lies between
+        [1, 1]
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -196,7 +199,8 @@ def microcracks(run, at: str = "peak", kind: int | None = SACRIFICIAL) -> np.nda
     n = net.n_nodes
     graph = coo_matrix((np.ones(len(b)), (b[:, 0], b[:, 1])), shape=(n, n))
     _, label = connected_components(graph, directed=False)
-    return np.sort(np.bincount(label[b[:, 0]]))[::-1]
+    size = np.bincount(label[b[:, 0]])
+    return np.sort(size[size > 0])[::-1]    # (labels of nodes without broken bonds: none)
 
 
 def intact_after(run, event: int) -> np.ndarray:
@@ -288,3 +292,45 @@ def damage_summary(run) -> dict:
             "max_extent_before_peak": float(c["extent"][before].max()) if before.any() else 0.0,
             "cracks_peak": int(cracks.size),
             "largest_crack_peak": int(cracks[0]) if cracks.size else 0}
+
+
+def sweep_damage(sweep_dir: str) -> tuple[list[dict], dict]:
+    """The finished rows of a sweep's table (``sweep_dir/summary.csv``) with the damage
+    columns of their run files (:func:`damage_summary`), ``G_M_pinned`` (a double network's
+    matrix bonds alone, pinned at the sacrificial nodes' positions: the paper's ``G_M``; None
+    for a single network) and ``inv_L = 1 / sqrt(N_M)``; and the sizes of the cascades before
+    the peak (bonds broken per event), pooled over seeds, by ``(network, n_matrix)``.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.sweep import run_sweep
+        >>> out = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> _ = run_sweep(out, toy.small_sweep(out), workers=0, progress=False)
+        >>> rows, sizes = sweep_damage(out)
+        >>> [(r["lam_m"], r["rigid_peak"], round(r["inv_L"], 6)) for r in rows]
+        [(2.0, True, 0.083333), (3.0, True, 0.083333)]
+        >>> list(sizes)           # the two points pooled: one network kind, one size
+        [('double', 144)]
+    """
+    import math
+    import os
+
+    from .network import MATRIX
+    from .response import moduli_jit
+    from .run import load_run
+    from .sweep import read_table
+
+    rows, sizes = [], {}
+    for r in read_table(os.path.join(sweep_dir, "summary.csv")):
+        if r["status"] != "done":
+            continue
+        run = load_run(os.path.join(sweep_dir, "runs", f"{r['point']}.h5"))
+        pinned = (float(moduli_jit(run.network.only_kind(MATRIX)).G)
+                  if r["network"] == "double" else None)
+        c = cascades(run)
+        before = c["eps"] <= r["eps_star"]    # (the table's failure point; NaN: none)
+        sizes.setdefault((r["network"], r["n_matrix"]), []).extend(c["size"][before].tolist())
+        rows.append({**r, **damage_summary(run), "G_M_pinned": pinned,
+                     "inv_L": 1.0 / math.sqrt(r["n_matrix"])})
+    return rows, sizes

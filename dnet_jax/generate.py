@@ -16,6 +16,13 @@ Recipe (``docs/model.md``):
 5. Optional reduced matrix connectivity: seeded random removal of matrix bonds down to a target
    mean coordination ``z_m = 2 B_m / N_M``.
 
+The matrix's coordination falls with the share of pinned disks, ``1 / M**2``: pinned disks
+cannot move to balance their contacts. Measured at ``N_M = 64**2`` (``docs/coordination.md``):
+``z_m = 5.42`` unpinned, 5.34 at ``M = 5``, 5.14 at ``M = 3``, 4.73 at ``M = 2`` (about
+``5.42 - 2.6 / M**2``); the pinned disks' size class does not move it. The area fraction of
+the matrix packing does (``phi_m``, default 1.0, the paper's): ``phi_m = 1.05`` gives
+``z_m = 5.35`` at ``M = 3``.
+
 Rattlers are kept. The same seed gives the bitwise-same network on the same machine and jax.
 """
 
@@ -64,6 +71,11 @@ class NetworkSpec(eqx.Module):
         seed: PRNG seed (an int); everything random derives from it.
         z_m: optional target matrix coordination for dilution (None: no dilution).
         packing_tol: FIRE stop on ``max |F|`` of the disk packings.
+        phi_m: area fraction of the matrix packing (the paper's and the default: 1.0, like
+            the sacrificial one's); its disks' radius scales as ``sqrt(phi_m)``. In
+            ``[0.9, 1.5]``: well above jamming (about 0.84), where a packing is rigid. Left out
+            of saved specs (`io.spec_dict`) at its default, so the files and sweep point ids
+            made before it existed stay valid.
 
     Examples:
         >>> spec = NetworkSpec(n_matrix=400, M=3.0, seed=1)
@@ -85,6 +97,11 @@ class NetworkSpec(eqx.Module):
     seed: int = eqx.field(static=True, default=0)
     z_m: float | None = eqx.field(static=True, default=None)
     packing_tol: float = eqx.field(static=True, default=PACKING_TOL)
+    phi_m: float = eqx.field(static=True, default=1.0)
+
+    #: fields left out of a saved spec at these values (`io.spec_dict`): added after specs
+    #: were first saved, so that earlier files and sweep point ids stay as they were
+    quiet_defaults = (("phi_m", 1.0),)
 
     def __check_init__(self):
         _require(self.network in NETWORK_TYPES,
@@ -111,6 +128,10 @@ class NetworkSpec(eqx.Module):
                      f"z_m must be a finite number > 0, got {self.z_m}")
         _require(_finite(self.packing_tol) and 0 < self.packing_tol < 1e-3,
                  f"packing_tol must lie in (0, 1e-3), got {self.packing_tol}")
+        _require(_finite(self.phi_m) and 0.9 <= self.phi_m <= 1.5,
+                 f"phi_m must lie in [0.9, 1.5], got {self.phi_m}")
+        _require(self.phi_m == 1.0 or self.network != "single-s",
+                 "phi_m (the matrix packing's area fraction) needs a matrix network")
 
     @property
     def n_sacrificial(self) -> int:
@@ -363,7 +384,7 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
     """
     k_s, k_m, k_z = _keys(spec.seed)
     n_s, n_m, side = spec.n_sacrificial, spec.n_matrix, spec.box_side
-    r_s, r_m = disk_radius(n_s, side), disk_radius(n_m, side)
+    r_s, r_m = disk_radius(n_s, side), disk_radius(n_m, side) * math.sqrt(spec.phi_m)
     report = {"N_S": n_s, "N_M": n_m, "L": side, "R_s": r_s, "R_m": r_m,
               "M_effective": math.sqrt(n_m / n_s)}
     parts = []  # (pairs, lengths, kind)

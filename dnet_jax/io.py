@@ -18,6 +18,7 @@ positions ``x, y`` (float64, absolute, in ``[0, L)``); ``B`` bond records ``i, j
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime
 import json
 import os
@@ -98,18 +99,24 @@ def provenance() -> dict:
 
 def spec_dict(spec) -> dict:
     """A `NetworkSpec` (or any eqx.Module of plain fields, or a dict) as a JSON-able dict.
+    Fields the class names in ``quiet_defaults`` are left out at those values (fields added
+    after specs were first saved: earlier files and sweep point ids stay valid).
 
     Examples:
         >>> from dnet_jax.generate import NetworkSpec
         >>> d = spec_dict(NetworkSpec(n_matrix=400))
-        >>> d["n_matrix"], d["network"], spec_dict(None)
-        (400, 'double', {})
+        >>> d["n_matrix"], d["network"], "phi_m" in d, spec_dict(None)
+        (400, 'double', False, {})
+        >>> spec_dict(NetworkSpec(n_matrix=400, phi_m=1.05))["phi_m"]
+        1.05
     """
     if spec is None:
         return {}
     if isinstance(spec, dict):
         return dict(spec)
-    return {k: getattr(spec, k) for k in spec.__dataclass_fields__}
+    quiet = dict(getattr(type(spec), "quiet_defaults", ()))
+    return {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)
+            if not (f.name in quiet and getattr(spec, f.name) == quiet[f.name])}
 
 
 def write_network_group(group: h5py.Group, net: Network, spec=None, report=None):

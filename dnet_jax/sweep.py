@@ -47,7 +47,7 @@ import os
 from .io import atomic_path, spec_dict
 
 SCHEMA = "dnet_jax.sweep/1"
-AXES = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m")
+AXES = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m", "phi_m")
 """Network-spec fields a sweep may vary (and the seed)."""
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 
 import numpy as np
 
@@ -31,28 +30,13 @@ FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps")
 COUNTS = ("percolates_sacrificial_peak", "rigid_peak")
 
 
-def with_damage(sweep_dir: str, rows: list[dict]) -> tuple[list[dict], dict]:
-    """The rows with their damage columns, ``G_M_pinned`` (the double network's matrix
-    bonds alone: pinned to the sacrificial nodes' positions, the paper's ``G_M``; the table's
-    single matrix network is an unpinned packing of its own) and ``inv_L``; and the cascade
-    sizes before the peak of each (network, N_M), pooled over seeds."""
-    from dnet_jax.damage import cascades, damage_summary
-    from dnet_jax.network import MATRIX
-    from dnet_jax.response import moduli_jit
-    from dnet_jax.run import load_run
+def with_damage(sweep_dir: str) -> tuple[list[dict], dict]:
+    """`damage.sweep_damage` (the rows with their damage columns, ``G_M_pinned``, ``inv_L``,
+    and the pre-peak cascade sizes) with ``eps_ratio``: ``eps*_D / eps*_M`` of each double
+    network over the single matrix network of the same seed and size."""
+    from dnet_jax.damage import sweep_damage
 
-    out, sizes = [], {}
-    for r in rows:
-        if r["status"] != "done":
-            continue
-        run = load_run(os.path.join(sweep_dir, "runs", f"{r['point']}.h5"))
-        extra = {"G_M_pinned": float(moduli_jit(run.network.only_kind(MATRIX)).G)
-                 if r["network"] == "double" else None}
-        c = cascades(run)
-        before = c["eps"] <= r["eps_star"]    # (the table's failure point; NaN: none)
-        sizes.setdefault((r["network"], r["n_matrix"]), []).extend(c["size"][before].tolist())
-        out.append({**r, **damage_summary(run), **extra,
-                    "inv_L": 1.0 / math.sqrt(r["n_matrix"])})
+    out, sizes = sweep_damage(sweep_dir)
     matrix = {(r["n_matrix"], r["seed"]): r["eps_star"] for r in out if r["network"] == "single-m"}
     for r in out:
         m = matrix.get((r["n_matrix"], r["seed"]))
@@ -104,10 +88,8 @@ def main():
     import matplotlib.pyplot as plt
 
     from dnet_jax import plot
-    from dnet_jax.sweep import read_table
 
-    rows, sizes = with_damage(args.sweep_dir, read_table(os.path.join(args.sweep_dir,
-                                                                       "summary.csv")))
+    rows, sizes = with_damage(args.sweep_dir)
     lines, fits = summary(rows)
     fit_lines = ["| network | quantity | a (infinite size) | b | at N_M = 320^2 | chi2/dof |",
                  "|---|---|---|---|---|---|"]

@@ -109,7 +109,7 @@ def test_convert_round_trip_and_single_network_modulus(net_file, tmp_path, capsy
 @pytest.mark.parametrize("args, word", [
     (["--M", "1"], "M must"), (["--M", "0.5"], "M must"), (["--mu-m", "-1"], "mu_m"),
     (["--lam-m", "0"], "lam_m"), (["--mu-s", "nan"], "--mu-s"), (["--n-matrix", "50"], "n_matrix"),
-    (["--n-matrix", "abc"], "--n-matrix"),
+    (["--n-matrix", "abc"], "--n-matrix"), (["--phi-m", "0.5"], "phi_m"),
     # found only while generating (30 s): no half-written file either
     pytest.param(["--z-m", "9"], None, marks=pytest.mark.slow),
 ])

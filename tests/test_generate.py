@@ -117,10 +117,36 @@ def test_dilution_hits_target_exactly_and_is_seeded(double_net):
     np.testing.assert_array_equal(np.asarray(again.bonds), np.asarray(net.bonds))
 
 
+def test_denser_matrix_packing_raises_z_m(double_net):
+    """phi_m = 1.05: larger matrix disks in the same box overlap more (z_m up by about 0.2 at
+    M = 3, docs/coordination.md); the sacrificial network is untouched."""
+    net = generate.build(generate.NetworkSpec(network="double", seed=11, phi_m=1.05,
+                                              **SMALL))[0]
+    dz = coordination(net)["z_m"] - coordination(double_net)["z_m"]
+    assert 0.05 < dz < 0.5
+    sel = np.asarray(net.kind) == SACRIFICIAL
+    np.testing.assert_array_equal(np.asarray(net.bonds)[sel],
+                                  np.asarray(double_net.bonds)[np.asarray(double_net.kind)
+                                                               == SACRIFICIAL])
+
+
+def test_ids_of_default_specs_did_not_change():
+    """phi_m is left out of a saved spec at its default: a sweep point's id (a hash of its spec)
+    is what it was before the field existed (the literal: computed by the code before)."""
+    from dnet_jax.io import spec_dict
+    from dnet_jax.sweep import geometry_id, point_id
+
+    d = spec_dict(generate.NetworkSpec(n_matrix=400, seed=3))
+    assert "phi_m" not in d
+    assert (point_id(d, {"d_eps": 1e-3}), geometry_id(d)) == ("940907ff01fc", "25c61688475f")
+    assert generate.NetworkSpec(**spec_dict(generate.NetworkSpec(phi_m=1.05))).phi_m == 1.05
+
+
 @pytest.mark.parametrize("kwargs, word", [
     (dict(M=1.0), "M must"), (dict(M=float("nan")), "M must"), (dict(mu_m=-0.1), "mu_m"),
     (dict(lam_s=0.0), "lam_s"), (dict(n_matrix=100, M=3.0), "n_matrix"),
     (dict(network="triple"), "network"), (dict(seed=-1), "seed"), (dict(z_m=-1.0), "z_m"),
+    (dict(phi_m=0.5), "phi_m"), (dict(network="single-s", phi_m=1.05), "phi_m"),
 ])
 def test_bad_input_names_the_parameter(kwargs, word):
     with pytest.raises(ValueError, match=word):

@@ -32,6 +32,9 @@ def _generation_options(p, default_n):
     p.add_argument("--lam-m", type=_float("--lam-m"), default=3.0)
     p.add_argument("--z-m", type=_float("--z-m"), default=None,
                    help="dilute the matrix to this mean coordination")
+    p.add_argument("--phi-m", type=_float("--phi-m"), default=1.0,
+                   help="area fraction of the matrix packing, in [0.9, 1.5] (default 1.0, "
+                        "the paper's; 1.05 raises z_m at M = 3 from 5.14 to 5.35)")
     p.add_argument("--seed", type=_int("--seed"), default=0)
 
 
@@ -139,7 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     for axis, conv in (("network", str), ("n_matrix", _int("--n-matrix")), ("M", _float("--M")),
                        ("mu_s", _float("--mu-s")), ("lam_s", _float("--lam-s")),
                        ("mu_m", _float("--mu-m")), ("lam_m", _float("--lam-m")),
-                       ("z_m", _float("--z-m"))):
+                       ("z_m", _float("--z-m")), ("phi_m", _float("--phi-m"))):
         sw.add_argument(f"--{axis.replace('_', '-')}", dest=f"grid_{axis}", nargs="+",
                         type=conv, default=None, metavar="V",
                         help=f"values of {axis} (generation defaults otherwise)")
