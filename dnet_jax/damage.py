@@ -294,8 +294,9 @@ def damage_summary(run) -> dict:
             "largest_crack_peak": int(cracks[0]) if cracks.size else 0}
 
 
-def sweep_damage(sweep_dir: str) -> tuple[list[dict], dict]:
-    """The finished rows of a sweep's table (``sweep_dir/summary.csv``) with the damage
+def sweep_damage(sweep_dir: str, where: dict | None = None) -> tuple[list[dict], dict]:
+    """The finished rows of a sweep's table (``sweep_dir/summary.csv``; those whose columns
+    take one of the values ``where`` lists, column -> values, if given) with the damage
     columns of their run files (:func:`damage_summary`), ``G_M_pinned`` (a double network's
     matrix bonds alone, pinned at the sacrificial nodes' positions: the paper's ``G_M``; None
     for a single network) and ``inv_L = 1 / sqrt(N_M)``; and the sizes of the cascades before
@@ -312,6 +313,8 @@ def sweep_damage(sweep_dir: str) -> tuple[list[dict], dict]:
         [(2.0, True, 0.083333), (3.0, True, 0.083333)]
         >>> list(sizes)           # the two points pooled: one network kind, one size
         [('double', 144)]
+        >>> [r["lam_m"] for r in sweep_damage(out, where={"lam_m": [3.0]})[0]]
+        [3.0]
     """
     import math
     import os
@@ -323,7 +326,7 @@ def sweep_damage(sweep_dir: str) -> tuple[list[dict], dict]:
 
     rows, sizes = [], {}
     for r in read_table(os.path.join(sweep_dir, "summary.csv")):
-        if r["status"] != "done":
+        if r["status"] != "done" or any(r.get(k) not in v for k, v in (where or {}).items()):
             continue
         run = load_run(os.path.join(sweep_dir, "runs", f"{r['point']}.h5"))
         pinned = (float(moduli_jit(run.network.only_kind(MATRIX)).G)

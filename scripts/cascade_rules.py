@@ -17,7 +17,7 @@ sizes per rule, `plot.cascade_ccdf`).
     dnet sweep --network double --n-matrix 2304 4096 --seeds 0-3 --preset fast \\
         --cascade overdamped -o out/rules/double_overdamped          # and --cascade all
     python scripts/cascade_rules.py out/rules/single_* out/rules/double_* out/finite_size \\
-        -o docs/cascade_rules
+        --n-matrix 2304 4096 16384 -o docs/cascade_rules
 """
 
 from __future__ import annotations
@@ -36,16 +36,17 @@ PAIRED = ("eps_star", "sigma_star", "f", "max_cascade_before_peak")
 RULES = ("quasistatic", "all", "overdamped")
 
 
-def collect(dirs: list[str]) -> tuple[list[dict], dict]:
-    """Rows of every directory, tagged with its ``rule`` (first directory wins for a point
-    that two hold), and the pooled pre-peak cascade sizes by ``(rule, network, n_matrix)``."""
+def collect(dirs: list[str], where: dict | None = None) -> tuple[list[dict], dict]:
+    """Rows of every directory (those ``where`` selects, `damage.sweep_damage`), tagged with
+    its ``rule`` (first directory wins for a point that two hold), and the pooled pre-peak
+    cascade sizes by ``(rule, network, n_matrix)``."""
     from dnet_jax.damage import sweep_damage
 
     rows, sizes, seen = [], {}, set()
     for d in dirs:
         with open(os.path.join(d, "manifest.json")) as fh:
             rule = json.load(fh)["protocol"]["cascade"]
-        got, pooled = sweep_damage(d)
+        got, pooled = sweep_damage(d, where)
         for r in got:
             key = (rule, r["network"], r["n_matrix"], r["seed"])
             if r["network"] == "single-m" or key in seen:
@@ -93,6 +94,9 @@ def tables(rows: list[dict]) -> list[str]:
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("sweep_dirs", nargs="+")
+    ap.add_argument("--network", nargs="+", default=["double", "single-s"])
+    ap.add_argument("--n-matrix", type=int, nargs="+", default=None,
+                    help="only these sizes (default: every size the directories hold)")
     ap.add_argument("-o", "--out", default="docs/cascade_rules")
     args = ap.parse_args()
     import jax
@@ -104,7 +108,8 @@ def main():
 
     from dnet_jax import plot
 
-    rows, sizes = collect(args.sweep_dirs)
+    where = {"network": args.network, **({"n_matrix": args.n_matrix} if args.n_matrix else {})}
+    rows, sizes = collect(args.sweep_dirs, where)
     lines = tables(rows)
     with open(args.out + ".md", "w") as fh:
         fh.write("\n".join(lines) + "\n")
