@@ -164,10 +164,11 @@ def cascades(run) -> dict:
             "stress_drop": before - sigma, "extent": extent}
 
 
-def microcracks(run, at: str = "peak", kind: int | None = SACRIFICIAL) -> np.ndarray:
-    """Sizes (bonds) of the cracks of ``run`` at snapshot ``at``, largest first: the bonds of
-    ``kind`` (``None``: all) broken by then, grouped by shared nodes (two broken bonds with a
-    common node are one crack).
+def microcracks(run, at: str | float = "peak", kind: int | None = SACRIFICIAL) -> np.ndarray:
+    """Sizes (bonds) of the cracks of ``run`` at ``at``, largest first: the bonds of ``kind``
+    (``None``: all) broken by then, grouped by shared nodes (two broken bonds with a common
+    node are one crack). ``at``: a snapshot's name (``"peak"``, ``"end"``) or a strain (the
+    state after the last event at or below it, from the run's record of breaks).
 
     Examples:
         >>> import numpy as np
@@ -183,16 +184,34 @@ def microcracks(run, at: str = "peak", kind: int | None = SACRIFICIAL) -> np.nda
         >>> run.snapshots["peak"]["intact"] = ~np.array([True, False, False, True, False])
         >>> microcracks(run).tolist()                 # 0-1 and 3-4: node 2 lies between
         [1, 1]
+
+        At a strain, from the record of breaks (bond 0 at eps = 0.2, bonds 1 and 3 at 0.4):
+
+        >>> run.events = {"eps": np.array([0.1, 0.2, 0.3, 0.4])}
+        >>> run.breaks = {"event": np.array([1, 3, 3]), "bond": np.array([0, 1, 3])}
+        >>> microcracks(run, 0.3).tolist(), microcracks(run, 0.4).tolist()
+        ([1], [2, 1])
     """
+    net = run.network
+    if isinstance(at, str):
+        if at not in run.snapshots:
+            raise ValueError(f"no snapshot {at!r} in the run (it has {sorted(run.snapshots)})")
+        intact = np.asarray(run.snapshots[at]["intact"], bool)
+    else:
+        eps = np.asarray(run.events["eps"])
+        intact = intact_after(run, int(np.searchsorted(eps, at, side="right")) - 1)
+    broken = np.asarray(net.intact, bool) & ~intact
+    if kind is not None:
+        broken &= np.asarray(net.kind) == kind
+    return _clusters(net, broken)
+
+
+def _clusters(net: Network, broken: np.ndarray) -> np.ndarray:
+    """Sizes of the clusters (bonds sharing nodes) of the bonds ``broken`` selects, largest
+    first."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    net = run.network
-    if at not in run.snapshots:
-        raise ValueError(f"no snapshot {at!r} in the run (it has {sorted(run.snapshots)})")
-    broken = np.asarray(net.intact, bool) & ~np.asarray(run.snapshots[at]["intact"], bool)
-    if kind is not None:
-        broken &= np.asarray(net.kind) == kind
     b = np.asarray(net.bonds)[broken]
     if b.size == 0:
         return np.zeros(0, int)
@@ -201,6 +220,32 @@ def microcracks(run, at: str = "peak", kind: int | None = SACRIFICIAL) -> np.nda
     _, label = connected_components(graph, directed=False)
     size = np.bincount(label[b[:, 0]])
     return np.sort(size[size > 0])[::-1]    # (labels of nodes without broken bonds: none)
+
+
+def random_cracks(net: Network, n_broken: int, kind: int | None = SACRIFICIAL,
+                  seed: int = 0) -> np.ndarray:
+    """The null model of :func:`microcracks`: crack sizes, largest first, when ``n_broken``
+    bonds of ``kind`` (``None``: all), chosen uniformly at random (seeded), are broken. Damage
+    that is as diffuse as chance gives these; a knock-on cascade gives fewer, larger cracks.
+    Above the bond-percolation threshold of the broken bonds' graph, chance alone gives one
+    crack through the sample.
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> net = toy.double_network()      # N_M = 400: 44 sacrificial nodes, 118 bonds
+        >>> random_cracks(net, 10).tolist()     # 10 of 118 at random: 6 cracks
+        [4, 2, 1, 1, 1, 1]
+        >>> random_cracks(net, 40).tolist(), random_cracks(net, 118).tolist()   # a third; all
+        ([30, 5, 3, 2], [118])
+    """
+    pool = np.flatnonzero(np.asarray(net.intact, bool)
+                          & (True if kind is None else np.asarray(net.kind) == kind))
+    if not 0 <= n_broken <= pool.size:
+        raise ValueError(f"n_broken must lie in [0, {pool.size}] (the intact bonds of that "
+                         f"kind), got {n_broken}")
+    broken = np.zeros(net.n_bonds, bool)
+    broken[np.random.default_rng(seed).choice(pool, n_broken, replace=False)] = True
+    return _clusters(net, broken)
 
 
 def intact_after(run, event: int) -> np.ndarray:
