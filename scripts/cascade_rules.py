@@ -115,7 +115,8 @@ def main():
         fh.write("\n".join(lines) + "\n")
     with open(args.out + ".json", "w") as fh:
         json.dump({"rows": rows}, fh, indent=1, default=float)
-    groups = sorted({(net, n) for _, net, n in sizes})
+    groups = sorted({(net, n) for _, net, n in sizes    # (panels with two rules or more)
+                     if sum((rule, net, n) in sizes for rule in RULES) > 1})
     fig, axes = plt.subplots(1, len(groups), figsize=(5 * len(groups), 4.5), squeeze=False)
     for ax, (net, n) in zip(axes[0], groups):
         plot.cascade_ccdf({rule: sizes[(rule, net, n)] for rule in RULES
