@@ -99,3 +99,30 @@ def test_microcracks_needs_the_snapshot():
 
     with pytest.raises(ValueError, match="no snapshot 'peak'"):
         damage.microcracks(Run())
+
+
+def test_random_cracks_partition_the_broken_bonds(double_net):
+    """The null model's cracks hold exactly the bonds broken (sizes sum to n), one seed gives
+    one answer, and breaking every sacrificial bond leaves the sacrificial network's connected
+    components (one here); an impossible count names the parameter."""
+    n_s = int(np.sum(np.asarray(double_net.kind) == SACRIFICIAL))
+    for n in (0, 1, 17, n_s // 2, n_s):
+        sizes = damage.random_cracks(double_net, n, seed=3)
+        assert int(sizes.sum()) == n and np.all(np.diff(sizes) <= 0)
+        np.testing.assert_array_equal(sizes, damage.random_cracks(double_net, n, seed=3))
+    assert damage.random_cracks(double_net, n_s).tolist() == [n_s]
+    with pytest.raises(ValueError, match="n_broken"):
+        damage.random_cracks(double_net, n_s + 1)
+
+
+def test_microcracks_at_a_strain_match_the_snapshots():
+    """From the record of breaks, the cracks at the peak's and the end's strains are those of
+    the stored snapshots (the ring: nothing broken at the peak, its weak bond at the end)."""
+    from dnet_jax import toy
+
+    run = toy.ring_run()
+    for name in ("peak", "end"):
+        at = float(run.snapshots[name]["eps"])
+        np.testing.assert_array_equal(damage.microcracks(run, at, kind=None),
+                                      damage.microcracks(run, name, kind=None))
+    assert damage.microcracks(run, "end", kind=None).tolist() == [1]
