@@ -2,7 +2,7 @@
 sacrificial bonds form, and how large, at the stress peak and on the way to it.
 
 For every finished double-network run of SWEEP_DIR: `damage.microcracks` at the peak
-(``eps*``) and at the fractions ``--fractions`` of ``eps*`` (the state after the last event at
+(its snapshot) and at the fractions ``--fractions`` of ``eps*`` (the state after the last event at
 or below that strain), with the broken fraction there and, for comparison, the cracks that as
 many sacrificial bonds broken at random would form (`damage.random_cracks`, the null model of
 diffuse damage); the largest pre-peak cascade and its extent (`damage.damage_summary`); means
@@ -26,20 +26,19 @@ import numpy as np
 
 
 def crack_columns(run, eps_star: float, fractions) -> dict:
-    from dnet_jax.damage import intact_after, microcracks, random_cracks
+    """Cracks, and as many random breaks' cracks, at each fraction of ``eps_star`` and at the
+    peak's snapshot (the state that defines ``f``, before any cascade at the same strain)."""
+    from dnet_jax.damage import microcracks, random_cracks
     from dnet_jax.network import SACRIFICIAL
 
-    sac = np.asarray(run.network.kind) == SACRIFICIAL
-    eps = np.asarray(run.events["eps"])
+    n_s = int(np.sum(np.asarray(run.network.kind) == SACRIFICIAL))
     out = {}
-    for frac in (*fractions, 1.0):
-        at = frac * eps_star
-        tag = "peak" if frac == 1.0 else f"{frac:g}"
-        cracks = microcracks(run, at)
-        after = intact_after(run, int(np.searchsorted(eps, at, side="right")) - 1)
-        broken = int(np.sum(sac & ~after))
+    for frac in (*fractions, "peak"):
+        tag = frac if frac == "peak" else f"{frac:g}"
+        cracks = microcracks(run, frac if frac == "peak" else frac * eps_star)
+        broken = int(cracks.sum())    # (the cracks partition the broken sacrificial bonds)
         chance = random_cracks(run.network, broken, seed=int(run.spec.get("seed", 0)))
-        out.update({f"f_{tag}": broken / int(sac.sum()), f"cracks_{tag}": int(cracks.size),
+        out.update({f"f_{tag}": broken / n_s, f"cracks_{tag}": int(cracks.size),
                     f"largest_{tag}": int(cracks[0]) if cracks.size else 0,
                     f"largest_share_{tag}": float(cracks[0] / broken) if broken else 0.0,
                     f"cracks_random_{tag}": int(chance.size),
