@@ -12,21 +12,17 @@ at failure. This module measures each part of that story from a `run.Run`:
   the zero-strain positions, in units of the sacrificial bond length).
 * :func:`microcracks`: the broken bonds of one kind at a snapshot (``peak``: failure), grouped
   into cracks (bonds that share a node belong to one crack), largest first.
-* :func:`load_bearing`: whether the intact bonds of one kind, *alone*, still resist a stretch:
-  their uniaxial modulus ``C_yyyy = dSigma_yy/deps_yy`` in the zero-strain (stress-free)
-  geometry. This is rigidity percolation, exactly, for the network's generic geometry: it is
-  non-zero only if a rigid cluster spans the periodic box along the stretch. Connectivity
-  (`analysis.percolates`, what the run summaries report) can hold long after that: a chain of
-  bonds joined by hinges connects the box and carries nothing. The largest rigid cluster's size
-  (a pebble game) is not computed. :func:`rigidity_lost` finds the event after which it
-  stops (bonds only break, so the answer changes once: a bisection over the events).
+* :func:`rigidity_lost`: the event after which the intact sacrificial bonds, *alone*, stop
+  bearing load (`rigidity.load_bearing`: rigidity percolation by linear response;
+  connectivity, what the run summaries report, can hold long after that). Bonds only break,
+  so the answer changes once: a bisection over the events. `rigidity.rigid_clusters` splits
+  what is left into rigid clusters (:func:`damage_summary` reports the largest at the peak).
 
 Examples:
-    >>> import numpy as np
     >>> from dnet_jax import toy
-    >>> ring = toy.ring()      # a ring of 3 along y, one weak
-    >>> load_bearing(ring) > 0, load_bearing(ring, np.array([True, False, True]))   # cut once
-    (True, 0.0)
+    >>> run = toy.ring_run()     # a ring of 3 bonds along y stretched until its weak one breaks
+    >>> rigidity_lost(run)["eps"], cascades(run)["size"].tolist()
+    (0.25, [1])
 """
 
 from __future__ import annotations
@@ -34,76 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from .network import SACRIFICIAL, Network, reference_separations
-
-#: the relaxed energy's fraction of the affine one (`load_bearing`) below which a network is
-#: floppy: LSQR solves to 1e-12, so a floppy network's comes out at 1e-20 or below
-FLOPPY = 1e-10
-
-
-def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
-                 tol: float = 1e-12) -> float:
-    """Uniaxial modulus ``C_yyyy = dSigma_yy/deps_yy`` (units of ``mu_s``; ``x`` held fixed)
-    of the bonds of ``kind`` (``None``: all) that are intact in ``intact`` (default
-    ``net.intact``), alone, at the network's zero-strain positions (taken as stress-free, as
-    a generated network is). It is 0.0 exactly when they are floppy along y: no rigid
-    cluster spans the box along the stretch.
-
-    A uniaxial strain ``eps`` along y extends bond ``b`` by ``eps (s_b + q_b . u)`` to first
-    order, with ``s_b = l_b n_y^2`` its affine part and ``u`` the non-affine displacement per
-    unit strain, which minimises the energy ``1/2 eps^2 sum_b k_b (s_b + q_b . u)^2``: a
-    sparse linear least-squares problem, solved by SciPy's LSQR (host-side; exact where
-    floppy modes make the Hessian singular). At the minimum ``A C_yyyy = sum_b k_b e_b^2 =
-    sum_b k_b e_b l_b n_y^2`` (``e_b`` the relaxed extensions): the energy and the Kirkwood
-    stress agree, and the modulus is never negative. It is reported as 0 below
-    :data:`FLOPPY` times the affine energy. (The protocol's area-preserving stretch also
-    compresses x: a cluster that spans the box along x only resists that, and its
-    ``dSigma_yy/deps`` can be negative; the uniaxial modulus does not see it.)
-
-    Examples:
-        A zigzag chain wraps the box along y: it is connected across (it percolates) and
-        bears no load (it straightens without stretching a bond). The ring of
-        `dnet_jax.toy` bears ``k / L = 1/3`` until a bond is cut:
-
-        >>> import numpy as np
-        >>> from dnet_jax import toy
-        >>> from dnet_jax.analysis import percolates
-        >>> from dnet_jax.network import make_network
-        >>> zigzag = make_network([[0.4, 0.125], [0.6, 0.375], [0.4, 0.625], [0.6, 0.875]],
-        ...                       4.0 * np.eye(2), [[0, 1], [1, 2], [2, 3], [3, 0]],
-        ...                       l0=np.sqrt(0.8**2 + 1.0), mu=1.0, lam=0.5, kind=0)
-        >>> percolates(zigzag), load_bearing(zigzag)
-        (True, 0.0)
-        >>> ring = toy.ring()
-        >>> round(load_bearing(ring), 9), load_bearing(ring, np.array([True, False, True]))
-        (0.333333333, 0.0)
-    """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.linalg import lsqr
-
-    intact = np.asarray(net.intact if intact is None else intact, bool)
-    sel = intact & np.asarray(net.bond_valid, bool)
-    if kind is not None:
-        sel &= np.asarray(net.kind) == kind
-    if not sel.any():
-        return 0.0
-    box = np.asarray(net.box, float)
-    d = np.asarray(reference_separations(net))[sel] @ box.T
-    l = np.linalg.norm(d, axis=1)
-    nrm = d / l[:, None]
-    k = np.asarray(net.mu)[sel] / np.asarray(net.l0)[sel]
-    w = np.sqrt(k)
-    s_aff = l * nrm[:, 1] ** 2
-    i, j = np.asarray(net.bonds)[sel].T
-    rows = np.repeat(np.arange(sel.sum()), 4)
-    cols = np.stack([2 * j, 2 * j + 1, 2 * i, 2 * i + 1], 1).ravel()
-    vals = (w[:, None] * np.concatenate([nrm, -nrm], 1)).ravel()
-    a = coo_matrix((vals, (rows, cols)), shape=(sel.sum(), 2 * net.n_nodes)).tocsr()
-    u = lsqr(a, -w * s_aff, atol=tol, btol=tol, iter_lim=50 * a.shape[1])[0]
-    e = s_aff + (a @ u) / w
-    energy = np.sum(k * e**2)
-    if energy <= FLOPPY * np.sum(k * s_aff**2):
-        return 0.0
-    return float(energy / abs(np.linalg.det(box)))
+from .rigidity import load_bearing, rigid_clusters
 
 
 def bond_midpoints(net: Network) -> np.ndarray:
@@ -309,7 +236,10 @@ def damage_summary(run) -> dict:
     before the peak: the knock-on cascades that precede failure), ``mean_cascade``,
     ``max_extent_before_peak`` (largest radius of gyration of a cascade before the peak,
     sacrificial bond lengths), and ``cracks_peak``, ``largest_crack_peak`` (the broken
-    sacrificial bonds at the peak, grouped by shared nodes: :func:`microcracks`).
+    sacrificial bonds at the peak, grouped by shared nodes: :func:`microcracks`), and
+    ``largest_rigid_peak`` (the share of the network's sacrificial bonds in the largest rigid
+    cluster of those intact at the peak, `rigidity.rigid_clusters`; NaN without sacrificial
+    bonds or a peak).
 
     Examples:
         >>> from dnet_jax import toy
@@ -318,6 +248,8 @@ def damage_summary(run) -> dict:
         >>> row = damage_summary(run)    # the peak is at 0.2, before the break
         >>> row["rigidity_lost_eps"], row["rigid_peak"], row["max_cascade"], row["cracks_peak"]
         (0.25, True, 1, 0)
+        >>> row["largest_rigid_peak"]      # the three bonds, a rigid line through the box
+        1.0
     """
     from .analysis import failure
 
@@ -330,7 +262,12 @@ def damage_summary(run) -> dict:
     # rigid at the peak: rigid at the start and not lost by the peak's event (bonds only break)
     rigid = (bool(lost["G0"] > 0 and (lost["event"] is None or lost["event"] > peak["event"]))
              if peak is not None and has_s else None)
+    largest = float("nan")
+    if peak is not None and has_s:
+        n_s = int(np.sum(np.asarray(run.network.kind) == SACRIFICIAL))
+        largest = rigid_clusters(run.network, peak["intact"]).largest / n_s
     return {"rigidity_lost_eps": lost["eps"], "rigid_peak": rigid,
+            "largest_rigid_peak": largest,
             "max_cascade": int(c["size"].max()) if c["size"].size else 0,
             "max_cascade_before_peak": int(c["size"][before].max()) if before.any() else 0,
             "mean_cascade": float(c["size"].mean()) if c["size"].size else 0.0,

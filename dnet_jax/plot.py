@@ -471,3 +471,25 @@ def cascade_ccdf(groups: dict, ax=None):
     if groups:
         ax.legend()
     return ax
+
+
+def rigid_fraction(groups: dict, ax=None, ylabel="largest rigid cluster (share of S bonds)"):
+    """One curve per ``label -> (x, mean, sem)`` of ``groups`` (arrays of one length): the
+    share of the sacrificial bonds in the largest rigid cluster against the strain (or its
+    fraction of ``eps*``), with error bars, as `scripts/rigidity.py` draws it.
+
+    Examples:
+        >>> import numpy as np
+        >>> ax = rigid_fraction({"48^2": (np.array([0.0, 0.5, 1.0]), np.array([1.0, 0.7, 0.1]),
+        ...                               np.array([0.0, 0.05, 0.01]))})
+        >>> len(ax.containers), bool(ax.get_ylim()[0] <= 0.0)     # one curve with error bars
+        (1, True)
+    """
+    ax = _axes(ax)
+    for label, (x, mean, sem) in groups.items():
+        ax.errorbar(x, mean, yerr=sem, marker="o", ms=3, capsize=2, label=label)
+    ax.set_ylim(bottom=0.0)
+    ax.set_ylabel(ylabel)
+    if groups:
+        ax.legend()
+    return ax

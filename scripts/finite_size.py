@@ -2,13 +2,14 @@
 extrapolated to the paper's N_M = 320^2 and to infinite size.
 
 Reads ``SWEEP_DIR/summary.csv`` and every run file of the sweep (``dnet sweep`` over
-``--network double single-s single-m`` and ``--n-matrix``), adds the damage columns of each run
-(`damage.damage_summary`: when the intact sacrificial bonds alone stop bearing load, the
-cascades, the microcracks at the peak) and ``eps*_D / eps*_M`` (double over single matrix of the
-same seed and size), and writes ``OUT.json`` (every row), ``OUT.md`` (means and standard errors
-over seeds per network and size, and the fits ``a + b / L`` with ``L = sqrt(N_M)``,
-`analysis.fit_line`), ``OUT.png`` (`plot.finite_size` panels) and ``OUT_cascades.png`` (the
-distribution of cascade sizes before the peak, `plot.cascade_ccdf`).
+``--network double single-s single-m`` and ``--n-matrix``), adds the damage columns of each
+run (`damage.damage_summary`: when the intact sacrificial bonds alone stop bearing load, the
+cascades, the microcracks and the largest rigid cluster at the peak) and ``eps*_D / eps*_M``
+(double over single matrix of the same seed and size), and writes ``OUT.json`` (every row),
+``OUT.md`` (means and standard errors over seeds per network and size, and the fits
+``a + b / L`` with ``L = sqrt(N_M)``, `analysis.fit_line`), ``OUT.png`` (`plot.finite_size`
+panels) and ``OUT_cascades.png`` (the distribution of cascade sizes before the peak,
+`plot.cascade_ccdf`).
 
     dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 \\
         --seeds 0-3 --preset fast -o out/finite_size
@@ -25,7 +26,7 @@ import numpy as np
 
 COLUMNS = ("G", "G_M_pinned", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps",
            "max_cascade_before_peak", "max_cascade", "mean_cascade", "max_extent_before_peak",
-           "cracks_peak", "largest_crack_peak")
+           "cracks_peak", "largest_crack_peak", "largest_rigid_peak")
 FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps")
 COUNTS = ("percolates_sacrificial_peak", "rigid_peak")
 

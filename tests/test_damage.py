@@ -1,49 +1,14 @@
-"""Damage analysis (`dnet_jax.damage`): the load-bearing test against an independent
-relaxation, floppiness where a cut separates the box, the periodic extent of a cascade, and
-the single sacrificial network losing its load-bearing path exactly when it fails."""
+"""Damage analysis (`dnet_jax.damage`): the periodic extent of a cascade, the single
+sacrificial network losing its load-bearing path exactly when it fails, cracks and their null
+model. (The load-bearing test itself: `tests/test_rigidity.py`.)"""
 
 import numpy as np
 import pytest
 
 from dnet_jax import damage
-from dnet_jax.analysis import failure, percolates
-from dnet_jax.energy import stress_yy
-from dnet_jax.network import SACRIFICIAL, make_network, reference_separations
-from dnet_jax.relax import FireSettings, relax_jit
-
-
-def test_load_bearing_is_the_uniaxial_modulus_of_a_relaxed_stretch(sacrificial_net):
-    """The least-squares modulus equals Sigma_yy / eps of the network relaxed (by FIRE,
-    another path: energy minimisation of the full nonlinear springs) in a box stretched by
-    eps = 1e-5 along y with x fixed: to 1e-4 relative (the nonlinear correction is O(eps);
-    FIRE's residual rms force 1e-12 moves Sigma by far less)."""
-    g = damage.load_bearing(sacrificial_net)
-    eps = 1e-5
-    box = np.diag([1.0, 1.0 + eps]) @ np.asarray(sacrificial_net.box)
-    res = relax_jit(sacrificial_net, box, None, FireSettings(force_tol=1e-12))
-    assert bool(res.converged)
-    sigma = float(stress_yy(sacrificial_net, res.positions, box)[0])
-    assert g > 0.1
-    assert sigma / eps == pytest.approx(g, rel=1e-4)
-
-
-def test_a_cut_across_the_box_leaves_no_load_bearing_path(sacrificial_net):
-    """Every sacrificial bond that crosses the line y = 1/2 (in fractional zero-strain
-    positions) cut: no path is left along y, by connectivity or by rigidity; the same cut
-    along x leaves the modulus along y > 0 (the remaining strip along x does not matter)."""
-    s = np.asarray(sacrificial_net.positions)
-    b = np.asarray(sacrificial_net.bonds)
-    d = np.asarray(reference_separations(sacrificial_net))
-
-    def crossing(axis):
-        a = s[b[:, 0], axis]
-        return ((a < 0.5) & (a + d[:, axis] >= 0.5)) | ((a >= 0.5) & (a + d[:, axis] < 0.5))
-
-    cut_y = np.asarray(sacrificial_net.intact) & ~crossing(1)
-    assert not percolates(sacrificial_net.with_intact(cut_y))
-    assert damage.load_bearing(sacrificial_net, cut_y) == 0.0
-    cut_x = np.asarray(sacrificial_net.intact) & ~crossing(0)
-    assert damage.load_bearing(sacrificial_net, cut_x) > 0.0
+from dnet_jax.analysis import failure
+from dnet_jax.network import SACRIFICIAL, make_network
+from dnet_jax.rigidity import load_bearing
 
 
 def test_cascade_extent_takes_the_minimum_image():
@@ -72,7 +37,7 @@ def test_single_sacrificial_network_loses_its_path_when_it_fails(sacrificial_net
     assert lost["G0"] > 0 and lost["event"] is not None
     assert out["eps_star"] < lost["eps"] <= out["eps_drop10"]
     end = np.asarray(run.snapshots["end"]["intact"], bool)
-    assert damage.load_bearing(run.network, end, SACRIFICIAL) == 0.0
+    assert load_bearing(run.network, end, SACRIFICIAL) == 0.0
     row = damage.damage_summary(run)
     assert row["rigid_peak"] is True and row["max_cascade"] >= 1
 
