@@ -10,7 +10,9 @@ the box; it does not let it relax), and both are linear algebra on the *compatib
 displacements ``u``, shape ``(bonds, 2 nodes)``):
 
 * :func:`load_bearing`: the uniaxial modulus ``C_yyyy`` of the bonds alone, a sparse
-  least-squares problem. Exactly zero when nothing rigid spans the box along y.
+  least-squares problem (LSQR; by a dense solve where LSQR's answer is within a factor 1e4 of
+  the floppy threshold, since it can stall on the soft modes of a network about to lose
+  rigidity). Exactly zero when nothing rigid spans the box along y.
 * :func:`rigid_clusters`: the decomposition of the bonds into rigid clusters. A *floppy mode*
   is a displacement that stretches no bond: the null space of ``A`` (with the two uniform
   translations, always in it on a fixed periodic box). Two nodes are mutually rigid when no
@@ -56,6 +58,9 @@ from .network import SACRIFICIAL, Network
 #: the relaxed energy's fraction of the affine one (`load_bearing`) below which a network is
 #: floppy: LSQR solves to 1e-12, so a floppy network's comes out at 1e-20 or below
 FLOPPY = 1e-10
+#: below this fraction of the affine energy LSQR's answer is checked by a dense solve
+#: (`load_bearing`); just before the loss of rigidity a load-bearing network's is 1e-3 to 1e-4
+CONFIRM = 1e-6
 #: a virtual bond is fixed when its extension under every unit floppy mode is below the null
 #: basis' error bound ``eps |A| / r_min`` (``r_min``: the smallest pivot the QR keeps) and below
 #: this floor, whichever is larger. Measured on damaged sacrificial networks of N_M = 32^2 to
@@ -83,7 +88,7 @@ def _bond_vectors(net: Network) -> np.ndarray:
 
 
 def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
-                 tol: float = 1e-12) -> float:
+                 tol: float = 1e-12, max_nodes: int = 6000) -> float:
     """Uniaxial modulus ``C_yyyy = dSigma_yy/deps_yy`` (units of ``mu_s``; ``x`` held fixed)
     of the bonds of ``kind`` (``None``: all) that are intact in ``intact`` (default
     ``net.intact``), alone, at the network's zero-strain positions (taken as stress-free, as
@@ -97,7 +102,10 @@ def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
     floppy modes make the Hessian singular). At the minimum ``A C_yyyy = sum_b k_b e_b^2 =
     sum_b k_b e_b l_b n_y^2`` (``e_b`` the relaxed extensions): the energy and the Kirkwood
     stress agree, and the modulus is never negative. It is reported as 0 below
-    :data:`FLOPPY` times the affine energy. (The protocol's area-preserving stretch also
+    :data:`FLOPPY` times the affine energy. Below :data:`CONFIRM` times it, where LSQR can
+    stall on the soft modes of a network about to lose rigidity, the answer is taken from a
+    dense least-squares solve instead (SVD, ``O(nodes^3)``; skipped above ``max_nodes``
+    nodes, where LSQR's answer stands). (The protocol's area-preserving stretch also
     compresses x: a cluster that spans the box along x only resists that, and its
     ``dSigma_yy/deps`` can be negative; the uniaxial modulus does not see it.)
 
@@ -139,8 +147,17 @@ def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
     a = coo_matrix((vals, (rows, cols)), shape=(sel.sum(), 2 * net.n_nodes)).tocsr()
     u = lsqr(a, -w * s_aff, atol=tol, btol=tol, iter_lim=50 * a.shape[1])[0]
     e = s_aff + (a @ u) / w
-    energy = np.sum(k * e**2)
-    if energy <= FLOPPY * np.sum(k * s_aff**2):
+    energy, affine = np.sum(k * e**2), np.sum(k * s_aff**2)
+    used = np.unique(np.stack([i, j]))
+    if energy <= CONFIRM * affine and used.size <= max_nodes:
+        # near the loss of rigidity LSQR stalls on soft modes (a floppy sacrificial network
+        # of N_M = 128^2 came out at 2e-9 of its affine energy; exactly: 1e-25): decide by
+        # a dense least-squares solve, SVD-based, on the nodes the bonds touch
+        dense = a[:, np.concatenate([2 * used, 2 * used + 1])].toarray()
+        u = np.linalg.lstsq(dense, -w * s_aff, rcond=None)[0]
+        e = s_aff + (dense @ u) / w
+        energy = np.sum(k * e**2)
+    if energy <= FLOPPY * affine:
         return 0.0
     return float(energy / abs(np.linalg.det(box)))
 

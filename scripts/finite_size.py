@@ -11,7 +11,7 @@ cascades, the microcracks and the largest rigid cluster at the peak) and ``eps*_
 panels) and ``OUT_cascades.png`` (the distribution of cascade sizes before the peak,
 `plot.cascade_ccdf`).
 
-    dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 \\
+    dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 16384 \\
         --seeds 0-3 --preset fast -o out/finite_size
     python scripts/finite_size.py out/finite_size -o docs/finite_size
 """

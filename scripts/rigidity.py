@@ -11,9 +11,12 @@ with the box fixed, and the mean coordination ``z`` of the intact sacrificial bo
 standard errors over seeds per (network, N_M), as ``OUT.md``;
 every row in ``OUT.json``; the largest cluster against ``eps / eps*`` as ``OUT.png``.
 
-    dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 \\
+    dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 16384 \\
         --seeds 0-3 --preset fast -o out/finite_size
-    python scripts/rigidity.py out/finite_size --n-matrix 1024 2304 4096 9216 -o docs/rigidity
+    python scripts/rigidity.py out/finite_size -o docs/rigidity
+
+``--rows A.json B.json`` builds the table and the figure from the rows of earlier runs of
+this script (e.g. sizes analysed in separate processes) instead of analysing run files.
 """
 
 from __future__ import annotations
@@ -69,7 +72,8 @@ def rigidity_columns(run, eps_star: float, fractions) -> dict:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("sweep_dir")
+    ap.add_argument("sweep_dir", nargs="?")
+    ap.add_argument("--rows", nargs="+", default=None, help="OUT.json files of earlier runs")
     ap.add_argument("--network", nargs="+", default=["double", "single-s"])
     ap.add_argument("--n-matrix", type=int, nargs="+", default=None)
     ap.add_argument("--fractions", type=float, nargs="+",
@@ -88,17 +92,23 @@ def main():
     from dnet_jax.run import load_run
     from dnet_jax.sweep import read_table
 
-    where = {"network": args.network}
-    if args.n_matrix:
-        where["n_matrix"] = args.n_matrix
-    rows = [r for r in read_table(os.path.join(args.sweep_dir, "summary.csv"))
-            if r["status"] == "done" and all(r[k] in v for k, v in where.items())]
-    for r in rows:
+    if args.rows:
+        rows = [r for path in args.rows for r in json.load(open(path))]
+    else:
+        where = {"network": args.network}
+        if args.n_matrix:
+            where["n_matrix"] = args.n_matrix
+        rows = [r for r in read_table(os.path.join(args.sweep_dir, "summary.csv"))
+                if r["status"] == "done" and all(r[k] in v for k, v in where.items())]
+    for r in [] if args.rows else rows:
         t = time.perf_counter()
         run = load_run(os.path.join(args.sweep_dir, "runs", f"{r['point']}.h5"))
         r.update(rigidity_columns(run, r["eps_star"], args.fractions))
         r["analysis_s"] = time.perf_counter() - t
         print(r["network"], r["n_matrix"], r["seed"], f"{r['analysis_s']:.1f} s", flush=True)
+    if args.rows:      # every state any of the files has, in the order of the default
+        have = {k[len("largest_"):] for r in rows for k in r if k.startswith("largest_")}
+        args.fractions = sorted(float(t) for t in have if t not in ("peak", "lost-", "lost"))
     tags = [f"{f:g}" for f in args.fractions] + ["peak", "lost-", "lost"]
     lines = ["| network | N_M | state | seeds | eps | f | z | largest rigid cluster | spans y | "
              "bears load | self-stresses per S bond | clusters |", "|---" * 12 + "|"]

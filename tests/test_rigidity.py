@@ -142,6 +142,27 @@ def test_load_bearing_needs_a_rigid_cluster_across_but_not_conversely(sacrificia
     assert differ > 0
 
 
+def test_lsqr_and_the_dense_solve_give_one_modulus(sacrificial_net, monkeypatch):
+    """The modulus by LSQR alone (``CONFIRM = 0``) and by the dense least-squares solve alone
+    (``CONFIRM = inf``) on 40 randomly damaged states of the stored sacrificial network: both
+    zero or both equal to 1e-8 relative (LSQR solves to 1e-12; the softest load-bearing
+    state here has a modulus far above where LSQR stalls)."""
+    from dnet_jax import rigidity
+
+    both = 0
+    for seed in range(40):
+        intact = _damaged(sacrificial_net, 0.1 + 0.01 * seed, seed)
+        monkeypatch.setattr(rigidity, "CONFIRM", 0.0)
+        g_lsqr = load_bearing(sacrificial_net, intact)
+        monkeypatch.setattr(rigidity, "CONFIRM", np.inf)
+        g_dense = load_bearing(sacrificial_net, intact)
+        assert (g_lsqr == 0.0) == (g_dense == 0.0)
+        if g_dense > 0:
+            assert g_lsqr == pytest.approx(g_dense, rel=1e-8)
+            both += 1
+    assert 0 < both < 40
+
+
 def test_too_many_nodes_names_the_limit(sacrificial_net):
     with pytest.raises(ValueError, match="max_nodes = 10"):
         rigid_clusters(sacrificial_net, max_nodes=10)
