@@ -87,6 +87,30 @@ def _bond_vectors(net: Network) -> np.ndarray:
     return (d - np.round(d)) @ np.asarray(net.box, np.float64).T
 
 
+def _compatibility(net: Network, sel: np.ndarray, weight=None):
+    """The compatibility matrix of the bonds ``sel`` selects, ``A u`` = their extensions to
+    first order in the node displacements ``u`` (``(2 n,)``, x and y of each node), times
+    ``weight`` per bond if given: sparse CSR ``(bonds, 2 n)``; with the bond vectors
+    ``(bonds, 2)`` (`_bond_vectors`) and the nodes the bonds touch."""
+    from scipy.sparse import coo_matrix
+
+    d = _bond_vectors(net)[sel]
+    nrm = d / np.linalg.norm(d, axis=1)[:, None]
+    if weight is not None:
+        nrm = nrm * weight[:, None]
+    i, j = np.asarray(net.bonds)[sel].T
+    rows = np.repeat(np.arange(i.size), 4)
+    cols = np.stack([2 * j, 2 * j + 1, 2 * i, 2 * i + 1], 1).ravel()
+    vals = np.concatenate([nrm, -nrm], 1).ravel()
+    a = coo_matrix((vals, (rows, cols)), shape=(i.size, 2 * net.n_nodes)).tocsr()
+    return a, d, np.unique(np.stack([i, j]))
+
+
+def _dense_columns(a, nodes: np.ndarray) -> np.ndarray:
+    """The columns of ``a`` of ``nodes`` (x and y of each, in that order), dense."""
+    return a[:, np.stack([2 * nodes, 2 * nodes + 1], 1).ravel()].toarray()
+
+
 def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
                  tol: float = 1e-12, max_nodes: int = 6000) -> float:
     """Uniaxial modulus ``C_yyyy = dSigma_yy/deps_yy`` (units of ``mu_s``; ``x`` held fixed)
@@ -127,39 +151,30 @@ def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
         >>> round(load_bearing(ring), 9), load_bearing(ring, np.array([True, False, True]))
         (0.333333333, 0.0)
     """
-    from scipy.sparse import coo_matrix
     from scipy.sparse.linalg import lsqr
 
     sel = _selected(net, intact, kind)
     if not sel.any():
         return 0.0
-    box = np.asarray(net.box, float)
-    d = _bond_vectors(net)[sel]
-    l = np.linalg.norm(d, axis=1)
-    nrm = d / l[:, None]
     k = np.asarray(net.mu)[sel] / np.asarray(net.l0)[sel]
     w = np.sqrt(k)
-    s_aff = l * nrm[:, 1] ** 2
-    i, j = np.asarray(net.bonds)[sel].T
-    rows = np.repeat(np.arange(sel.sum()), 4)
-    cols = np.stack([2 * j, 2 * j + 1, 2 * i, 2 * i + 1], 1).ravel()
-    vals = (w[:, None] * np.concatenate([nrm, -nrm], 1)).ravel()
-    a = coo_matrix((vals, (rows, cols)), shape=(sel.sum(), 2 * net.n_nodes)).tocsr()
+    a, d, used = _compatibility(net, sel, w)
+    l = np.linalg.norm(d, axis=1)
+    s_aff = d[:, 1] ** 2 / l                       # l n_y^2
     u = lsqr(a, -w * s_aff, atol=tol, btol=tol, iter_lim=50 * a.shape[1])[0]
     e = s_aff + (a @ u) / w
     energy, affine = np.sum(k * e**2), np.sum(k * s_aff**2)
-    used = np.unique(np.stack([i, j]))
     if energy <= CONFIRM * affine and used.size <= max_nodes:
         # near the loss of rigidity LSQR stalls on soft modes (a floppy sacrificial network
         # of N_M = 128^2 came out at 2e-9 of its affine energy; exactly: 1e-25): decide by
         # a dense least-squares solve, SVD-based, on the nodes the bonds touch
-        dense = a[:, np.concatenate([2 * used, 2 * used + 1])].toarray()
+        dense = _dense_columns(a, used)
         u = np.linalg.lstsq(dense, -w * s_aff, rcond=None)[0]
         e = s_aff + (dense @ u) / w
         energy = np.sum(k * e**2)
     if energy <= FLOPPY * affine:
         return 0.0
-    return float(energy / abs(np.linalg.det(box)))
+    return float(energy / abs(np.linalg.det(np.asarray(net.box, float))))
 
 
 class RigidClusters(eqx.Module):
@@ -196,7 +211,8 @@ class RigidClusters(eqx.Module):
 
     @property
     def spans_y(self) -> bool:
-        """Whether a rigid cluster wraps the box along y (the stretch): the set bears load."""
+        """Whether a rigid cluster wraps the box along y (the stretch). Necessary for bearing
+        load along y, not sufficient (`load_bearing` decides that)."""
         return bool(self.wraps[:, 1].any())
 
 
@@ -281,22 +297,15 @@ def rigid_clusters(net: Network, intact=None, kind: int | None = SACRIFICIAL,
         [1, 1, 1, 1]
     """
     sel = _selected(net, intact, kind)
-    bonds = np.asarray(net.bonds)[sel]
-    nodes = np.unique(bonds)
+    a_sparse, d, nodes = _compatibility(net, sel)
     if nodes.size > max_nodes:
         raise ValueError(f"rigid_clusters: the bonds touch {nodes.size} nodes, more than "
                          f"max_nodes = {max_nodes} (dense QR, O(nodes^3)); raise max_nodes "
                          f"or pass fewer bonds")
     index = np.full(net.n_nodes, -1)
     index[nodes] = np.arange(nodes.size)
-    i, j = index[bonds].T if bonds.size else (np.zeros(0, int), np.zeros(0, int))
-    d = _bond_vectors(net)[sel]
-    n = d / np.linalg.norm(d, axis=1)[:, None]
-    rows = np.arange(i.size)
-    a = np.zeros((i.size, 2 * nodes.size))
-    for col, vec, sgn in ((2 * j, n, 1.0), (2 * i, n, -1.0)):
-        a[rows, col] = sgn * vec[:, 0]
-        a[rows, col + 1] = sgn * vec[:, 1]
+    i, j = index[np.asarray(net.bonds)[sel]].T     # local node numbers
+    a = _dense_columns(a_sparse, nodes)
     basis, bound = _null_basis(a)
     n_floppy = basis.shape[1] - 2 if nodes.size else 0
 
