@@ -21,7 +21,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
-from .energy import bond_strains, real_forces, total_energy
+from .energy import bond_strains, bond_vectors, node_forces, spring_forces, total_energy
 from .network import SACRIFICIAL, Network
 from .relax import FireSettings, Minimiser, RelaxResult, force_norms, relax_result
 
@@ -301,7 +301,8 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     broken0 = jnp.where(first, jnp.zeros(2, jnp.int32).at[
         jnp.where(net.kind[i] == SACRIFICIAL, 0, 1)].set(1), jnp.zeros(2, jnp.int32))
     ratios0 = jnp.where(first, ratios0.at[i].set(ratio), ratios0)
-    to_frac = lambda d: jnp.linalg.solve(box, d.T).T
+    inv_box_t = jnp.linalg.inv(box).T
+    to_frac = lambda d: d @ inv_box_t
     k_node = (jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 0], net.n_nodes)
               + jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 1], net.n_nodes))
     dt_cap = 0.5 / jnp.maximum(jnp.max(k_node), 1e-300)
@@ -310,54 +311,72 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     warm = settings.prepare(net, positions, box) if warm is None else warm
 
     def force(n, s):
-        return jnp.where(n.node_valid[:, None], real_forces(n, s, box), 0.0)
+        return spring_forces(n, s, box)[0]
 
+    def top_ratio(n, strain):  # the largest strain / lam of the intact bonds
+        return jnp.max(jnp.where(n.active, strain / n.lam, -jnp.inf))
+
+    # The loop carries the rms force and the largest load ratio of the current state, so the
+    # tests of `cond` and `ready` cost no pass over the bonds; a step makes two passes (the
+    # Heun predictor's force, then the strains and the force at the new state together).
     def cond(c):
-        n, s, f, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
-        return first & ~done & (force_norms(n, f)[0] >= tol) & (evals < max_steps)
+        n, s, f, rms, top, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
+        return first & ~done & (rms >= tol) & (evals < max_steps)
 
     def step(c):
-        n, s, f1, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
+        n, s, f1, rms, top, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
         s_e = s + to_frac(dt * f1)
         f2 = force(n, s_e)
         err = jnp.max(jnp.abs(0.5 * dt * (f2 - f1)))
         ok = err <= atol
         s_new = jnp.where(ok, s + to_frac(0.5 * dt * (f1 + f2)), s)
-        ratio = load_ratio(n, s_new, box)
+        # the strains at the new state decide the breaks; the force there is that of the
+        # bonds still intact after them: one pass
+        d = bond_vectors(n, s_new, box)
+        l = jnp.sqrt(jnp.sum(d * d, axis=-1))
+        strain = l / n.l0 - 1.0
+        ratio = jnp.where(n.active, strain / n.lam, -jnp.inf)
         over = ok & (ratio > 1.0)
         any_over = jnp.any(over)
         n_new = n.with_intact(n.intact & ~over)
+        f_new = node_forces(n_new, d, l)
         broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
         grow = jnp.clip(0.9 * jnp.sqrt(atol / jnp.maximum(err, 1e-300)), 0.2, 5.0)
         dt_new = jnp.minimum(jnp.where(any_over, dt_reset, dt * grow), dt_cap)
-        f_new = jnp.where(ok, force(n_new, s_new), f1)
-        return (n_new, s_new, f_new, dt_new, broken, k + ok.astype(jnp.int32), evals + 2,
-                jnp.where(over, ratio, ratios), allow, done, r, warm, work)
+        f_new = jnp.where(ok, f_new, f1)
+        rms = jnp.where(ok, force_norms(n_new, f_new)[0], rms)
+        top = jnp.where(ok, top_ratio(n_new, strain), top)
+        return (n_new, s_new, f_new, rms, top, dt_new, broken, k + ok.astype(jnp.int32),
+                evals + 2, jnp.where(over, ratio, ratios), allow, done, r, warm, work)
 
     def hand_off(c):
-        n, s, f, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
+        n, s, f, rms, top, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
         r, warm = settings.relax_warm(n, box, s, warm)
         take = r.converged & ~jnp.any(over_threshold(n, r.positions, box))
         # accepted: the minimiser's equilibrium ends the cascade; refused: integrate on from s
-        f = jnp.where(take, force(n, r.positions), f)
-        return (n, jnp.where(take, r.positions, s), f, dt, broken, k, evals + r.steps, ratios,
-                jnp.zeros((), bool), take, r, warm, work + work_counts(r))
+        f_take, strain = spring_forces(n, r.positions, box)
+        f = jnp.where(take, f_take, f)
+        rms = jnp.where(take, force_norms(n, f_take)[0], rms)
+        top = jnp.where(take, top_ratio(n, strain), top)
+        return (n, jnp.where(take, r.positions, s), f, rms, top, dt, broken, k, evals + r.steps,
+                ratios, jnp.zeros((), bool), take, r, warm, work + work_counts(r))
 
     def ready(c):
-        n, s, f, allow = c[0], c[1], c[2], c[8]
-        return (allow & (handoff > 0) & (force_norms(n, f)[0] < handoff)
-                & ~jnp.any(load_ratio(n, s, box) > below))
+        allow, rms, top = c[10], c[3], c[4]
+        return allow & (handoff > 0) & (rms < handoff) & (top <= below)
 
     def body(c):  # integrate until done or ready for the hand-off, then hand off once
         c = jax.lax.while_loop(lambda c: cond(c) & ~ready(c), step, c)
         return jax.lax.cond(cond(c) & ready(c), hand_off, lambda c: c, c)
 
     zero = jnp.zeros((), jnp.int32)
-    init = (n0, positions, force(n0, positions), jnp.asarray(dt_reset, positions.dtype), broken0,
-            zero, zero, ratios0, jnp.ones((), bool), jnp.zeros((), bool),
-            _unrelaxed(positions), warm, jnp.zeros(2, jnp.int32))
-    n, s, f, dt, broken, k, evals, ratios, _, handed, r_h, warm, work = jax.lax.while_loop(
+    f0, strain0 = spring_forces(n0, positions, box)
+    init = (n0, positions, f0, force_norms(n0, f0)[0], top_ratio(n0, strain0),
+            jnp.asarray(dt_reset, positions.dtype), broken0, zero, zero, ratios0,
+            jnp.ones((), bool), jnp.zeros((), bool), _unrelaxed(positions), warm,
+            jnp.zeros(2, jnp.int32))
+    n, s, f, _, _, dt, broken, k, evals, ratios, _, handed, r_h, warm, work = jax.lax.while_loop(
         cond, body, init)
     rms, fmax = force_norms(n, f)
     r = relax_result(s, total_energy(n, s, box), rms, fmax, evals,

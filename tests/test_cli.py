@@ -29,8 +29,12 @@ def _close(name, got, want):
     elif name in WORK:  # solver work: exact here, within 1 % where another CPU rounds
         assert abs(got - want) <= 0.01 * abs(want), (name, got, want)
     else:
+        # the warm start's velocity is a difference quotient of positions over d_eps = 5e-3:
+        # a round-off change of 1e-15 in a position (the analytic spring forces that replaced
+        # jax.grad's for FIRE did that) moves it by 1e-13 absolute; every other float to 1e-12
+        atol = 1e-12 if name.endswith("velocity") else 1e-300
         np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-12,
-                                   atol=1e-300, err_msg=name)
+                                   atol=atol, err_msg=name)
         if isinstance(want, int):
             assert got == want, name
 

@@ -39,6 +39,25 @@ def test_force_is_minus_real_gradient(double_net):
             assert abs(float(fd) - float(f[node, c])) < 1e-8 * max(1.0, abs(float(fd)))
 
 
+def test_spring_forces_are_the_autodiff_forces(double_net):
+    """The analytic forces FIRE and the overdamped rule use equal -jax.grad of the jax-md
+    energy (`real_forces`) to round-off, on a damaged network at large strain (bond
+    vectors past their minimum image are the reference image's in both), and the strains
+    of the same pass are `bond_strains`. Round-off: forces are O(0.1), sums of about 10
+    terms, so 1e-13 absolute is ~100 ulp."""
+    s, box = _strained_state(double_net, eps=0.8, seed=2)
+    broken = double_net.with_intact(double_net.intact.at[jnp.arange(1, 900, 7)].set(False))
+    f, strain = energy.spring_forces(broken, s, box)
+    np.testing.assert_allclose(f, energy.real_forces(broken, s, box), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(strain, energy.bond_strains(broken, s, box), rtol=0, atol=1e-14)
+    # `active` picks the bonds that pull: the forces of the network with the others broken
+    mask = broken.active.at[jnp.arange(0, 900, 5)].set(False)
+    f_masked, _ = energy.spring_forces(broken, s, box, active=mask)
+    np.testing.assert_allclose(f_masked, energy.real_forces(broken.with_intact(mask), s, box),
+                               rtol=0, atol=1e-13)
+    assert float(jnp.max(jnp.abs(f_masked - f))) > 1e-3  # the mask changed the forces
+
+
 def test_stress_parts_add_up_and_match_jax_md(double_net):
     s, box = _strained_state(double_net)
     st = energy.stress(double_net, s, box)
