@@ -1,4 +1,4 @@
-"""One HDF5 file per stretch run, written incrementally so that a killed run loses nothing.
+"""One HDF5 file per stretch run, written incrementally so that a killed run resumes exactly.
 
 Layout::
 
@@ -15,11 +15,13 @@ Layout::
                              (the first event at or beyond it)
 
 Crash safety: the file is opened in HDF5's single-writer/multiple-reader (SWMR) mode, whose
-ordered writes keep the file readable at every moment, even after ``kill -9``. Each flush first
-invalidates the older checkpoint slot (``n_events = -1``), writes its state, then stamps its
-event count. :func:`resume` reads the newest valid slot, keeps the events up to it and copies
-everything into a fresh file that replaces the old one atomically; the run then continues from
-the exact checkpointed state, so the history is bitwise the same as an uninterrupted run's.
+ordered writes keep the file readable at every moment, even after ``kill -9``. Each checkpoint
+first writes the events since the last one (they wait in memory until then: one HDF5 write
+per field, not per event), invalidates the older checkpoint slot (``n_events = -1``), writes
+its state, then stamps its event count. :func:`resume` reads the newest valid slot, keeps the
+events up to it and copies everything into a fresh file that replaces the old one
+atomically; the run then continues from the exact checkpointed state, so the history is
+bitwise the same as an uninterrupted run's.
 
 A full disk (or a file-size limit): the fixed-size parts of the file (network, checkpoint slots,
 snapshots) are written when it is created, before it appears at its path; after that the file
@@ -145,9 +147,12 @@ class RunWriter:
     """Append events and breaks to a run file and checkpoint the state (see module docstring).
 
     Use as a context manager; ``write(state, event, wall_s)`` after every event; the state is
-    checkpointed every ``checkpoint_every`` events and on close. ``finish()`` stores the ``end``
-    snapshot. ``snapshot_strains``: strains at which to keep a snapshot (the first event at or
-    beyond each).
+    checkpointed every ``checkpoint_every`` events and on close. Event rows, breaks and
+    snapshots wait in memory until the next checkpoint (or a full chunk of ``EVENT_CHUNK``
+    events), then go to the file in one write per field: a killed run loses the rows after
+    its last checkpoint, which a resume drops and recomputes anyway. ``finish()`` stores the
+    ``end`` snapshot. ``snapshot_strains``: strains at which to keep a snapshot (the first
+    event at or beyond each).
 
     Examples:
         >>> import numpy as np
@@ -189,6 +194,11 @@ class RunWriter:
         self._prev_intact = None
         g = self.f["snapshots/peak"]
         self.peak = float(g["sigma"][0]) if int(g["valid"][0]) else -np.inf
+        # rows and snapshots wait in memory until the next flush (a checkpoint, or a full
+        # chunk of events): one HDF5 write per field and flush instead of one per event
+        self._rows, self._break_rows, self._snaps = [], [], {}
+        self._taken = {x for x in self.targets
+                       if int(self.f[f"snapshots/{_snapshot_name(x)}/valid"][0])}
 
     @contextlib.contextmanager
     def _guard(self):
@@ -220,26 +230,19 @@ class RunWriter:
         raise self.failed
 
     def write(self, state, event, wall_s=0.0):
-        with self._guard():
-            self._write(state, event, wall_s)
+        if self.failed is not None:
+            raise self.failed
+        self._write(state, event, wall_s)
 
     def _write(self, state, event, wall_s):
-        ev = self.f["events"]
-        for name in FIELDS:
-            d = ev[name]
-            d.resize(self.n + 1, axis=0)
-            d[self.n] = wall_s if name == "wall_s" else np.asarray(getattr(event, name))
+        self._rows.append({name: np.float64(wall_s) if name == "wall_s"
+                           else np.asarray(getattr(event, name)) for name in FIELDS})
         intact = np.asarray(state.network.intact)
         if self._prev_intact is None:
             self._prev_intact = np.asarray(self.f["network/intact"][()]).astype(bool) \
                 if self.n == 0 else intact
         if bool(event.broke):
-            rows = new_breaks(self._prev_intact, state, self.n)
-            br = self.f["breaks"]
-            m = br["bond"].shape[0]
-            for name in BREAK_FIELDS:
-                br[name].resize(m + rows[name].size, axis=0)
-                br[name][m:] = rows[name]
+            self._break_rows.append(new_breaks(self._prev_intact, state, self.n))
         self._prev_intact = intact
         self.n += 1
         self.pending += 1
@@ -248,14 +251,37 @@ class RunWriter:
         snap = (self.n - 1, float(event.eps), sig, state.positions, state.network.intact)
         if sig > self.peak:
             self.peak = sig
-            _put_snapshot(self.f["snapshots/peak"], *snap)
+            self._snaps["peak"] = snap
         for x in self.targets:
-            g = self.f[f"snapshots/{_snapshot_name(x)}"]
-            if float(event.eps) >= x and not int(g["valid"][0]):
-                _put_snapshot(g, *snap)
+            if float(event.eps) >= x and x not in self._taken:
+                self._taken.add(x)
+                self._snaps[_snapshot_name(x)] = snap
         self._last = snap
-        if self.pending >= self.every:
-            self._checkpoint()
+        if self.pending >= self.every or len(self._rows) >= EVENT_CHUNK:
+            with self._guard():
+                self._checkpoint() if self.pending >= self.every else self._flush()
+
+    def _flush(self):
+        """Write the waiting event rows, breaks and snapshots (one write per field)."""
+        if self._rows:
+            ev = self.f["events"]
+            m = ev["eps"].shape[0]
+            for name in FIELDS:
+                d = ev[name]
+                d.resize(m + len(self._rows), axis=0)
+                d[m:] = np.stack([row[name] for row in self._rows])
+            self._rows = []
+        if self._break_rows:
+            br = self.f["breaks"]
+            m = br["bond"].shape[0]
+            for name in BREAK_FIELDS:
+                vals = np.concatenate([rows[name] for rows in self._break_rows])
+                br[name].resize(m + vals.size, axis=0)
+                br[name][m:] = vals
+            self._break_rows = []
+        for name, snap in self._snaps.items():
+            _put_snapshot(self.f[f"snapshots/{name}"], *snap)
+        self._snaps = {}
 
     def checkpoint(self):
         """Store the state in the older slot (invalidated first, stamped last)."""
@@ -265,6 +291,7 @@ class RunWriter:
     def _checkpoint(self):
         if self._state is None:
             return
+        self._flush()  # the events up to the state, then the state
         g = self.f[f"checkpoint/{self.slot}"]
         g["n_events"][0] = -1
         self.f.flush()
@@ -283,6 +310,7 @@ class RunWriter:
         """Store the ``end`` snapshot (the last event's state)."""
         if getattr(self, "_last", None) is not None:
             with self._guard():
+                self._flush()
                 _put_snapshot(self.f["snapshots/end"], *self._last)
 
     def close(self):
