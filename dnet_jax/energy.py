@@ -12,6 +12,11 @@ by the network's reference state (:func:`image_shifts`), so a constant-area unia
 is a change of box only (:func:`strained_box`). A broken bond has ``epsilon = 0``: it
 contributes exactly zero energy, force and stress, and no array changes shape.
 
+The minimisers' hot loops take their forces from :func:`spring_forces`, the same gradient
+written out analytically (segment sums over the bonds instead of autodiff's scatter: a FIRE
+step is 1.25 to 1.3 times faster on CPUs), tested equal to ``-jax.grad`` of the jax-md energy
+to round-off; everything else (stress, gradients, the tangent) differentiates the jax-md energy.
+
 The stress is the Irving-Kirkwood (virial) tensor, tension positive,
 
     Sigma = (1/A) sum_b T_b l_b (e_b outer e_b),
