@@ -54,7 +54,10 @@ VARIANTS = {  # name -> (protocol overrides, dtype)
     "cascade=all": ({"cascade": "all"}, "float64"),
     "cascade=overdamped": ({"cascade": "overdamped"}, "float64"),
     "float32 (force/root_tol=1e-5)": ({"force_tol": 1e-5, "root_tol": 1e-5}, "float32"),
+    "fire_alpha=0.2": ({"fire_alpha": 0.2}, "float64"),
     **{f"preset {k}": (v, "float64") for k, v in PRESETS.items() if k != "strict"},
+    "preset fast, fire_alpha=0.2": ({**PRESETS["fast"], "fire_alpha": 0.2}, "float64"),
+    "preset accurate, fire_alpha=0.2": ({**PRESETS["accurate"], "fire_alpha": 0.2}, "float64"),
 }
 
 

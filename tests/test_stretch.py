@@ -355,3 +355,31 @@ def test_an_event_breaks_a_bond_when_it_says_it_broke():
     _, ev = advance(state, proto)[:2]
     assert int(ev.n_over) == 1 and not bool(ev.converged)  # over at the unconverged probe
     assert np.sum(ev.n_broken) == 0 and not bool(ev.broke)
+
+
+def test_fire_alpha_reaches_fire_and_is_saved_only_when_set(double_net):
+    """``fire_alpha`` is FIRE's ``alpha_start``: the protocol hands it to FIRE, a relaxation
+    with 0.2 reaches the equilibrium that 0.1 reaches in fewer steps (the damaged network at
+    eps = 0.4 relaxed to rms force 1e-10: 282 against 340 steps here; positions differ by
+    1.5e-9, the distance a 1e-10 force tolerance leaves, so 1e-8 is the bound), and the
+    saved protocol leaves it out at its default, so earlier run files and sweep point ids
+    stay valid."""
+    from dnet_jax.io import spec_dict
+    from dnet_jax.relax import relax
+
+    assert StretchProtocol(fire_alpha=0.2).fire.alpha_start == 0.2
+    assert StretchProtocol().fire.alpha_start == 0.1
+    assert "fire_alpha" not in spec_dict(StretchProtocol())
+    assert spec_dict(StretchProtocol(fire_alpha=0.2))["fire_alpha"] == 0.2
+    with pytest.raises(ValueError, match="fire_alpha must lie in"):
+        StretchProtocol(fire_alpha=1.5)
+    net = double_net.with_intact(double_net.intact.at[jnp.arange(0, 300, 11)].set(False))
+    box = energy.strained_box(net.box, 0.4)
+    out = {}
+    for alpha in (0.1, 0.2):
+        proto = StretchProtocol(force_tol=1e-10, fire_alpha=alpha)
+        out[alpha] = jax.jit(lambda n, b: relax(n, b, settings=proto.fire))(net, box)
+        assert bool(out[alpha].converged)
+    d = out[0.2].positions - out[0.1].positions
+    assert float(jnp.max(jnp.abs(d - jnp.round(d)))) < 1e-8
+    assert int(out[0.2].steps) < int(out[0.1].steps)

@@ -56,6 +56,9 @@ def _protocol_options(st):
     st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
                     help="largest number of strain steps one relaxation may jump while no bond "
                          "is predicted to cross (strict: 1)")
+    st.add_argument("--fire-alpha", type=_float("--fire-alpha"), default=None,
+                    help="FIRE's initial velocity mixing alpha_start (default 0.1; 0.2 took "
+                         "15-25%% fewer steps per cascade relaxation)")
     st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
                     help="stop at this strain (default 3)")
     st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,

@@ -46,6 +46,10 @@ class StretchProtocol(eqx.Module):
         max_strain: stop at this strain.
         stop_fraction: stop once the stress after the peak falls below this fraction of it.
         max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
+        fire_alpha: FIRE's initial velocity mixing ``alpha_start`` (Bitzek et al.: 0.1, the
+            default). 0.2 took 15 to 25 % fewer FIRE steps per cascade relaxation at N_M =
+            64^2 and 128^2 to the same equilibria (``docs/stretch_speed.md``); a different
+            value can pick the other equilibrium where a state has two.
         max_unconverged: stop after this many consecutive events whose relaxations did not
             converge (0: never). Past a large cascade a nearly broken
             network can creep with no equilibrium in reach: FIRE stalls at the step limit while
@@ -117,6 +121,10 @@ class StretchProtocol(eqx.Module):
         ValueError: cascade must be one of ['all', 'overdamped', 'quasistatic'], got 'avalanche'
     """
 
+    # fields added after protocols were first saved, left out of the saved protocol at these
+    # values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid
+    quiet_defaults = (("fire_alpha", 0.1),)
+
     d_eps: float = 1e-3
     force_tol: float = eqx.field(static=True, default=1e-6)
     root_tol: float = 1e-8
@@ -125,6 +133,7 @@ class StretchProtocol(eqx.Module):
     handoff: float = 1e-4
     handoff_margin: float = 0.0
     max_fire_steps: int = eqx.field(static=True, default=200_000)
+    fire_alpha: float = eqx.field(static=True, default=0.1)
     max_unconverged: int = eqx.field(static=True, default=3)
     cascade: str = eqx.field(static=True, default="quasistatic")
     root_method: str = eqx.field(static=True, default="bisect")
@@ -171,6 +180,7 @@ class StretchProtocol(eqx.Module):
              f"factor must be one of {list(FACTORS)}, got {self.factor!r}"),
             (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
              f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
+            (0 < self.fire_alpha < 1, f"fire_alpha must lie in (0, 1), got {self.fire_alpha}"),
             (isinstance(self.max_unconverged, int) and self.max_unconverged >= 0,
              f"max_unconverged must be an integer >= 0, got {self.max_unconverged}"),
             (isinstance(self.max_skip, int) and self.max_skip >= 1,
@@ -189,7 +199,8 @@ class StretchProtocol(eqx.Module):
 
     @property
     def fire(self) -> FireSettings:
-        return FireSettings(force_tol=self.force_tol, max_steps=self.max_fire_steps)
+        return FireSettings(force_tol=self.force_tol, max_steps=self.max_fire_steps,
+                            alpha_start=self.fire_alpha)
 
     @property
     def relaxer(self):
