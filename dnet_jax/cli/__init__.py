@@ -58,7 +58,7 @@ def _protocol_options(st):
                          "is predicted to cross (strict: 1)")
     st.add_argument("--fire-alpha", type=_float("--fire-alpha"), default=None,
                     help="FIRE's initial velocity mixing alpha_start (default 0.1; 0.2 took "
-                         "15-25%% fewer steps per cascade relaxation)")
+                         "20-37%% fewer FIRE steps to failure; docs/stretch_speed.md)")
     st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
                     help="stop at this strain (default 3)")
     st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,

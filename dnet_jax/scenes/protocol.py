@@ -47,9 +47,9 @@ class StretchProtocol(eqx.Module):
         stop_fraction: stop once the stress after the peak falls below this fraction of it.
         max_fire_steps: FIRE step limit per relaxation (reported as non-convergence).
         fire_alpha: FIRE's initial velocity mixing ``alpha_start`` (Bitzek et al.: 0.1, the
-            default). 0.2 took 15 to 25 % fewer FIRE steps per cascade relaxation at N_M =
-            64^2 and 128^2 to the same equilibria (``docs/stretch_speed.md``); a different
-            value can pick the other equilibrium where a state has two.
+            default). 0.2 took 20 to 37 % fewer FIRE steps to failure at N_M = 48^2 and 64^2
+            (``docs/stretch_speed.md``); a different value can pick the other equilibrium
+            where a state has two (at 64^2 it did once: f moved by 1.7e-3).
         max_unconverged: stop after this many consecutive events whose relaxations did not
             converge (0: never). Past a large cascade a nearly broken
             network can creep with no equilibrium in reach: FIRE stalls at the step limit while
