@@ -353,12 +353,13 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     def hand_off(c):
         n, s, f, rms, top, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
         r, warm = settings.relax_warm(n, box, s, warm)
-        take = r.converged & ~jnp.any(over_threshold(n, r.positions, box))
-        # accepted: the minimiser's equilibrium ends the cascade; refused: integrate on from s
         f_take, strain = spring_forces(n, r.positions, box)
+        top_take = top_ratio(n, strain)
+        take = r.converged & (top_take <= 1.0)   # converged, and no bond over threshold
+        # accepted: the minimiser's equilibrium ends the cascade; refused: integrate on from s
         f = jnp.where(take, f_take, f)
         rms = jnp.where(take, force_norms(n, f_take)[0], rms)
-        top = jnp.where(take, top_ratio(n, strain), top)
+        top = jnp.where(take, top_take, top)
         return (n, jnp.where(take, r.positions, s), f, rms, top, dt, broken, k, evals + r.steps,
                 ratios, jnp.zeros((), bool), take, r, warm, work + work_counts(r))
 
@@ -376,12 +377,12 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
             jnp.asarray(dt_reset, positions.dtype), broken0, zero, zero, ratios0,
             jnp.ones((), bool), jnp.zeros((), bool), _unrelaxed(positions), warm,
             jnp.zeros(2, jnp.int32))
-    n, s, f, _, _, dt, broken, k, evals, ratios, _, handed, r_h, warm, work = jax.lax.while_loop(
-        cond, body, init)
-    rms, fmax = force_norms(n, f)
+    n, s, f, rms, top, dt, broken, k, evals, ratios, _, handed, r_h, warm, work = \
+        jax.lax.while_loop(cond, body, init)
+    fmax = force_norms(n, f)[1]
     r = relax_result(s, total_energy(n, s, box), rms, fmax, evals,
                      jnp.where(handed, r_h.converged, rms < tol))
-    done = r.converged & ~jnp.any(over_threshold(n, s, box))
+    done = r.converged & (top <= 1.0)   # the carried largest load ratio of the final state
     return CascadeResult(network=n, relax=r, n_broken=broken, rounds=k, fire_steps=evals,
                          completed=done, break_ratio=ratios, solves=work[0],
                          factorizations=work[1], warm=warm)

@@ -92,6 +92,8 @@ def main():
     from dnet_jax.run import load_run
     from dnet_jax.sweep import read_table
 
+    if (args.sweep_dir is None) == (args.rows is None):
+        ap.error("give exactly one of SWEEP_DIR and --rows")
     if args.rows:
         rows = [r for path in args.rows for r in json.load(open(path))]
     else:
