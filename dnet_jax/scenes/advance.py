@@ -1,0 +1,395 @@
+"""One event of the quasistatic stretch (the strict protocol of ``docs/model.md``) per call.
+
+Each call of :func:`advance` (pure, jitted, vmappable) moves a `StretchState` to its next
+recorded equilibrium:
+
+1. Trial step ``eps + d_eps`` (an affine change of box; fractional positions are the warm start,
+   optionally extrapolated along the last step's non-affine velocity), relaxed by the
+   protocol's minimiser (FIRE, or Newton: `relax`'s minimiser interface) to rms force
+   ``< force_tol``. With ``max_skip > 1`` the trial may jump several steps while no bond is
+   predicted to cross; a jump that puts a bond over is searched back on the strain grid. On the
+   Newton engine the event's first equilibrium is factorised once, and the exact strain tangent
+   ``ds/deps`` from that factor is the warm start and the crossing prediction.
+2. No bond over threshold: accept the step. Exactly one: break it at that strain
+   (``locate="multiple"``, the paper's wording) or locate its crossing (``locate="every"``).
+   More than one: shrink the bracket [last accepted strain, trial strain] on "any bond over
+   threshold" until it is below ``root_tol`` in strain (by bisection, or by a safeguarded
+   secant on each bond's ``strain / lam``), which locates the first crossing; if two bonds
+   still cross within it, the most strained breaks first.
+3. The cascade runs to completion by the protocol's rule (``breaking.CASCADE_RULES``; the
+   default is the paper's quasistatic rule).
+4. The new equilibrium is recorded in an `Event`.
+
+The state and the record are `scenes.state`'s; the host loops that call :func:`advance_host`
+event after event are `scenes.stretch`'s. The mask changes between minimisations; no shape
+changes and nothing recompiles.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array
+
+from ..breaking import CASCADE_RULES, _unrelaxed, load_ratio, work_counts
+from ..energy import stress, strained_box
+from ..network import MATRIX, SACRIFICIAL
+from .protocol import DENSE_STRAIN, FACTORS, StretchProtocol
+from .state import Event, StretchState
+
+
+class _Search(eqx.Module):
+    """The carry of an event's step-and-search loop (`advance_warm`): a bracket ``(lo, hi)``
+    of strains with no bond over threshold at ``lo`` and some at ``hi``, and what the next
+    probe needs."""
+
+    lo: Array  # strain with no bond over threshold
+    hi: Array  # strain with some over (before the first pass: the step's top)
+    s_lo: Array  # relaxed positions at lo, (n, 2)
+    q_lo: Array  # strain / lam of every bond at lo, (b,)
+    r: Any  # the relaxation at hi (`relax.RelaxResult`)
+    q: Array  # strain / lam at hi
+    n: Array  # bonds over threshold at hi
+    k: Array  # probes so far
+    ok: Array  # every relaxation so far converged
+    sign: Array  # the side (+1, -1) of the last secant probe's shift
+    w_ref: Array  # bracket width at its last halving
+    j: Array  # probes since the bracket last halved (2: bisect)
+    steps: Array  # minimiser steps so far
+    need: Array  # the crossing must be located below the grid
+    warm: Any  # the minimiser's warm start (Newton: the factor)
+    work: Array  # solves and factorisations so far, (2,)
+    first: Array  # the next pass is the step itself
+
+
+def _sigma(net, s, box):
+    st = stress(net, s, box)
+    return jnp.stack([st["total"], st["sacrificial"], st["matrix"]])
+
+
+def _wrap(d):
+    """Minimum-image difference of fractional positions."""
+    return d - jnp.round(d)
+
+
+def _strain_tangent(net, s_acc, eps0, warm, relaxer):
+    """Newton only: the exact non-affine velocity ``ds/deps`` (fractional, ``(n, 2)``) of the
+    equilibrium ``s_acc`` at ``eps0``, by one CG solve preconditioned with ``warm``; zero where
+    the solve fails (an unstable state: no linear response). Also returns the CG iterations
+    and whether it converged."""
+    from ..newton import solve
+    from ..response import affine_force
+
+    box = strained_box(net.box, eps0)
+    u, k, ok = solve(net, s_acc, box, affine_force(net, s_acc, eps0), warm, relaxer, rtol=1e-5)
+    return jnp.where(ok, u @ jnp.linalg.inv(box).T, 0.0), k, ok
+
+
+def _event_start(net, s_acc, eps0, warm, relaxer):
+    """Newton only: ``(preconditioner, ds/deps, solves, factorizations)`` for an event.
+
+    Without a factor in ``warm`` (``warm.valid`` False), or with ``renew_cg = 0``, the tangent
+    at the equilibrium is factorised (``relaxer.prepare``). A factor carried over from the last
+    event (with the Woodbury columns of the bonds broken since) is kept if it is of the same
+    tangent as
+    ``prepare``'s (not a tensile refactorisation from inside a relaxation, which preconditions
+    2 to 3 times worse) and solves for ``ds/deps`` in at most ``renew_cg`` CG iterations, and
+    replaced by a new factor otherwise.
+    """
+    from ..factor import remove_broken
+
+    box0 = strained_box(net.box, eps0)
+    one = jnp.ones((), jnp.int32)
+
+    def fresh(_):
+        w = relaxer.prepare(net, s_acc, box0)
+        v, k, _ = _strain_tangent(net, s_acc, eps0, w, relaxer)
+        return w, v, k, one
+
+    def carried(w):
+        w, extra, overflow = remove_broken(w, net, box0)
+        v, k, ok = _strain_tangent(net, s_acc, eps0, w, relaxer)
+        renew = overflow | ~ok | (k > relaxer.renew_cg) | (w.compression != relaxer.compression)
+        w, v, k2, f = jax.lax.cond(renew, fresh, lambda _: (w, v, 0 * k, 0 * one), None)
+        return w, v, extra + k + k2, f
+
+    if relaxer.renew_cg == 0:  # no carried factor: one compiled path
+        return fresh(None)
+    return jax.lax.cond(warm.valid, carried, fresh, warm)
+
+
+def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
+    """Move to the next recorded equilibrium. Returns ``(new_state, event)``. Pure and jittable.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol, initial_state
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> state, event = advance(initial_state(ring), protocol)[:2]
+        >>> round(float(event.eps), 12), bool(event.broke), bool(event.converged)
+        (0.05, False, True)
+    """
+    return advance_warm(state, protocol, _no_factor(state, protocol))[:2]
+
+
+def _no_factor(state: StretchState, protocol: StretchProtocol):
+    """The warm start of an event that factorises afresh: None for FIRE, Newton's placeholder
+    `factor.empty` (same shapes as a factor, so the event compiles once)."""
+    if protocol.minimiser != "newton":
+        return None
+    from ..factor import empty
+
+    return empty(state.network, state.positions, protocol.low_rank)
+
+
+def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None):
+    """:func:`advance` that also takes and returns the minimiser's warm start (Newton: the
+    preconditioner, `factor.Preconditioner`, in use at the end of the event), so that the next
+    event can start from it instead of a new factorisation. Returns
+    ``(new_state, event, warm)``. FIRE: ``warm`` is None. Newton: a preconditioner, where
+    `factor.empty` (no factor) starts afresh.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol, initial_state
+        >>> state, event, warm = advance_warm(initial_state(ring),
+        ...                                   StretchProtocol(d_eps=0.05, max_strain=0.5))
+        >>> round(float(event.eps), 12), warm is None       # FIRE carries nothing
+        (0.05, True)
+    """
+    net, s_acc, eps0 = state.network, state.positions, state.eps
+    relaxer = protocol.relaxer
+    newton = protocol.minimiser == "newton"
+    every = protocol.locate == "every"
+    extrapolate = protocol.warm_start == "extrapolate"
+    secant = protocol.root_method == "secant"
+    box0 = strained_box(net.box, eps0)
+    q_acc = load_ratio(net, s_acc, box0)
+    # One start for the whole event (Newton: a factor of the tangent at this equilibrium or
+    # the one carried over, which every relaxation of the event reuses while it preconditions
+    # well).
+    if newton:
+        warm0, velocity, start_solves, start_factors = _event_start(net, s_acc, eps0, warm,
+                                                                    relaxer)
+    else:
+        warm0, velocity = relaxer.prepare(net, s_acc, box0), state.velocity
+        start_solves = start_factors = 0
+
+    def trial(eps, start, warm):
+        box = strained_box(net.box, eps)
+        r, warm = relaxer.relax_warm(net, box, jnp.mod(start, 1.0), warm)
+        q = load_ratio(net, r.positions, box)
+        return r, q, jnp.sum(q > 1.0), warm
+
+    dtype = s_acc.dtype
+    d = protocol.d_eps
+    delta = protocol.root_tol / 3.0
+    m_left = jnp.maximum(jnp.ceil((protocol.max_strain - eps0) / d - 1e-6), 1.0)
+    if protocol.max_skip > 1 or every:
+        # Each bond's strain / lam extrapolated linearly from the last step (Newton: along the
+        # exact tangent): the predicted strain distance to the first crossing.
+        q1 = load_ratio(net, s_acc + velocity * d, strained_box(net.box, eps0 + d))
+        dq = (q1 - q_acc) / d
+        # (zero, not negative, for a bond already over threshold at the start, as after a
+        # cascade that did not converge: a crossing is never predicted behind the strain)
+        dist = jnp.maximum(jnp.min(jnp.where(jnp.isfinite(q_acc) & (dq > 0),
+                                             (1.0 - q_acc) / dq, jnp.inf)), 0.0)
+    else:
+        dist = jnp.inf
+    if protocol.max_skip > 1:
+        # Jump m grid steps at once, to at most half the predicted distance to the first
+        # crossing (Newton: the grid step before it).
+        reach = dist if newton else 0.5 * dist
+        m = jnp.clip(jnp.floor(reach / d), 1.0, jnp.minimum(float(protocol.max_skip), m_left))
+        m = jnp.where(eps0 < DENSE_STRAIN, 1.0, m)  # the elastic branch that G is fitted on
+    else:
+        m = 1.0
+    step = m * d
+    if every and (newton or extrapolate):
+        # A crossing predicted before the next grid strain: step just past it instead.
+        step = jnp.where(dist + delta < step, dist + delta, step)
+    step = jnp.where(state.done, 0.0, step).astype(dtype)
+    start0 = s_acc + velocity * step if (extrapolate or newton) else s_acc
+
+    # The step's relaxation at eps0 + step, then root finding on "some bond over threshold"
+    # (lo has none, hi has some). While the bracket spans several grid steps (after a jump),
+    # probes lie on the grid and find the first step that puts a bond over; if that step puts
+    # more than one over (locate="every": any), the crossing is located to root_tol. Without
+    # jumps this is exactly the strict protocol's rule. The step itself is the loop's first
+    # pass (``first``), so that the minimiser appears once in the compiled loop.
+
+    def sub_step(lo, hi, n, need):
+        """Whether the crossing must be located below the grid: once a one-step bracket has
+        more than one bond over (any, with locate="every"), until the bracket is below
+        root_tol."""
+        return need | ((hi - lo < 1.5 * d) & (n > (0 if every else 1)))
+
+    def left(lo, hi, n, need):
+        grid = (hi - lo > 1.5 * d) & (n > 0)
+        return grid | (sub_step(lo, hi, n, need) & (hi - lo > protocol.root_tol))
+
+    def cond(c):
+        return c.first | (left(c.lo, c.hi, c.n, c.need) & (c.k < protocol.max_root_trials))
+
+    def body(c):
+        lo, hi, s_lo, q_lo, r, q, n, k = c.lo, c.hi, c.s_lo, c.q_lo, c.r, c.q, c.n, c.k
+        sign, w_ref, j, steps, warm, first = c.sign, c.w_ref, c.j, c.steps, c.warm, c.first
+        ok = c.ok
+        need = sub_step(lo, hi, n, c.need)
+        if secant:
+            # Per-bond linear interpolation of strain / lam between the bracket ends; the first
+            # predicted crossing, shifted by delta to the side that the last probe did not
+            # move, so that the bracket closes from both sides (else bisect: see w_ref).
+            t = jnp.where(q > 1.0, (1.0 - q_lo) / jnp.maximum(q - q_lo, 1e-300), jnp.inf)
+            x0 = lo + jnp.clip(jnp.min(t), 0.0, 1.0) * (hi - lo)
+            x0 = jnp.where(j >= 2, 0.5 * (lo + hi), x0)
+            x = jnp.clip(x0 + sign * delta, lo + delta, hi - delta)
+            p = jnp.where(j >= 2, x0, x)
+        else:
+            x0 = p = 0.5 * (lo + hi)
+        # on the grid while the bracket spans several steps: the grid point on the side of x0
+        # that the last probe did not move
+        n_steps = jnp.round((hi - lo) / d)
+        g = (x0 - lo) / d
+        g = jnp.clip(jnp.where(sign < 0, jnp.floor(g), jnp.ceil(g)), 1.0, n_steps - 1.0)
+        p = jnp.where(hi - lo > 1.5 * d, lo + g * d, p)
+        start = (s_lo + (p - lo) / (hi - lo) * _wrap(r.positions - s_lo)) if extrapolate \
+            else s_acc
+        p = jnp.where(first, eps0 + step, p)
+        start = jnp.where(first, start0, start)
+        r_p, q_p, n_p, warm = trial(p, start, warm)
+        none = n_p == 0
+        pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(none, u, v), a, b)
+        lo, hi = jnp.where(none, p, lo), jnp.where(none, hi, p)
+        s_lo, q_lo = pick(r_p.positions, s_lo), pick(q_p, q_lo)
+        r, q, n = pick(r, r_p), pick(q, q_p), jnp.where(none, n, n_p)
+        halved = hi - lo <= 0.5 * w_ref
+        probe = (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
+                 jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
+                 jnp.where(halved, 0, j + 1), steps + r_p.steps, need)
+        # the step: the bracket (eps0, eps0 + step) with the step's state at its top
+        stepped = (eps0, eps0 + step, s_acc, q_acc, r_p, q_p, n_p, k, r_p.converged,
+                   -jnp.ones((), dtype), step, j, r_p.steps, jnp.zeros((), bool))
+        out = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), stepped, probe)
+        return _Search(*out, warm, c.work + work_counts(r_p), jnp.zeros((), bool))
+
+    zero = jnp.zeros((), jnp.int32)
+    none_over = jnp.sum(q_acc > jnp.inf)  # the dtype of a count of bonds over
+    init = _Search(eps0, eps0 + step, s_acc, q_acc, _unrelaxed(s_acc), q_acc, none_over, zero,
+                   jnp.ones((), bool), -jnp.ones((), dtype), step, zero, zero,
+                   jnp.zeros((), bool), warm0, jnp.zeros(2, jnp.int32), jnp.ones((), bool))
+    found = jax.lax.while_loop(cond, body, init)
+    lo, eps_hi, r_hi, n_hi, k, ok = found.lo, found.hi, found.r, found.n, found.k, found.ok
+    steps, need, warm, work = found.steps, found.need, found.warm, found.work
+    unfinished = left(lo, eps_hi, n_hi, need)
+    bracket = jnp.where((k > 0) & (eps_hi - lo < 0.5 * d), eps_hi - lo, 0.0)
+    box = strained_box(net.box, eps_hi)
+    sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
+
+    # The cascade (a no-op when nothing is over threshold).
+    over = n_hi > 0
+    extra = (dict(handoff=protocol.handoff, handoff_margin=protocol.handoff_margin)
+             if protocol.cascade == "overdamped" else {})
+    # The cascade's relaxations by the protocol's minimiser, or by FIRE (``cascade_minimiser``;
+    # FIRE passes the Newton factor through untouched).
+    cascade_relaxer = protocol.fire if protocol.cascade_minimiser == "fire" else relaxer
+    c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, cascade_relaxer,
+                                        break_ratio=state.break_ratio, warm=warm, **extra)
+    # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
+    cascade_relax = over.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
+    # A cascade happened if it broke a bond: a bond over threshold in a state that was not
+    # converged can fall back below it when the cascade's first pass relaxes that state.
+    broke = jnp.sum(c.n_broken) > 0
+    new = c.network
+    kind = new.kind
+    n_intact = jnp.stack([jnp.sum(new.active & (kind == SACRIFICIAL)),
+                          jnp.sum(new.active & (kind == MATRIX))]).astype(jnp.int32)
+    event = Event(
+        eps=eps_hi, broke=broke, sigma_before=sigma_before,
+        stress=_sigma(new, c.relax.positions, box), energy=c.relax.energy,
+        n_broken=c.n_broken, n_intact=n_intact,
+        relaxations=1 + k + cascade_relax, fire_steps=steps + c.fire_steps,
+        converged=ok & c.completed & ~unfinished,
+        bracket=bracket, n_over=n_hi.astype(jnp.int32),
+        solves=work[0] + c.solves + start_solves,
+        factorizations=work[1] + c.factorizations + start_factors,
+        psd_retry=jnp.zeros((), bool))
+    # Non-affine velocity ds/deps of a plain step, for the next warm start; zero after a break
+    # (the break changes the response), unchanged for a stopped member.
+    velocity = jnp.where(state.done, state.velocity,
+                         jnp.where(broke, 0.0, _wrap(c.relax.positions - s_acc)
+                                   / jnp.where(step > 0, step, 1.0)))
+    new_state = StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio,
+                             velocity)
+    return new_state, event, c.warm
+
+
+def _not_positive_definite(err: Exception) -> bool:
+    return "not positive definite" in str(err)
+
+
+def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False,
+                 warm=None, carry: bool = False):
+    """:func:`advance_jit` (or :data:`advance_batch`) with the Newton minimiser's one host-side
+    safeguard: CHOLMOD rejects a tangent that is not positive definite by raising, which no
+    jitted code can catch, so an event at which a factor is refused is recomputed from the same
+    state with the next safer ``factor`` (``"exact"`` -> ``"equilibrium"`` -> ``"tensile"``,
+    the last positive definite by construction), from a new factor, and flagged
+    ``psd_retry``.
+
+    With ``carry`` (single runs) the event starts from ``warm`` (:func:`advance_warm`) and
+    ``(new_state, event, warm)`` is returned. CHOLMOD's factors are freed when memory calls
+    for it (`factor.release_factors`), which invalidates every factor: only where no ``warm``
+    is carried in.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol, initial_state
+        >>> state, event = advance_host(initial_state(ring), StretchProtocol(d_eps=0.05,
+        ...                                                                   max_strain=0.5))[:2]
+        >>> round(float(event.eps), 12), bool(event.psd_retry)
+        (0.05, False)
+    """
+    if batched:
+        step = lambda st, p, w: (*advance_batch(st, p), None)
+    else:
+        step = advance_warm_jit
+    out = lambda new, ev, w: (new, ev, w) if carry else (new, ev)
+    if protocol.minimiser != "newton":
+        return out(*step(state, protocol, None))
+    from ..factor import release_factors, use_cholmod
+
+    use_cholmod(protocol.cholmod, n_nodes=state.positions.shape[-2])
+    if warm is None:
+        release_factors()
+    order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
+    for k, factor in enumerate(order):
+        start = warm if k == 0 and warm is not None else _no_factor(state, protocol)
+        try:  # the FFI's error surfaces when the result is materialised: block inside the try
+            new, ev, w = jax.block_until_ready(step(state, protocol.replace(factor=factor),
+                                                    start))
+        except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
+            if factor == order[-1] or not _not_positive_definite(err):
+                raise
+            continue
+        if k:
+            ev = eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
+        return out(new, ev, w)
+
+
+advance_jit = jax.jit(advance)
+advance_warm_jit = jax.jit(advance_warm)
+advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))
