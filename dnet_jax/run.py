@@ -279,6 +279,43 @@ def summarise(run: Run) -> dict:
     return row
 
 
+def progress(path) -> dict:
+    """Where the run in the file ``path`` stands, also while a process is writing it:
+    ``status`` (``"running"``: a process holds its write lock, `runfile.writer_active`;
+    ``"done"``; ``"partial"``: stopped, with a checkpoint to resume from; ``"todo"``), the
+    strain, stress ``Sigma_yy`` and bonds broken after the last event, the event count at the
+    last checkpoint, and the run's :func:`summarise` row over the events so far (its failure
+    observables are those of the events so far, and ``stop_reason`` is ``"unfinished"`` until
+    the run's stop rule has ended it). Raises ``runfile.RunFileError`` for a file that is not a
+    readable run file.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import runfile, toy
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> _ = runfile.stretch_to_file(toy.ring(), StretchProtocol(d_eps=0.05, max_strain=0.5),
+        ...                             path)
+        >>> p = progress(path)
+        >>> p["status"], p["events"], round(p["eps"], 6), p["checkpoint_events"]
+        ('done', 5, 0.25, 5)
+    """
+    from .runfile import read_run, run_status, writer_active
+
+    raw = read_run(path)  # the RunFileError of a file that is not a run file, first
+    status = "running" if writer_active(path) else run_status(path)
+    ev = raw["events"]
+    k = int(ev["eps"].shape[0])
+    out = {"status": status, "events": k,
+           "checkpoint_events": None if raw["checkpoint"] is None
+           else int(raw["checkpoint"]["n_events"])}
+    if k == 0:
+        return out
+    out.update(eps=float(ev["eps"][-1]), sigma=float(ev["stress"][-1, 0, 1, 1]),
+               broken=[int(x) for x in np.sum(ev["n_broken"], axis=0)])
+    return {**out, "summary": summarise(load_run(path))}
+
+
 def stop_reason(run: Run) -> str:
     """Why ``run`` stopped: one of `scenes.protocol.STOP_REASONS` (the stop rule replayed on
     its events), or ``"unfinished"`` for a run that was interrupted before its rule stopped

@@ -218,6 +218,48 @@ def point_status(out_dir: str, pid: str) -> str:
     return run_status(os.path.join(out_dir, "runs", f"{pid}.h5"))
 
 
+def progress(out_dir: str) -> dict:
+    """How far the sweep in ``out_dir`` has got: the number of points, how many are
+    ``"done"``, ``"running"`` (a process is writing the point's run file), ``"partial"``
+    (stopped with a checkpoint: a rerun of the sweep resumes it), ``"todo"``, and how many of
+    the points neither done nor running failed in the last run (``summary.csv``); ``points``:
+    each point's status. Raises `SweepError` where ``out_dir`` holds no readable manifest.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import toy
+        >>> out = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> _ = toy.small_sweep(out)          # two points, not run yet
+        >>> p = progress(out)
+        >>> p["n_points"], p["todo"], p["done"], p["failed"]
+        (2, 2, 0, 0)
+    """
+    from .runfile import writer_active
+
+    path = os.path.join(out_dir, "manifest.json")
+    try:
+        with open(path) as f:
+            manifest = json.load(f)
+        points = list(manifest["points"])
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SweepError(f"{path}: not a readable sweep manifest ({e})")
+    table = os.path.join(out_dir, "summary.csv")
+    try:
+        failed = {r["point"] for r in read_table(table) if r.get("status") == "failed"} \
+            if os.path.exists(table) else set()
+    except (OSError, ValueError, KeyError, csv.Error):
+        failed = set()
+    status = {}
+    for pid in points:
+        run = os.path.join(out_dir, "runs", f"{pid}.h5")
+        status[pid] = "running" if writer_active(run) else point_status(out_dir, pid)
+    counts = {k: sum(v == k for v in status.values()) for k in ("done", "running", "partial",
+                                                                 "todo")}
+    return {"n_points": len(points), **counts,
+            "failed": sum(pid in failed and status[pid] in ("partial", "todo") for pid in points),
+            "points": status}
+
+
 def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,
               executor=None, batch: int = 0) -> list[dict]:
     """Run every point of ``manifest`` in ``out_dir`` and write ``summary.csv``; returns the

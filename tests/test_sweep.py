@@ -107,6 +107,37 @@ def test_rerun_reads_only(finished):
     assert sweep.point_status(str(out), "junk") == sweep.point_status(str(out), "nope") == "todo"
 
 
+def test_progress_of_a_sweep_and_of_a_run_being_written(finished, tmp_path, capsys):
+    """`sweep.progress` and ``dnet info`` tell done, running (a process holds the run file's
+    write lock) and todo points apart; ``dnet info`` on a run file gives its summary row."""
+    import shutil
+
+    out, rows = finished
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    pids = list(json.loads((copy / "manifest.json").read_text())["points"])
+    assert sweep.progress(str(copy))["done"] == 2
+    os.remove(copy / "runs" / f"{pids[1]}.h5")
+    run = str(copy / "runs" / f"{pids[0]}.h5")
+    assert not runfile.writer_active(run)
+    with runfile.write_lock(run):  # as a worker writing it would
+        p = sweep.progress(str(copy))
+        assert (p["n_points"], p["done"], p["running"], p["todo"]) == (2, 0, 1, 1)
+        assert p["points"] == {pids[0]: "running", pids[1]: "todo"}
+        assert main(["info", run, "--json"]) == 0
+        info = json.loads(capsys.readouterr().out)
+        assert main(["info", str(copy)]) == 0
+        text = capsys.readouterr().out
+    assert info["status"] == "running" and not runfile.writer_active(run)
+    assert info["events"] == rows[0]["events"] == info["checkpoint_events"]
+    assert info["summary"]["sigma_star"] == rows[0]["sigma_star"]
+    assert info["summary"]["f"] == rows[0]["f"]
+    assert "running 1" in text and f"{pids[1]}: todo" in text
+    (tmp_path / "empty").mkdir()
+    assert main(["info", str(tmp_path / "empty")]) == 2  # no manifest: a usage error
+    assert "not a readable sweep manifest" in capsys.readouterr().err
+
+
 @pytest.mark.slow  # a second stretch; run files resume bit for bit in test_runfile.py
 def test_interrupted_point_resumes(finished, tmp_path):
     """A point whose run stopped part-way (an exception after 40 events: what a killed worker

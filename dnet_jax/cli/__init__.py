@@ -104,8 +104,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--json", action="store_true")
     g.set_defaults(func=cmd_generate)
 
-    i = sub.add_parser("info", help="nodes, bonds, coordination, rattlers, box")
-    i.add_argument("network_file")
+    i = sub.add_parser("info", help="nodes, bonds, coordination, rattlers, box of a network "
+                       "file; where a run file or a sweep directory stands")
+    i.add_argument("network_file", help="a network file, a run file (also one being written) "
+                   "or a sweep directory")
     i.add_argument("--json", action="store_true")
     i.set_defaults(func=cmd_info)
 

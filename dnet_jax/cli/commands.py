@@ -77,7 +77,9 @@ def cmd_generate(args) -> int:
 
 
 def cmd_info(args) -> int:
-    """``dnet info``: sizes, coordination and rattlers of a network file.
+    """``dnet info``: sizes, coordination and rattlers of a network file; where a run file
+    stands (also while it is being written: `run.progress`); how far a sweep directory has
+    got (`sweep.progress`).
 
     Examples:
         The stored double network that the package ships (`dnet_jax.toy`):
@@ -89,9 +91,56 @@ def cmd_info(args) -> int:
         (0, 400, 1157, 44)
     """
     _setup_jax()
-    net, meta = _read(args.network_file)
+    path = args.network_file
+    if os.path.isdir(path):
+        return _sweep_info(args, path)
+    if _is_run_file(path):
+        return _run_info(args, path)
+    net, meta = _read(path)
     info = _info_dict(net, meta)
     _emit(args, info, [f"{k}: {v}" for k, v in info.items()])
+    return 0
+
+
+def _run_info(args, path) -> int:
+    from ..run import progress
+    from ..runfile import RunFileError
+
+    try:
+        p = progress(path)
+    except RunFileError as e:
+        raise UsageError(str(e))
+    lines = [f"run file: {path}", f"status: {p['status']}",
+             f"events: {p['events']} (checkpoint at event {p['checkpoint_events']})"]
+    row = p.get("summary")
+    if row is not None:
+        where = f"N_M = {row.get('n_matrix')}, seed {row.get('seed')}"
+        lines[1:1] = [f"network: {row.get('network')}, {where}"]
+        lines += [f"break events: {row['break_events']}",
+                  f"now: eps = {p['eps']:.6g}, Sigma_yy = {p['sigma']:.6g}",
+                  f"bonds broken: {p['broken'][0]} sacrificial, {p['broken'][1]} matrix "
+                  f"(f = {row['f']:.4g})",
+                  f"peak so far: Sigma* = {row['sigma_star']:.6g} at eps* = "
+                  f"{row['eps_star']:.6g}",
+                  f"wall time: {row['wall_s'] / 3600:.2f} h, {row['fire_steps']} minimiser "
+                  f"steps, {row['relaxations']} relaxations",
+                  f"stop reason: {row['stop_reason']}"]
+    _emit(args, p, lines)
+    return 0
+
+
+def _sweep_info(args, path) -> int:
+    from ..sweep import SweepError, progress
+
+    try:
+        p = progress(path)
+    except SweepError as e:
+        raise UsageError(str(e))
+    lines = [f"sweep: {path}",
+             f"points: {p['n_points']} (done {p['done']}, running {p['running']}, partial "
+             f"{p['partial']}, todo {p['todo']}; failed in the last run {p['failed']})"]
+    lines += [f"{pid}: {status}" for pid, status in p["points"].items() if status != "done"]
+    _emit(args, p, lines)
     return 0
 
 

@@ -196,6 +196,39 @@ def write_lock(path):
         os.close(fd)
 
 
+def writer_active(path) -> bool:
+    """Whether a process holds the write lock of the run file ``path`` now (`write_lock`):
+    the run is being written (running, or resuming). Tests the lock without taking it for
+    longer than the test, and creates no lock file.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> writer_active(path)
+        False
+        >>> with write_lock(path):
+        ...     writer_active(path)
+        True
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        return False
+    try:
+        fd = os.open(f"{path}.lock", os.O_RDWR)
+    except OSError:  # no lock file: nobody writes
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
 def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):
     """Continue a (possibly killed) run in ``path`` to its end; returns the final state.
 
