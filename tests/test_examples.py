@@ -27,9 +27,9 @@ SLOW = {
     "dnet_jax.sweep.run_sweep", "dnet_jax.damage.sweep_damage", "dnet_jax.workers.run_point",
     "dnet_jax.workers.run_batch",
     "dnet_jax.workers.dask_executor",
-    "dnet_jax.cli.commands.cmd_generate", "dnet_jax.cli.commands.cmd_stretch",
-    "dnet_jax.cli.commands.cmd_sweep", "dnet_jax.cli.commands.cmd_propagator",
-    "dnet_jax.cli.commands.plot_run",
+    "dnet_jax.cli.networks.cmd_generate", "dnet_jax.cli.runs.cmd_stretch",
+    "dnet_jax.cli.runs.cmd_sweep", "dnet_jax.cli.runs.cmd_propagator",
+    "dnet_jax.cli.networks.plot_run",
     # each compiles a CHOLMOD or CG program of its own (1 to 3 s): slow to keep the default
     # suite under 4 min (measured: 4 min 07 s on a clean clone with them)
     "dnet_jax.factor.factorise", "dnet_jax.factor.build", "dnet_jax.factor.wrap",

@@ -5,8 +5,9 @@ its output atomically. Bad arguments give a one-line error naming the parameter 
 range, exit status 2 and no output file. ``--json`` prints one JSON object on stdout and nothing
 else there (progress and warnings go to stderr).
 
-The package: ``common`` (errors, parsers, output checks), ``commands`` (one function per
-subcommand) and, here, the argument parser and ``main``.
+The package: ``common`` (errors, parsers, output checks), ``networks`` (the subcommands on
+single files: generate, info, modulus, convert, plot), ``runs`` (stretch, sweep, propagator)
+and, here, the argument parser and ``main``.
 """
 
 from __future__ import annotations
@@ -14,9 +15,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .commands import (cmd_convert, cmd_generate, cmd_info, cmd_modulus, cmd_plot,
-                       cmd_propagator, cmd_stretch, cmd_sweep)
 from .common import PRESET_NAMES, UsageError, _check_output, _float, _int, _Parser
+from .networks import cmd_convert, cmd_generate, cmd_info, cmd_modulus, cmd_plot
+from .runs import cmd_propagator, cmd_stretch, cmd_sweep
 
 __all__ = ["main", "build_parser", "UsageError", "PRESET_NAMES"]
 
