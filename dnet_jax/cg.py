@@ -1,0 +1,216 @@
+"""Linear solves with the Hessian of the network energy, never formed: Hessian-vector products
+(``jax.jvp`` of ``jax.grad``, real coordinates: jax-md's transform convention, in which a
+tangent of the fractional positions is a real displacement) and preconditioned conjugate
+gradients, with a 2x2 block-Jacobi preconditioner (the diagonal blocks of the Hessian, on every
+device) or a CHOLMOD factor of the Hessian's tensile part (CPU, float64; `dnet_jax.factor`).
+`dnet_jax.response` builds the moduli on these; the implicit gradients and the propagator use
+them too. Zero modes (translations, rattlers, floppy parts) are harmless where the right-hand
+side has no component along them: CG stays in the range of ``H``, and isolated nodes get a zero
+preconditioner block.
+"""
+
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, Int
+
+from .energy import bond_vectors, spring_constants, total_energy
+from .network import Network
+
+
+class CGSettings(eqx.Module):
+    """Conjugate-gradient stopping rule (``|r| <= rtol |b|`` or ``max_iter`` iterations) and
+    preconditioner.
+
+    ``preconditioner``: ``"jacobi"`` (default: the 2x2 diagonal blocks of the Hessian, runs on
+    every device) or ``"cholmod"`` (a sparse Cholesky factor of the Hessian's tensile part,
+    exact at a stress-free state: CG then converges in a few iterations; CPU, float64;
+    :func:`preconditioner`, measured in ``docs/results.md``).
+
+    Examples:
+        >>> CGSettings().rtol, CGSettings(preconditioner="cholmod").preconditioner
+        (1e-10, 'cholmod')
+    """
+
+    rtol: float = eqx.field(static=True, default=1e-10)
+    max_iter: int = eqx.field(static=True, default=20_000)
+    preconditioner: str = eqx.field(static=True, default="jacobi")
+
+    def __check_init__(self):
+        if not (0 < self.rtol < 1):
+            raise ValueError(f"rtol must lie in (0, 1), got {self.rtol}")
+        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
+            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter}")
+        if self.preconditioner not in PRECONDITIONERS:
+            raise ValueError(f"preconditioner must be one of {list(PRECONDITIONERS)}, "
+                             f"got {self.preconditioner!r}")
+
+
+PRECONDITIONERS = ("jacobi", "cholmod")
+
+
+class LinearSolve(eqx.Module):
+    """Result of a CG solve ``H x = b``: solution, iterations, relative residual, converged.
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> b = jnp.ones((2, 2))
+        >>> r = cg_solve(lambda v: 2.0 * v, b, lambda r: r)     # H = 2 I
+        >>> type(r).__name__, r.x.tolist(), bool(r.converged)
+        ('LinearSolve', [[0.5, 0.5], [0.5, 0.5]], True)
+    """
+
+    x: Float[Array, "n 2"]
+    iterations: Int[Array, ""]
+    residual: Float[Array, ""]
+    converged: Bool[Array, ""]
+
+
+def hvp_fn(net: Network, positions, box):
+    """``v -> H v``: the real-space Hessian of the energy at fractional ``positions`` in ``box``.
+
+    ``v`` has shape ``(n, 2)`` and is a real displacement (jax-md's transform convention).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> hv = hvp_fn(net, net.positions, net.box)
+        >>> (np.asarray(hv(np.array([[0.0, 1.0], [0.0, 0.0]]))) + 0.0).round(6).tolist()
+        [[0.0, 1.666667], [0.0, -1.666667]]
+    """
+    grad_s = jax.grad(lambda x: total_energy(net, x, box))
+    return lambda v: jax.jvp(grad_s, (positions,), (v,))[1]
+
+
+def block_jacobi(net: Network, positions, box) -> Float[Array, "n 2 2"]:
+    """Inverse 2x2 diagonal blocks of the Hessian (pseudo-inverse where a block is singular).
+
+    Each active bond adds ``k e e^T + max(T, 0) / l (I - e e^T)`` to both end nodes.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> (np.asarray(block_jacobi(net, net.positions, net.box)) + 0.0).round(6).tolist()
+        [[[0.0, 0.0], [0.0, 0.6]], [[0.0, 0.0], [0.0, 0.6]]]
+    """
+    d = bond_vectors(net, positions, box)
+    l = jnp.linalg.norm(d, axis=-1)
+    e = d / jnp.where(l > 0, l, 1.0)[:, None]
+    k = spring_constants(net)
+    t = jnp.maximum(k * (l - net.l0), 0.0) / jnp.where(l > 0, l, 1.0)
+    ee = e[:, :, None] * e[:, None, :]
+    kb = k[:, None, None] * ee + t[:, None, None] * (jnp.eye(2) - ee)
+    n = positions.shape[0]
+    blocks = (jax.ops.segment_sum(kb, net.bonds[:, 0], n)
+              + jax.ops.segment_sum(kb, net.bonds[:, 1], n))
+    tr = jnp.trace(blocks, axis1=1, axis2=2)
+    det = jnp.linalg.det(blocks)
+    regular = det > 1e-8 * tr**2
+    adj = jnp.stack([jnp.stack([blocks[:, 1, 1], -blocks[:, 0, 1]], -1),
+                     jnp.stack([-blocks[:, 1, 0], blocks[:, 0, 0]], -1)], -2)
+    inv = adj / jnp.where(regular, det, 1.0)[:, None, None]
+    # Singular block (one bond, or collinear bonds): invert along its one stiff direction.
+    pinv = blocks / jnp.where(tr > 0, tr**2, 1.0)[:, None, None]
+    return jnp.where(regular[:, None, None], inv, jnp.where((tr > 0)[:, None, None], pinv, 0.0))
+
+
+def preconditioner(net: Network, positions, box, settings: CGSettings = CGSettings()):
+    """The CG preconditioner ``r -> z`` (arrays ``(n, 2)``) that ``settings`` asks for, made
+    at ``positions`` in ``box`` (it only speeds CG up, so it carries no derivative).
+
+    ``"jacobi"``: :func:`block_jacobi`. ``"cholmod"``: one CHOLMOD factorisation of the
+    Hessian's tensile part (compressed bonds' negative geometric term dropped: positive
+    semidefinite at every state) plus ``1e-8`` times its mean diagonal (`factor.factorise`);
+    each application is one pair of triangular solves. At a stress-free state (the design
+    study, the propagator's ``eps0 -> 0`` limit) that is the Hessian itself, so CG converges
+    in one to three iterations; at a loaded state it is close to it. A batch of right-hand
+    sides (``jax.vmap`` over ``r``) shares the one factor.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> apply = preconditioner(net, net.positions, net.box)     # block Jacobi
+        >>> (np.asarray(apply(np.array([[1.0, 1.0], [0.0, 1.0]]))) + 0.0).round(6).tolist()
+        [[0.0, 0.6], [0.0, 0.6]]
+    """
+    net, positions, box = jax.lax.stop_gradient((net, positions, box))
+    if settings.preconditioner == "jacobi":
+        blocks = block_jacobi(net, positions, box)
+        return lambda r: jnp.einsum("nij,nj->ni", blocks, r)
+    from . import factor
+
+    pc = factor.build(net, positions, box)
+    return lambda r: factor.apply(pc, r)
+
+
+def _pcg(hvp, b, precond, settings: CGSettings):
+    """The plain preconditioned CG iteration; returns ``(x, iterations, relative residual)``."""
+    dot = lambda a, c: jnp.vdot(a, c)
+    b_norm = jnp.sqrt(dot(b, b))
+    target = settings.rtol * b_norm
+
+    x0 = jnp.zeros_like(b)
+    r0 = b
+    z0 = precond(r0)
+    init = (x0, r0, z0, z0, dot(r0, z0), jnp.zeros((), jnp.int32))
+
+    def cond(c):
+        _, r, _, _, _, k = c
+        return (jnp.sqrt(dot(r, r)) > target) & (k < settings.max_iter)
+
+    def body(c):
+        x, r, z, p, rz, k = c
+        hp = hvp(p)
+        php = dot(p, hp)
+        alpha = rz / jnp.where(php != 0, php, 1.0)
+        x = x + alpha * p
+        r = r - alpha * hp
+        z = precond(r)
+        rz_new = dot(r, z)
+        p = z + (rz_new / jnp.where(rz != 0, rz, 1.0)) * p
+        return x, r, z, p, rz_new, k + 1
+
+    x, r, _, _, _, k = jax.lax.while_loop(cond, body, init)
+    res = jnp.sqrt(dot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)
+    return x, k, res
+
+
+def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolve:
+    """Preconditioned conjugate gradients for ``H x = b`` with ``H`` symmetric PSD.
+
+    Differentiable: the solve is a ``jax.lax.custom_linear_solve`` (symmetric), so ``x`` has
+    exact forward- and reverse-mode derivatives with respect to ``b`` and to everything the
+    Hessian-vector product ``hvp`` closes over (bond stiffnesses, positions, box), by the
+    implicit function theorem: the backward pass is one more CG solve with the same ``H``,
+    never an unrolled loop. ``iterations``, ``residual`` and ``converged`` describe the
+    forward solve.
+
+    Args:
+        hvp: ``v -> H v`` on arrays shaped like ``b``.
+        b: right-hand side, shape ``(n, 2)``.
+        precond: ``r -> z`` (:func:`preconditioner`; it only speeds CG up, so it carries no
+            derivative).
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> H = jnp.diag(jnp.array([1.0, 2.0, 4.0, 8.0]))
+        >>> hvp = lambda v: (H @ v.reshape(-1)).reshape(2, 2)
+        >>> r = cg_solve(hvp, jnp.ones((2, 2)), lambda r: r, CGSettings(rtol=1e-12))
+        >>> r.x.reshape(-1).round(12).tolist(), int(r.iterations) <= 4
+        ([1.0, 0.5, 0.25, 0.125], True)
+    """
+
+    def solve(matvec, rhs):
+        x, k, res = _pcg(matvec, rhs, precond, settings)
+        return x, (k, res)
+
+    x, (k, res) = jax.lax.custom_linear_solve(hvp, b, solve, symmetric=True, has_aux=True)
+    return LinearSolve(x=x, iterations=k, residual=res, converged=res <= settings.rtol)
