@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float, Int
 
+from . import rkc
 from .energy import bond_strains, bond_vectors, node_forces, spring_forces, total_energy
 from .network import SACRIFICIAL, Network
 from .relax import FireSettings, Minimiser, RelaxResult, force_norms, relax_result
@@ -243,16 +244,24 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
 
 def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
                        max_rounds: int = 1_000_000, break_ratio=None, warm=None,
-                       atol: float = 1e-3, dt_reset: float = 1e-4, max_steps: int = 2_000_000,
-                       handoff: float = 0.0, handoff_margin: float = 0.0) -> CascadeResult:
+                       atol: float | None = None, dt_reset: float = 1e-4,
+                       max_steps: int = 2_000_000, handoff: float = 0.0,
+                       handoff_margin: float = 0.0, scheme: str = "heun") -> CascadeResult:
     """The rule of the authors' own code: after the first break, overdamped dynamics.
 
     The most strained over-threshold bond breaks; then ``dr/dt = F`` (drag 1) is integrated with
-    an adaptive Euler-Heun scheme (absolute error tolerance ``atol`` on the step's displacement,
-    time step reset to ``dt_reset`` after every break), breaking every over-threshold bond after
-    each accepted step, until the rms force is below ``settings.force_tol`` (or ``max_steps``).
-    ``rounds`` counts accepted steps; ``fire_steps`` counts force evaluations (plus the
-    minimiser's steps after a hand-off).
+    an adaptive scheme (``scheme``, below; time step reset to ``dt_reset`` after every break),
+    breaking every over-threshold bond after each accepted step, until the rms force is below
+    ``settings.force_tol`` (or ``max_steps`` force evaluations). ``rounds`` counts accepted
+    steps; ``fire_steps`` counts force evaluations (plus the minimiser's steps after a
+    hand-off).
+
+    ``scheme = "heun"`` (the default): explicit Euler-Heun, absolute error tolerance ``atol``
+    (default 1e-3) on the step's displacement. ``scheme = "rkc"``: second-order
+    Runge-Kutta-Chebyshev (`dnet_jax.rkc`), as many stages per step as its stability needs,
+    tolerance ``atol`` (default 1e-5) on its local error estimate (real units): the stiff tail
+    costs about ``sqrt(lambda_max)`` instead of ``lambda_max`` force evaluations per unit time
+    (``docs/engine.md`` measures both).
 
     The time step is also capped at ``1 / (2 max_i sum_b k_b)``: by Gershgorin, with the
     tension terms ``T / l <= k`` of stretched bonds, ``lambda_max <= 4 max_i sum_b k_b``, so the
@@ -294,6 +303,9 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
         >>> np.asarray(c.n_broken).tolist()
         [3, 0]
     """
+    if scheme not in OVERDAMPED_SCHEMES:
+        raise ValueError(f"scheme must be one of {list(OVERDAMPED_SCHEMES)}, got {scheme!r}")
+    atol = OVERDAMPED_SCHEMES[scheme] if atol is None else atol
     tol = settings.force_tol
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
     i, first, ratio = most_strained(net, positions, box)
@@ -323,32 +335,57 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
         n, s, f, rms, top, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
         return first & ~done & (rms >= tol) & (evals < max_steps)
 
-    def step(c):
+    def settle(c, ok, s_new, d, l, dt_grown, dt_max, cost, f_intact=None):
+        """The carry after a step to ``s_new`` (kept where ``ok``; ``d``, ``l``: its bond
+        vectors and lengths): the strains there decide the breaks, the force there is that of
+        the bonds still intact after them (``f_intact``: the force before any break, where the
+        step already has it), one pass."""
         n, s, f1, rms, top, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
-        s_e = s + to_frac(dt * f1)
-        f2 = force(n, s_e)
-        err = jnp.max(jnp.abs(0.5 * dt * (f2 - f1)))
-        ok = err <= atol
-        s_new = jnp.where(ok, s + to_frac(0.5 * dt * (f1 + f2)), s)
-        # the strains at the new state decide the breaks; the force there is that of the
-        # bonds still intact after them: one pass
-        d = bond_vectors(n, s_new, box)
-        l = jnp.sqrt(jnp.sum(d * d, axis=-1))
         strain = l / n.l0 - 1.0
         ratio = jnp.where(n.active, strain / n.lam, -jnp.inf)
         over = ok & (ratio > 1.0)
         any_over = jnp.any(over)
         n_new = n.with_intact(n.intact & ~over)
-        f_new = node_forces(n_new, d, l)
+        f_new = (node_forces(n_new, d, l) if f_intact is None else
+                 jax.lax.cond(any_over, lambda: node_forces(n_new, d, l), lambda: f_intact))
         broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
-        grow = jnp.clip(0.9 * jnp.sqrt(atol / jnp.maximum(err, 1e-300)), 0.2, 5.0)
-        dt_new = jnp.minimum(jnp.where(any_over, dt_reset, dt * grow), dt_cap)
+        dt_new = jnp.minimum(jnp.where(any_over, dt_reset, dt_grown), dt_max)
         f_new = jnp.where(ok, f_new, f1)
         rms = jnp.where(ok, force_norms(n_new, f_new)[0], rms)
         top = jnp.where(ok, top_ratio(n_new, strain), top)
         return (n_new, s_new, f_new, rms, top, dt_new, broken, k + ok.astype(jnp.int32),
-                evals + 2, jnp.where(over, ratio, ratios), allow, done, r, warm, work)
+                evals + cost, jnp.where(over, ratio, ratios), allow, done, r, warm, work)
+
+    def step(c):  # Euler-Heun
+        n, s, f1, dt = c[0], c[1], c[2], c[5]
+        s_e = s + to_frac(dt * f1)
+        f2 = force(n, s_e)
+        err = jnp.max(jnp.abs(0.5 * dt * (f2 - f1)))
+        ok = err <= atol
+        s_new = jnp.where(ok, s + to_frac(0.5 * dt * (f1 + f2)), s)
+        d = bond_vectors(n, s_new, box)
+        l = jnp.sqrt(jnp.sum(d * d, axis=-1))
+        grow = jnp.clip(0.9 * jnp.sqrt(atol / jnp.maximum(err, 1e-300)), 0.2, 5.0)
+        return settle(c, ok, s_new, d, l, dt * grow, dt_cap, 2)
+
+    rho = 2.0 / dt_cap  # the Gershgorin bound on lambda_max (see above)
+    real = lambda v: v @ box.T
+    h_max = rkc.BETA * RKC_MAX_STAGES**2 / rho
+
+    def step_rkc(c):  # one RKC step of as many stages as its stability needs
+        n, s, f1, dt = c[0], c[1], c[2], c[5]
+        stages = rkc.rkc_stages(dt, rho, RKC_MAX_STAGES)
+        s_try = rkc.rkc_step(lambda x: force(n, x), s, f1, dt, stages, to_frac)
+        d = bond_vectors(n, s_try, box)
+        l = jnp.sqrt(jnp.sum(d * d, axis=-1))
+        f_end = node_forces(n, d, l)  # before any break: the error estimate's
+        err = jnp.max(jnp.abs(0.8 * real(s - s_try) + 0.4 * dt * (f1 + f_end)))
+        ok = err <= atol
+        grow = jnp.clip(0.8 * jnp.sqrt(atol / jnp.maximum(err, 1e-300)), 0.1, 5.0)
+        return settle(c, ok, jnp.where(ok, s_try, s), d, l, dt * grow, h_max, stages, f_end)
+
+    advance_one = step_rkc if scheme == "rkc" else step
 
     def hand_off(c):
         n, s, f, rms, top, dt, broken, k, evals, ratios, allow, done, r, warm, work = c
@@ -368,7 +405,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
         return allow & (handoff > 0) & (rms < handoff) & (top <= below)
 
     def body(c):  # integrate until done or ready for the hand-off, then hand off once
-        c = jax.lax.while_loop(lambda c: cond(c) & ~ready(c), step, c)
+        c = jax.lax.while_loop(lambda c: cond(c) & ~ready(c), advance_one, c)
         return jax.lax.cond(cond(c) & ready(c), hand_off, lambda c: c, c)
 
     zero = jnp.zeros((), jnp.int32)
@@ -387,6 +424,11 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
                          completed=done, break_ratio=ratios, solves=work[0],
                          factorizations=work[1], warm=warm)
 
+
+OVERDAMPED_SCHEMES = {"heun": 1e-3, "rkc": 1e-5}
+"""The overdamped rule's integration schemes and each one's default error tolerance ``atol``."""
+RKC_MAX_STAGES = 1000
+"""The most stages of one RKC step (a step size limit ``BETA RKC_MAX_STAGES**2 / lambda_max``)."""
 
 CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade,
                  "overdamped": overdamped_cascade}

@@ -131,6 +131,56 @@ def test_overdamped_rule_on_double_network(double_net):
     again = run(res.network, res.relax.positions, box, 1e-3)
     assert int(again.n_broken.sum()) == 0 and int(again.fire_steps) == 0
 
+def test_rkc_scheme_breaks_what_heun_breaks(double_net):
+    """The overdamped rule integrated by Runge-Kutta-Chebyshev against Euler-Heun, both to the
+    end (no hand-off) from the same state of the double test network at eps = 0.45: the same
+    bonds break, the end states agree to what the force tolerance resolves (energies to 1e-9),
+    in fewer force evaluations; and on the chain every bond breaks, as under Heun."""
+    box = energy.strained_box(double_net.box, 0.45)
+    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    run = jax.jit(lambda n, s, b: breaking.overdamped_cascade(n, s, b, SETTINGS, scheme="heun"))
+    fast = jax.jit(lambda n, s, b: breaking.overdamped_cascade(n, s, b, SETTINGS, scheme="rkc"))
+    heun, rkc = run(double_net, r0.positions, box), fast(double_net, r0.positions, box)
+    assert bool(rkc.completed) and float(rkc.relax.rms_force) < SETTINGS.force_tol
+    assert int(heun.n_broken.sum()) >= 1
+    np.testing.assert_array_equal(rkc.network.intact, heun.network.intact)
+    np.testing.assert_allclose(float(rkc.relax.energy), float(heun.relax.energy), rtol=1e-9)
+    assert int(rkc.fire_steps) < int(heun.fire_steps)
+    net = chain()
+    res = breaking.overdamped_cascade(net, net.positions, energy.strained_box(net.box, 0.15),
+                                      SETTINGS, scheme="rkc")
+    assert bool(res.completed) and int(res.n_broken.sum()) == 6
+    with pytest.raises(ValueError, match="scheme must be one of"):
+        breaking.overdamped_cascade(net, net.positions, net.box, SETTINGS, scheme="euler")
+
+
+def test_rkc_step_is_stable_past_the_explicit_limit_and_second_order():
+    """``dy/dt = -A y`` with A symmetric positive definite, eigenvalues 1e-2 to 1e3 (a stiff
+    flow like the network's): RKC steps of ``h = 0.05``, 25 times Heun's stability limit
+    ``2 / 1e3``, with the stages `rkc_stages` picks (9), follow the exact ``expm(-A t) y0`` to
+    t = 4 within 1e-4 of its size, and the error falls at least 3.5 times when ``h`` halves
+    (second order: 4 in the limit; measured 5.6, the stiff modes damped faster still)."""
+    from scipy.linalg import expm
+
+    from dnet_jax.rkc import rkc_stages, rkc_step
+
+    rng = np.random.default_rng(0)
+    q, _ = np.linalg.qr(rng.normal(size=(20, 20)))
+    a = jnp.asarray(q @ np.diag(np.logspace(-2, 3, 20)) @ q.T)
+    y0 = jnp.asarray(rng.normal(size=20))
+    exact = expm(-np.asarray(a) * 4.0) @ np.asarray(y0)
+    step = jax.jit(lambda y, h: rkc_step(lambda v: -a @ v, y, -a @ y, h, rkc_stages(h, 1e3)))
+    errors = []
+    for h in (0.05, 0.025):
+        y = y0
+        for _ in range(int(round(4.0 / h))):
+            y = step(y, h)
+        errors.append(float(np.max(np.abs(np.asarray(y) - exact))))
+    assert int(rkc_stages(0.05, 1e3)) == 9
+    assert errors[0] < 1e-4 * float(np.max(np.abs(exact)))
+    assert errors[0] / errors[1] > 3.5
+
+
 class _Overshooting(relax.FireSettings):
     """A FIRE that reports as its equilibrium the state stretched 20 % along y (converged):
     every bond then sits over threshold, so an overdamped hand-off to it must be refused."""

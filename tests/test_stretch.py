@@ -383,3 +383,34 @@ def test_fire_alpha_reaches_fire_and_is_saved_only_when_set(double_net):
     d = out[0.2].positions - out[0.1].positions
     assert float(jnp.max(jnp.abs(d - jnp.round(d)))) < 1e-8
     assert int(out[0.2].steps) < int(out[0.1].steps)
+
+
+def test_overdamped_scheme_reaches_the_cascade_and_is_saved_only_when_set(monkeypatch):
+    """``overdamped_scheme`` picks the overdamped rule's integrator: the event hands it to the
+    cascade (recorded as the event is traced), a stretch of the toy ring under the overdamped
+    rule by RKC breaks its weak bond at the grid strain where the Heun run of the docstrings
+    does (0.25, the ring's strain grid of 0.05) and relaxes the open chain to zero stress, and
+    the saved protocol leaves the field out at its default."""
+    from dnet_jax import breaking, toy
+    from dnet_jax.io import spec_dict
+    from dnet_jax.scenes import stretch
+
+    seen = []
+
+    def recording(*args, **kwargs):
+        seen.append(kwargs.get("scheme"))
+        return breaking.overdamped_cascade(*args, **kwargs)
+
+    monkeypatch.setitem(breaking.CASCADE_RULES, "overdamped", recording)
+
+    assert "overdamped_scheme" not in spec_dict(StretchProtocol())
+    assert spec_dict(StretchProtocol(overdamped_scheme="rkc"))["overdamped_scheme"] == "rkc"
+    with pytest.raises(ValueError, match="overdamped_scheme must be one of"):
+        StretchProtocol(overdamped_scheme="euler")
+    proto = StretchProtocol(d_eps=0.05, max_strain=0.5, cascade="overdamped",
+                            overdamped_scheme="rkc")
+    state, events = stretch(toy.ring(), proto)
+    assert [round(float(e.eps), 6) for e in events if e.broke] == [0.25]
+    assert abs(float(events[-1].stress[0, 1, 1])) < 1e-6
+    assert np.asarray(state.network.intact).tolist() == [True, False, True]
+    assert seen and set(seen) == {"rkc"}

@@ -71,6 +71,9 @@ def _protocol_options(st):
     st.add_argument("--handoff-margin", type=_float("--handoff-margin"), default=None,
                     help="overdamped cascade: hand off only while every bond is below "
                          "1 - this of its threshold (default 0)")
+    st.add_argument("--overdamped-scheme", choices=["heun", "rkc"], default=None,
+                    help="overdamped cascade: the integrator (default heun; rkc: "
+                         "Runge-Kutta-Chebyshev, far fewer force evaluations at large sizes)")
     st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
                     help="relaxation engine (strict: fire; newton: sparse Cholesky-"
                          "preconditioned Newton, float64 CPU)")

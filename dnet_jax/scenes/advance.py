@@ -298,7 +298,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
 
     # The cascade (a no-op when nothing is over threshold).
     over = n_hi > 0
-    extra = (dict(handoff=protocol.handoff, handoff_margin=protocol.handoff_margin)
+    extra = (dict(handoff=protocol.handoff, handoff_margin=protocol.handoff_margin,
+                  scheme=protocol.overdamped_scheme)
              if protocol.cascade == "overdamped" else {})
     # The cascade's relaxations by the protocol's minimiser, or by FIRE (``cascade_minimiser``;
     # FIRE passes the Newton factor through untouched).

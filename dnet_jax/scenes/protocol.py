@@ -21,7 +21,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ..breaking import CASCADE_RULES
+from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES
 from ..newton import CHOLMOD_MODES
 from ..relax import FireSettings
 
@@ -63,6 +63,10 @@ class StretchProtocol(eqx.Module):
             the end). The default 1e-4 was 4.6x faster than 0 at N_M = 32^2 with the same 88
             break events (``docs/engine.md``).
         handoff_margin: overdamped only: see ``handoff``.
+        overdamped_scheme: overdamped only: the integrator of the dynamics, ``"heun"``
+            (explicit Euler-Heun, the default) or ``"rkc"`` (Runge-Kutta-Chebyshev: stable
+            steps grow as the square of its stage count, so the stiff tail costs far fewer
+            force evaluations at large sizes; ``docs/engine.md``).
         root_method: ``"bisect"`` (plain bisection) or ``"secant"`` (per-bond linear
             interpolation of ``strain / lam`` between the bracket ends, probing just either side
             of the predicted first crossing, with a bisection step whenever two probes fail to
@@ -123,7 +127,7 @@ class StretchProtocol(eqx.Module):
 
     # fields added after protocols were first saved, left out of the saved protocol at these
     # values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid
-    quiet_defaults = (("fire_alpha", 0.1),)
+    quiet_defaults = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"))
 
     d_eps: float = 1e-3
     force_tol: float = eqx.field(static=True, default=1e-6)
@@ -134,6 +138,7 @@ class StretchProtocol(eqx.Module):
     handoff_margin: float = 0.0
     max_fire_steps: int = eqx.field(static=True, default=200_000)
     fire_alpha: float = eqx.field(static=True, default=0.1)
+    overdamped_scheme: str = eqx.field(static=True, default="heun")
     max_unconverged: int = eqx.field(static=True, default=3)
     cascade: str = eqx.field(static=True, default="quasistatic")
     root_method: str = eqx.field(static=True, default="bisect")
@@ -181,6 +186,9 @@ class StretchProtocol(eqx.Module):
             (isinstance(self.max_fire_steps, int) and self.max_fire_steps >= 1,
              f"max_fire_steps must be an integer >= 1, got {self.max_fire_steps}"),
             (0 < self.fire_alpha < 1, f"fire_alpha must lie in (0, 1), got {self.fire_alpha}"),
+            (self.overdamped_scheme in OVERDAMPED_SCHEMES,
+             f"overdamped_scheme must be one of {list(OVERDAMPED_SCHEMES)}, "
+             f"got {self.overdamped_scheme!r}"),
             (isinstance(self.max_unconverged, int) and self.max_unconverged >= 0,
              f"max_unconverged must be an integer >= 0, got {self.max_unconverged}"),
             (isinstance(self.max_skip, int) and self.max_skip >= 1,
