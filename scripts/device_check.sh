@@ -17,8 +17,9 @@ if [ "$1" = "--prepare" ]; then
             --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux2014_x86_64 \
             -d .whl "$p" || exit 1
     done
-    [ -f .device/net128.h5 ] || dnet generate --n-matrix 16384 --M 3 --mu-m 0.2 --lam-m 3 --seed 0 -o .device/net128.h5 || exit 1
-    [ -f .device/net320.h5 ] || dnet generate --n-matrix 102400 --M 3 --mu-m 0.2 --lam-m 3 --seed 0 -o .device/net320.h5 || exit 1
+    DNET=dnet; [ -x .venv/bin/dnet ] && DNET=.venv/bin/dnet   # the project's venv, where it exists
+    [ -f .device/net128.h5 ] || $DNET generate --n-matrix 16384 --M 3 --mu-m 0.2 --lam-m 3 --seed 0 -o .device/net128.h5 || exit 1
+    [ -f .device/net320.h5 ] || $DNET generate --n-matrix 102400 --M 3 --mu-m 0.2 --lam-m 3 --seed 0 -o .device/net320.h5 || exit 1
     du -sh .whl .device
     exit 0
 fi
