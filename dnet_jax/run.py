@@ -114,7 +114,11 @@ def load_run(path) -> Run:
     """
     from .runfile import read_run
 
-    r = read_run(path)
+    return _run_of(read_run(path))
+
+
+def _run_of(r: dict) -> Run:
+    """The `Run` of a run file read by `runfile.read_run` (:func:`load_run`)."""
     snaps = dict(r["snapshots"])
     cp = r["checkpoint"]
     if "end" not in snaps and cp is not None and cp["n_events"] > 0:
@@ -281,7 +285,7 @@ def summarise(run: Run) -> dict:
 
 def progress(path) -> dict:
     """Where the run in the file ``path`` stands, also while a process is writing it:
-    ``status`` (``"running"``: a process holds its write lock, `runfile.writer_active`;
+    ``status`` (`runfile.live_status`: ``"running"``: a process holds its write lock;
     ``"done"``; ``"partial"``: stopped, with a checkpoint to resume from; ``"todo"``), the
     strain, stress ``Sigma_yy`` and bonds broken after the last event, the event count at the
     last checkpoint, and the run's :func:`summarise` row over the events so far (its failure
@@ -300,10 +304,10 @@ def progress(path) -> dict:
         >>> p["status"], p["events"], round(p["eps"], 6), p["checkpoint_events"]
         ('done', 5, 0.25, 5)
     """
-    from .runfile import read_run, run_status, writer_active
+    from .runfile import live_status, read_run
 
     raw = read_run(path)  # the RunFileError of a file that is not a run file, first
-    status = "running" if writer_active(path) else run_status(path)
+    status = live_status(path)
     ev = raw["events"]
     k = int(ev["eps"].shape[0])
     out = {"status": status, "events": k,
@@ -313,7 +317,7 @@ def progress(path) -> dict:
         return out
     out.update(eps=float(ev["eps"][-1]), sigma=float(ev["stress"][-1, 0, 1, 1]),
                broken=[int(x) for x in np.sum(ev["n_broken"], axis=0)])
-    return {**out, "summary": summarise(load_run(path))}
+    return {**out, "summary": summarise(_run_of(raw))}
 
 
 def stop_reason(run: Run) -> str:

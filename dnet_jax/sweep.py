@@ -179,13 +179,7 @@ def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
     """
     path = os.path.join(out_dir, "manifest.json")
     if os.path.exists(path):
-        try:
-            with open(path) as f:
-                old = json.load(f)
-        except (OSError, ValueError) as e:
-            raise SweepError(f"{path}: not a readable sweep manifest ({e})")
-        if old.get("schema") != SCHEMA:
-            raise SweepError(f"{path}: not a dnet_jax sweep manifest")
+        old = read_manifest(out_dir)
         if old["protocol"] != protocol:
             diff = sorted(k for k in set(old["protocol"]) | set(protocol)
                           if old["protocol"].get(k) != protocol.get(k))
@@ -203,6 +197,29 @@ def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
     with atomic_path(path) as tmp:
         with open(tmp, "w") as f:
             json.dump(manifest, f, indent=1)  # points in grid order
+    return manifest
+
+
+def read_manifest(out_dir: str) -> dict:
+    """The manifest of the sweep in ``out_dir`` (``schema``, ``protocol``, ``points``); raises
+    `SweepError` where there is none, or it is unreadable or not a dnet_jax sweep's.
+
+    Examples:
+        >>> import os, tempfile
+        >>> out = os.path.join(tempfile.mkdtemp(), "sweep")
+        >>> points = grid_points({"mu_m": [0.1, 0.2]}, [0], base={"n_matrix": 400})
+        >>> _ = open_sweep(out, {"d_eps": 1e-3}, points)
+        >>> len(read_manifest(out)["points"])
+        2
+    """
+    path = os.path.join(out_dir, "manifest.json")
+    try:
+        with open(path) as f:
+            manifest = json.load(f)
+    except (OSError, ValueError) as e:
+        raise SweepError(f"{path}: not a readable sweep manifest ({e})")
+    if not isinstance(manifest, dict) or manifest.get("schema") != SCHEMA:
+        raise SweepError(f"{path}: not a dnet_jax sweep manifest")
     return manifest
 
 
@@ -235,25 +252,16 @@ def progress(out_dir: str) -> dict:
         >>> p["n_points"], p["todo"], p["done"], p["failed"]
         (2, 2, 0, 0)
     """
-    from .runfile import writer_active
+    from .runfile import live_status
 
-    path = os.path.join(out_dir, "manifest.json")
-    try:
-        with open(path) as f:
-            manifest = json.load(f)
-        points = list(manifest["points"])
-    except (OSError, ValueError, KeyError, TypeError) as e:
-        raise SweepError(f"{path}: not a readable sweep manifest ({e})")
+    points = list(read_manifest(out_dir)["points"])
     table = os.path.join(out_dir, "summary.csv")
     try:
         failed = {r["point"] for r in read_table(table) if r.get("status") == "failed"} \
             if os.path.exists(table) else set()
     except (OSError, ValueError, KeyError, csv.Error):
         failed = set()
-    status = {}
-    for pid in points:
-        run = os.path.join(out_dir, "runs", f"{pid}.h5")
-        status[pid] = "running" if writer_active(run) else point_status(out_dir, pid)
+    status = {pid: live_status(os.path.join(out_dir, "runs", f"{pid}.h5")) for pid in points}
     counts = {k: sum(v == k for v in status.values()) for k in ("done", "running", "partial",
                                                                  "todo")}
     return {"n_points": len(points), **counts,

@@ -34,17 +34,9 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from _bench import best_of, write_json  # noqa: E402
+from bench_forces import _network  # noqa: E402
 from bench_relax import fire_step_s  # noqa: E402
 from dnet_jax import energy, relax  # noqa: E402
-
-
-def load(path):
-    import h5py
-
-    from dnet_jax.io import read_network_group
-
-    with h5py.File(path, "r") as f:
-        return read_network_group(f["network"] if "network" in f else f)
 
 
 def batch_throughput(net, sizes, steps: int = 400, repeat: int = 3) -> list[dict]:
@@ -131,7 +123,7 @@ def main(argv=None):
     print(device_facts(), flush=True)
     rows = []
     for path in args.nets:
-        net = load(path)
+        net = _network(None, path)
         label = {"file": path, "nodes": int(net.n_nodes), "bonds": int(net.n_bonds)}
         for dtype in (jnp.float64, jnp.float32):
             n = net.astype(dtype)
@@ -148,7 +140,7 @@ def main(argv=None):
                               "rows": rows})
     result = {"command": " ".join(sys.argv), "device": device_facts(), "rows": rows}
     if args.stretch:
-        result["stretch"] = {"file": args.stretch, **stretch_for(load(args.stretch),
+        result["stretch"] = {"file": args.stretch, **stretch_for(_network(None, args.stretch),
                                                                   args.budget)}
         print(result["stretch"], flush=True)
     result["device"] = device_facts()

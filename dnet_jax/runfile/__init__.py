@@ -40,7 +40,8 @@ validated on load) and `resume` (`stretch_to_file`, `resume_file`, the writer's 
 from .layout import (BREAK_CHUNK, BREAK_FIELDS, EVENT_CHUNK, FIELDS, ROOM, ROOM_METADATA,
                      SCHEMA, RunFileError, RunWriteError)
 from .reader import events_of, read_run, run_status
-from .resume import resume, resume_file, stretch_to_file, write_lock, writer_active
+from .resume import (live_status, resume, resume_file, stretch_to_file, write_lock,
+                     writer_active)
 from .writer import RunWriter
 
 # errors are named by the public module in tracebacks and pickles (sweep workers)
@@ -49,4 +50,4 @@ RunFileError.__module__ = RunWriteError.__module__ = __name__
 __all__ = ["SCHEMA", "FIELDS", "BREAK_FIELDS", "EVENT_CHUNK", "BREAK_CHUNK", "ROOM",
            "ROOM_METADATA", "RunFileError", "RunWriteError", "RunWriter", "read_run",
            "run_status", "events_of", "resume", "resume_file", "stretch_to_file", "write_lock",
-           "writer_active"]
+           "writer_active", "live_status"]

@@ -16,7 +16,7 @@ import numpy as np
 from .. import disk
 from ..io import atomic_path
 from .layout import BREAK_FIELDS, FIELDS, RunFileError, RunWriteError, _create, _put_snapshot
-from .reader import events_of, read_run
+from .reader import events_of, read_run, run_status
 from .writer import RunWriter
 
 
@@ -227,6 +227,22 @@ def writer_active(path) -> bool:
         return False
     finally:
         os.close(fd)
+
+
+def live_status(path) -> str:
+    """`run_status` with ``"running"`` where a process holds the file's write lock now
+    (`writer_active`): what ``dnet info`` shows for a run file or a sweep's point.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> with write_lock(path):
+        ...     live_status(path)
+        'running'
+        >>> live_status(path)
+        'todo'
+    """
+    return "running" if writer_active(path) else run_status(path)
 
 
 def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 
 from ..network import Network
-from .advance import (_no_factor, advance, advance_batch, advance_host, advance_jit,  # noqa: F401
+from .advance import (advance, advance_batch, advance_host, advance_jit,  # noqa: F401
                       advance_warm, advance_warm_jit)
 from .protocol import (DENSE_STRAIN, FACTORS, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
                        StretchProtocol, check_precision, preset, should_stop)
