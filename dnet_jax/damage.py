@@ -194,7 +194,7 @@ def intact_after(run, event: int) -> np.ndarray:
     return intact
 
 
-def rigidity_lost(run, kind: int | None = SACRIFICIAL, tol: float = 1e-12) -> dict:
+def rigidity_lost(run, kind: int | None = SACRIFICIAL) -> dict:
     """When the intact bonds of ``kind`` alone stop bearing load (:func:`load_bearing`) in
     ``run``: ``event`` (the first event after which they are floppy; ``None`` if they never
     are), its strain ``eps`` (NaN if never), and the modulus ``G0`` at the start. A bisection
@@ -212,15 +212,15 @@ def rigidity_lost(run, kind: int | None = SACRIFICIAL, tol: float = 1e-12) -> di
     kinds = np.asarray(run.breaks["kind"])
     events = np.unique(np.asarray(run.breaks["event"])[
         kinds == kind if kind is not None else slice(None)])
-    g0 = load_bearing(net, None, kind, tol)
+    g0 = load_bearing(net, None, kind)
     out = {"event": None, "eps": float("nan"), "G0": g0}
     if g0 == 0.0 or events.size == 0 or load_bearing(net, intact_after(run, events[-1]),
-                                                     kind, tol) > 0:
+                                                     kind) > 0:
         return out
     lo, hi = -1, events.size - 1    # rigid after events[lo] (-1: the start); floppy after hi
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        if load_bearing(net, intact_after(run, events[mid]), kind, tol) > 0:
+        if load_bearing(net, intact_after(run, events[mid]), kind) > 0:
             lo = mid
         else:
             hi = mid

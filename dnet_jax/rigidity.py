@@ -10,9 +10,10 @@ the box; it does not let it relax), and both are linear algebra on the *compatib
 displacements ``u``, shape ``(bonds, 2 nodes)``):
 
 * :func:`load_bearing`: the uniaxial modulus ``C_yyyy`` of the bonds alone, a sparse
-  least-squares problem (LSQR; by a dense solve where LSQR's answer is within a factor 1e4 of
-  the floppy threshold, since it can stall on the soft modes of a network about to lose
-  rigidity). Exactly zero when nothing rigid spans the box along y.
+  least-squares problem (sparse LU factorisations, refined; by a dense
+  solve where the answer falls between the floppy threshold and 1e4 times it, where a soft
+  mode of a network about to lose rigidity could be hiding). Exactly zero when nothing rigid
+  spans the box along y.
 * :func:`rigid_clusters`: the decomposition of the bonds into rigid clusters. A *floppy mode*
   is a displacement that stretches no bond: the null space of ``A`` (with the two uniform
   translations, always in it on a fixed periodic box). Two nodes are mutually rigid when no
@@ -56,11 +57,17 @@ import numpy as np
 from .network import SACRIFICIAL, Network
 
 #: the relaxed energy's fraction of the affine one (`load_bearing`) below which a network is
-#: floppy: LSQR solves to 1e-12, so a floppy network's comes out at 1e-20 or below
+#: floppy: the sparse solve's residual is at round-off, so a floppy network's comes out at
+#: 1e-20 or below
 FLOPPY = 1e-10
-#: below this fraction of the affine energy LSQR's answer is checked by a dense solve
-#: (`load_bearing`); just before the loss of rigidity a load-bearing network's is 1e-3 to 1e-4
+#: between FLOPPY and this fraction of the affine energy the sparse solve's answer is checked
+#: by a dense one (`load_bearing`); just before the loss of rigidity a load-bearing network's
+#: is 1e-3 to 1e-4, just after a floppy one's 1e-20 or below (N_M = 128^2)
 CONFIRM = 1e-6
+#: the shifts of the floppy modes in `load_bearing`'s two sparse solves (normal equations,
+#: augmented system), relative to the largest diagonal of ``A^T A``
+SHIFT_NORMAL = 1e-12
+SHIFT_AUGMENTED = 1e-20
 #: a virtual bond is fixed when its extension under every unit floppy mode is below the null
 #: basis' error bound ``eps |A| / r_min`` (``r_min``: the smallest pivot the QR keeps) and below
 #: this floor, whichever is larger. Measured on damaged sacrificial networks of N_M = 32^2 to
@@ -111,8 +118,59 @@ def _dense_columns(a, nodes: np.ndarray) -> np.ndarray:
     return a[:, np.stack([2 * nodes, 2 * nodes + 1], 1).ravel()].toarray()
 
 
+def _refined(system, rhs: np.ndarray, passes: int, residual) -> tuple[np.ndarray, float]:
+    """Solve ``system x = rhs`` by one sparse LU (SciPy ``splu``) and ``passes`` passes of
+    iterative refinement; the pass whose ``residual(x)`` is least, and that residual
+    (``(None, inf)`` where the factorisation finds the system singular)."""
+    from scipy.sparse.linalg import splu
+
+    try:
+        lu = splu(system.tocsc())
+    except RuntimeError:        # "Factor is exactly singular"
+        return None, np.inf
+    x, best, least = np.zeros(rhs.size), None, np.inf
+    for _ in range(passes):
+        x = x + lu.solve(rhs - system @ x)
+        r = residual(x)
+        if r < least:
+            best, least = x.copy(), r
+    return best, least
+
+
+def _least_squares(a, b: np.ndarray) -> np.ndarray:
+    """``u`` minimising ``|a u - b|`` for a sparse, rank-deficient ``a`` (floppy modes), by
+    two sparse direct solves, of which the one with the lesser residual is kept (any ``u``
+    bounds the least residual from above, so the better of two is never worse than either):
+
+    * the normal equations ``(A^T A + delta I) u = A^T b``, ``delta`` = :data:`SHIFT_NORMAL`
+      times the largest diagonal (symmetric positive definite: always factorises; resolves
+      singular values down to about ``sqrt(delta)``, 1e-6);
+    * the augmented system ``[[I, A], [A^T, -delta I]] [r; u] = [b; 0]``, ``delta`` =
+      :data:`SHIFT_AUGMENTED` times it, which does not square the condition number and
+      resolves soft modes to 1e-10 (on a near-singular system its refinement can drift or
+      the factorisation fail; then the first stands).
+
+    The floppy modes never enter: ``A^T b`` is orthogonal to them."""
+    import scipy.sparse as sp
+
+    m, n = a.shape
+    normal = (a.T @ a).tocsc()
+    scale = float(normal.diagonal().max())
+
+    def residual_u(u):
+        r = b - a @ u
+        return float(r @ r)
+
+    u, least = _refined(normal + SHIFT_NORMAL * scale * sp.identity(n), a.T @ b, 2,
+                        residual_u)
+    augmented = sp.bmat([[sp.identity(m), a], [a.T, -SHIFT_AUGMENTED * scale * sp.identity(n)]])
+    x, least_aug = _refined(augmented, np.concatenate([b, np.zeros(n)]), 4,
+                            lambda x: residual_u(x[m:]))
+    return x[m:] if least_aug < least else u
+
+
 def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
-                 tol: float = 1e-12, max_nodes: int = 6000) -> float:
+                 max_nodes: int = 6000) -> float:
     """Uniaxial modulus ``C_yyyy = dSigma_yy/deps_yy`` (units of ``mu_s``; ``x`` held fixed)
     of the bonds of ``kind`` (``None``: all) that are intact in ``intact`` (default
     ``net.intact``), alone, at the network's zero-strain positions (taken as stress-free, as
@@ -122,16 +180,21 @@ def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
     A uniaxial strain ``eps`` along y extends bond ``b`` by ``eps (s_b + q_b . u)`` to first
     order, with ``s_b = l_b n_y^2`` its affine part and ``u`` the non-affine displacement per
     unit strain, which minimises the energy ``1/2 eps^2 sum_b k_b (s_b + q_b . u)^2``: a
-    sparse linear least-squares problem, solved by SciPy's LSQR (host-side; exact where
-    floppy modes make the Hessian singular). At the minimum ``A C_yyyy = sum_b k_b e_b^2 =
+    sparse linear least-squares problem, solved by sparse LU factorisations and iterative
+    refinement (`_least_squares`: the better of the normal equations and the augmented
+    system; host-side; exact where floppy modes make the Hessian singular). 0.1 to 0.2 s
+    for the sacrificial network of N_M = 128^2, where SciPy's LSQR took 5 s and left floppy
+    states at 1e-15 of the affine energy (this: 1e-20) and one at above 1e-6 (this: 2e-11;
+    exactly floppy by the dense solve). At the minimum ``A C_yyyy = sum_b k_b e_b^2 =
     sum_b k_b e_b l_b n_y^2`` (``e_b`` the relaxed extensions): the energy and the Kirkwood
     stress agree, and the modulus is never negative. It is reported as 0 below
-    :data:`FLOPPY` times the affine energy. Below :data:`CONFIRM` times it, where LSQR can
-    stall on the soft modes of a network about to lose rigidity, the answer is taken from a
-    dense least-squares solve instead (SVD, ``O(nodes^3)``; skipped above ``max_nodes``
-    nodes, where LSQR's answer stands). (The protocol's area-preserving stretch also
-    compresses x: a cluster that spans the box along x only resists that, and its
-    ``dSigma_yy/deps`` can be negative; the uniaxial modulus does not see it.)
+    :data:`FLOPPY` times the affine energy. Between that and :data:`CONFIRM` times it, where
+    a soft mode held back by the shift could be hiding a floppy network (an inexact solve
+    only ever raises the energy), the answer is taken from a dense least-squares solve
+    instead (SVD, ``O(nodes^3)``, 35 s at 128^2; skipped above ``max_nodes`` nodes, where the
+    sparse answer stands). (The protocol's area-preserving stretch also compresses x: a
+    cluster that spans the box along x only resists that, and its ``dSigma_yy/deps`` can be
+    negative; the uniaxial modulus does not see it.)
 
     Examples:
         A zigzag chain wraps the box along y: it is connected across (it percolates) and
@@ -151,8 +214,6 @@ def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
         >>> round(load_bearing(ring), 9), load_bearing(ring, np.array([True, False, True]))
         (0.333333333, 0.0)
     """
-    from scipy.sparse.linalg import lsqr
-
     sel = _selected(net, intact, kind)
     if not sel.any():
         return 0.0
@@ -161,13 +222,13 @@ def load_bearing(net: Network, intact=None, kind: int | None = SACRIFICIAL,
     a, d, used = _compatibility(net, sel, w)
     l = np.linalg.norm(d, axis=1)
     s_aff = d[:, 1] ** 2 / l                       # l n_y^2
-    u = lsqr(a, -w * s_aff, atol=tol, btol=tol, iter_lim=50 * a.shape[1])[0]
+    u = _least_squares(a, -w * s_aff)
     e = s_aff + (a @ u) / w
     energy, affine = np.sum(k * e**2), np.sum(k * s_aff**2)
-    if energy <= CONFIRM * affine and used.size <= max_nodes:
-        # near the loss of rigidity LSQR stalls on soft modes (a floppy sacrificial network
-        # of N_M = 128^2 came out at 2e-9 of its affine energy; exactly: 1e-25): decide by
-        # a dense least-squares solve, SVD-based, on the nodes the bonds touch
+    if FLOPPY * affine < energy <= CONFIRM * affine and used.size <= max_nodes:
+        # an inexact u only raises the energy (floppy stays floppy); between the two
+        # thresholds a soft mode the shift holds back could be hiding a floppy network:
+        # decide by a dense least-squares solve, SVD-based, on the nodes the bonds touch
         dense = _dense_columns(a, used)
         u = np.linalg.lstsq(dense, -w * s_aff, rcond=None)[0]
         e = s_aff + (dense @ u) / w

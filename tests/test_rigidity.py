@@ -9,7 +9,7 @@ import pytest
 
 from dnet_jax.analysis import percolates
 from dnet_jax.energy import stress_yy
-from dnet_jax.network import make_network, reference_separations
+from dnet_jax.network import SACRIFICIAL, make_network, reference_separations
 from dnet_jax.relax import FireSettings, relax_jit
 from dnet_jax.rigidity import load_bearing, rigid_clusters
 
@@ -142,23 +142,43 @@ def test_load_bearing_needs_a_rigid_cluster_across_but_not_conversely(sacrificia
     assert differ > 0
 
 
-def test_lsqr_and_the_dense_solve_give_one_modulus(sacrificial_net, monkeypatch):
-    """The modulus by LSQR alone (``CONFIRM = 0``) and by the dense least-squares solve alone
-    (``CONFIRM = inf``) on 40 randomly damaged states of the stored sacrificial network: both
-    zero or both equal to 1e-8 relative (LSQR solves to 1e-12; the softest load-bearing
-    state here has a modulus far above where LSQR stalls)."""
+def _dense_modulus(net, intact):
+    """The uniaxial modulus by a dense SVD least-squares solve of the same problem, as
+    `load_bearing` states it, and its relaxed energy over the affine one."""
     from dnet_jax import rigidity
 
+    sel = rigidity._selected(net, intact, SACRIFICIAL)
+    k = np.asarray(net.mu)[sel] / np.asarray(net.l0)[sel]
+    a, d, used = rigidity._compatibility(net, sel, np.sqrt(k))
+    b = np.sqrt(k) * d[:, 1] ** 2 / np.linalg.norm(d, axis=1)
+    dense = rigidity._dense_columns(a, used)
+    e = b - dense @ np.linalg.lstsq(dense, b, rcond=None)[0]
+    return np.sum(e**2) / abs(np.linalg.det(np.asarray(net.box))), np.sum(e**2) / np.sum(b**2)
+
+
+def test_the_sparse_and_the_dense_solve_give_one_modulus(sacrificial_net, monkeypatch):
+    """The modulus by the sparse solve alone (``CONFIRM = 0``: no dense check) against a
+    dense SVD solve on 40 randomly damaged states of the stored sacrificial network: both
+    floppy (the dense one below 1e-12 of the affine energy, the sparse one at round-off,
+    below 1e-18: far under ``FLOPPY``) or equal to 1e-8 relative (the refinement solves the
+    normal equations to 1e-12; the softest load-bearing state here is at 1e-3 of its affine
+    energy)."""
+    from dnet_jax import rigidity
+
+    monkeypatch.setattr(rigidity, "CONFIRM", 0.0)
     both = 0
     for seed in range(40):
         intact = _damaged(sacrificial_net, 0.1 + 0.01 * seed, seed)
-        monkeypatch.setattr(rigidity, "CONFIRM", 0.0)
-        g_lsqr = load_bearing(sacrificial_net, intact)
-        monkeypatch.setattr(rigidity, "CONFIRM", np.inf)
-        g_dense = load_bearing(sacrificial_net, intact)
-        assert (g_lsqr == 0.0) == (g_dense == 0.0)
-        if g_dense > 0:
-            assert g_lsqr == pytest.approx(g_dense, rel=1e-8)
+        g_sparse = load_bearing(sacrificial_net, intact)
+        g_dense, ratio = _dense_modulus(sacrificial_net, intact)
+        if ratio < 1e-12:
+            assert g_sparse == 0.0
+            monkeypatch.setattr(rigidity, "FLOPPY", 1e-18)
+            assert load_bearing(sacrificial_net, intact) == 0.0
+            monkeypatch.setattr(rigidity, "FLOPPY", 1e-10)
+        else:
+            assert ratio > 1e-4
+            assert g_sparse == pytest.approx(g_dense, rel=1e-8)
             both += 1
     assert 0 < both < 40
 
