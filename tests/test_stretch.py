@@ -284,6 +284,35 @@ def test_vmapped_batch_equals_separate_runs(double_net):
     assert sum(n_breaks) > 0
 
 
+@pytest.mark.slow
+def test_vmapped_newton_batch_equals_separate_runs(double_net):
+    """The Newton engine under `stretch_batch` (CHOLMOD calls inside a vmapped event): two
+    matrix stiffnesses as one batch give the separate Newton runs' break strains and bonds
+    (to 1e-10: the same solves on the same matrices, batched) and their stresses."""
+    import jax
+
+    from dnet_jax.network import MATRIX
+    from dnet_jax.scenes import stretch_batch
+    proto = StretchProtocol(d_eps=1e-2, force_tol=1e-8, max_strain=0.55, minimiser="newton")
+    mu_m = jnp.array([0.05, 1.0])
+    make = lambda m: double_net.with_params(mu=jnp.where(double_net.kind == MATRIX, m,
+                                                         double_net.mu))
+    states, histories = stretch_batch(jax.vmap(make)(mu_m), proto)
+    n_breaks = 0
+    for i, m in enumerate(mu_m):
+        s_single, single = stretch(make(m), proto)
+        assert len(single) == len(histories[i])
+        for a, b in zip(single, histories[i]):
+            assert float(a.eps) == pytest.approx(float(b.eps), abs=1e-10)
+            assert np.asarray(a.n_broken).tolist() == np.asarray(b.n_broken).tolist()
+            np.testing.assert_allclose(b.stress, a.stress, rtol=1e-6, atol=1e-10)
+            assert bool(b.converged)
+        final = jax.tree_util.tree_map(lambda x: x[i], states)
+        np.testing.assert_array_equal(final.network.intact, s_single.network.intact)
+        n_breaks += sum(int(np.sum(e.n_broken)) for e in single)
+    assert n_breaks > 0
+
+
 def test_percolation(double_net):
     from dnet_jax import analysis
     from dnet_jax.network import SACRIFICIAL
