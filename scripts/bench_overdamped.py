@@ -2,8 +2,9 @@
 
 Stretches one double network (M = 3, mu_m = 0.2, lam_m = 3; or a network file) to
 ``--max-strain`` with ``cascade="overdamped"`` under a preset (default ``accurate``), once per
-``--handoff`` value (0: the dynamics integrated to the end) and ``--scheme`` (the integrator,
-``overdamped_scheme``). The reference is the first
+``--handoff`` value (0: the dynamics integrated to the end), ``--scheme`` (the integrator,
+``overdamped_scheme``) and ``--atol`` (its tolerance, ``overdamped_atol``; 0: the scheme's
+own). The reference is the first
 value, or the first row of an earlier output given by ``--reference``. ``handoff`` is a
 traced protocol field, so every value runs on one compiled event; the compilation is done
 before the clock starts. Reported per value: wall time and its ratio to the reference, force
@@ -11,7 +12,8 @@ evaluations, break events, eps*, Sigma*, f and their differences from the refere
 many leading break events agree with it in strain to 1e-6.
 
     python scripts/bench_overdamped.py [--size 24] [--seed 0] [--max-strain 1.8]
-        [--handoff 0 1e-2 1e-3 1e-4] [--margin 0] [--scheme heun rkc] [--preset accurate]
+        [--handoff 0 1e-2 1e-3 1e-4] [--margin 0] [--scheme heun rkc] [--atol 0 1e-4 1e-6]
+        [--preset accurate]
         [--minimiser fire]
         [--net-file net.h5] [--reference earlier.json] [-o out/bench_overdamped.json]
 
@@ -37,6 +39,9 @@ def main():
                     help="handoff_margin of every variant with handoff > 0")
     ap.add_argument("--scheme", nargs="+", default=["heun"], choices=["heun", "rkc"],
                     help="overdamped_scheme of the variants (each with every --handoff)")
+    ap.add_argument("--atol", type=float, nargs="+", default=[0.0],
+                    help="overdamped_atol of the variants (0: the scheme's own; traced: no "
+                         "recompilation)")
     ap.add_argument("--preset", default="accurate")
     ap.add_argument("--minimiser", default="fire", choices=["fire", "newton"])
     ap.add_argument("--net-file", default=None)
@@ -73,15 +78,17 @@ def main():
     if args.reference:
         with open(args.reference) as f:
             rows.append(dict(json.load(f)["results"][0], reference_from=args.reference))
-    for scheme, h in [(sc, h) for sc in args.scheme for h in args.handoff]:
+    for scheme, h, atol in [(sc, h, a) for sc in args.scheme for h in args.handoff
+                            for a in args.atol]:
         protocol = base.replace(handoff=h, handoff_margin=args.margin if h > 0 else 0.0,
-                                overdamped_scheme=scheme)
+                                overdamped_scheme=scheme, overdamped_atol=atol)
         t = time.perf_counter()
         _, events = stretch(net, protocol)
         wall = time.perf_counter() - t
         out = dn.analysis.failure(events, net)
         rows.append({
             "scheme": scheme, "handoff": h, "handoff_margin": protocol.handoff_margin,
+            "atol": atol,
             "wall_s": wall,
             "events": len(events),
             "break_events": sum(bool(e.broke) for e in events),
@@ -100,15 +107,16 @@ def main():
         while k < min(len(a), len(b)) and abs(a[k] - b[k]) < 1e-6:
             k += 1
         r["same_first_breaks"] = k
-        print(f"{scheme}, handoff {h:g}: {wall:.1f} s ({r['speedup']:.2f}x), "
+        print(f"{scheme}, handoff {h:g}, atol {atol:g}: {wall:.1f} s ({r['speedup']:.2f}x), "
               f"{r['force_evaluations']} force evaluations, {r['break_events']} break events, "
               f"eps* {r['eps_star']:.8f} "
               f"Sigma* {r['sigma_star']:.8f} f {r['f']:.6f}, d eps* {r['d_eps_star']:.1e} "
               f"d Sigma* {r['d_sigma_star']:.1e}, same first breaks {k}/{len(b)}", flush=True)
-    print("\n| scheme | handoff | wall s | x reference | force evaluations | break events | eps* "
-          "| Sigma* | f | d eps* | d Sigma* | d f | same first breaks |")
+    print("\n| scheme | atol | handoff | wall s | x reference | force evaluations | break events "
+          "| eps* | Sigma* | f | d eps* | d Sigma* | d f | same first breaks |")
     for r in rows:
-        print(f"| {r.get('scheme', 'heun')} | {r['handoff']:g} | {r['wall_s']:.1f} | "
+        print(f"| {r.get('scheme', 'heun')} | {r.get('atol', 0.0):g} | {r['handoff']:g} | "
+              f"{r['wall_s']:.1f} | "
               f"{r['speedup']:.2f} | "
               f"{r['force_evaluations']} | {r['break_events']} | {r['eps_star']:.6f} | "
               f"{r['sigma_star']:.5f} | {r['f']:.4f} | {r['d_eps_star']:.1e} | "

@@ -47,9 +47,10 @@ def test_arithmetic_settings_do_not_recompile():
     assert abs(float(advance_jit(state, PROTO.replace(d_eps=7e-3))[1].eps) - 7e-3) < 1e-15
     advance_jit(state, PROTO.replace(root_method="secant"))
     assert advance_jit._cache_size() == n0 + 1
-    # the overdamped hand-off's knobs are pytree leaves (traced) too, not static fields
-    leaves = jax.tree_util.tree_leaves(PROTO.replace(handoff=0.125, handoff_margin=0.375))
-    assert 0.125 in leaves and 0.375 in leaves
+    # the overdamped rule's knobs are pytree leaves (traced) too, not static fields
+    leaves = jax.tree_util.tree_leaves(PROTO.replace(handoff=0.125, handoff_margin=0.375,
+                                                     overdamped_atol=0.0625))
+    assert 0.125 in leaves and 0.375 in leaves and 0.0625 in leaves
 
 
 def test_bisection_isolates_a_single_break_to_root_tol():
@@ -443,3 +444,29 @@ def test_overdamped_scheme_reaches_the_cascade_and_is_saved_only_when_set(monkey
     assert abs(float(events[-1].stress[0, 1, 1])) < 1e-6
     assert np.asarray(state.network.intact).tolist() == [True, False, True]
     assert seen and set(seen) == {"rkc"}
+
+
+def test_overdamped_atol_reaches_the_cascade_and_is_saved_only_when_set():
+    """``overdamped_atol`` is the integrator's tolerance (0: the scheme's own,
+    `breaking.OVERDAMPED_SCHEMES`): on the toy ring 0 takes exactly the force evaluations of
+    RKC's 1e-5, a looser one fewer and a tighter one more, all breaking the same bond at the
+    same strain; the saved protocol leaves it out at its default; out of range is refused,
+    naming the field."""
+    from dnet_jax import breaking, toy
+    from dnet_jax.io import spec_dict
+    from dnet_jax.scenes import stretch
+
+    assert "overdamped_atol" not in spec_dict(StretchProtocol())
+    assert spec_dict(StretchProtocol(overdamped_atol=1e-4))["overdamped_atol"] == 1e-4
+    with pytest.raises(ValueError, match="overdamped_atol must lie in"):
+        StretchProtocol(overdamped_atol=-1e-3)
+    steps = {}
+    for atol in (0.0, breaking.OVERDAMPED_SCHEMES["rkc"], 1e-2, 1e-7):
+        proto = StretchProtocol(d_eps=0.05, max_strain=0.5, cascade="overdamped",
+                                overdamped_scheme="rkc", overdamped_atol=atol)
+        state, events = stretch(toy.ring(), proto)
+        assert [round(float(e.eps), 6) for e in events if e.broke] == [0.25]
+        assert np.asarray(state.network.intact).tolist() == [True, False, True]
+        steps[atol] = sum(int(e.fire_steps) for e in events if e.broke)
+    assert steps[0.0] == steps[1e-5]
+    assert steps[1e-2] < steps[1e-5] < steps[1e-7]

@@ -74,6 +74,9 @@ def _protocol_options(st):
     st.add_argument("--overdamped-scheme", choices=["heun", "rkc"], default=None,
                     help="overdamped cascade: the integrator (default heun; rkc: "
                          "Runge-Kutta-Chebyshev, far fewer force evaluations at large sizes)")
+    st.add_argument("--overdamped-atol", type=_float("--overdamped-atol"), default=None,
+                    help="overdamped cascade: the integrator's error tolerance per step "
+                         "(default 0: the scheme's own, heun 1e-3, rkc 1e-5)")
     st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
                     help="relaxation engine (strict: fire; newton: sparse Cholesky-"
                          "preconditioned Newton, float64 CPU)")

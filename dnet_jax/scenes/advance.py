@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ..breaking import CASCADE_RULES, _unrelaxed, load_ratio, work_counts
+from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES, _unrelaxed, load_ratio, work_counts
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL
 from .protocol import DENSE_STRAIN, FACTORS, StretchProtocol
@@ -299,7 +299,9 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     # The cascade (a no-op when nothing is over threshold).
     over = n_hi > 0
     extra = (dict(handoff=protocol.handoff, handoff_margin=protocol.handoff_margin,
-                  scheme=protocol.overdamped_scheme)
+                  scheme=protocol.overdamped_scheme,
+                  atol=jnp.where(protocol.overdamped_atol > 0, protocol.overdamped_atol,
+                                 OVERDAMPED_SCHEMES[protocol.overdamped_scheme]).astype(dtype))
              if protocol.cascade == "overdamped" else {})
     # The cascade's relaxations by the protocol's minimiser, or by FIRE (``cascade_minimiser``;
     # FIRE passes the Newton factor through untouched).

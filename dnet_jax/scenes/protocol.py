@@ -8,7 +8,7 @@ quasistatic rule. The other knobs keep those tolerances and save work: ``root_me
 ``max_skip`` (fewer relaxations on elastic stretches). The settings that choose what the
 computation does are static pytree fields (a change recompiles); those that only enter its
 arithmetic (``d_eps``, ``root_tol``, ``max_strain``, ``stop_fraction``, ``handoff``,
-``handoff_margin``) are traced values, so
+``handoff_margin``, ``overdamped_atol``) are traced values, so
 protocols that differ only in them share one compiled event. A new network of the same shape
 does not recompile. Settings are saved with every run file.
 """
@@ -67,6 +67,10 @@ class StretchProtocol(eqx.Module):
             (explicit Euler-Heun, the default) or ``"rkc"`` (Runge-Kutta-Chebyshev: stable
             steps grow as the square of its stage count, so the stiff tail costs far fewer
             force evaluations at large sizes; ``docs/engine.md``).
+        overdamped_atol: overdamped only: the integrator's error tolerance per step (real
+            units: sacrificial bond lengths); 0 (the default) takes the scheme's own,
+            ``breaking.OVERDAMPED_SCHEMES`` (Heun 1e-3, RKC 1e-5). Time against error:
+            ``docs/engine.md``.
         root_method: ``"bisect"`` (plain bisection) or ``"secant"`` (per-bond linear
             interpolation of ``strain / lam`` between the bracket ends, probing just either side
             of the predicted first crossing, with a bisection step whenever two probes fail to
@@ -127,7 +131,8 @@ class StretchProtocol(eqx.Module):
 
     # fields added after protocols were first saved, left out of the saved protocol at these
     # values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid
-    quiet_defaults = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"))
+    quiet_defaults = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"),
+                      ("overdamped_atol", 0.0))
 
     d_eps: float = 1e-3
     force_tol: float = eqx.field(static=True, default=1e-6)
@@ -139,6 +144,7 @@ class StretchProtocol(eqx.Module):
     max_fire_steps: int = eqx.field(static=True, default=200_000)
     fire_alpha: float = eqx.field(static=True, default=0.1)
     overdamped_scheme: str = eqx.field(static=True, default="heun")
+    overdamped_atol: float = 0.0
     max_unconverged: int = eqx.field(static=True, default=3)
     cascade: str = eqx.field(static=True, default="quasistatic")
     root_method: str = eqx.field(static=True, default="bisect")
@@ -189,6 +195,9 @@ class StretchProtocol(eqx.Module):
             (self.overdamped_scheme in OVERDAMPED_SCHEMES,
              f"overdamped_scheme must be one of {list(OVERDAMPED_SCHEMES)}, "
              f"got {self.overdamped_scheme!r}"),
+            (0 <= self.overdamped_atol < 1,
+             f"overdamped_atol must lie in [0, 1) (0: the scheme's own), "
+             f"got {self.overdamped_atol}"),
             (isinstance(self.max_unconverged, int) and self.max_unconverged >= 0,
              f"max_unconverged must be an integer >= 0, got {self.max_unconverged}"),
             (isinstance(self.max_skip, int) and self.max_skip >= 1,
