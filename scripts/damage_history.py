@@ -1,8 +1,9 @@
 """The damage history of stretch runs on a strain grid: the fraction of sacrificial bonds broken
 (``f``) and the load-bearing modulus of the intact sacrificial bonds alone, over its intact
 value (`rigidity.load_bearing`, `damage.intact_after`), at the last event at or below each
-strain. Runs of different sizes compared so: whether the damage accumulates the same way.
-Reads finished and running run files alike (a running one up to its last checkpoint).
+strain (NaN past the strain a run has reached). Runs of different sizes (or cascade rules)
+compared so: whether the damage accumulates the same way. Reads finished and running run
+files alike (a running one up to its last checkpoint).
 
     python scripts/damage_history.py out/fs320/double/runs/b3666b63dd58.h5 \\
         out/finite_size/runs/*.h5 --network double --n-matrix 16384 102400 \\
@@ -35,13 +36,18 @@ def history(path: str, strains, network: str, sizes=None) -> dict | None:
     g0 = load_bearing(net, None)
     f, g = [], []
     for e in strains:
+        if e > eps[-1]:              # not reached (yet): nothing to say
+            f.append(float("nan"))
+            g.append(float("nan"))
+            continue
         before = np.flatnonzero(eps <= e)
         intact = (damage.intact_after(run, int(before[-1])) if before.size
                   else np.asarray(net.intact, bool))
         f.append(float(1.0 - np.sum(intact & sacrificial) / np.sum(sacrificial)))
         g.append(float(load_bearing(net, intact) / g0) if g0 > 0 else float("nan"))
     return {"file": path, "network": spec.get("network"), "n_matrix": spec.get("n_matrix"),
-            "seed": spec.get("seed"), "eps_reached": float(eps[-1]), "f": f,
+            "seed": spec.get("seed"), "cascade": run.protocol.get("cascade", "quasistatic"),
+            "eps_reached": float(eps[-1]), "f": f,
             "load_bearing_ratio": g}
 
 
@@ -58,13 +64,13 @@ def main():
     jax.config.update("jax_enable_x64", True)
     rows = [r for r in (history(p, args.strains, args.network, args.n_matrix)
                         for p in args.runs) if r is not None]
-    rows.sort(key=lambda r: (-r["n_matrix"], r["seed"]))
+    rows.sort(key=lambda r: (-r["n_matrix"], r["cascade"], r["seed"]))
     head = ", ".join(f"{e:g}" for e in args.strains)
-    print(f"| N_M | seed | eps reached | f at eps = {head} | G_S alone / at the start, same "
-          "strains |\n|---|---|---|---|---|")
+    print(f"| N_M | seed | cascade | eps reached | f at eps = {head} | G_S alone / at the start, "
+          "same strains |\n|---|---|---|---|---|---|")
     for r in rows:
         size = f"{int(round(math.sqrt(r['n_matrix'])))}^2"
-        print(f"| {size} | {r['seed']} | {r['eps_reached']:.3f} | "
+        print(f"| {size} | {r['seed']} | {r['cascade']} | {r['eps_reached']:.3f} | "
               + " ".join(f"{x:.3f}" for x in r["f"]) + " | "
               + " ".join(f"{x:.3f}" for x in r["load_bearing_ratio"]) + " |")
     with open(args.out, "w") as fh:
