@@ -27,9 +27,12 @@ same pieces.
 
 from __future__ import annotations
 
+import warnings
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+
 import numpy as np
 
 from .energy import (area, bond_stress_contributions, bond_tensions, bond_vectors,
@@ -314,9 +317,11 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
             with np.errstate(invalid="ignore", divide="ignore"):
                 per[o] = (sums / counts).reshape(w, w)
         n = np.sum(~np.isnan(per), axis=0)
-        mean = np.nanmean(per, axis=0) if len(origins) else per[0]
-        sem = np.nanstd(per, axis=0, ddof=1) / np.sqrt(np.maximum(n, 1)) if len(origins) > 1 \
-            else np.full((w, w), np.nan)
+        with warnings.catch_warnings():   # a bin no origin's bonds fall in is NaN, by design
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(per, axis=0) if len(origins) else per[0]
+            sem = (np.nanstd(per, axis=0, ddof=1) / np.sqrt(np.maximum(n, 1))
+                   if len(origins) > 1 else np.full((w, w), np.nan))
         out[name], out[f"{name}_sem"] = mean, sem
         out[f"{name}_profile"], out[f"{name}_profile_sem"] = mean[h], sem[h]
     return out
