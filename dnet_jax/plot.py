@@ -493,3 +493,28 @@ def rigid_fraction(groups: dict, ax=None, ylabel="largest rigid cluster (share o
     if groups:
         ax.legend()
     return ax
+
+
+def damage_curves(curves: dict, ax=None):
+    """The damage curve ``f(eps)`` (fraction of the sacrificial bonds broken against the
+    strain) of several runs, one colour per ``label -> [(eps, f), ...]`` of ``curves`` (each
+    run's arrays over its events; several runs share their label's colour), as
+    `scripts/damage_history.py --plot` draws it: whether runs of different sizes or rules
+    accumulate damage alike.
+
+    Examples:
+        >>> import numpy as np
+        >>> e = np.linspace(0, 1, 5)
+        >>> ax = damage_curves({"48^2": [(e, e / 2), (e, e / 3)], "128^2": [(e, e / 2)]})
+        >>> len(ax.lines), ax.get_xlabel()
+        (3, 'strain eps')
+    """
+    ax = _axes(ax)
+    for k, (label, runs) in enumerate(curves.items()):
+        for j, (eps, f) in enumerate(runs):
+            ax.plot(eps, f, color=f"C{k}", lw=1.0, label=label if j == 0 else None)
+    ax.set_xlabel("strain eps")
+    ax.set_ylabel("f (sacrificial bonds broken)")
+    if curves:
+        ax.legend()
+    return ax

@@ -45,7 +45,10 @@ def history(path: str, strains, network: str, sizes=None) -> dict | None:
                   else np.asarray(net.intact, bool))
         f.append(float(1.0 - np.sum(intact & sacrificial) / np.sum(sacrificial)))
         g.append(float(load_bearing(net, intact) / g0) if g0 > 0 else float("nan"))
+    n_s = np.asarray(run.events["n_intact"])[:, 0]
     return {"file": path, "network": spec.get("network"), "n_matrix": spec.get("n_matrix"),
+            "curve_eps": eps.tolist(),
+            "curve_f": (1.0 - n_s / np.sum(sacrificial & np.asarray(net.intact, bool))).tolist(),
             "seed": spec.get("seed"), "cascade": run.protocol.get("cascade", "quasistatic"),
             "eps_reached": float(eps[-1]), "f": f,
             "load_bearing_ratio": g}
@@ -58,6 +61,9 @@ def main():
     ap.add_argument("--n-matrix", type=int, nargs="+", default=None)
     ap.add_argument("--strains", type=float, nargs="+", required=True)
     ap.add_argument("-o", "--out", default="out/damage_history.json")
+    ap.add_argument("--plot", default=None, metavar="PNG",
+                    help="also draw every run's f(eps) over its events, a colour per size "
+                         "and rule (`plot.damage_curves`)")
     args = ap.parse_args()
     import jax
 
@@ -73,8 +79,26 @@ def main():
         print(f"| {size} | {r['seed']} | {r['cascade']} | {r['eps_reached']:.3f} | "
               + " ".join(f"{x:.3f}" for x in r["f"]) + " | "
               + " ".join(f"{x:.3f}" for x in r["load_bearing_ratio"]) + " |")
+    if args.plot:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from dnet_jax import plot
+
+        curves = {}
+        for r in sorted(rows, key=lambda r: (r["n_matrix"], r["cascade"])):
+            label = f"{int(round(math.sqrt(r['n_matrix'])))}^2" + (
+                "" if r["cascade"] == "quasistatic" else f", {r['cascade']}")
+            curves.setdefault(label, []).append((r["curve_eps"], r["curve_f"]))
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        plot.damage_curves(curves, ax=ax)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=110)
     with open(args.out, "w") as fh:
-        json.dump({"strains": args.strains, "rows": rows}, fh, indent=1)
+        json.dump({"strains": args.strains,
+                   "rows": [{k: v for k, v in r.items() if not k.startswith("curve_")}
+                            for r in rows]}, fh, indent=1)
 
 
 if __name__ == "__main__":
