@@ -98,3 +98,13 @@ def triangular_lattice(nx=4, ny=4, a=1.0, mu=1.0):
 @pytest.fixture(scope="session")
 def lattice():
     return triangular_lattice()
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    """Close the figures a test (or a docstring example) opened: pyplot keeps every figure
+    until closed, and a worker that runs many plotting examples warns past 20."""
+    yield
+    import sys
+    if "matplotlib.pyplot" in sys.modules:
+        sys.modules["matplotlib.pyplot"].close("all")
