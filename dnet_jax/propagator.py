@@ -32,7 +32,6 @@ import warnings
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-
 import numpy as np
 
 from .energy import (area, bond_stress_contributions, bond_tensions, bond_vectors,

@@ -23,7 +23,6 @@ def history(path: str, strains, network: str, sizes=None) -> dict | None:
     """``f`` and ``G_S alone / G_S alone at the start`` at each of ``strains`` for one run
     (None unless it is of ``network`` and, if given, one of ``sizes``)."""
     from dnet_jax import damage
-    from dnet_jax.network import SACRIFICIAL
     from dnet_jax.rigidity import load_bearing
     from dnet_jax.run import load_run
 
@@ -32,7 +31,9 @@ def history(path: str, strains, network: str, sizes=None) -> dict | None:
     if spec.get("network") != network or (sizes and spec.get("n_matrix") not in sizes):
         return None
     eps = np.asarray(run.events["eps"])
-    sacrificial = np.asarray(net.kind) == SACRIFICIAL
+    # f over the events, as `analysis.failure` counts it: intact sacrificial bonds recorded
+    # after each event over those at the start
+    curve_f = 1.0 - np.asarray(run.events["n_intact"])[:, 0] / run.n_intact0[0]
     g0 = load_bearing(net, None)
     f, g = [], []
     for e in strains:
@@ -41,17 +42,17 @@ def history(path: str, strains, network: str, sizes=None) -> dict | None:
             g.append(float("nan"))
             continue
         before = np.flatnonzero(eps <= e)
-        intact = (damage.intact_after(run, int(before[-1])) if before.size
-                  else np.asarray(net.intact, bool))
-        f.append(float(1.0 - np.sum(intact & sacrificial) / np.sum(sacrificial)))
+        if before.size:
+            f.append(float(curve_f[before[-1]]))
+            intact = damage.intact_after(run, int(before[-1]))
+        else:
+            f.append(0.0)
+            intact = np.asarray(net.intact, bool)
         g.append(float(load_bearing(net, intact) / g0) if g0 > 0 else float("nan"))
-    n_s = np.asarray(run.events["n_intact"])[:, 0]
     return {"file": path, "network": spec.get("network"), "n_matrix": spec.get("n_matrix"),
-            "curve_eps": eps.tolist(),
-            "curve_f": (1.0 - n_s / np.sum(sacrificial & np.asarray(net.intact, bool))).tolist(),
             "seed": spec.get("seed"), "cascade": run.protocol.get("cascade", "quasistatic"),
-            "eps_reached": float(eps[-1]), "f": f,
-            "load_bearing_ratio": g}
+            "eps_reached": float(eps[-1]), "f": f, "load_bearing_ratio": g,
+            "curve_eps": eps.tolist(), "curve_f": curve_f.tolist()}
 
 
 def main():

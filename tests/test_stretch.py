@@ -253,64 +253,59 @@ def test_initial_slope_equals_the_linear_response_modulus(double_net):
     assert out["G_S"] + out["G_M"] == pytest.approx(out["G"], rel=1e-12)
 
 
-@pytest.mark.slow
-def test_vmapped_batch_equals_separate_runs(double_net):
-    """Three matrix stiffnesses stretched as one vmapped batch: each member follows its own
-    events, and the histories equal three separate runs."""
+def _batch_against_separate_runs(net, proto, mu_m, eps_abs, stress_rtol, stress_atol,
+                                 compact=True):
+    """Stretch ``net`` at the matrix stiffnesses ``mu_m`` as one vmapped batch and each on its
+    own; assert that every member's history (break strains to ``eps_abs``, bonds broken,
+    stresses) and final state equal its separate run's. Returns the batch's histories and
+    the bonds broken in all."""
     import jax
 
     from dnet_jax.network import MATRIX
     from dnet_jax.scenes import stretch_batch
-    proto = StretchProtocol(d_eps=1e-2, force_tol=1e-8, max_strain=0.55)
-    mu_m = jnp.array([0.05, 0.2, 1.0])
-    make = lambda m: double_net.with_params(mu=jnp.where(double_net.kind == MATRIX, m,
-                                                         double_net.mu))
-    batch = jax.vmap(make)(mu_m)
-    states, histories = stretch_batch(batch, proto)
-    _, uncompacted = stretch_batch(batch, proto, compact=False)
-    assert [len(h) for h in uncompacted] == [len(h) for h in histories]
-    assert len({len(h) for h in histories}) > 1  # members stop at different events
-    n_breaks = []
+    make = lambda m: net.with_params(mu=jnp.where(net.kind == MATRIX, m, net.mu))
+    states, histories = stretch_batch(jax.vmap(make)(mu_m), proto, compact=compact)
+    n_breaks = 0
     for i, m in enumerate(mu_m):
         s_single, single = stretch(make(m), proto)
         assert len(single) == len(histories[i])
         for a, b in zip(single, histories[i]):
-            assert float(a.eps) == pytest.approx(float(b.eps), abs=1e-12)
+            assert float(a.eps) == pytest.approx(float(b.eps), abs=eps_abs)
             assert np.asarray(a.n_broken).tolist() == np.asarray(b.n_broken).tolist()
-            np.testing.assert_allclose(b.stress, a.stress, rtol=1e-7, atol=1e-12)
+            np.testing.assert_allclose(b.stress, a.stress, rtol=stress_rtol, atol=stress_atol)
         final = jax.tree_util.tree_map(lambda x: x[i], states)  # the final states, in order
         np.testing.assert_array_equal(final.network.intact, s_single.network.intact)
-        assert float(final.eps) == pytest.approx(float(s_single.eps), abs=1e-12)
-        n_breaks.append(sum(int(np.sum(e.n_broken)) for e in single))
-    assert sum(n_breaks) > 0
+        assert float(final.eps) == pytest.approx(float(s_single.eps), abs=eps_abs)
+        n_breaks += sum(int(np.sum(e.n_broken)) for e in single)
+    return histories, n_breaks
+
+
+@pytest.mark.slow
+def test_vmapped_batch_equals_separate_runs(double_net):
+    """Three matrix stiffnesses stretched as one vmapped batch: each member follows its own
+    events, and the histories equal three separate runs, with and without compaction."""
+    proto = StretchProtocol(d_eps=1e-2, force_tol=1e-8, max_strain=0.55)
+    mu_m = jnp.array([0.05, 0.2, 1.0])
+    histories, n_breaks = _batch_against_separate_runs(double_net, proto, mu_m, 1e-12, 1e-7,
+                                                       1e-12)
+    uncompacted, _ = _batch_against_separate_runs(double_net, proto, mu_m, 1e-12, 1e-7, 1e-12,
+                                                  compact=False)
+    assert [len(h) for h in uncompacted] == [len(h) for h in histories]
+    assert len({len(h) for h in histories}) > 1  # members stop at different events
+    assert n_breaks > 0
 
 
 @pytest.mark.slow
 def test_vmapped_newton_batch_equals_separate_runs(double_net):
     """The Newton engine under `stretch_batch` (CHOLMOD calls inside a vmapped event): two
     matrix stiffnesses as one batch give the separate Newton runs' break strains and bonds
-    (to 1e-10: the same solves on the same matrices, batched) and their stresses."""
-    import jax
-
-    from dnet_jax.network import MATRIX
-    from dnet_jax.scenes import stretch_batch
+    (to 1e-10: the same solves on the same matrices, batched) and their stresses, every
+    event converged."""
     proto = StretchProtocol(d_eps=1e-2, force_tol=1e-8, max_strain=0.55, minimiser="newton")
-    mu_m = jnp.array([0.05, 1.0])
-    make = lambda m: double_net.with_params(mu=jnp.where(double_net.kind == MATRIX, m,
-                                                         double_net.mu))
-    states, histories = stretch_batch(jax.vmap(make)(mu_m), proto)
-    n_breaks = 0
-    for i, m in enumerate(mu_m):
-        s_single, single = stretch(make(m), proto)
-        assert len(single) == len(histories[i])
-        for a, b in zip(single, histories[i]):
-            assert float(a.eps) == pytest.approx(float(b.eps), abs=1e-10)
-            assert np.asarray(a.n_broken).tolist() == np.asarray(b.n_broken).tolist()
-            np.testing.assert_allclose(b.stress, a.stress, rtol=1e-6, atol=1e-10)
-            assert bool(b.converged)
-        final = jax.tree_util.tree_map(lambda x: x[i], states)
-        np.testing.assert_array_equal(final.network.intact, s_single.network.intact)
-        n_breaks += sum(int(np.sum(e.n_broken)) for e in single)
+    histories, n_breaks = _batch_against_separate_runs(double_net, proto,
+                                                       jnp.array([0.05, 1.0]), 1e-10, 1e-6,
+                                                       1e-10)
+    assert all(bool(e.converged) for h in histories for e in h)
     assert n_breaks > 0
 
 
