@@ -219,7 +219,7 @@ def localisation(net, positions, bonds, axis: int = 1) -> float:
 def decay_exponent(x, values, sem=None, x_max: float | None = None, min_snr: float = 2.0) -> dict:
     """Power-law decay ``P ~ a |x|**-p`` of a y = 0 propagator profile (Eshelby: ``p = 2``).
 
-    The profile is folded over ``+-x`` (``plot.folded_profile``); points with ``|x| >= 1``, at
+    The profile is folded over ``+-x`` (``propagator.folded_profile``); points with ``|x| >= 1``, at
     most ``x_max``, positive and at least ``min_snr`` standard errors from zero enter a
     least-squares fit of ``log P`` against ``log |x|``, weighted by ``P / sem``. Returns
     ``p``, its standard error ``p_err`` (from the weights), ``a`` and the ``|x|`` used.
@@ -231,7 +231,7 @@ def decay_exponent(x, values, sem=None, x_max: float | None = None, min_snr: flo
         >>> round(fit["p"], 9), round(fit["a"], 9), fit["x"]
         (2.0, 3.0, [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
     """
-    from .plot import folded_profile
+    from .propagator import folded_profile
 
     r, v, s = folded_profile(x, values, sem)
     s = np.where(s > 0, s, np.abs(v) * 1e-3 + 1e-300)

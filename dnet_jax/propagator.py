@@ -324,3 +324,21 @@ def propagator(net: Network, settings: PropagatorSettings = PropagatorSettings()
         out[name], out[f"{name}_sem"] = mean, sem
         out[f"{name}_profile"], out[f"{name}_profile_sem"] = mean[h], sem[h]
     return out
+
+
+def folded_profile(x, values, sem=None):
+    """Mean of a y = 0 profile over ``+x`` and ``-x`` for ``x >= 1``: ``(|x|, value, sem)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> x = np.arange(-2, 3)
+        >>> ax_x, value, sem = folded_profile(x, np.array([0.2, 1.0, 5.0, 1.2, 0.3]))
+        >>> ax_x.tolist(), value.round(12).tolist()          # means of +-1 and of +-2
+        ([1.0, 2.0], [1.1, 0.25])
+    """
+    x = np.asarray(x, float)
+    v = np.asarray(values, float)
+    s = np.zeros_like(v) if sem is None else np.asarray(sem, float)
+    pos = x >= 1
+    mirror = np.array([int(np.argmin(np.abs(x + xi))) for xi in x[pos]])
+    return x[pos], 0.5 * (v[pos] + v[mirror]), 0.5 * np.sqrt(s[pos] ** 2 + s[mirror] ** 2)

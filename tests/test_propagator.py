@@ -121,7 +121,7 @@ def test_propagator_plots(double_net):
 def test_decay_exponent_recovers_a_power_law():
     """An exact |x|^-2 profile (with a sign flip beyond |x| = 5 that the fit must skip) gives
     p = 2; the folded profile averages +x and -x."""
-    from dnet_jax import analysis, plot
+    from dnet_jax import analysis, propagator
 
     x = np.arange(-6, 7, dtype=float)
     v = np.where(x == 0, 1.0, 0.3 * np.abs(np.where(x == 0, 1, x)) ** -2.0)
@@ -129,7 +129,7 @@ def test_decay_exponent_recovers_a_power_law():
     fit = analysis.decay_exponent(x, v, np.full_like(v, 1e-4))
     assert fit["x"] == [1.0, 2.0, 3.0, 4.0, 5.0]
     np.testing.assert_allclose([fit["p"], fit["a"]], [2.0, 0.3], rtol=1e-10)
-    r, folded, _ = plot.folded_profile(x, v + 0.01 * x)  # odd part cancels
+    r, folded, _ = propagator.folded_profile(x, v + 0.01 * x)  # odd part cancels
     np.testing.assert_allclose(folded[:5], 0.3 * r[:5] ** -2.0, rtol=1e-12)
 
 

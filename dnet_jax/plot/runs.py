@@ -1,0 +1,181 @@
+"""Figures of one network and one run: the network drawn like the paper's Fig. 1, stress-strain
+curves with their sacrificial and matrix parts (Fig. 2), cascade-size histograms, and every
+figure of a run file at once (what ``dnet plot run.h5`` saves).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..network import MATRIX, SACRIFICIAL, Network
+from ._common import COLORS, _axes
+
+
+def network(net: Network, positions=None, box=None, ax=None, show_broken=False, lw=None):
+    """Draw the intact bonds, sacrificial red and matrix blue (like the paper's Fig. 1).
+
+    Args:
+        net: the network.
+        positions: fractional positions, shape ``(n, 2)`` (default: ``net.positions``).
+        box: box to draw in, shape ``(2, 2)`` (default: ``net.box``, zero strain).
+        show_broken: also draw broken bonds, light grey.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> ax = network(net)                         # the one sacrificial bond, red
+        >>> type(ax).__name__, ax.get_aspect()
+        ('Axes', 1.0)
+    """
+    from matplotlib.collections import LineCollection
+
+    ax = _axes(ax)
+    box = np.asarray(net.box if box is None else box)
+    s = np.mod(np.asarray(net.positions if positions is None else positions), 1.0)
+    bonds = np.asarray(net.bonds)
+    d = s[bonds[:, 1]] - s[bonds[:, 0]]
+    d -= np.round(d)
+    start = s[bonds[:, 0]] @ box.T
+    end = start + d @ box.T
+    segs = np.stack([start, end], axis=1)
+    valid = np.asarray(net.bond_valid)
+    intact = np.asarray(net.intact) & valid
+    kind = np.asarray(net.kind)
+    n = max(int(valid.sum()), 1)
+    width = lw if lw is not None else float(np.clip(60.0 / np.sqrt(n), 0.2, 2.0))
+    if show_broken:
+        ax.add_collection(LineCollection(segs[valid & ~intact], colors="0.85", linewidths=width))
+    # Matrix first, sacrificial on top.
+    for k in (MATRIX, SACRIFICIAL):
+        sel = intact & (kind == k)
+        ax.add_collection(LineCollection(segs[sel], colors=COLORS[k],
+                                         linewidths=width * (1.5 if k == SACRIFICIAL else 1.0)))
+    corners = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]]) @ box.T
+    ax.plot(corners[:, 0], corners[:, 1], color="k", lw=0.5)
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    return ax
+
+
+def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None):
+    """Stress-strain curve (like the paper's Fig. 2).
+
+    Args:
+        eps: strains, shape ``(k,)``.
+        sigma: ``Sigma_yy``, shape ``(k,)`` or ``(k, 3)`` (total, sacrificial, matrix).
+        parts: with ``(k, 3)`` input, also draw the sacrificial (red dashed) and matrix (blue
+            dotted) parts.
+        mark_failure: mark the maximum (``eps*``, ``Sigma*``).
+
+    Examples:
+        >>> import numpy as np
+        >>> eps = np.linspace(0.0, 1.0, 11)
+        >>> sigma = np.outer(eps * (1 - eps), [1.0, 0.6, 0.4])   # total, sacrificial, matrix
+
+        >>> ax = stress_strain(eps, sigma)            # total, its two parts, the failure point
+        >>> ax.get_xlabel().startswith("strain"), len(ax.lines)
+        (True, 4)
+    """
+    ax = _axes(ax)
+    eps = np.asarray(eps)
+    sigma = np.asarray(sigma)
+    total = sigma if sigma.ndim == 1 else sigma[:, 0]
+    ax.plot(eps, total, color="k", lw=1.5, label=label or "total")
+    if parts and sigma.ndim == 2:
+        ax.plot(eps, sigma[:, 1], "--", color=COLORS[SACRIFICIAL], lw=1.2, label="sacrificial")
+        ax.plot(eps, sigma[:, 2], ":", color=COLORS[MATRIX], lw=1.5, label="matrix")
+    if mark_failure and total.size:
+        i = int(np.argmax(total))
+        ax.plot([eps[i]], [total[i]], "o", mfc="none", mec="k", ms=8)
+    ax.set_xlabel(r"strain $\epsilon$")
+    ax.set_ylabel(r"stress $\Sigma_{yy}$")
+    ax.legend(frameon=False)
+    return ax
+
+
+def cascade_sizes(sizes, ax=None):
+    """Histogram of cascade sizes (bonds broken per event), log-binned.
+
+    Examples:
+        >>> import numpy as np
+        >>> ax = cascade_sizes(np.array([1, 1, 2, 5, 30]))
+        >>> ax.get_xscale(), ax.get_xlabel()
+        ('log', 'cascade size (bonds)')
+    """
+    ax = _axes(ax)
+    sizes = np.asarray(sizes)
+    if sizes.size:
+        bins = np.unique(np.round(np.logspace(0, np.log10(max(sizes.max(), 1)) + 0.01, 20)))
+        ax.hist(sizes, bins=np.append(bins, bins[-1] + 1), color="0.4")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+    ax.set_xlabel("cascade size (bonds)")
+    ax.set_ylabel("count")
+    return ax
+
+
+def fig2(single_s, single_m, double, axes=None, title: str | None = None):
+    """The paper's Fig. 2 from three runs (`run.Run`, one network each at the same ``M``):
+    left, the single sacrificial (red) and single matrix (blue) networks; right, the double
+    network (black) with its sacrificial (dashed) and matrix (dotted) parts of ``Sigma_yy``;
+    failure points (the stress maxima) circled. ``axes``: two axes (default: a new 1 x 2
+    figure). Returns the axes.
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+        >>> axes = fig2(run, run, run)     # (the same run three times, for the layout)
+        >>> len(axes)
+        2
+    """
+    if axes is None:
+        import matplotlib.pyplot as plt
+        _, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
+
+    def sigma(run):
+        return run.events["eps"], run.events["stress"][:, :, 1, 1]
+
+    for run, name, kind in ((single_s, "single S", SACRIFICIAL), (single_m, "single M", MATRIX)):
+        eps, sig = sigma(run)
+        axes[0].plot(eps, sig[:, 0], color=COLORS[kind], lw=1.5, label=name)
+        i = int(np.argmax(sig[:, 0]))
+        axes[0].plot([eps[i]], [sig[i, 0]], "o", mfc="none", mec=COLORS[kind], ms=8)
+    axes[0].set_xlabel(r"strain $\epsilon$")
+    axes[0].set_ylabel(r"stress $\Sigma_{yy}$")
+    axes[0].legend(frameon=False)
+    stress_strain(*sigma(double), ax=axes[1], label="double")
+    if title:
+        axes[0].set_title(title, loc="left")
+    return axes
+
+
+def run_figures(run, title: str | None = None) -> dict:
+    """Every figure of one run (`run.Run`), each on its own new axes: ``"stress_strain"`` (the
+    curve with its parts and failure point), one per snapshot (``"peak"``, ``"end"``, requested
+    strains: the intact network in its strained box) and ``"cascades"`` (bonds broken per
+    event). Returns name -> axes, in that order (what ``dnet plot run.h5`` saves).
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+        >>> sorted(run_figures(run))
+        ['cascades', 'end', 'peak', 'stress_strain']
+    """
+    from ..energy import strained_box
+
+    ev = run.events
+    out = {"stress_strain": stress_strain(ev["eps"], ev["stress"][:, :, 1, 1])}
+    if title:
+        out["stress_strain"].set_title(title)
+    net = run.network
+    for name, snap in run.snapshots.items():
+        ax = network(net.with_intact(snap["intact"]), snap["positions"],
+                     strained_box(net.box, snap["eps"]))
+        ax.set_title(f"{name}: eps = {snap['eps']:.3f}")
+        out[name] = ax
+    out["cascades"] = cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1))
+    return out
