@@ -151,36 +151,70 @@ def preconditioner(net: Network, positions, box, settings: CGSettings = CGSettin
     return lambda r: factor.apply(pc, r)
 
 
-def _pcg(hvp, b, precond, settings: CGSettings):
-    """The plain preconditioned CG iteration; returns ``(x, iterations, relative residual)``."""
-    dot = lambda a, c: jnp.vdot(a, c)
-    b_norm = jnp.sqrt(dot(b, b))
-    target = settings.rtol * b_norm
+class CGRun(eqx.Module):
+    """What one run of :func:`pcg` ends with: the iterate ``x``, the last search direction
+    ``direction`` (on negative curvature: the direction found, along which the energy falls
+    fastest to second order), the ``iterations`` taken, whether it met ``negative`` curvature,
+    whether it ``converged`` (``|r| <= rtol |b|``) and the relative ``residual`` ``|r| / |b|``.
+    """
 
-    x0 = jnp.zeros_like(b)
-    r0 = b
-    z0 = precond(r0)
-    init = (x0, r0, z0, z0, dot(r0, z0), jnp.zeros((), jnp.int32))
+    x: Float[Array, "n 2"]
+    direction: Float[Array, "n 2"]
+    iterations: Int[Array, ""]
+    negative: Bool[Array, ""]
+    converged: Bool[Array, ""]
+    residual: Float[Array, ""]
+
+
+def pcg(hvp, b, precond, rtol, max_iter: int) -> CGRun:
+    """Preconditioned conjugate gradients on ``H x = b``, stopping at ``|r| <= rtol |b|``,
+    after ``max_iter`` iterations, or at negative curvature (``p.Hp <= 0``: an unstable state,
+    or a singular ``H`` with ``b`` along a zero mode); then ``x`` is the last iterate before
+    it, a descent direction of the quadratic model (or zero), and ``direction`` the one found.
+
+    The one CG iteration of the package: `cg_solve` (the moduli, the implicit gradients) and
+    the Newton relaxation (`dnet_jax.newton`) both run it. ``rtol`` may be traced.
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> H = jnp.diag(jnp.array([1.0, 2.0, 4.0, 8.0]))
+        >>> hvp = lambda v: (H @ v.reshape(-1)).reshape(2, 2)
+        >>> run = pcg(hvp, jnp.ones((2, 2)), lambda r: r, 1e-12, 10)
+        >>> run.x.reshape(-1).round(12).tolist(), bool(run.converged), bool(run.negative)
+        ([1.0, 0.5, 0.25, 0.125], True, False)
+        >>> H = jnp.diag(jnp.array([1.0, 2.0, -4.0, 8.0]))        # one unstable direction
+        >>> bool(pcg(hvp, jnp.ones((2, 2)), lambda r: r, 1e-12, 10).negative)
+        True
+    """
+    dot = jnp.vdot
+    b_norm = jnp.sqrt(dot(b, b))
+    target = rtol * b_norm
+    z0 = precond(b)
+    init = (jnp.zeros_like(b), b, z0, dot(b, z0), jnp.zeros((), jnp.int32),
+            jnp.zeros((), bool), b_norm <= target)
 
     def cond(c):
-        _, r, _, _, _, k = c
-        return (jnp.sqrt(dot(r, r)) > target) & (k < settings.max_iter)
+        *_, k, neg, conv = c
+        return ~neg & ~conv & (k < max_iter)
 
     def body(c):
-        x, r, z, p, rz, k = c
+        x, r, p, rz, k, _, _ = c
         hp = hvp(p)
         php = dot(p, hp)
-        alpha = rz / jnp.where(php != 0, php, 1.0)
-        x = x + alpha * p
-        r = r - alpha * hp
-        z = precond(r)
-        rz_new = dot(r, z)
-        p = z + (rz_new / jnp.where(rz != 0, rz, 1.0)) * p
-        return x, r, z, p, rz_new, k + 1
+        neg = php <= 0.0
+        alpha = rz / jnp.where(neg, 1.0, php)
+        x_new, r_new = x + alpha * p, r - alpha * hp
+        z = precond(r_new)
+        rz_new = dot(r_new, z)
+        p_new = z + rz_new / jnp.where(rz != 0, rz, 1.0) * p
+        conv = jnp.sqrt(dot(r_new, r_new)) <= target
+        keep = lambda old, new: jnp.where(neg, old, new)
+        return (keep(x, x_new), keep(r, r_new), keep(p, p_new), keep(rz, rz_new), k + 1, neg,
+                ~neg & conv)
 
-    x, r, _, _, _, k = jax.lax.while_loop(cond, body, init)
+    x, r, p, _, k, neg, conv = jax.lax.while_loop(cond, body, init)
     res = jnp.sqrt(dot(r, r)) / jnp.where(b_norm > 0, b_norm, 1.0)
-    return x, k, res
+    return CGRun(x=x, direction=p, iterations=k, negative=neg, converged=conv, residual=res)
 
 
 def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolve:
@@ -209,8 +243,8 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
     """
 
     def solve(matvec, rhs):
-        x, k, res = _pcg(matvec, rhs, precond, settings)
-        return x, (k, res)
+        run = pcg(matvec, rhs, precond, settings.rtol, settings.max_iter)
+        return run.x, (run.iterations, run.residual)
 
     x, (k, res) = jax.lax.custom_linear_solve(hvp, b, solve, symmetric=True, has_aux=True)
     return LinearSolve(x=x, iterations=k, residual=res, converged=res <= settings.rtol)

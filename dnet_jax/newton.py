@@ -28,22 +28,8 @@ The sparse Cholesky factorisation is CHOLMOD through ``sparsax`` (an XLA FFI cal
 inside ``jit`` and ``lax.while_loop``; the symbolic analysis of the pattern is cached). It is
 float64 only. A factor is an opaque token valid inside one jitted computation.
 
-Examples:
-    A periodic chain of 4 springs along y (rest length 1, thresholds far away) with its middle
-    node displaced: Newton brings it back to the uniform state in a few iterations.
-
-    >>> import jax, numpy as np
-    >>> jax.config.update("jax_enable_x64", True)
-    >>> import dnet_jax as dn
-    >>> pos = np.array([[0.5, 0.125], [0.5, 0.3], [0.5, 0.625], [0.5, 0.875]])
-    >>> net = dn.network.make_network(pos, 4 * np.eye(2), [[0, 1], [1, 2], [2, 3], [3, 0]],
-    ...                               1.0, 1.0, 10.0, 0)
-    >>> box = dn.energy.strained_box(net.box, 0.1)
-    >>> res = dn.NewtonSettings(force_tol=1e-12).relax(net, box)
-    >>> bool(res.converged), int(res.steps) <= 5, int(res.factorizations) >= 1
-    (True, True, True)
-    >>> np.round(np.asarray(dn.energy.bond_strains(net, res.positions, box)), 6)
-    array([0.1, 0.1, 0.1, 0.1])
+The example of :func:`relax` relaxes a chain of four springs; `tests/test_newton.py` checks the
+engine against ``jax.hessian`` and FIRE.
 """
 
 from __future__ import annotations
@@ -53,6 +39,7 @@ import jax
 import jax.numpy as jnp
 
 from . import factor as fct
+from .cg import pcg
 from .factor import CHOLMOD_MODES, release_factors, use_cholmod  # noqa: F401 (re-exported)
 from .energy import total_energy
 from .network import Network
@@ -187,42 +174,6 @@ def _hessian(net: Network, positions, box):
     return jax.linearize(jax.grad(lambda y: total_energy(net, y, box)), positions)[1]
 
 
-def _pcg(hvp, b, precond, rtol, max_it: int):
-    """CG on ``H x = b`` preconditioned by ``precond``, stopping at negative curvature.
-
-    Returns ``(x, p, iterations, negative, converged)``: on negative curvature ``x`` is the
-    last iterate before it (a descent direction, or zero) and ``p`` the direction found.
-    """
-    dot = jnp.vdot
-    b_norm = jnp.sqrt(dot(b, b))
-    target = rtol * b_norm
-    z0 = precond(b)
-    init = (jnp.zeros_like(b), b, z0, dot(b, z0), jnp.zeros((), jnp.int32),
-            jnp.zeros((), bool), b_norm <= target)
-
-    def cond(c):
-        *_, k, neg, conv = c
-        return ~neg & ~conv & (k < max_it)
-
-    def body(c):
-        x, r, p, rz, k, _, _ = c
-        hp = hvp(p)
-        php = dot(p, hp)
-        neg = php <= 0.0
-        alpha = rz / jnp.where(neg, 1.0, php)
-        x_new, r_new = x + alpha * p, r - alpha * hp
-        z = precond(r_new)
-        rz_new = dot(r_new, z)
-        p_new = z + rz_new / jnp.where(rz != 0, rz, 1.0) * p
-        conv = jnp.sqrt(dot(r_new, r_new)) <= target
-        keep = lambda old, new: jnp.where(neg, old, new)
-        return (keep(x, x_new), keep(r, r_new), keep(p, p_new), keep(rz, rz_new), k + 1, neg,
-                ~neg & conv)
-
-    x, _, p, _, k, neg, conv = jax.lax.while_loop(cond, body, init)
-    return x, p, k, neg, conv
-
-
 def relax(net: Network, box, positions=None, settings: NewtonSettings = NewtonSettings()
           ) -> RelaxResult:
     """Minimise the spring energy over node positions at fixed ``box`` by Newton's method.
@@ -344,7 +295,8 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         need = 0.3 * tol / jnp.maximum(rms, 1e-300)
         ew = settings.forcing * (rms / jnp.maximum(rms_prev, 1e-300)) ** 2
         rtol = jnp.clip(jnp.maximum(need, ew), settings.cg_rtol, 0.1)
-        x, p, k, neg, conv = _pcg(lambda v: project(hvp(v)), b, precond, rtol, settings.max_cg)
+        run = pcg(lambda v: project(hvp(v)), b, precond, rtol, settings.max_cg)
+        x, p, k, neg, conv = run.x, run.direction, run.iterations, run.negative, run.converged
         # Negative curvature: the last CG iterate (or the preconditioned force, a descent
         # direction), plus the direction found, downhill, as long as the preconditioned force
         # step (at least 1e-4, so that a saddle is left; at most the trust radius). A longer
@@ -431,9 +383,9 @@ def solve(net: Network, positions, box, b, factor, settings: NewtonSettings = Ne
     """
     project = _projector(net)
     hvp = _hessian(net, positions, box)
-    x, _, k, neg, conv = _pcg(lambda v: project(hvp(v)), project(b),
-                              lambda r: project(fct.apply(factor, r)), rtol, settings.max_cg)
-    return x, k, conv & ~neg
+    run = pcg(lambda v: project(hvp(v)), project(b), lambda r: project(fct.apply(factor, r)),
+              rtol, settings.max_cg)
+    return run.x, run.iterations, run.converged & ~run.negative
 
 
 relax_jit = jax.jit(relax)

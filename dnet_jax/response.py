@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Float
 
-from .cg import (PRECONDITIONERS, CGSettings, LinearSolve, _pcg, block_jacobi,  # noqa: F401
+from .cg import (PRECONDITIONERS, CGSettings, LinearSolve, block_jacobi,  # noqa: F401
                  cg_solve, hvp_fn, preconditioner)
 from .energy import strained_box, stress_yy, total_energy
 from .network import MATRIX, SACRIFICIAL, Network
