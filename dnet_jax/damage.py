@@ -228,7 +228,7 @@ def rigidity_lost(run, kind: int | None = SACRIFICIAL) -> dict:
     return {"event": k, "eps": float(np.asarray(run.events["eps"])[k]), "G0": g0}
 
 
-def damage_summary(run) -> dict:
+def damage_summary(run, max_rigid_nodes: int = 6000) -> dict:
     """The damage columns of a run, for a sweep table: ``rigidity_lost_eps`` (the strain at
     which the intact sacrificial bonds alone stop bearing load, :func:`rigidity_lost`; NaN if
     they never do or there are none), ``rigid_peak`` (whether they still do at the stress
@@ -239,7 +239,8 @@ def damage_summary(run) -> dict:
     sacrificial bonds at the peak, grouped by shared nodes: :func:`microcracks`), and
     ``largest_rigid_peak`` (the share of the network's sacrificial bonds in the largest rigid
     cluster of those intact at the peak, `rigidity.rigid_clusters`; NaN without sacrificial
-    bonds or a peak).
+    bonds or a peak, and where those bonds touch more than ``max_rigid_nodes`` nodes: its
+    dense QR would take hours, as for the sacrificial network at ``N_M = 320^2``).
 
     Examples:
         >>> from dnet_jax import toy
@@ -264,8 +265,12 @@ def damage_summary(run) -> dict:
              if peak is not None and has_s else None)
     largest = float("nan")
     if peak is not None and has_s:
-        n_s = int(np.sum(np.asarray(run.network.kind) == SACRIFICIAL))
-        largest = rigid_clusters(run.network, peak["intact"]).largest / n_s
+        net, kind = run.network, np.asarray(run.network.kind)
+        sel = np.asarray(peak["intact"], bool) & np.asarray(net.bond_valid, bool)
+        touched = np.unique(np.asarray(net.bonds)[sel & (kind == SACRIFICIAL)]).size
+        if touched <= max_rigid_nodes:     # (what rigid_clusters counts, with its limit)
+            clusters = rigid_clusters(net, peak["intact"], max_nodes=max_rigid_nodes)
+            largest = clusters.largest / int(np.sum(kind == SACRIFICIAL))
     return {"rigidity_lost_eps": lost["eps"], "rigid_peak": rigid,
             "largest_rigid_peak": largest,
             "max_cascade": int(c["size"].max()) if c["size"].size else 0,
@@ -276,13 +281,15 @@ def damage_summary(run) -> dict:
             "largest_crack_peak": int(cracks[0]) if cracks.size else 0}
 
 
-def sweep_damage(sweep_dir: str, where: dict | None = None) -> tuple[list[dict], dict]:
+def sweep_damage(sweep_dir: str, where: dict | None = None, max_rigid_nodes: int = 6000
+                 ) -> tuple[list[dict], dict]:
     """The finished rows of a sweep's table (``sweep_dir/summary.csv``; those whose columns
     take one of the values ``where`` lists, column -> values, if given) with the damage
     columns of their run files (:func:`damage_summary`), ``G_M_pinned`` (a double network's
     matrix bonds alone, pinned at the sacrificial nodes' positions: the paper's ``G_M``; None
     for a single network) and ``inv_L = 1 / sqrt(N_M)``; and the sizes of the cascades before
     the peak (bonds broken per event), pooled over seeds, by ``(network, n_matrix)``.
+    ``max_rigid_nodes`` goes to :func:`damage_summary`.
 
     Examples:
         >>> import os, tempfile
@@ -316,6 +323,6 @@ def sweep_damage(sweep_dir: str, where: dict | None = None) -> tuple[list[dict],
         c = cascades(run)
         before = c["eps"] <= r["eps_star"]    # (the table's failure point; NaN: none)
         sizes.setdefault((r["network"], r["n_matrix"]), []).extend(c["size"][before].tolist())
-        rows.append({**r, **damage_summary(run), "G_M_pinned": pinned,
+        rows.append({**r, **damage_summary(run, max_rigid_nodes), "G_M_pinned": pinned,
                      "inv_L": 1.0 / math.sqrt(r["n_matrix"])})
     return rows, sizes

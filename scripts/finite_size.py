@@ -14,6 +14,11 @@ panels) and ``OUT_cascades.png`` (the distribution of cascade sizes before the p
     dnet sweep --network double single-s single-m --n-matrix 1024 2304 4096 9216 16384 \\
         --seeds 0-3 --preset fast -o out/finite_size
     python scripts/finite_size.py out/finite_size -o docs/finite_size
+
+Several sweep directories are read as one table (larger sizes run apart, say). ``--fit-up-to
+N`` fits only the sizes ``N_M <= N``, so larger ones test the extrapolation out of sample.
+The largest rigid cluster at the peak is left out (NaN) where the sacrificial bonds touch
+more than ``--max-rigid-nodes`` nodes (the dense QR's hours at 320^2).
 """
 
 from __future__ import annotations
@@ -31,13 +36,18 @@ FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps")
 COUNTS = ("percolates_sacrificial_peak", "rigid_peak")
 
 
-def with_damage(sweep_dir: str) -> tuple[list[dict], dict]:
+def with_damage(sweep_dirs: list[str], max_rigid_nodes: int = 6000) -> tuple[list[dict], dict]:
     """`damage.sweep_damage` (the rows with their damage columns, ``G_M_pinned``, ``inv_L``,
     and the pre-peak cascade sizes) with ``eps_ratio``: ``eps*_D / eps*_M`` of each double
     network over the single matrix network of the same seed and size."""
     from dnet_jax.damage import sweep_damage
 
-    out, sizes = sweep_damage(sweep_dir)
+    out, sizes = [], {}
+    for d in sweep_dirs:
+        rows, more = sweep_damage(d, max_rigid_nodes=max_rigid_nodes)
+        out += rows
+        for k, v in more.items():
+            sizes.setdefault(k, []).extend(v)
     matrix = {(r["n_matrix"], r["seed"]): r["eps_star"] for r in out if r["network"] == "single-m"}
     for r in out:
         m = matrix.get((r["n_matrix"], r["seed"]))
@@ -45,7 +55,7 @@ def with_damage(sweep_dir: str) -> tuple[list[dict], dict]:
     return out, sizes
 
 
-def summary(rows: list[dict]) -> tuple[list[str], dict]:
+def summary(rows: list[dict], fit_up_to: int | None = None) -> tuple[list[str], dict]:
     from dnet_jax import analysis
 
     lines = ["| network | N_M | seeds | " + " | ".join(COLUMNS) + " | "
@@ -67,7 +77,8 @@ def summary(rows: list[dict]) -> tuple[list[str], dict]:
             lines.append(f"| {network} | {int(round(math.sqrt(n)))}^2 | {len(sel)} | "
                          + " | ".join(cells) + " |")
         for c in FIT:
-            g = analysis.seed_means(rows, "inv_L", c, network=network)
+            fitted = [r for r in rows if fit_up_to is None or r["n_matrix"] <= fit_up_to]
+            g = analysis.seed_means(fitted, "inv_L", c, network=network)
             if not g or len(g[0]["x"]) < 2:
                 continue
             g = g[0]
@@ -78,7 +89,11 @@ def summary(rows: list[dict]) -> tuple[list[str], dict]:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("sweep_dir")
+    ap.add_argument("sweep_dirs", nargs="+", metavar="sweep_dir")
+    ap.add_argument("--fit-up-to", type=int, default=None, metavar="N_M",
+                    help="fit only the sizes N_M <= this (default: all)")
+    ap.add_argument("--max-rigid-nodes", type=int, default=6000,
+                    help="largest rigid cluster only below this many nodes (dense QR)")
     ap.add_argument("-o", "--out", default="docs/finite_size")
     args = ap.parse_args()
     import jax
@@ -90,8 +105,8 @@ def main():
 
     from dnet_jax import plot
 
-    rows, sizes = with_damage(args.sweep_dir)
-    lines, fits = summary(rows)
+    rows, sizes = with_damage(args.sweep_dirs, args.max_rigid_nodes)
+    lines, fits = summary(rows, args.fit_up_to)
     fit_lines = ["| network | quantity | a (infinite size) | b | at N_M = 320^2 | chi2/dof |",
                  "|---|---|---|---|---|---|"]
     for (network, c), f in fits.items():

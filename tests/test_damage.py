@@ -40,6 +40,12 @@ def test_single_sacrificial_network_loses_its_path_when_it_fails(sacrificial_net
     assert load_bearing(run.network, end, SACRIFICIAL) == 0.0
     row = damage.damage_summary(run)
     assert row["rigid_peak"] is True and row["max_cascade"] >= 1
+    assert 0 < row["largest_rigid_peak"] <= 1
+    # past the dense QR's node limit only the rigid-cluster column is left out (NaN)
+    capped = damage.damage_summary(run, max_rigid_nodes=10)
+    assert np.isnan(capped["largest_rigid_peak"])
+    assert {k: v for k, v in capped.items() if k != "largest_rigid_peak"} == \
+        {k: v for k, v in row.items() if k != "largest_rigid_peak"}
 
 
 def test_fit_line_weights_and_widens():
