@@ -3,7 +3,8 @@
 * ``G``: the initial slope of ``Sigma_yy(eps)``: a least-squares fit ``G eps + b eps**2`` over
   the elastic events before the first break with ``eps <= g_strain`` (so that it does not
   depend on the strain step; a line through the origin when there are fewer than 3 points).
-* ``eps_star``, ``sigma_star``: strain and value of the maximum of ``Sigma_yy(eps)``.
+* ``eps_star``, ``sigma_star``: strain and value of the maximum of ``Sigma_yy(eps)``; the
+  ``_crossing`` pair takes the states at the located crossings into that maximum.
 * ``eps_drop10``: first strain after the peak where the stress is below 10 % of ``sigma_star``.
 * ``f``: fraction of the sacrificial bonds broken at ``eps_star``.
 * cascades: every event with a break, its strain, size by kind and stress drop.
@@ -70,7 +71,11 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     failure; NaN for a network that carries no load), ``eps_drop10`` (first strain past the
     peak with the stress below 10 % of it), ``first_break_strain``, ``f`` (fraction of
     sacrificial bonds broken at the peak), ``broken_at_end``, and the cascades (count, sizes,
-    strains, stress drops).
+    strains, stress drops); ``eps_star_crossing``, ``sigma_star_crossing``: the maximum over
+    the recorded equilibria and the states just before each break (``sigma_before``). With
+    ``locate = "every"`` those are equilibria at the located crossings, so this failure point
+    does not depend on which other equilibria a minimiser records (``sigma_star`` can differ
+    by ``G d_eps``); with ``"multiple"`` their bond is past threshold and it overestimates.
 
     Examples:
         >>> from types import SimpleNamespace
@@ -84,6 +89,8 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
         >>> out = failure(events, n_intact0=(10, 20))
         >>> out["eps_star"], out["sigma_star"], out["f"], round(out["G"], 9)
         (0.5, 0.4, 0.4, 1.0)
+        >>> out["sigma_star_crossing"]       # here each break's state before equals the event's
+        0.4
     """
     if hasattr(run, "event_records"):
         events, n_intact0 = run.event_records(), run.n_intact0
@@ -110,6 +117,8 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     else:
         G, G_S, G_M = eps[sel] @ c["sigma"][sel] / np.sum(eps[sel] ** 2)
     i = int(np.argmax(sig))
+    crossing = np.where(c["broke"], np.maximum(sig, c["sigma_before"][:, 0]), sig)
+    j = int(np.argmax(crossing))
     after = np.flatnonzero((np.arange(eps.size) > i) & (sig < 0.1 * sig[i]))
     n0 = np.asarray(n_intact0, float)
     cascades = c["broke"]
@@ -120,6 +129,8 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
         # a network that carries no load at any strain (fully broken) has no failure point
         "eps_star": float(eps[i]) if sig[i] > 0 else float("nan"),
         "sigma_star": float(sig[i]) if sig[i] > 0 else float("nan"),
+        "eps_star_crossing": float(eps[j]) if crossing[j] > 0 else float("nan"),
+        "sigma_star_crossing": float(crossing[j]) if crossing[j] > 0 else float("nan"),
         "eps_drop10": float(eps[after[0]]) if after.size else float("nan"),
         "first_break_strain": float(eps[first_break]) if first_break < eps.size else float("nan"),
         "f": float(1.0 - c["n_intact"][i, 0] / n0[0]) if n0[0] > 0 else float("nan"),

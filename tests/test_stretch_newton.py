@@ -44,6 +44,25 @@ def test_located_crossing_on_the_chain():
     assert abs(float(_lone_break(net, literal).eps) - 0.06) < 1e-12
 
 
+def test_failure_point_at_the_located_crossing():
+    """The chain's weak bond breaks at eps = 0.055, where Sigma_yy = 6 T l / A = 0.055 *
+    1.055 / 6 (six bonds of tension eps and length 1 + eps in a 6 x 6 box; the cut chain then
+    carries nothing). The recorded equilibria peak on the grid below it, at a strain that
+    depends on d_eps; with the located crossing's state (sigma_before) the failure point is
+    the analytic one at both steps, to root_tol (dSigma/deps is about 1/6)."""
+    from dnet_jax.analysis import failure
+
+    net = chain(**CHAIN)
+    for d_eps, grid_peak in ((1e-2, 0.05), (4e-3, 0.052)):
+        proto = StretchProtocol(**{**BASE, "d_eps": d_eps, "root_method": "bisect",
+                                   "max_strain": 0.2})
+        out = failure(stretch(net, proto)[1], n_intact0=net)
+        assert out["eps_star"] == pytest.approx(grid_peak, abs=1e-12)
+        assert abs(out["eps_star_crossing"] - 0.055) <= proto.root_tol
+        assert out["sigma_star_crossing"] == pytest.approx(0.055 * 1.055 / 6, abs=proto.root_tol)
+        assert out["sigma_star"] < out["sigma_star_crossing"] - 1e-4
+
+
 def test_a_bond_over_threshold_at_the_start_never_steps_the_strain_back():
     """locate="every" predicts the next crossing from each bond's distance to threshold; a
     bond already over at the start of an event (as after a cascade that did not converge)
