@@ -71,8 +71,9 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     failure; NaN for a network that carries no load), ``eps_drop10`` (first strain past the
     peak with the stress below 10 % of it), ``first_break_strain``, ``f`` (fraction of
     sacrificial bonds broken at the peak), ``broken_at_end``, and the cascades (count, sizes,
-    strains, stress drops); ``eps_star_crossing``, ``sigma_star_crossing``: the maximum over
-    the recorded equilibria and the states just before each break (``sigma_before``). With
+    strains, stress drops); ``eps_star_crossing``, ``sigma_star_crossing``, ``f_crossing``:
+    the maximum over the recorded equilibria and the states just before each break
+    (``sigma_before``), and ``f`` there (before that event's breaks if it is one). With
     ``locate = "every"`` those are equilibria at the located crossings, so this failure point
     does not depend on which other equilibria a minimiser records (``sigma_star`` can differ
     by ``G d_eps``); with ``"multiple"`` their bond is past threshold and it overestimates.
@@ -117,10 +118,12 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
     else:
         G, G_S, G_M = eps[sel] @ c["sigma"][sel] / np.sum(eps[sel] ** 2)
     i = int(np.argmax(sig))
-    crossing = np.where(c["broke"], np.maximum(sig, c["sigma_before"][:, 0]), sig)
+    before = c["broke"] & (c["sigma_before"][:, 0] > sig)   # the state before its breaks
+    crossing = np.where(before, c["sigma_before"][:, 0], sig)
     j = int(np.argmax(crossing))
     after = np.flatnonzero((np.arange(eps.size) > i) & (sig < 0.1 * sig[i]))
     n0 = np.asarray(n_intact0, float)
+    intact_j = (c["n_intact"][j - 1] if j > 0 else n0) if before[j] else c["n_intact"][j]
     cascades = c["broke"]
     sizes = c["n_broken"][cascades]
     drops = (c["sigma_before"][cascades, 0] - sig[cascades])
@@ -131,6 +134,7 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
         "sigma_star": float(sig[i]) if sig[i] > 0 else float("nan"),
         "eps_star_crossing": float(eps[j]) if crossing[j] > 0 else float("nan"),
         "sigma_star_crossing": float(crossing[j]) if crossing[j] > 0 else float("nan"),
+        "f_crossing": float(1.0 - intact_j[0] / n0[0]) if n0[0] > 0 else float("nan"),
         "eps_drop10": float(eps[after[0]]) if after.size else float("nan"),
         "first_break_strain": float(eps[first_break]) if first_break < eps.size else float("nan"),
         "f": float(1.0 - c["n_intact"][i, 0] / n0[0]) if n0[0] > 0 else float("nan"),

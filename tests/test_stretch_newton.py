@@ -61,6 +61,7 @@ def test_failure_point_at_the_located_crossing():
         assert abs(out["eps_star_crossing"] - 0.055) <= proto.root_tol
         assert out["sigma_star_crossing"] == pytest.approx(0.055 * 1.055 / 6, abs=proto.root_tol)
         assert out["sigma_star"] < out["sigma_star_crossing"] - 1e-4
+        assert out["f_crossing"] == 0.0     # the state before the break: nothing broken yet
 
 
 def test_a_bond_over_threshold_at_the_start_never_steps_the_strain_back():
