@@ -94,12 +94,11 @@ class Network(eqx.Module):
     def with_params(self, *, mu=None, lam=None) -> "Network":
         """A copy with new per-bond ``mu`` and/or ``lam`` (arrays of shape ``(b,)``)."""
         net = self
-        if mu is not None:
-            mu = jnp.broadcast_to(mu, net.mu.shape).astype(net.mu.dtype)
-            net = eqx.tree_at(lambda n: n.mu, net, mu)
-        if lam is not None:
-            lam = jnp.broadcast_to(lam, net.lam.shape).astype(net.lam.dtype)
-            net = eqx.tree_at(lambda n: n.lam, net, lam)
+        for field, value in (("mu", mu), ("lam", lam)):
+            if value is not None:
+                old = getattr(net, field)
+                new = jnp.broadcast_to(value, old.shape).astype(old.dtype)
+                net = eqx.tree_at(lambda n, f=field: getattr(n, f), net, new)
         return net
 
     def astype(self, dtype) -> "Network":
@@ -358,12 +357,10 @@ def coordination(net: Network) -> dict:
             continue
         members = np.asarray(net.in_sacrificial if k == SACRIFICIAL else net.in_matrix)[:n]
         deg = np.bincount(bonds[sel & active].ravel(), minlength=n)[:n]
-        n_k = int(members.sum())
-        key = name[0]
-        out[f"n_nodes_{key}"] = n_k
-        out[f"n_bonds_{key}"] = int((sel & active).sum())
-        out[f"z_{key}"] = 2.0 * int((sel & active).sum()) / max(n_k, 1)
-        out[f"rattlers_{key}"] = int(((deg < 3) & members).sum())
+        n_k, b_k, key = int(members.sum()), int((sel & active).sum()), name[0]
+        out.update({f"n_nodes_{key}": n_k, f"n_bonds_{key}": b_k,
+                    f"z_{key}": 2.0 * b_k / max(n_k, 1),
+                    f"rattlers_{key}": int(((deg < 3) & members).sum())})
     return out
 
 
