@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from .network import SACRIFICIAL, Network, reference_separations
-from .rigidity import load_bearing, rigid_clusters
+from .rigidity import MAX_DENSE_NODES, load_bearing, nodes_touched, rigid_clusters
 
 
 def bond_midpoints(net: Network) -> np.ndarray:
@@ -228,7 +228,7 @@ def rigidity_lost(run, kind: int | None = SACRIFICIAL) -> dict:
     return {"event": k, "eps": float(np.asarray(run.events["eps"])[k]), "G0": g0}
 
 
-def damage_summary(run, max_rigid_nodes: int = 6000) -> dict:
+def damage_summary(run, max_rigid_nodes: int = MAX_DENSE_NODES) -> dict:
     """The damage columns of a run, for a sweep table: ``rigidity_lost_eps`` (the strain at
     which the intact sacrificial bonds alone stop bearing load, :func:`rigidity_lost`; NaN if
     they never do or there are none), ``rigid_peak`` (whether they still do at the stress
@@ -265,12 +265,10 @@ def damage_summary(run, max_rigid_nodes: int = 6000) -> dict:
              if peak is not None and has_s else None)
     largest = float("nan")
     if peak is not None and has_s:
-        net, kind = run.network, np.asarray(run.network.kind)
-        sel = np.asarray(peak["intact"], bool) & np.asarray(net.bond_valid, bool)
-        touched = np.unique(np.asarray(net.bonds)[sel & (kind == SACRIFICIAL)]).size
-        if touched <= max_rigid_nodes:     # (what rigid_clusters counts, with its limit)
+        net = run.network
+        if nodes_touched(net, peak["intact"]) <= max_rigid_nodes:
             clusters = rigid_clusters(net, peak["intact"], max_nodes=max_rigid_nodes)
-            largest = clusters.largest / int(np.sum(kind == SACRIFICIAL))
+            largest = clusters.largest / int(np.sum(np.asarray(net.kind) == SACRIFICIAL))
     return {"rigidity_lost_eps": lost["eps"], "rigid_peak": rigid,
             "largest_rigid_peak": largest,
             "max_cascade": int(c["size"].max()) if c["size"].size else 0,
@@ -281,8 +279,8 @@ def damage_summary(run, max_rigid_nodes: int = 6000) -> dict:
             "largest_crack_peak": int(cracks[0]) if cracks.size else 0}
 
 
-def sweep_damage(sweep_dir: str, where: dict | None = None, max_rigid_nodes: int = 6000
-                 ) -> tuple[list[dict], dict]:
+def sweep_damage(sweep_dir: str, where: dict | None = None,
+                 max_rigid_nodes: int = MAX_DENSE_NODES) -> tuple[list[dict], dict]:
     """The finished rows of a sweep's table (``sweep_dir/summary.csv``; those whose columns
     take one of the values ``where`` lists, column -> values, if given) with the damage
     columns of their run files (:func:`damage_summary`), ``G_M_pinned`` (a double network's

@@ -75,6 +75,8 @@ SHIFT_AUGMENTED = 1e-20
 #: free ones at 1e-4 and up, except just after the load-bearing path breaks, where soft modes
 #: (singular values down to 1e-6) leave free pairs at 1e-10 and up, with the bound at 8e-11
 FIXED_FLOOR = 1e-12
+#: the most nodes `rigid_clusters` takes by default: its dense QR costs ``O(nodes^3)``
+MAX_DENSE_NODES = 6000
 
 
 def _selected(net: Network, intact, kind):
@@ -83,6 +85,12 @@ def _selected(net: Network, intact, kind):
     if kind is not None:
         sel &= np.asarray(net.kind) == kind
     return sel
+
+
+def nodes_touched(net: Network, intact=None, kind: int | None = SACRIFICIAL) -> int:
+    """How many nodes the bonds of ``kind`` intact in ``intact`` touch: the size of
+    `rigid_clusters`' dense problem (:data:`MAX_DENSE_NODES`)."""
+    return int(np.unique(np.asarray(net.bonds)[_selected(net, intact, kind)]).size)
 
 
 def _bond_vectors(net: Network) -> np.ndarray:
@@ -317,7 +325,7 @@ def _node_pairs(i: np.ndarray, j: np.ndarray):
 
 
 def rigid_clusters(net: Network, intact=None, kind: int | None = SACRIFICIAL,
-                   max_nodes: int = 6000) -> RigidClusters:
+                   max_nodes: int = MAX_DENSE_NODES) -> RigidClusters:
     """The rigid clusters of the bonds of ``kind`` (``None``: all) intact in ``intact``
     (default ``net.intact``), alone, in the zero-strain geometry with the box held fixed
     (see the module docstring for the method).
@@ -357,12 +365,13 @@ def rigid_clusters(net: Network, intact=None, kind: int | None = SACRIFICIAL,
         >>> rigid_clusters(zigzag).sizes.tolist()
         [1, 1, 1, 1]
     """
-    sel = _selected(net, intact, kind)
-    a_sparse, d, nodes = _compatibility(net, sel)
-    if nodes.size > max_nodes:
-        raise ValueError(f"rigid_clusters: the bonds touch {nodes.size} nodes, more than "
+    touched = nodes_touched(net, intact, kind)
+    if touched > max_nodes:
+        raise ValueError(f"rigid_clusters: the bonds touch {touched} nodes, more than "
                          f"max_nodes = {max_nodes} (dense QR, O(nodes^3)); raise max_nodes "
                          f"or pass fewer bonds")
+    sel = _selected(net, intact, kind)
+    a_sparse, d, nodes = _compatibility(net, sel)
     index = np.full(net.n_nodes, -1)
     index[nodes] = np.arange(nodes.size)
     i, j = index[np.asarray(net.bonds)[sel]].T     # local node numbers

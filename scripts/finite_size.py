@@ -36,7 +36,7 @@ FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps")
 COUNTS = ("percolates_sacrificial_peak", "rigid_peak")
 
 
-def with_damage(sweep_dirs: list[str], max_rigid_nodes: int = 6000) -> tuple[list[dict], dict]:
+def with_damage(sweep_dirs: list[str], max_rigid_nodes: int) -> tuple[list[dict], dict]:
     """`damage.sweep_damage` (the rows with their damage columns, ``G_M_pinned``, ``inv_L``,
     and the pre-peak cascade sizes) with ``eps_ratio``: ``eps*_D / eps*_M`` of each double
     network over the single matrix network of the same seed and size."""
@@ -61,6 +61,7 @@ def summary(rows: list[dict], fit_up_to: int | None = None) -> tuple[list[str], 
     lines = ["| network | N_M | seeds | " + " | ".join(COLUMNS) + " | "
              + " | ".join(COUNTS) + " |", "|---" * (3 + len(COLUMNS) + len(COUNTS)) + "|"]
     fits = {}
+    fitted = [r for r in rows if fit_up_to is None or r["n_matrix"] <= fit_up_to]
     for network in ("double", "single-s", "single-m"):
         sizes = sorted({r["n_matrix"] for r in rows if r["network"] == network})
         for n in sizes:
@@ -77,7 +78,6 @@ def summary(rows: list[dict], fit_up_to: int | None = None) -> tuple[list[str], 
             lines.append(f"| {network} | {int(round(math.sqrt(n)))}^2 | {len(sel)} | "
                          + " | ".join(cells) + " |")
         for c in FIT:
-            fitted = [r for r in rows if fit_up_to is None or r["n_matrix"] <= fit_up_to]
             g = analysis.seed_means(fitted, "inv_L", c, network=network)
             if not g or len(g[0]["x"]) < 2:
                 continue
@@ -92,8 +92,9 @@ def main():
     ap.add_argument("sweep_dirs", nargs="+", metavar="sweep_dir")
     ap.add_argument("--fit-up-to", type=int, default=None, metavar="N_M",
                     help="fit only the sizes N_M <= this (default: all)")
-    ap.add_argument("--max-rigid-nodes", type=int, default=6000,
-                    help="largest rigid cluster only below this many nodes (dense QR)")
+    ap.add_argument("--max-rigid-nodes", type=int, default=None,
+                    help="largest rigid cluster only below this many nodes (dense QR; "
+                         "default rigidity.MAX_DENSE_NODES)")
     ap.add_argument("-o", "--out", default="docs/finite_size")
     args = ap.parse_args()
     import jax
@@ -104,8 +105,9 @@ def main():
     import matplotlib.pyplot as plt
 
     from dnet_jax import plot
+    from dnet_jax.rigidity import MAX_DENSE_NODES
 
-    rows, sizes = with_damage(args.sweep_dirs, args.max_rigid_nodes)
+    rows, sizes = with_damage(args.sweep_dirs, args.max_rigid_nodes or MAX_DENSE_NODES)
     lines, fits = summary(rows, args.fit_up_to)
     fit_lines = ["| network | quantity | a (infinite size) | b | at N_M = 320^2 | chi2/dof |",
                  "|---|---|---|---|---|---|"]
