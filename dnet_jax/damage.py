@@ -15,7 +15,7 @@ at failure. This module measures each part of that story from a `run.Run`:
 * :func:`rigidity_lost`: the event after which the intact sacrificial bonds, *alone*, stop
   bearing load (`rigidity.load_bearing`: rigidity percolation by linear response;
   connectivity, what the run summaries report, can hold long after that). Bonds only break,
-  so the answer changes once: a bisection over the events. `rigidity.rigid_clusters` splits
+  so the answer changes once: a bisection over the events. `rigid_clusters.rigid_clusters` splits
   what is left into rigid clusters (:func:`damage_summary` reports the largest at the peak).
 
 Examples:
@@ -30,7 +30,8 @@ from __future__ import annotations
 import numpy as np
 
 from .network import SACRIFICIAL, Network, reference_separations
-from .rigidity import MAX_DENSE_NODES, load_bearing, nodes_touched, rigid_clusters
+from .rigid_clusters import rigid_clusters
+from .rigidity import MAX_DENSE_NODES, load_bearing, nodes_touched
 
 
 def bond_midpoints(net: Network) -> np.ndarray:
@@ -238,7 +239,7 @@ def damage_summary(run, max_rigid_nodes: int = MAX_DENSE_NODES) -> dict:
     sacrificial bond lengths), and ``cracks_peak``, ``largest_crack_peak`` (the broken
     sacrificial bonds at the peak, grouped by shared nodes: :func:`microcracks`), and
     ``largest_rigid_peak`` (the share of the network's sacrificial bonds in the largest rigid
-    cluster of those intact at the peak, `rigidity.rigid_clusters`; NaN without sacrificial
+    cluster of those intact at the peak, `rigid_clusters.rigid_clusters`; NaN without sacrificial
     bonds or a peak, and where those bonds touch more than ``max_rigid_nodes`` nodes: its
     dense QR would take hours, as for the sacrificial network at ``N_M = 320^2``).
 

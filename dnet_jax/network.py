@@ -54,7 +54,6 @@ class Network(eqx.Module):
         >>> import numpy as np
         >>> from dnet_jax import toy
         >>> net = toy.one_bond()    # one bond along y, at rest
-
         >>> net.n_nodes, net.n_bonds, net.positions.shape, np.asarray(net.kind).tolist()
         (2, 1, (2, 2), [0])
         >>> np.asarray(net.with_intact(net.intact & False).active).tolist()   # broken: inactive

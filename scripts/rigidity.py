@@ -5,7 +5,7 @@ bear load along y, and their states of self-stress.
 For every finished run of SWEEP_DIR with sacrificial bonds (of ``--network``): the state
 after the last event at or below each fraction ``--fractions`` of its ``eps*``, at the peak
 (its snapshot), and just before and just after the event at which the sacrificial bonds alone
-stop bearing load (`damage.rigidity_lost`). At each: `rigidity.rigid_clusters` and
+stop bearing load (`damage.rigidity_lost`). At each: `rigid_clusters.rigid_clusters` and
 `rigidity.load_bearing` of the intact sacrificial bonds alone, in the zero-strain geometry
 with the box fixed, and the mean coordination ``z`` of the intact sacrificial bonds. Means and
 standard errors over seeds per (network, N_M), as ``OUT.md``;
@@ -51,7 +51,8 @@ def rigidity_columns(run, eps_star: float, fractions) -> dict:
     """The rigidity of the intact sacrificial bonds at each of :func:`states`."""
     from dnet_jax.damage import intact_after
     from dnet_jax.network import SACRIFICIAL
-    from dnet_jax.rigidity import load_bearing, rigid_clusters
+    from dnet_jax.rigid_clusters import rigid_clusters
+    from dnet_jax.rigidity import load_bearing
 
     net = run.network
     n_s = int(np.sum(np.asarray(net.kind) == SACRIFICIAL))

@@ -11,7 +11,8 @@ from dnet_jax.analysis import percolates
 from dnet_jax.energy import stress_yy
 from dnet_jax.network import SACRIFICIAL, make_network, reference_separations
 from dnet_jax.relax import FireSettings, relax_jit
-from dnet_jax.rigidity import load_bearing, rigid_clusters
+from dnet_jax.rigid_clusters import rigid_clusters
+from dnet_jax.rigidity import load_bearing
 
 
 def test_load_bearing_is_the_uniaxial_modulus_of_a_relaxed_stretch(sacrificial_net):
@@ -147,11 +148,11 @@ def _dense_modulus(net, intact):
     `load_bearing` states it, and its relaxed energy over the affine one."""
     from dnet_jax import rigidity
 
-    sel = rigidity._selected(net, intact, SACRIFICIAL)
+    sel = rigidity.selected_bonds(net, intact, SACRIFICIAL)
     k = np.asarray(net.mu)[sel] / np.asarray(net.l0)[sel]
-    a, d, used = rigidity._compatibility(net, sel, np.sqrt(k))
+    a, d, used = rigidity.compatibility_matrix(net, sel, np.sqrt(k))
     b = np.sqrt(k) * d[:, 1] ** 2 / np.linalg.norm(d, axis=1)
-    dense = rigidity._dense_columns(a, used)
+    dense = rigidity.dense_columns(a, used)
     e = b - dense @ np.linalg.lstsq(dense, b, rcond=None)[0]
     return np.sum(e**2) / abs(np.linalg.det(np.asarray(net.box))), np.sum(e**2) / np.sum(b**2)
 
