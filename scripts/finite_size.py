@@ -18,7 +18,13 @@ panels) and ``OUT_cascades.png`` (the distribution of cascade sizes before the p
 Several sweep directories are read as one table (larger sizes run apart, say). ``--fit-up-to
 N`` fits only the sizes ``N_M <= N``, so larger ones test the extrapolation out of sample.
 The largest rigid cluster at the peak is left out (NaN) where the sacrificial bonds touch
-more than ``--max-rigid-nodes`` nodes (the dense QR's hours at 320^2).
+more than ``--max-rigid-nodes`` nodes (the dense QR's hours at 320^2). ``--rows OLD.json``
+adds the rows of an earlier ``OUT.json`` whose run files are gone (every column is in the
+row); a point read again from a sweep directory replaces its old row, and the cascade
+figure, which needs the run files, is drawn from the sweep directories alone:
+
+    python scripts/finite_size.py out/fs160 --rows docs/finite_size.json --fit-up-to 16384 \
+        -o docs/finite_size
 """
 
 from __future__ import annotations
@@ -53,6 +59,16 @@ def with_damage(sweep_dirs: list[str], max_rigid_nodes: int) -> tuple[list[dict]
         m = matrix.get((r["n_matrix"], r["seed"]))
         r["eps_ratio"] = (r["eps_star"] / m if r["network"] == "double" and m else None)
     return out, sizes
+
+
+def merged(old_json: str, rows: list[dict]) -> list[dict]:
+    """The rows of ``old_json`` (an earlier ``OUT.json``) that ``rows`` does not hold again
+    (same network, size and seed), then ``rows``."""
+    with open(old_json) as fh:
+        old = json.load(fh)["rows"]
+    key = lambda r: (r["network"], r["n_matrix"], r["seed"])  # noqa: E731
+    new = {key(r) for r in rows}
+    return [r for r in old if key(r) not in new] + rows
 
 
 def summary(rows: list[dict], fit_up_to: int | None = None) -> tuple[list[str], dict]:
@@ -95,6 +111,8 @@ def main():
     ap.add_argument("--max-rigid-nodes", type=int, default=None,
                     help="largest rigid cluster only below this many nodes (dense QR; "
                          "default rigidity.MAX_DENSE_NODES)")
+    ap.add_argument("--rows", default=None, metavar="OLD.json",
+                    help="add the rows of an earlier OUT.json (their run files need not exist)")
     ap.add_argument("-o", "--out", default="docs/finite_size")
     args = ap.parse_args()
     import jax
@@ -108,6 +126,8 @@ def main():
     from dnet_jax.rigidity import MAX_DENSE_NODES
 
     rows, sizes = with_damage(args.sweep_dirs, args.max_rigid_nodes or MAX_DENSE_NODES)
+    if args.rows:
+        rows = merged(args.rows, rows)
     lines, fits = summary(rows, args.fit_up_to)
     fit_lines = ["| network | quantity | a (infinite size) | b | at N_M = 320^2 | chi2/dof |",
                  "|---|---|---|---|---|---|"]
@@ -128,6 +148,9 @@ def main():
         plot.finite_size(rows, c, fits.get(("double", c)), ax=ax)
     fig.tight_layout()
     fig.savefig(args.out + ".png", dpi=110)
+    if args.rows:                   # the old rows' cascade sizes are in their run files only
+        print("\n".join(lines + [""] + fit_lines))
+        return
     fig, ax = plt.subplots(figsize=(6, 5))
     plot.cascade_ccdf({f"{net} {int(round(math.sqrt(n)))}^2": v
                        for (net, n), v in sorted(sizes.items()) if net != "single-m"}, ax=ax)
