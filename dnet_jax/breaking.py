@@ -123,10 +123,13 @@ def _unrelaxed(positions) -> RelaxResult:
 
 
 def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int, break_ratio,
-             warm, unfinished, breaking):
+             warm, unfinished, breaking, fallback: Minimiser | None = None,
+             factor_limit: int = 0):
     """The loop both relaxing rules share: relax, then while ``unfinished(net, positions)``
     break bonds (``breaking(net, positions) -> (broken bonds (b,), their ratios (b,))``) and
-    relax again.
+    relax again. With a ``fallback`` minimiser and ``factor_limit > 0``, the relaxations after
+    the cascade's first ``factor_limit`` factorisations run on ``fallback`` (FIRE, which passes
+    the Newton ``warm`` through untouched): each factor is held until the jitted call returns.
 
     The first relaxation (of the given state, as it is) runs as the loop's first pass, so that
     the minimiser appears once in the compiled program: a Newton relaxation is a large
@@ -147,7 +150,12 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
         n = n.with_intact(n.intact & ~over)
         broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
-        r, warm = settings.relax_warm(n, box, r.positions, warm)
+        if fallback is None or factor_limit <= 0:
+            r, warm = settings.relax_warm(n, box, r.positions, warm)
+        else:
+            r, warm = jax.lax.cond(work[1] < factor_limit,
+                                   lambda: settings.relax_warm(n, box, r.positions, warm),
+                                   lambda: fallback.relax_warm(n, box, r.positions, warm))
         return (n, r, broken, k + (~fresh).astype(jnp.int32), steps + r.steps,
                 (ok | fresh) & r.converged, jnp.where(over, ratio, ratios), warm,
                 work + work_counts(r), jnp.zeros((), bool))
@@ -162,14 +170,16 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
 
 
 def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
-                        max_rounds: int = 1_000_000, break_ratio=None, warm=None
+                        max_rounds: int = 1_000_000, break_ratio=None, warm=None,
+                        fallback: Minimiser | None = None, factor_limit: int = 0
                         ) -> CascadeResult:
     """Break the most strained over-threshold bond and relax, until none is over threshold.
 
     ``positions`` should be a relaxed state in ``box`` (it is relaxed first); ``settings`` is
     any minimiser (`relax.FireSettings`, `newton.NewtonSettings`); ``warm`` what it starts from
     (its ``prepare``; made here when ``None``); ``break_ratio`` (``(b,)``, NaN for unbroken
-    bonds) is carried over from earlier cascades. Jit-compatible and vmappable.
+    bonds) is carried over from earlier cascades; after ``factor_limit`` factorisations (if
+    above 0) the relaxations run on ``fallback`` instead. Jit-compatible and vmappable.
 
     Examples:
         >>> import numpy as np
@@ -194,7 +204,7 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
         return one, jnp.full(n.l0.shape, ratio)
 
     return _cascade(net, positions, box, settings, max_rounds, break_ratio, warm, unfinished,
-                    breaking)
+                    breaking, fallback, factor_limit)
 
 
 def work_counts(r: RelaxResult):
@@ -211,7 +221,8 @@ def work_counts(r: RelaxResult):
 
 
 def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
-                max_rounds: int = 1_000_000, break_ratio=None, warm=None) -> CascadeResult:
+                max_rounds: int = 1_000_000, break_ratio=None, warm=None,
+                fallback: Minimiser | None = None, factor_limit: int = 0) -> CascadeResult:
     """The faster ``all`` rule: break every over-threshold bond at once, relax, repeat.
 
     Fewer relaxations than the quasistatic rule, at the price of breaking bonds that the
@@ -238,7 +249,7 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
         return ratio > 1.0, ratio
 
     return _cascade(net, positions, box, settings, max_rounds, break_ratio, warm, unfinished,
-                    breaking)
+                    breaking, fallback, factor_limit)
 
 
 # the overdamped rule (it builds on this module, so it comes last)

@@ -205,3 +205,25 @@ def test_refused_overdamped_handoff_integrates_on_as_without_it():
     np.testing.assert_array_equal(refused.relax.positions, full.relax.positions)
     np.testing.assert_array_equal(refused.network.intact, full.network.intact)
     assert int(refused.fire_steps) > int(full.fire_steps)  # the refused relaxation's steps
+
+
+def test_newton_cascade_goes_on_by_fire_past_its_factor_limit(double_net):
+    """``factor_limit``: once a Newton cascade has made that many factorisations its later
+    relaxations run on FIRE (each factor is held to the end of the jitted call: this bounds an
+    event's memory). The cascade breaks the same bonds and ends in the same equilibrium (to the
+    force tolerance: both relax to rms force 1e-9, positions agree to about 1e-8), with fewer
+    factorisations and FIRE's many steps."""
+    from dnet_jax.newton import NewtonSettings
+
+    newton = NewtonSettings(force_tol=1e-9)
+    box = energy.strained_box(double_net.box, 0.55)   # a cascade of 9 breaks
+    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    run = jax.jit(lambda n, s, b, limit: breaking.quasistatic_cascade(
+        n, s, b, newton, fallback=SETTINGS, factor_limit=limit), static_argnums=3)
+    free, capped = run(double_net, r0.positions, box, 0), run(double_net, r0.positions, box, 1)
+    assert int(free.rounds) >= 5 and bool(free.completed) and bool(capped.completed)
+    assert bool(jnp.all(free.network.intact == capped.network.intact))
+    d = np.asarray(free.relax.positions - capped.relax.positions)
+    assert np.abs(d - np.round(d)).max() < 1e-6
+    assert int(capped.factorizations) < int(free.factorizations)
+    assert int(capped.fire_steps) > int(free.fire_steps) + 50

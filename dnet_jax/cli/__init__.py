@@ -83,6 +83,9 @@ def _protocol_options(st):
     st.add_argument("--cascade-minimiser", choices=["same", "fire"], default=None,
                     help="relaxation engine of the cascades (default same; fire: Newton "
                          "steps and locates, FIRE relaxes the cascades)")
+    st.add_argument("--cascade-factor-limit", type=int, default=None, metavar="N",
+                    help="Newton: the most factorisations one cascade makes before FIRE "
+                         "relaxes the rest of it, bounding its memory (default 64; 0: none)")
     st.add_argument("--locate", choices=["multiple", "every"], default=None,
                     help="which crossings are located to --root-tol (strict: multiple, the "
                          "paper's wording; every: each first crossing, as the authors' code)")

@@ -20,8 +20,9 @@ recorded equilibrium:
    default is the paper's quasistatic rule).
 4. The new equilibrium is recorded in an `Event`.
 
-The state and the record are `scenes.state`'s; the host loops that call :func:`advance_host`
-event after event are `scenes.stretch`'s. The mask changes between minimisations; no shape
+The state and the record are `scenes.state`'s; `scenes.stretch` holds what runs on the host:
+`advance_host` (one event with the Newton engine's safeguard) and the loops that call it
+event after event. The mask changes between minimisations; no shape
 changes and nothing recompiles.
 """
 
@@ -37,7 +38,7 @@ from jaxtyping import Array
 from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES, _unrelaxed, load_ratio, work_counts
 from ..energy import stress, strained_box
 from ..network import MATRIX, SACRIFICIAL
-from .protocol import DENSE_STRAIN, FACTORS, StretchProtocol
+from .protocol import DENSE_STRAIN, StretchProtocol
 from .state import Event, StretchState
 
 
@@ -304,8 +305,13 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
                                  OVERDAMPED_SCHEMES[protocol.overdamped_scheme]).astype(dtype))
              if protocol.cascade == "overdamped" else {})
     # The cascade's relaxations by the protocol's minimiser, or by FIRE (``cascade_minimiser``;
-    # FIRE passes the Newton factor through untouched).
+    # FIRE passes the Newton factor through untouched). A Newton cascade that has made
+    # ``cascade_factor_limit`` factorisations goes on by FIRE: every factor is held to the end
+    # of this jitted event (``StretchProtocol.cascade_factor_limit``).
     cascade_relaxer = protocol.fire if protocol.cascade_minimiser == "fire" else relaxer
+    if (protocol.minimiser == "newton" and protocol.cascade_minimiser == "same"
+            and protocol.cascade != "overdamped"):
+        extra = dict(fallback=protocol.fire, factor_limit=protocol.cascade_factor_limit)
     c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, cascade_relaxer,
                                         break_ratio=state.break_ratio, warm=warm, **extra)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
@@ -337,62 +343,5 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     return new_state, event, c.warm
 
 
-def _not_positive_definite(err: Exception) -> bool:
-    return "not positive definite" in str(err)
-
-
-def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False,
-                 warm=None, carry: bool = False):
-    """:func:`advance_jit` (or :data:`advance_batch`) with the Newton minimiser's one host-side
-    safeguard: CHOLMOD rejects a tangent that is not positive definite by raising, which no
-    jitted code can catch, so an event at which a factor is refused is recomputed from the same
-    state with the next safer ``factor`` (``"exact"`` -> ``"equilibrium"`` -> ``"tensile"``,
-    the last positive definite by construction), from a new factor, and flagged
-    ``psd_retry``.
-
-    With ``carry`` (single runs) the event starts from ``warm`` (:func:`advance_warm`) and
-    ``(new_state, event, warm)`` is returned. CHOLMOD's factors are freed when memory calls
-    for it (`factor.release_factors`), which invalidates every factor: only where no ``warm``
-    is carried in.
-
-    Examples:
-        >>> import numpy as np
-        >>> from dnet_jax import toy
-        >>> ring = toy.ring()      # a ring of 3 along y, one weak
-
-        >>> from dnet_jax.scenes import StretchProtocol, initial_state
-        >>> state, event = advance_host(initial_state(ring), StretchProtocol(d_eps=0.05,
-        ...                                                                   max_strain=0.5))[:2]
-        >>> round(float(event.eps), 12), bool(event.psd_retry)
-        (0.05, False)
-    """
-    if batched:
-        step = lambda st, p, w: (*advance_batch(st, p), None)
-    else:
-        step = advance_warm_jit
-    out = lambda new, ev, w: (new, ev, w) if carry else (new, ev)
-    if protocol.minimiser != "newton":
-        return out(*step(state, protocol, None))
-    from ..factor import release_factors, use_cholmod
-
-    use_cholmod(protocol.cholmod, n_nodes=state.positions.shape[-2])
-    if warm is None:
-        release_factors()
-    order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
-    for k, factor in enumerate(order):
-        start = warm if k == 0 and warm is not None else _no_factor(state, protocol)
-        try:  # the FFI's error surfaces when the result is materialised: block inside the try
-            new, ev, w = jax.block_until_ready(step(state, protocol.replace(factor=factor),
-                                                    start))
-        except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
-            if factor == order[-1] or not _not_positive_definite(err):
-                raise
-            continue
-        if k:
-            ev = eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
-        return out(new, ev, w)
-
-
 advance_jit = jax.jit(advance)
 advance_warm_jit = jax.jit(advance_warm)
-advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))

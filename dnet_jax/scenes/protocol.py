@@ -93,6 +93,14 @@ class StretchProtocol(eqx.Module):
         cascade_minimiser: ``"same"`` (the cascades relax with ``minimiser``) or ``"fire"``
             (Newton steps and locates, FIRE relaxes the cascades: a hybrid for large
             cascades, where each break moves the geometry and Newton refactorises often).
+        cascade_factor_limit: Newton only: the most CHOLMOD factorisations one cascade may
+            make; its later relaxations run on FIRE (0: no limit). sparsax holds every factor
+            of a jitted event until the event returns (`factor.release_factors`), so this
+            bounds an event's memory: about 7 MB a factor at N_M = 64^2 and 28 MB at 128^2,
+            where a double network's failure cascade with no limit took the process past
+            23 GB (docs/engine.md). Ordinary events make 2 to 43 factorisations in all at
+            128^2; the default 64 leaves them alone. Not applied in vmapped batches (where
+            both branches of the switch would run).
         locate: ``"multiple"`` (the paper's wording: a single bond over threshold breaks at the
             grid strain where it was found, so its break strain carries an error of up to
             ``d_eps``; only several bonds over are resolved to ``root_tol``) or ``"every"``
@@ -132,7 +140,7 @@ class StretchProtocol(eqx.Module):
     # fields added after protocols were first saved, left out of the saved protocol at these
     # values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid
     quiet_defaults = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"),
-                      ("overdamped_atol", 0.0))
+                      ("overdamped_atol", 0.0), ("cascade_factor_limit", 64))
 
     d_eps: float = 1e-3
     force_tol: float = eqx.field(static=True, default=1e-6)
@@ -153,6 +161,7 @@ class StretchProtocol(eqx.Module):
     max_skip: int = eqx.field(static=True, default=1)
     minimiser: str = eqx.field(static=True, default="fire")
     cascade_minimiser: str = eqx.field(static=True, default="same")
+    cascade_factor_limit: int = eqx.field(static=True, default=64)
     locate: str = eqx.field(static=True, default="multiple")
     factor: str = eqx.field(static=True, default="exact")
     cholmod: str = eqx.field(static=True, default="by_size")
@@ -204,6 +213,9 @@ class StretchProtocol(eqx.Module):
              f"max_skip must be an integer >= 1, got {self.max_skip}"),
             (isinstance(self.low_rank, int) and self.low_rank >= 0,
              f"low_rank must be an integer >= 0, got {self.low_rank}"),
+            (isinstance(self.cascade_factor_limit, int) and self.cascade_factor_limit >= 0,
+             f"cascade_factor_limit must be an integer >= 0 (0: no limit), "
+             f"got {self.cascade_factor_limit}"),
             (isinstance(self.renew_cg, int) and self.renew_cg >= 0,
              f"renew_cg must be an integer >= 0, got {self.renew_cg}"),
             (0 <= self.forcing < 1, f"forcing must lie in [0, 1), got {self.forcing}"),

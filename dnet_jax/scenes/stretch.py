@@ -27,11 +27,75 @@ import jax
 import jax.numpy as jnp
 
 from ..network import Network
-from .advance import (advance, advance_batch, advance_host, advance_jit,  # noqa: F401
-                      advance_warm, advance_warm_jit)
+from .advance import _no_factor, advance, advance_jit, advance_warm, advance_warm_jit  # noqa: F401
 from .protocol import (DENSE_STRAIN, FACTORS, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
                        StretchProtocol, check_precision, preset, should_stop)
 from .state import Event, StretchState, initial_state  # noqa: F401
+
+
+_advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))
+
+
+def advance_batch(state: StretchState, protocol: StretchProtocol):
+    """:func:`advance` of every member of a batch (leading axis of ``state``), jitted, with no
+    ``cascade_factor_limit``: under ``vmap`` the switch to FIRE would run both branches."""
+    return _advance_batch(state, protocol.replace(cascade_factor_limit=0))
+
+
+def _not_positive_definite(err: Exception) -> bool:
+    return "not positive definite" in str(err)
+
+
+def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False,
+                 warm=None, carry: bool = False):
+    """:func:`advance_jit` (or :data:`advance_batch`) with the Newton minimiser's one host-side
+    safeguard: CHOLMOD rejects a tangent that is not positive definite by raising, which no
+    jitted code can catch, so an event at which a factor is refused is recomputed from the same
+    state with the next safer ``factor`` (``"exact"`` -> ``"equilibrium"`` -> ``"tensile"``,
+    the last positive definite by construction), from a new factor, and flagged
+    ``psd_retry``.
+
+    With ``carry`` (single runs) the event starts from ``warm`` (:func:`advance_warm`) and
+    ``(new_state, event, warm)`` is returned. CHOLMOD's factors are freed when memory calls
+    for it (`factor.release_factors`), which invalidates every factor: only where no ``warm``
+    is carried in.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol, initial_state
+        >>> state, event = advance_host(initial_state(ring), StretchProtocol(d_eps=0.05,
+        ...                                                                   max_strain=0.5))[:2]
+        >>> round(float(event.eps), 12), bool(event.psd_retry)
+        (0.05, False)
+    """
+    if batched:
+        step = lambda st, p, w: (*advance_batch(st, p), None)
+    else:
+        step = advance_warm_jit
+    out = lambda new, ev, w: (new, ev, w) if carry else (new, ev)
+    if protocol.minimiser != "newton":
+        return out(*step(state, protocol, None))
+    from ..factor import release_factors, use_cholmod
+
+    use_cholmod(protocol.cholmod, n_nodes=state.positions.shape[-2])
+    if warm is None:
+        release_factors()
+    order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
+    for k, factor in enumerate(order):
+        start = warm if k == 0 and warm is not None else _no_factor(state, protocol)
+        try:  # the FFI's error surfaces when the result is materialised: block inside the try
+            new, ev, w = jax.block_until_ready(step(state, protocol.replace(factor=factor),
+                                                    start))
+        except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
+            if factor == order[-1] or not _not_positive_definite(err):
+                raise
+            continue
+        if k:
+            ev = eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
+        return out(new, ev, w)
 
 
 RENEW_EVERY = 20
