@@ -148,15 +148,13 @@ def main():
         plot.finite_size(rows, c, fits.get(("double", c)), ax=ax)
     fig.tight_layout()
     fig.savefig(args.out + ".png", dpi=110)
-    if args.rows:                   # the old rows' cascade sizes are in their run files only
-        print("\n".join(lines + [""] + fit_lines))
-        return
-    fig, ax = plt.subplots(figsize=(6, 5))
-    plot.cascade_ccdf({f"{net} {int(round(math.sqrt(n)))}^2": v
-                       for (net, n), v in sorted(sizes.items()) if net != "single-m"}, ax=ax)
-    ax.set_title("bonds broken per event before the peak (pooled over seeds)")
-    fig.tight_layout()
-    fig.savefig(args.out + "_cascades.png", dpi=110)
+    if not args.rows:               # the old rows' cascade sizes are in their run files only
+        fig, ax = plt.subplots(figsize=(6, 5))
+        plot.cascade_ccdf({f"{net} {int(round(math.sqrt(n)))}^2": v
+                           for (net, n), v in sorted(sizes.items()) if net != "single-m"}, ax=ax)
+        ax.set_title("bonds broken per event before the peak (pooled over seeds)")
+        fig.tight_layout()
+        fig.savefig(args.out + "_cascades.png", dpi=110)
     print("\n".join(lines + [""] + fit_lines))
 
 
