@@ -66,7 +66,7 @@ def removal_response(net: Network, positions, box, bond,
 
         >>> import jax, numpy as np
         >>> from dnet_jax import toy
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
         >>> box = strained_box(ring.box, 0.1)       # the affine state is an equilibrium
 

@@ -36,7 +36,7 @@ def load_ratio(net: Network, positions, box) -> Float[Array, " b"]:
         >>> from dnet_jax import toy
         >>> net = toy.one_bond()    # one bond along y, at rest
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> box = strained_box(net.box, 0.6)
         >>> np.asarray(load_ratio(net, net.positions, box)).round(12).tolist()
         [1.2]
@@ -55,7 +55,7 @@ def over_threshold(net: Network, positions, box) -> Bool[Array, " b"]:
         >>> from dnet_jax import toy
         >>> net = toy.one_bond()    # one bond along y, at rest
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> [np.asarray(over_threshold(net, net.positions, strained_box(net.box, e))).tolist()
         ...  for e in (0.4, 0.6)]                      # threshold lam = 0.5
         [[False], [True]]
@@ -72,7 +72,7 @@ def most_strained(net: Network, positions, box):
         >>> from dnet_jax import toy
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> i, over, ratio = most_strained(ring, ring.positions, strained_box(ring.box, 0.3))
         >>> int(i), bool(over), round(float(ratio), 12)     # the weak bond: 0.3 / 0.2
         (1, True, 1.5)
@@ -186,7 +186,7 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
         >>> from dnet_jax import toy
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> from dnet_jax.relax import FireSettings
         >>> c = quasistatic_cascade(ring, ring.positions, strained_box(ring.box, 0.3),
         ...                         FireSettings(force_tol=1e-10))
@@ -234,7 +234,7 @@ def all_cascade(net: Network, positions, box, settings: Minimiser = FireSettings
         >>> from dnet_jax import toy
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> from dnet_jax.relax import FireSettings
         >>> c = all_cascade(ring, ring.positions, strained_box(ring.box, 0.6),
         ...                 FireSettings(force_tol=1e-10))   # every bond over: all break at once

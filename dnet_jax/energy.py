@@ -9,7 +9,7 @@ by the network's reference state (:func:`image_shifts`), so a constant-area unia
 
     L_y = L_y0 (1 + eps),  L_x = L_x0 / (1 + eps)
 
-is a change of box only (:func:`strained_box`). A broken bond has ``epsilon = 0``: it
+is a change of box only (`dnet_jax.loading.strained_box`). A broken bond has ``epsilon = 0``: it
 contributes exactly zero energy, force and stress, and no array changes shape.
 
 The minimisers' hot loops take their forces from :func:`spring_forces`, the same gradient
@@ -36,21 +36,8 @@ from ._jax_md import space
 from ._jax_md import util as jmd_util
 from jaxtyping import Array, Float
 
+from .loading import strained_box  # noqa: F401 (the examples' box; loadings own it)
 from .network import MATRIX, SACRIFICIAL, Network, reference_separations
-
-
-def strained_box(box0: Float[Array, "2 2"], eps) -> Float[Array, "2 2"]:
-    """Box after a constant-area uniaxial stretch ``eps`` along y (affine map of box0):
-    ``diag(1 / (1 + eps), 1 + eps) @ box0``.
-
-    Examples:
-        >>> import numpy as np
-        >>> np.asarray(strained_box(2.0 * np.eye(2), 0.25)).round(3).tolist()
-        [[1.6, 0.0], [0.0, 2.5]]
-    """
-    one = jnp.ones_like(eps)
-    stretch = jnp.diag(jnp.stack([one / (1.0 + eps), one * (1.0 + eps)]))
-    return stretch @ box0
 
 
 def spring_constants(net: Network) -> Float[Array, " b"]:

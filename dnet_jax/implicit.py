@@ -88,7 +88,8 @@ def equilibrium(net: Network, box, positions=None,
 
         >>> import jax, numpy as np
         >>> from dnet_jax import toy
-        >>> from dnet_jax.energy import bond_lengths, strained_box
+        >>> from dnet_jax.energy import bond_lengths
+        >>> from dnet_jax.loading import strained_box
         >>> chain = toy.ring(weak=5.0).with_params(mu=np.array([1.0, 2.0, 2.0]))
         >>> box = strained_box(chain.box, 0.1)
 

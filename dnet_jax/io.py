@@ -21,6 +21,7 @@ import json
 import os
 import tempfile
 
+import equinox as eqx
 import h5py
 import jax
 import jax.numpy as jnp
@@ -112,8 +113,11 @@ def spec_dict(spec) -> dict:
     if isinstance(spec, dict):
         return dict(spec)
     quiet = dict(getattr(type(spec), "quiet_defaults", ()))
-    return {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)
-            if not (f.name in quiet and getattr(spec, f.name) == quiet[f.name])}
+    out = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)
+           if not (f.name in quiet and getattr(spec, f.name) == quiet[f.name])}
+    # settings objects among the fields (a protocol's loading) are saved by their names
+    return {k: v.name if isinstance(v, eqx.Module) and hasattr(v, "name") else v
+            for k, v in out.items()}
 
 
 def write_network_group(group: h5py.Group, net: Network, spec=None, report=None):

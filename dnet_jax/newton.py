@@ -46,6 +46,11 @@ from .network import Network
 from .relax import FireSettings, RelaxResult, force_norms, relax as fire_relax, relax_result
 
 
+TANGENT_RTOL = 1e-5
+"""Relative residual of the solve for an event's strain tangent ``ds/deps``: a warm start and a
+crossing prediction, not a result, so a loose solve does."""
+
+
 class NewtonSettings(eqx.Module):
     """Settings of the Newton relaxer (static: a change recompiles, a new network does not).
 
@@ -155,6 +160,56 @@ class NewtonSettings(eqx.Module):
         computation); returns ``(RelaxResult, warm)``."""
         return relax_warm(net, box, positions, warm, self)
 
+    holds_factors = True
+    """Whether its warm starts hold sparse factors that live to the end of a jitted call (the
+    cascades bound how many: `StretchProtocol.cascade_factor_limit`)."""
+
+    exact_tangent = True
+    """The event kernel's warm starts and crossing predictions follow the exact strain
+    tangent ``ds/deps`` that :meth:`event_start` solves for."""
+
+    def no_warm(self, net: Network, positions):
+        """The warm start of an event that factorises afresh: `factor.empty` (a factor's
+        shapes, so that the event compiles once)."""
+        return fct.empty(net, positions, self.low_rank)
+
+    def event_start(self, net: Network, positions, box, affine_force, velocity, warm):
+        """``(warm, ds/deps, solves, factorisations)`` at the start of an event.
+
+        Without a factor in ``warm`` (``warm.valid`` False), or with ``renew_cg = 0``, the
+        tangent at the equilibrium ``positions`` is factorised (:meth:`prepare`). A factor
+        carried over from the last event (with the Woodbury columns of the bonds broken since)
+        is kept if it is of the same tangent as ``prepare``'s (not a tensile refactorisation
+        from inside a relaxation, which preconditions 2 to 3 times worse) and solves for
+        ``ds/deps`` in at most ``renew_cg`` CG iterations, and replaced otherwise. ``ds/deps``
+        (fractional, ``(n, 2)``) is the exact non-affine velocity, the solve of ``K u =
+        affine_force()`` (the force per unit control parameter of an affine step, ``(n, 2)``);
+        zero where that solve fails (an unstable state has no linear response). ``velocity``
+        (the last step's) is not used.
+        """
+        one = jnp.ones((), jnp.int32)
+        inv_box_t = jnp.linalg.inv(box).T
+
+        def tangent(w):
+            u, k, ok = solve(net, positions, box, affine_force(), w, self, rtol=TANGENT_RTOL)
+            return jnp.where(ok, u @ inv_box_t, 0.0), k, ok
+
+        def fresh(_):
+            w = self.prepare(net, positions, box)
+            v, k, _ = tangent(w)
+            return w, v, k, one
+
+        def carried(w):
+            w, extra, overflow = fct.remove_broken(w, net, box)
+            v, k, ok = tangent(w)
+            renew = overflow | ~ok | (k > self.renew_cg) | (w.compression != self.compression)
+            w, v, k2, f = jax.lax.cond(renew, fresh, lambda _: (w, v, 0 * k, 0 * one), None)
+            return w, v, extra + k + k2, f
+
+        if self.renew_cg == 0:  # no carried factor: one compiled path
+            return fresh(None)
+        return jax.lax.cond(warm.valid, carried, fresh, warm)
+
 
 def _projector(net: Network):
     """``u -> u`` with zeros on padding nodes and no net translation (a zero mode of every
@@ -192,7 +247,8 @@ def relax(net: Network, box, positions=None, settings: NewtonSettings = NewtonSe
     Examples:
         >>> import jax, numpy as np
         >>> jax.config.update("jax_enable_x64", True)
-        >>> from dnet_jax.energy import bond_strains, strained_box
+        >>> from dnet_jax.energy import bond_strains
+        >>> from dnet_jax.loading import strained_box
         >>> from dnet_jax.network import make_network
         >>> pos = np.array([[0.5, 0.125], [0.5, 0.3], [0.5, 0.625], [0.5, 0.875]])
         >>> net = make_network(pos, 4 * np.eye(2), [[0, 1], [1, 2], [2, 3], [3, 0]],
@@ -220,7 +276,8 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
 
         >>> import jax, numpy as np
         >>> from dnet_jax import toy
-        >>> from dnet_jax.energy import bond_strains, strained_box
+        >>> from dnet_jax.energy import bond_strains
+        >>> from dnet_jax.loading import strained_box
         >>> ring = toy.ring()       # a ring of 3 along y, one weak
         >>> kick = ring.positions + np.array([[0.0, 0.01], [0.0, 0.0], [0.0, 0.0]])
 

@@ -69,7 +69,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
 
         >>> import numpy as np
         >>> from dnet_jax import toy
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> from dnet_jax.relax import FireSettings
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 

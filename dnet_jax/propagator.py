@@ -115,7 +115,7 @@ def origin_candidates(net: Network, positions, box, max_angle: float = 20.0) -> 
         >>> from dnet_jax import toy
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> origin_candidates(ring, ring.positions, strained_box(ring.box, 0.01)).tolist()
         [0, 1, 2]
         >>> origin_candidates(ring, ring.positions, ring.box).tolist()     # no tension: none
@@ -226,7 +226,7 @@ def square_indices(net: Network, positions, box, origins, half_width: int):
         >>> from dnet_jax import toy
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> ix, iy = square_indices(ring, ring.positions, ring.box, np.array([0]), half_width=2)
         >>> ix.tolist(), iy.tolist()      # the origin's square (2, 2); the others one up, one down
         ([[2, 2, 2]], [[2, 3, 1]])

@@ -118,6 +118,22 @@ class FireSettings(eqx.Module):
         """Relax, carrying ``warm`` along (unused by FIRE); returns ``(RelaxResult, warm)``."""
         return relax(net, box, positions, self), warm
 
+    holds_factors = False
+    """Whether its warm starts hold sparse factors that live to the end of a jitted call (the
+    cascades bound how many: `StretchProtocol.cascade_factor_limit`)."""
+
+    exact_tangent = False
+    """FIRE has no strain tangent: the event kernel extrapolates the last step's velocity."""
+
+    def no_warm(self, net: Network, positions):
+        """The warm start of an event that starts afresh (nothing for FIRE)."""
+        return None
+
+    def event_start(self, net: Network, positions, box, affine_force, velocity, warm):
+        """``(warm, ds/deps, solves, factorisations)`` at the start of an event: FIRE keeps the
+        last step's non-affine ``velocity`` and does no linear algebra."""
+        return self.prepare(net, positions, box), velocity, 0, 0
+
 
 class Minimiser(Protocol):
     """The minimiser interface (module docstring): `FireSettings`, `newton.NewtonSettings`.
@@ -300,7 +316,8 @@ def relax(net: Network, box, positions=None,
         to the uniform state: ``Sigma_yy = 3 T l / A = 3 (0.1) (1.1) / 9``.
 
         >>> import numpy as np
-        >>> from dnet_jax.energy import strained_box, stress_yy
+        >>> from dnet_jax.energy import stress_yy
+        >>> from dnet_jax.loading import strained_box
         >>> from dnet_jax.network import make_network
         >>> ring = make_network([[0.5, 1 / 6], [0.5, 0.5], [0.5, 5 / 6]], 3.0 * np.eye(2),
         ...                     [[0, 1], [1, 2], [2, 0]], l0=1.0, mu=1.0, lam=0.5, kind=0)

@@ -31,7 +31,8 @@ from jaxtyping import Array, Float
 
 from .cg import (PRECONDITIONERS, CGSettings, LinearSolve, block_jacobi,  # noqa: F401
                  cg_solve, hvp_fn, preconditioner)
-from .energy import strained_box, stress_yy, total_energy
+from .energy import stress_yy, total_energy
+from .loading import UNIAXIAL, Loading, strained_box
 from .network import MATRIX, SACRIFICIAL, Network
 
 
@@ -56,16 +57,16 @@ class Moduli(eqx.Module):
     solve: LinearSolve
 
 
-def _positions(net: Network, s_star, eps0, u, d):
+def _positions(net: Network, s_star, eps0, u, d, loading: Loading = UNIAXIAL):
     # jax-md convention (see energy.real_forces): a tangent of the fractional positions is a
     # real displacement, so ``s_star + u`` has the right derivatives at u = 0, the only point
     # where this map is differentiated.
-    return s_star + u, strained_box(net.box, eps0 + d)
+    return s_star + u, loading.box(net.box, eps0 + d)
 
 
-def _energy_of(net: Network, s_star, eps0):
+def _energy_of(net: Network, s_star, eps0, loading: Loading = UNIAXIAL):
     def f(u, d):
-        s, box = _positions(net, s_star, eps0, u, d)
+        s, box = _positions(net, s_star, eps0, u, d, loading)
         return total_energy(net, s, box)
 
     return f
@@ -89,7 +90,8 @@ def newton_refine(net: Network, positions, box, steps: int = 3,
     Examples:
         >>> import jax, numpy as np
         >>> from dnet_jax import toy
-        >>> from dnet_jax.energy import bond_strains, strained_box
+        >>> from dnet_jax.energy import bond_strains
+        >>> from dnet_jax.loading import strained_box
         >>> ring = toy.ring()       # a ring of 3 along y, one weak
         >>> box = strained_box(ring.box, 0.1)
         >>> near = ring.positions + np.array([[0.0, 1e-4], [0.0, 0.0], [0.0, 0.0]])
@@ -132,7 +134,8 @@ def newton_polish(net: Network, positions, box, iterations: int = 5,
         >>> from dnet_jax import toy
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
-        >>> from dnet_jax.energy import real_forces, strained_box
+        >>> from dnet_jax.energy import real_forces
+        >>> from dnet_jax.loading import strained_box
         >>> box = strained_box(ring.box, 0.1)
         >>> near = ring.positions + np.array([[0.0, 1e-4], [0.0, 0.0], [0.0, 0.0]])   # off by 3e-4
         >>> s, rms = newton_polish(ring, near, box)        # (positions, rms force)
@@ -190,9 +193,11 @@ def equilibrate(net: Network, force_tol: float = 1e-10) -> tuple[Network, dict]:
                  "rms_force": float(rms), "pre_relax_converged": bool(float(rms) <= force_tol)}
 
 
-def affine_force(net: Network, positions=None, eps0=0.0) -> Float[Array, "n 2"]:
-    """The node forces per unit strain that an affine strain step puts on a relaxed state
-    (``-d/deps grad_u E``), shape ``(n, 2)``: the right-hand side of the strain response.
+def affine_force(net: Network, positions=None, eps0=0.0, loading: Loading = UNIAXIAL
+                 ) -> Float[Array, "n 2"]:
+    """The node forces per unit strain that an affine strain step of ``loading`` (default the
+    uniaxial stretch) puts on a relaxed state (``-d/deps grad_u E``), shape ``(n, 2)``: the
+    right-hand side of the strain response.
 
     Examples:
         >>> import numpy as np
@@ -203,7 +208,7 @@ def affine_force(net: Network, positions=None, eps0=0.0) -> Float[Array, "n 2"]:
         [[0.0, 1.0], [0.0, -1.0]]
     """
     s_star = net.positions if positions is None else positions
-    f = _energy_of(net, s_star, eps0)
+    f = _energy_of(net, s_star, eps0, loading)
     zero_u = jnp.zeros_like(s_star)
     grad_u = jax.grad(f, argnums=0)
     b = -jax.jvp(lambda d: grad_u(zero_u, d), (jnp.zeros(()),), (jnp.ones(()),))[1]

@@ -59,7 +59,7 @@ def bond_blocks(net: Network, positions, box, psd: bool = False,
         >>> from dnet_jax import toy
         >>> net = toy.one_bond()    # one bond along y, at rest
 
-        >>> from dnet_jax.energy import strained_box
+        >>> from dnet_jax.loading import strained_box
         >>> np.asarray(bond_blocks(net, net.positions, net.box)).round(6).tolist()   # k e e^T
         [[[0.0, 0.0], [0.0, 1.666667]]]
         >>> b = bond_blocks(net, net.positions, strained_box(net.box, 0.1))   # + (f / l) e_x e_x

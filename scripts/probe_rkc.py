@@ -24,7 +24,8 @@ import numpy as np  # noqa: E402
 
 from dnet_jax import rkc  # noqa: E402
 from dnet_jax.breaking import most_strained  # noqa: E402
-from dnet_jax.energy import bond_strains, spring_forces, strained_box  # noqa: E402
+from dnet_jax.energy import bond_strains, spring_forces  # noqa: E402
+from dnet_jax.loading import strained_box  # noqa: E402
 from dnet_jax.io import load_network  # noqa: E402
 from dnet_jax.relax import FireSettings, relax  # noqa: E402
 

@@ -26,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
 from dnet_jax import analysis, generate, plot, run, runfile  # noqa: E402
-from dnet_jax.energy import strained_box  # noqa: E402
+from dnet_jax.loading import strained_box  # noqa: E402
 from dnet_jax.network import SACRIFICIAL  # noqa: E402
 from dnet_jax.scenes.stretch import preset  # noqa: E402
 

@@ -35,9 +35,10 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES, _unrelaxed, load_ratio, work_counts
-from ..energy import stress, strained_box
+from ..breaking import _unrelaxed, load_ratio, work_counts
+from ..energy import stress
 from ..network import MATRIX, SACRIFICIAL
+from ..response import affine_force
 from .protocol import DENSE_STRAIN, StretchProtocol
 from .state import Event, StretchState
 
@@ -66,6 +67,22 @@ class _Search(eqx.Module):
     first: Array  # the next pass is the step itself
 
 
+GRID_SLACK = 1e-6
+"""Slack of the count of grid steps left to the target: a target on the grid, reached up to
+round-off, counts as reached."""
+GRID_BRACKET = 1.5
+"""A bracket wider than this many grid steps ``d_eps`` spans several of them (its width is a
+whole number of steps up to round-off, so any value strictly between 1 and 2 would do)."""
+JUMP_REACH = 0.5
+"""With ``max_skip > 1`` and no exact tangent, a jump goes at most this fraction of the way to
+the predicted first crossing (the prediction extrapolates the last step linearly)."""
+SECANT_TRIES = 2
+"""Secant probes that may fail to halve the bracket before a bisection step."""
+TINY = 1e-300
+"""Guard of the secant's division by a load-ratio difference that is zero (float64; in float32
+it is 0 and the division gives inf, which the clip to the bracket handles the same way)."""
+
+
 def _sigma(net, s, box):
     st = stress(net, s, box)
     return jnp.stack([st["total"], st["sacrificial"], st["matrix"]])
@@ -74,52 +91,6 @@ def _sigma(net, s, box):
 def _wrap(d):
     """Minimum-image difference of fractional positions."""
     return d - jnp.round(d)
-
-
-def _strain_tangent(net, s_acc, eps0, warm, relaxer):
-    """Newton only: the exact non-affine velocity ``ds/deps`` (fractional, ``(n, 2)``) of the
-    equilibrium ``s_acc`` at ``eps0``, by one CG solve preconditioned with ``warm``; zero where
-    the solve fails (an unstable state: no linear response). Also returns the CG iterations
-    and whether it converged."""
-    from ..newton import solve
-    from ..response import affine_force
-
-    box = strained_box(net.box, eps0)
-    u, k, ok = solve(net, s_acc, box, affine_force(net, s_acc, eps0), warm, relaxer, rtol=1e-5)
-    return jnp.where(ok, u @ jnp.linalg.inv(box).T, 0.0), k, ok
-
-
-def _event_start(net, s_acc, eps0, warm, relaxer):
-    """Newton only: ``(preconditioner, ds/deps, solves, factorizations)`` for an event.
-
-    Without a factor in ``warm`` (``warm.valid`` False), or with ``renew_cg = 0``, the tangent
-    at the equilibrium is factorised (``relaxer.prepare``). A factor carried over from the last
-    event (with the Woodbury columns of the bonds broken since) is kept if it is of the same
-    tangent as
-    ``prepare``'s (not a tensile refactorisation from inside a relaxation, which preconditions
-    2 to 3 times worse) and solves for ``ds/deps`` in at most ``renew_cg`` CG iterations, and
-    replaced by a new factor otherwise.
-    """
-    from ..factor import remove_broken
-
-    box0 = strained_box(net.box, eps0)
-    one = jnp.ones((), jnp.int32)
-
-    def fresh(_):
-        w = relaxer.prepare(net, s_acc, box0)
-        v, k, _ = _strain_tangent(net, s_acc, eps0, w, relaxer)
-        return w, v, k, one
-
-    def carried(w):
-        w, extra, overflow = remove_broken(w, net, box0)
-        v, k, ok = _strain_tangent(net, s_acc, eps0, w, relaxer)
-        renew = overflow | ~ok | (k > relaxer.renew_cg) | (w.compression != relaxer.compression)
-        w, v, k2, f = jax.lax.cond(renew, fresh, lambda _: (w, v, 0 * k, 0 * one), None)
-        return w, v, extra + k + k2, f
-
-    if relaxer.renew_cg == 0:  # no carried factor: one compiled path
-        return fresh(None)
-    return jax.lax.cond(warm.valid, carried, fresh, warm)
 
 
 def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
@@ -141,21 +112,22 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
 
 
 def _no_factor(state: StretchState, protocol: StretchProtocol):
-    """The warm start of an event that factorises afresh: None for FIRE, Newton's placeholder
-    `factor.empty` (same shapes as a factor, so the event compiles once)."""
-    if protocol.minimiser != "newton":
-        return None
-    from ..factor import empty
-
-    return empty(state.network, state.positions, protocol.low_rank)
+    """The warm start of an event that starts afresh (the minimiser's ``no_warm``)."""
+    return protocol.relaxer.no_warm(state.network, state.positions)
 
 
-def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None):
+def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None,
+                 target=None):
     """:func:`advance` that also takes and returns the minimiser's warm start (Newton: the
     preconditioner, `factor.Preconditioner`, in use at the end of the event), so that the next
     event can start from it instead of a new factorisation. Returns
     ``(new_state, event, warm)``. FIRE: ``warm`` is None. Newton: a preconditioner, where
     `factor.empty` (no factor) starts afresh.
+
+    ``target`` (default ``protocol.max_strain``) is the control parameter the loading moves
+    towards: above the state's strain the event steps forward, below it backward (unloading),
+    by the same rules in either direction; a step never jumps past the grid step that reaches
+    the target, and at the target (or past it) the event takes no step.
 
     Examples:
         >>> import numpy as np
@@ -163,43 +135,55 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         >>> ring = toy.ring()      # a ring of 3 along y, one weak
 
         >>> from dnet_jax.scenes import StretchProtocol, initial_state
-        >>> state, event, warm = advance_warm(initial_state(ring),
-        ...                                   StretchProtocol(d_eps=0.05, max_strain=0.5))
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)
+        >>> state, event, warm = advance_warm(initial_state(ring), protocol)
         >>> round(float(event.eps), 12), warm is None       # FIRE carries nothing
         (0.05, True)
+        >>> back = advance_warm(state, protocol, target=0.0)[1]     # and back down
+        >>> round(float(back.eps), 12) + 0.0, bool(back.broke)
+        (0.0, False)
     """
     net, s_acc, eps0 = state.network, state.positions, state.eps
+    loading = protocol.loading
     relaxer = protocol.relaxer
-    newton = protocol.minimiser == "newton"
     every = protocol.locate == "every"
     extrapolate = protocol.warm_start == "extrapolate"
+    # the step starts along the velocity (extrapolated, or the minimiser's exact tangent)
+    follow = extrapolate or relaxer.exact_tangent
     secant = protocol.root_method == "secant"
-    box0 = strained_box(net.box, eps0)
+    dtype = s_acc.dtype
+    target = protocol.max_strain if target is None else target
+    # The event runs in the coordinate e = sgn eps, which grows along the step whichever way
+    # the loading goes (a product with +-1 is exact: forward, e is eps bit for bit).
+    sgn = jnp.where(jnp.asarray(target, dtype) < eps0, -1.0, 1.0).astype(dtype)
+    e0 = sgn * eps0
+
+    def box_at(e):
+        return loading.box(net.box, sgn * e)
+
+    box0 = box_at(e0)
     q_acc = load_ratio(net, s_acc, box0)
     # One start for the whole event (Newton: a factor of the tangent at this equilibrium or
     # the one carried over, which every relaxation of the event reuses while it preconditions
-    # well).
-    if newton:
-        warm0, velocity, start_solves, start_factors = _event_start(net, s_acc, eps0, warm,
-                                                                    relaxer)
-    else:
-        warm0, velocity = relaxer.prepare(net, s_acc, box0), state.velocity
-        start_solves = start_factors = 0
+    # well, and the exact tangent ds/deps).
+    warm0, velocity, start_solves, start_factors = relaxer.event_start(
+        net, s_acc, box0, lambda: affine_force(net, s_acc, eps0, loading), state.velocity,
+        warm)
+    velocity = sgn * velocity  # ds/de
 
-    def trial(eps, start, warm):
-        box = strained_box(net.box, eps)
+    def trial(e, start, warm):
+        box = box_at(e)
         r, warm = relaxer.relax_warm(net, box, jnp.mod(start, 1.0), warm)
         q = load_ratio(net, r.positions, box)
         return r, q, jnp.sum(q > 1.0), warm
 
-    dtype = s_acc.dtype
     d = protocol.d_eps
     delta = protocol.root_tol / 3.0
-    m_left = jnp.maximum(jnp.ceil((protocol.max_strain - eps0) / d - 1e-6), 1.0)
+    m_left = jnp.maximum(jnp.ceil((sgn * target - e0) / d - GRID_SLACK), 1.0)
     if protocol.max_skip > 1 or every:
         # Each bond's strain / lam extrapolated linearly from the last step (Newton: along the
-        # exact tangent): the predicted strain distance to the first crossing.
-        q1 = load_ratio(net, s_acc + velocity * d, strained_box(net.box, eps0 + d))
+        # exact tangent): the predicted distance in e to the first crossing.
+        q1 = load_ratio(net, s_acc + velocity * d, box_at(e0 + d))
         dq = (q1 - q_acc) / d
         # (zero, not negative, for a bond already over threshold at the start, as after a
         # cascade that did not converge: a crossing is never predicted behind the strain)
@@ -209,34 +193,37 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         dist = jnp.inf
     if protocol.max_skip > 1:
         # Jump m grid steps at once, to at most half the predicted distance to the first
-        # crossing (Newton: the grid step before it).
-        reach = dist if newton else 0.5 * dist
+        # crossing (an exact tangent: the grid step before it).
+        reach = dist if relaxer.exact_tangent else JUMP_REACH * dist
         m = jnp.clip(jnp.floor(reach / d), 1.0, jnp.minimum(float(protocol.max_skip), m_left))
-        m = jnp.where(eps0 < DENSE_STRAIN, 1.0, m)  # the elastic branch that G is fitted on
+        m = jnp.where(jnp.abs(eps0) < DENSE_STRAIN, 1.0, m)  # the branch that G is fitted on
     else:
         m = 1.0
     step = m * d
-    if every and (newton or extrapolate):
+    if every and follow:
         # A crossing predicted before the next grid strain: step just past it instead.
         step = jnp.where(dist + delta < step, dist + delta, step)
-    step = jnp.where(state.done, 0.0, step).astype(dtype)
-    start0 = s_acc + velocity * step if (extrapolate or newton) else s_acc
+    # a stopped member of a batch, or a state at its target, takes a zero-length step
+    at_target = sgn * target - e0 <= 0.0
+    step = jnp.where(state.done | at_target, 0.0, step).astype(dtype)
+    start0 = s_acc + velocity * step if follow else s_acc
 
-    # The step's relaxation at eps0 + step, then root finding on "some bond over threshold"
+    # The step's relaxation at e0 + step, then root finding on "some bond over threshold"
     # (lo has none, hi has some). While the bracket spans several grid steps (after a jump),
     # probes lie on the grid and find the first step that puts a bond over; if that step puts
     # more than one over (locate="every": any), the crossing is located to root_tol. Without
     # jumps this is exactly the strict protocol's rule. The step itself is the loop's first
     # pass (``first``), so that the minimiser appears once in the compiled loop.
+    several = GRID_BRACKET * d  # a bracket wider than this spans several grid steps
 
     def sub_step(lo, hi, n, need):
         """Whether the crossing must be located below the grid: once a one-step bracket has
         more than one bond over (any, with locate="every"), until the bracket is below
         root_tol."""
-        return need | ((hi - lo < 1.5 * d) & (n > (0 if every else 1)))
+        return need | ((hi - lo < several) & (n > (0 if every else 1)))
 
     def left(lo, hi, n, need):
-        grid = (hi - lo > 1.5 * d) & (n > 0)
+        grid = (hi - lo > several) & (n > 0)
         return grid | (sub_step(lo, hi, n, need) & (hi - lo > protocol.root_tol))
 
     def cond(c):
@@ -251,11 +238,11 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
             # Per-bond linear interpolation of strain / lam between the bracket ends; the first
             # predicted crossing, shifted by delta to the side that the last probe did not
             # move, so that the bracket closes from both sides (else bisect: see w_ref).
-            t = jnp.where(q > 1.0, (1.0 - q_lo) / jnp.maximum(q - q_lo, 1e-300), jnp.inf)
+            t = jnp.where(q > 1.0, (1.0 - q_lo) / jnp.maximum(q - q_lo, TINY), jnp.inf)
             x0 = lo + jnp.clip(jnp.min(t), 0.0, 1.0) * (hi - lo)
-            x0 = jnp.where(j >= 2, 0.5 * (lo + hi), x0)
+            x0 = jnp.where(j >= SECANT_TRIES, 0.5 * (lo + hi), x0)
             x = jnp.clip(x0 + sign * delta, lo + delta, hi - delta)
-            p = jnp.where(j >= 2, x0, x)
+            p = jnp.where(j >= SECANT_TRIES, x0, x)
         else:
             x0 = p = 0.5 * (lo + hi)
         # on the grid while the bracket spans several steps: the grid point on the side of x0
@@ -263,57 +250,51 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         n_steps = jnp.round((hi - lo) / d)
         g = (x0 - lo) / d
         g = jnp.clip(jnp.where(sign < 0, jnp.floor(g), jnp.ceil(g)), 1.0, n_steps - 1.0)
-        p = jnp.where(hi - lo > 1.5 * d, lo + g * d, p)
+        p = jnp.where(hi - lo > several, lo + g * d, p)
         start = (s_lo + (p - lo) / (hi - lo) * _wrap(r.positions - s_lo)) if extrapolate \
             else s_acc
-        p = jnp.where(first, eps0 + step, p)
+        p = jnp.where(first, e0 + step, p)
         start = jnp.where(first, start0, start)
         r_p, q_p, n_p, warm = trial(p, start, warm)
         none = n_p == 0
         pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(none, u, v), a, b)
-        lo, hi = jnp.where(none, p, lo), jnp.where(none, hi, p)
-        s_lo, q_lo = pick(r_p.positions, s_lo), pick(q_p, q_lo)
-        r, q, n = pick(r, r_p), pick(q, q_p), jnp.where(none, n, n_p)
-        halved = hi - lo <= 0.5 * w_ref
-        probe = (lo, hi, s_lo, q_lo, r, q, n, k + 1, ok & r_p.converged,
-                 jnp.where(none, 1.0, -1.0).astype(dtype), jnp.where(halved, hi - lo, w_ref),
-                 jnp.where(halved, 0, j + 1), steps + r_p.steps, need)
-        # the step: the bracket (eps0, eps0 + step) with the step's state at its top
-        stepped = (eps0, eps0 + step, s_acc, q_acc, r_p, q_p, n_p, k, r_p.converged,
-                   -jnp.ones((), dtype), step, j, r_p.steps, jnp.zeros((), bool))
+        lo_p, hi_p = jnp.where(none, p, lo), jnp.where(none, hi, p)
+        halved = hi_p - lo_p <= 0.5 * w_ref
+        probe = dict(
+            lo=lo_p, hi=hi_p, s_lo=pick(r_p.positions, s_lo), q_lo=pick(q_p, q_lo),
+            r=pick(r, r_p), q=pick(q, q_p), n=jnp.where(none, n, n_p), k=k + 1,
+            ok=ok & r_p.converged, sign=jnp.where(none, 1.0, -1.0).astype(dtype),
+            w_ref=jnp.where(halved, hi_p - lo_p, w_ref), j=jnp.where(halved, 0, j + 1),
+            steps=steps + r_p.steps, need=need)
+        # the step: the bracket (e0, e0 + step) with the step's state at its top
+        stepped = dict(
+            lo=e0, hi=e0 + step, s_lo=s_acc, q_lo=q_acc, r=r_p, q=q_p, n=n_p, k=k,
+            ok=r_p.converged, sign=-jnp.ones((), dtype), w_ref=step, j=j, steps=r_p.steps,
+            need=jnp.zeros((), bool))
         out = jax.tree_util.tree_map(lambda a, b: jnp.where(first, a, b), stepped, probe)
-        return _Search(*out, warm, c.work + work_counts(r_p), jnp.zeros((), bool))
+        return _Search(**out, warm=warm, work=c.work + work_counts(r_p),
+                       first=jnp.zeros((), bool))
 
     zero = jnp.zeros((), jnp.int32)
     none_over = jnp.sum(q_acc > jnp.inf)  # the dtype of a count of bonds over
-    init = _Search(eps0, eps0 + step, s_acc, q_acc, _unrelaxed(s_acc), q_acc, none_over, zero,
-                   jnp.ones((), bool), -jnp.ones((), dtype), step, zero, zero,
-                   jnp.zeros((), bool), warm0, jnp.zeros(2, jnp.int32), jnp.ones((), bool))
+    init = _Search(lo=e0, hi=e0 + step, s_lo=s_acc, q_lo=q_acc, r=_unrelaxed(s_acc), q=q_acc,
+                   n=none_over, k=zero, ok=jnp.ones((), bool), sign=-jnp.ones((), dtype),
+                   w_ref=step, j=zero, steps=zero, need=jnp.zeros((), bool), warm=warm0,
+                   work=jnp.zeros(2, jnp.int32), first=jnp.ones((), bool))
     found = jax.lax.while_loop(cond, body, init)
-    lo, eps_hi, r_hi, n_hi, k, ok = found.lo, found.hi, found.r, found.n, found.k, found.ok
+    lo, e_hi, r_hi, n_hi, k, ok = found.lo, found.hi, found.r, found.n, found.k, found.ok
     steps, need, warm, work = found.steps, found.need, found.warm, found.work
-    unfinished = left(lo, eps_hi, n_hi, need)
-    bracket = jnp.where((k > 0) & (eps_hi - lo < 0.5 * d), eps_hi - lo, 0.0)
-    box = strained_box(net.box, eps_hi)
-    sigma_before = _sigma(net, r_hi.positions, box)[:, 1, 1]
+    unfinished = left(lo, e_hi, n_hi, need)
+    bracket = jnp.where((k > 0) & (e_hi - lo < 0.5 * d), e_hi - lo, 0.0)
+    eps_hi = sgn * e_hi
+    box = box_at(e_hi)
+    sigma_before = loading.reported(_sigma(net, r_hi.positions, box))
 
-    # The cascade (a no-op when nothing is over threshold).
+    # The cascade (a no-op when nothing is over threshold), by the protocol's rule.
     over = n_hi > 0
-    extra = (dict(handoff=protocol.handoff, handoff_margin=protocol.handoff_margin,
-                  scheme=protocol.overdamped_scheme,
-                  atol=jnp.where(protocol.overdamped_atol > 0, protocol.overdamped_atol,
-                                 OVERDAMPED_SCHEMES[protocol.overdamped_scheme]).astype(dtype))
-             if protocol.cascade == "overdamped" else {})
-    # The cascade's relaxations by the protocol's minimiser, or by FIRE (``cascade_minimiser``;
-    # FIRE passes the Newton factor through untouched). A Newton cascade that has made
-    # ``cascade_factor_limit`` factorisations goes on by FIRE: every factor is held to the end
-    # of this jitted event (``StretchProtocol.cascade_factor_limit``).
-    cascade_relaxer = protocol.fire if protocol.cascade_minimiser == "fire" else relaxer
-    if (protocol.minimiser == "newton" and protocol.cascade_minimiser == "same"
-            and protocol.cascade != "overdamped"):
-        extra = dict(fallback=protocol.fire, factor_limit=protocol.cascade_factor_limit)
-    c = CASCADE_RULES[protocol.cascade](net, r_hi.positions, box, cascade_relaxer,
-                                        break_ratio=state.break_ratio, warm=warm, **extra)
+    rule, cascade_relaxer, extra = protocol.cascade_parts(dtype)
+    c = rule(net, r_hi.positions, box, cascade_relaxer, break_ratio=state.break_ratio,
+             warm=warm, **extra)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
     cascade_relax = over.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
     # A cascade happened if it broke a bond: a bond over threshold in a state that was not
@@ -337,7 +318,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     # (the break changes the response), unchanged for a stopped member.
     velocity = jnp.where(state.done, state.velocity,
                          jnp.where(broke, 0.0, _wrap(c.relax.positions - s_acc)
-                                   / jnp.where(step > 0, step, 1.0)))
+                                   / (sgn * jnp.where(step > 0, step, 1.0))))
     new_state = StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio,
                              velocity)
     return new_state, event, c.warm

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES
+from ..loading import UNIAXIAL, Loading, as_loading
 from ..newton import CHOLMOD_MODES
 from ..relax import FireSettings
 
@@ -140,7 +141,8 @@ class StretchProtocol(eqx.Module):
     # fields added after protocols were first saved, left out of the saved protocol at these
     # values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid
     quiet_defaults = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"),
-                      ("overdamped_atol", 0.0), ("cascade_factor_limit", 64))
+                      ("overdamped_atol", 0.0), ("cascade_factor_limit", 64),
+                      ("loading", UNIAXIAL))
 
     d_eps: float = 1e-3
     force_tol: float = eqx.field(static=True, default=1e-6)
@@ -168,6 +170,7 @@ class StretchProtocol(eqx.Module):
     low_rank: int = eqx.field(static=True, default=16)
     forcing: float = eqx.field(static=True, default=0.0)
     renew_cg: int = eqx.field(static=True, default=0)
+    loading: Loading = eqx.field(static=True, default=UNIAXIAL, converter=as_loading)
 
     def __check_init__(self):
         checks = [
@@ -244,6 +247,25 @@ class StretchProtocol(eqx.Module):
                               compression=0.0 if self.factor == "tensile" else 1.0,
                               refactor_exact=self.factor == "exact", low_rank=self.low_rank,
                               forcing=self.forcing, renew_cg=self.renew_cg)
+
+    def cascade_parts(self, dtype):
+        """``(rule, minimiser, keyword arguments)`` of the cascade (`breaking.CASCADE_RULES`):
+        the protocol's minimiser, or FIRE (``cascade_minimiser``; FIRE passes a Newton factor
+        through untouched). A minimiser that holds factors goes on by FIRE after
+        ``cascade_factor_limit`` factorisations: each is held to the end of the jitted event.
+        """
+        relaxer = self.relaxer
+        extra = {}
+        if self.cascade == "overdamped":
+            atol = jnp.where(self.overdamped_atol > 0, self.overdamped_atol,
+                             OVERDAMPED_SCHEMES[self.overdamped_scheme]).astype(dtype)
+            extra = dict(handoff=self.handoff, handoff_margin=self.handoff_margin,
+                         scheme=self.overdamped_scheme, atol=atol)
+        cascade_relaxer = self.fire if self.cascade_minimiser == "fire" else relaxer
+        if relaxer.holds_factors and self.cascade_minimiser == "same" \
+                and self.cascade != "overdamped":
+            extra = dict(fallback=self.fire, factor_limit=self.cascade_factor_limit)
+        return CASCADE_RULES[self.cascade], cascade_relaxer, extra
 
     def replace(self, **changes) -> "StretchProtocol":
         """A copy with some fields changed (checked like a new protocol)."""

@@ -1,0 +1,72 @@
+"""The event kernel both ways: a loading that goes up and down (`advance_warm`'s ``target``).
+
+Analytic chains: along y a chain's bonds all have strain ``eps`` under the uniaxial stretch, so
+its stress on the way down must retrace the way up; along x they have strain
+``1 / (1 + eps) - 1``, which grows as the stretch is *undone* past zero, so a bond crosses its
+threshold on a backward path, at a strain known in closed form.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from dnet_jax.network import make_network
+from dnet_jax.scenes import StretchProtocol, initial_state
+from dnet_jax.scenes.advance import advance_warm
+
+from test_breaking import chain
+
+PROTO = StretchProtocol(d_eps=1e-2, force_tol=1e-9, max_strain=0.2)
+step = jax.jit(advance_warm)
+
+
+def drive(state, protocol, target, n):
+    """``n`` events towards ``target``; the events."""
+    events = []
+    for _ in range(n):
+        state, ev, _ = step(state, protocol, None, target)
+        events.append(ev)
+    return state, events
+
+
+def chain_along_x(n=6, lam=(0.1, 0.1, 0.05, 0.1, 0.1, 0.1)):
+    pos = np.stack([(np.arange(n) + 0.5) / n, np.full(n, 0.5)], axis=1)
+    bonds = np.stack([np.arange(n), (np.arange(n) + 1) % n], axis=1)
+    return make_network(pos, n * np.eye(2), bonds, 1.0, 1.0, np.asarray(lam), 0,
+                        dtype=jnp.float64)
+
+
+def test_unloading_retraces_the_elastic_branch():
+    """Up to 0.04 and back to 0 in steps of 0.01: the strains are the grid's on the way down,
+    and the stress at each is the analytic ``6 eps (1 + eps) / 36`` of the way up (the chain
+    is an affine equilibrium; 1e-12 is round-off of a few steps)."""
+    net = chain(lam=(0.5,) * 6)
+    state, up = drive(initial_state(net), PROTO, 0.04, 4)
+    state, down = drive(state, PROTO, 0.0, 4)
+    eps_down = [float(e.eps) for e in down]
+    np.testing.assert_allclose(eps_down, [0.03, 0.02, 0.01, 0.0], atol=1e-12)
+    sigma = lambda e: 6 * e * (1 + e) / 36
+    for ev in up + down:
+        np.testing.assert_allclose(float(ev.stress[0, 1, 1]), sigma(float(ev.eps)), atol=1e-12)
+        assert bool(ev.converged) and not bool(ev.broke)
+    # at its target the kernel takes no step
+    assert float(drive(state, PROTO, state.eps, 1)[1][0].eps) == float(state.eps)
+
+
+def test_a_crossing_on_a_backward_path_is_located_to_root_tol():
+    """A chain along x, its weak bond at lam = 0.05: undoing the stretch past zero strains it by
+    ``1 / (1 + eps) - 1``, which reaches 0.05 at ``eps = 1 / 1.05 - 1 = -0.0476...``. With
+    ``locate="every"`` the kernel brackets that crossing from above and breaks the bond within
+    ``root_tol`` below it (the bracket's no-crossing end lies above the strain)."""
+    net = chain_along_x()
+    protocol = PROTO.replace(locate="every", root_tol=1e-9)
+    state, events = drive(initial_state(net), protocol, -0.2, 6)
+    broke = [e for e in events if bool(e.broke)]
+    assert len(broke) == 1
+    crossing = 1 / 1.05 - 1
+    assert crossing - 1e-9 <= float(broke[0].eps) <= crossing + 1e-15
+    assert float(broke[0].bracket) <= 1e-9
+    assert not bool(state.network.intact[2]) and int(state.network.intact.sum()) == 5
+    # the grid strains before it are those of the backward path
+    np.testing.assert_allclose([float(e.eps) for e in events[:4]],
+                               [-0.01, -0.02, -0.03, -0.04], atol=1e-12)
