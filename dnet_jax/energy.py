@@ -5,7 +5,9 @@ stiffness ``mu`` in stress units, with tension ``T = mu (l - l0) / l0`` and ener
 ``mu l0 / 2 ((l - l0) / l0)**2``: a spring constant ``k = mu / l0``. It is built as jax-md's
 ``energy.simple_spring_bond`` (``epsilon = k * active``, ``length = l0``) over
 ``space.periodic_general`` with fractional coordinates, each bond on the periodic image fixed
-by the network's reference state (:func:`image_shifts`), so a constant-area uniaxial stretch
+at generation (`network.bond_images`): positions are never wrapped back into the cell, so the
+bond vector ``box @ (s_j - s_i + image)`` is exact for any motion, however far a node moves
+from where it started, with no rounding per evaluation. A constant-area uniaxial stretch
 
     L_y = L_y0 (1 + eps),  L_x = L_x0 / (1 + eps)
 
@@ -37,7 +39,7 @@ from ._jax_md import util as jmd_util
 from jaxtyping import Array, Float
 
 from .loading import strained_box  # noqa: F401 (the examples' box; loadings own it)
-from .network import MATRIX, SACRIFICIAL, Network, reference_separations
+from .network import MATRIX, SACRIFICIAL, Network, bond_images
 
 
 def spring_constants(net: Network) -> Float[Array, " b"]:
@@ -87,12 +89,9 @@ def energy_fn(net: Network, box, bond_mask=None):
     displacement, _ = space.periodic_general(box, fractional_coordinates=True)
 
     def energy(positions, perturbation=None, **kwargs):
-        # jax-md's periodic_general displacement r_i - r_j, written out so that the raw
-        # fractional separation is at hand for the image ...
+        # jax-md's periodic_general displacement r_i - r_j, on each bond's fixed image
         raw = positions[net.bonds[:, 0]] - positions[net.bonds[:, 1]]
-        d = space.periodic_displacement(1.0, raw)
-        # ... moved to the bond's reference image (a zero shift changes nothing, bit for bit)
-        d = space.transform(box, d + _shifts(raw, -reference_separations(net)))
+        d = space.transform(box, raw - bond_images(net))
         if perturbation is not None:
             d = space.raw_transform(perturbation, d)
         dr = space.distance(d)
@@ -100,42 +99,6 @@ def energy_fn(net: Network, box, bond_mask=None):
                                                                     epsilon=k))
 
     return energy
-
-
-def image_shifts(net: Network, positions) -> Float[Array, "b 2"]:
-    """Integer shifts (fractional, shape ``(b, 2)``, zero almost always) from each bond's
-    minimum image to its *reference image*: the image nearest to the bond's separation in the
-    network's reference positions ``net.positions`` (where every bond spans well under half
-    the box). ``bond_vectors`` is the minimum image plus this shift.
-
-    An affine strain changes the box and not the fractional positions, so the minimum image
-    is right until a bond's fractional extent reaches 1/2; the reference image stays right
-    until its *change* since the reference does. That matters at large strain in small boxes:
-    at ``N_M = 400`` and ``eps = 2`` the box is 2.2 wide in x, and after the failure cascade a
-    bond spanned half of it, where the minimum image flips and the force jumps (FIRE then
-    cannot converge: ``docs/model.md``).
-
-    Examples:
-        A bond of fractional extent 0.3 along x, stretched non-affinely to 0.6: the minimum
-        image would be -0.4, the reference image is +0.6.
-
-        >>> import numpy as np
-        >>> from dnet_jax.network import make_network
-        >>> net = make_network([[0.2, 0.5], [0.5, 0.5]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)
-        >>> moved = net.positions.at[1, 0].set(0.8)
-        >>> np.asarray(image_shifts(net, moved)).tolist()
-        [[1.0, 0.0]]
-        >>> np.asarray(bond_vectors(net, moved, net.box)).round(12).tolist()
-        [[1.2, 0.0]]
-    """
-    d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
-    return _shifts(d, reference_separations(net))
-
-
-def _shifts(d, ref):
-    """From the minimum image of separations ``d`` to the image nearest ``ref``."""
-    return jax.lax.stop_gradient(jnp.round(d) - jnp.round(d - ref))
 
 
 def total_energy(net: Network, positions, box) -> Array:
@@ -231,8 +194,8 @@ def node_forces(net: Network, d, l, active=None) -> Float[Array, "n 2"]:
 
 
 def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
-    """Real bond vectors ``r_j - r_i`` of each bond's reference image (:func:`image_shifts`),
-    shape ``(b, 2)``.
+    """Real bond vectors ``r_j - r_i`` on each bond's fixed image (`network.bond_images`),
+    shape ``(b, 2)``: ``box @ (s_j - s_i + image)``, exact for any motion of the nodes.
 
     Examples:
         >>> import numpy as np
@@ -242,9 +205,19 @@ def bond_vectors(net: Network, positions, box) -> Float[Array, "b 2"]:
         >>> box = strained_box(net.box, 0.1)
         >>> np.asarray(bond_vectors(net, net.positions, box)).round(12).tolist()
         [[0.0, 0.66]]
+
+        A bond of fractional extent 0.3 along x whose node moves on by 0.6 of the box keeps
+        its image (a minimum image would have flipped to the other side at 0.5):
+
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.2, 0.5], [0.5, 0.5]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)
+        >>> moved = net.positions.at[1, 0].set(1.1)            # unwrapped: past the cell
+        >>> np.asarray(bond_vectors(net, moved, net.box)).round(12).tolist()
+        [[1.8, 0.0]]
     """
     d = positions[net.bonds[:, 1]] - positions[net.bonds[:, 0]]
-    return space.transform(box, d - jnp.round(d) + _shifts(d, reference_separations(net)))
+    return space.transform(box, d + bond_images(net))
 
 
 def bond_lengths(net: Network, positions, box) -> Float[Array, " b"]:

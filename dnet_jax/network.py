@@ -11,11 +11,10 @@ Breaking a bond flips ``intact``; array shapes never change, so jitted code neve
 ``node_valid`` and ``bond_valid`` mark real entries, so networks of different sizes can be padded
 to one shape (:func:`pad`) and stacked for ``jax.vmap`` (:func:`stack`).
 
-The bond vector is the fractional separation on the bond's reference image: the image nearest
-to its separation in the reference positions ``net.positions`` (`dnet_jax.energy.image_shifts`).
-Because an affine strain changes the box and not ``s``, that image stays correct at any
-macroscopic strain as long as a bond's *non-affine* fractional displacement since the reference
-stays below one half of the box (measured by :func:`max_fractional_extent`).
+Each bond has a fixed periodic image (:func:`bond_images`), that of its minimum-image
+separation in the reference positions ``net.positions``; relaxed positions are never wrapped
+back into the cell, so the bond vector ``s_j - s_i + image`` stays exact at any strain and for
+any non-affine motion (a node may travel past the cell's edge).
 """
 
 from __future__ import annotations
@@ -35,7 +34,8 @@ class Network(eqx.Module):
     """A periodic 2D spring network (immutable pytree).
 
     Attributes:
-        positions: fractional node coordinates in ``[0, 1)``, shape ``(n, 2)``.
+        positions: the reference fractional node coordinates, in ``[0, 1)``, shape ``(n, 2)``
+            (they fix each bond's image; relaxed states are unwrapped, and may leave the cell).
         box: reference box at zero strain, shape ``(2, 2)``; columns are the cell vectors,
             in units of the sacrificial bond length (``L = sqrt(N_S)`` for a square box).
         bonds: node indices ``(i, j)`` of each bond, shape ``(b, 2)``, int32.
@@ -363,27 +363,6 @@ def coordination(net: Network) -> dict:
     return out
 
 
-def max_fractional_extent(net: Network, positions=None) -> Array:
-    """Largest change of an active bond's fractional separation from its reference one (in
-    ``net.positions``), on the bond's reference image.
-
-    The bond vectors (`dnet_jax.energy.bond_vectors`) are exact while this is below 0.5; it is
-    the quantity to watch at very large strain in a small box, or after a crack opens.
-
-    Examples:
-        >>> import numpy as np
-        >>> net = make_network([[0.2, 0.5], [0.5, 0.5]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.6, mu=1.0, lam=0.5, kind=0)
-        >>> round(float(max_fractional_extent(net, net.positions.at[1, 0].set(0.8))), 6)
-        0.3
-    """
-    s = net.positions if positions is None else positions
-    ref = reference_separations(net)
-    d = s[net.bonds[:, 1]] - s[net.bonds[:, 0]]
-    d = d - jnp.round(d - ref) - ref
-    return jnp.max(jnp.where(net.active[:, None], jnp.abs(d), 0.0))
-
-
 def reference_separations(net: Network) -> Array:
     """Minimum-image fractional separations ``s_j - s_i`` of the bonds in the reference
     positions ``net.positions``, shape ``(b, 2)``: what fixes each bond's periodic image
@@ -397,4 +376,39 @@ def reference_separations(net: Network) -> Array:
         [[-0.2, 0.0]]
     """
     ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
-    return jax.lax.stop_gradient(ref - jnp.round(ref))
+    return jax.lax.stop_gradient(ref + bond_images(net))
+
+
+def bond_images(net: Network) -> Array:
+    """Each bond's fixed periodic image, shape ``(b, 2)`` (whole cell vectors, fractional): the
+    image of the minimum-image separation in the reference positions ``net.positions``, where
+    every bond spans well under half the cell. A bond's fractional vector is ``s_j - s_i +
+    image`` at any state whose positions were moved continuously from the reference (the
+    minimisers never wrap them back into the cell; `unwrap` brings wrapped ones back). It
+    depends on the reference only, never on the current positions, so no motion flips it.
+
+    Examples:
+        >>> import numpy as np
+        >>> net = make_network([[0.1, 0.5], [0.9, 0.5]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.4, mu=1.0, lam=0.5, kind=0)    # across the boundary
+        >>> np.asarray(bond_images(net)).tolist()
+        [[-1.0, 0.0]]
+    """
+    ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
+    return jax.lax.stop_gradient(-jnp.round(ref))
+
+
+def unwrap(net: Network, positions) -> Array:
+    """Fractional positions wrapped into the cell (as run files before fixed images stored
+    them) moved by whole cells to the copy nearest each node's reference position: the
+    positions `bond_images` expects, where no node has moved half a cell from its reference.
+
+    Examples:
+        >>> import numpy as np
+        >>> net = make_network([[0.1, 0.5], [0.9, 0.5]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=0.4, mu=1.0, lam=0.5, kind=0)
+        >>> np.asarray(unwrap(net, np.array([[0.95, 0.5], [0.9, 0.5]]))).round(6).tolist()
+        [[-0.05, 0.5], [0.9, 0.5]]
+    """
+    d = positions - net.positions
+    return net.positions + (d - jnp.round(d))

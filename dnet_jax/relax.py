@@ -36,10 +36,9 @@ jax-md stores FIRE's constants at the smallest float type that holds them (``uti
 FIRE constants in the third digit, not the minimum it converges to. The time step is a float16
 too (``dt_start / sqrt(force_scale) = 1e-4``): where the force is discontinuous, FIRE's repeated
 halvings underflow it to zero and FIRE stops moving. The forces here are smooth (each bond keeps
-its reference image, `dnet_jax.energy.image_shifts`), so that does not happen in practice; with
-the time step in float64 the 400-node reference run took 28,234 FIRE steps instead of 29,104
-and a different path past eps = 1.9 (a state with two equilibria), so jax-md's arithmetic is
-kept.
+its fixed image, `dnet_jax.network.bond_images`, and positions are never wrapped), so that does
+not happen; jax-md's arithmetic is kept (the time step in float64 takes another path at states
+with two equilibria, benchmarks/LOG.md).
 """
 
 from __future__ import annotations
@@ -328,7 +327,8 @@ def relax(net: Network, box, positions=None,
         (True, 0.036666667)
     """
     s0 = net.positions if positions is None else positions
-    _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=True)
+    # unwrapped: positions move continuously from the reference (`network.bond_images`)
+    _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=False)
 
     def force(s):  # the analytic spring forces: -grad of the jax-md energy, 1.3x faster
         return spring_forces(net, s, box)[0]

@@ -6,7 +6,7 @@ import numpy as np
 from jax_md import quantity
 
 from dnet_jax import energy
-from dnet_jax.network import SACRIFICIAL
+from dnet_jax.network import SACRIFICIAL, unwrap
 
 
 def test_energy_and_force_zero_at_rest(double_net):
@@ -101,8 +101,35 @@ def test_invariances(double_net):
     e0 = energy.total_energy(double_net, s, box)
     shift = jnp.array([0.3141, -0.2718])
     assert abs(float(energy.total_energy(double_net, s + shift, box) - e0)) < 1e-12 * float(e0)
-    wrapped = s.at[3].add(jnp.array([1.0, -2.0]))  # a whole box image
-    assert abs(float(energy.total_energy(double_net, wrapped, box) - e0)) < 1e-12 * float(e0)
+    # Each bond keeps its image: moving one node by whole cells is a real motion (its bonds
+    # now span the cell), and `unwrap` undoes it exactly (integer shifts of fractional
+    # positions below 4 are exact in float64).
+    wrapped = s.at[3].add(jnp.array([1.0, -2.0]))
+    assert float(energy.total_energy(double_net, wrapped, box)) > 1e3 * float(e0)
+    back = unwrap(double_net, wrapped)
+    assert abs(float(energy.total_energy(double_net, back, box) - e0)) < 1e-12 * float(e0)
+
+
+def test_fixed_images_follow_any_motion():
+    """A bond of fractional extent 0.3 along x whose end node travels once around the cell
+    (to 1.3, 2.3 of the cell: unwrapped) stretches steadily, its length ``(x_j - x_i) L``
+    with no flip at half the cell; its energy and force are those of that length."""
+    from dnet_jax.network import make_network
+
+    net = make_network([[0.2, 0.5], [0.5, 0.5]], 2.0 * np.eye(2), [[0, 1]], l0=0.6, mu=1.0,
+                       lam=0.5, kind=0)
+    for x in (0.6, 0.75, 1.3, 2.3):
+        moved = net.positions.at[1, 0].set(x)
+        l = 2.0 * (x - 0.2)
+        np.testing.assert_allclose(float(energy.bond_lengths(net, moved, net.box)[0]), l,
+                                   rtol=1e-14)
+        np.testing.assert_allclose(float(energy.total_energy(net, moved, net.box)),
+                                   0.5 / 0.6 * (l - 0.6) ** 2, rtol=1e-12)
+        f = energy.spring_forces(net, moved, net.box)[0]
+        np.testing.assert_allclose(np.asarray(f), np.asarray(energy.real_forces(net, moved,
+                                                                                net.box)),
+                                   atol=1e-12)
+        assert float(f[1, 0]) < 0  # the stretched bond pulls its moved end back
 
 
 def test_broken_bonds_contribute_exactly_zero(double_net):

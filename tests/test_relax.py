@@ -23,7 +23,9 @@ def test_relax_converges_and_reports(double_net, relax_fn):
     f = energy.real_forces(double_net, r.positions, box)
     rms = float(jnp.sqrt(jnp.mean(jnp.sum(f**2, -1))))
     assert rms < SETTINGS.force_tol
-    np.testing.assert_allclose(rms, r.rms_force, rtol=1e-10)
+    # autodiff's and the analytic forces agree to round-off of the bond tensions (~0.1 here,
+    # cancelling to ~1e-8 per node): 1e-15 absolute
+    np.testing.assert_allclose(rms, r.rms_force, rtol=0, atol=1e-15)
     np.testing.assert_allclose(r.energy, energy.total_energy(double_net, r.positions, box))
     # relaxation lowers the energy below the affine state
     assert float(r.energy) < float(energy.total_energy(double_net, double_net.positions, box))

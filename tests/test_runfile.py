@@ -266,3 +266,28 @@ def test_a_full_disk_stops_the_run_at_a_checkpoint_and_it_resumes_bitwise(tmp_pa
             assert np.array_equal(back["events"][k], ref["events"][k]), k
     for k in runfile.BREAK_FIELDS:
         assert np.array_equal(back["breaks"][k], ref["breaks"][k], equal_nan=True), k
+
+
+def test_a_file_with_wrapped_positions_reads_unwrapped(tmp_path, double_net):
+    """Run files written before bonds kept fixed images stored positions wrapped into the cell
+    (and no ``run.attrs["positions"]``): reading one gives the states unwrapped, the positions
+    that the fixed images expect. Here every node has moved by 0.03 of the cell along x from
+    its reference, so those near the edge left the cell; stored wrapped, they read back as
+    they were, and every bond has its length again."""
+    from dnet_jax import energy
+
+    path = str(tmp_path / "run.h5")
+    runfile.stretch_to_file(double_net, StretchProtocol(d_eps=2e-2, max_strain=0.04), path,
+                            checkpoint_every=1)
+    moved = np.asarray(double_net.positions) + np.array([0.03, 0.0])
+    assert np.any(moved >= 1.0)
+    with h5py.File(path, "r+") as f:  # as the old code wrote it
+        assert f["run"].attrs["positions"] == "unwrapped"
+        del f["run"].attrs["positions"]
+        for slot in ("0", "1"):
+            f[f"checkpoint/{slot}"]["positions"][...] = np.mod(moved, 1.0)
+    old = runfile.read_run(path)["checkpoint"]
+    np.testing.assert_allclose(old["positions"], moved, atol=1e-15)
+    np.testing.assert_allclose(energy.bond_lengths(double_net, old["positions"], double_net.box),
+                               energy.bond_lengths(double_net, double_net.positions,
+                                                   double_net.box), atol=1e-12)

@@ -13,6 +13,10 @@ import numpy as np
 from ..io import provenance, spec_dict, write_network_group
 
 SCHEMA = "dnet_jax.run/1"
+POSITIONS = "unwrapped"
+"""``run.attrs["positions"]`` of files whose states' positions are unwrapped (each bond on its
+fixed image, `network.bond_images`); files without it stored them wrapped into the cell, and a
+resume brings those back with `network.unwrap`."""
 # field -> (per-row shape, dtype)
 FIELDS = {
     "eps": ((), "f8"), "broke": ((), "u1"), "sigma_before": ((3,), "f8"),
@@ -80,6 +84,7 @@ def _create(path, net, protocol, spec=None, snapshot_strains=()):
     write_network_group(f.create_group("network"), net, spec)
     run = f.create_group("run")
     run.attrs["schema"] = SCHEMA
+    run.attrs["positions"] = POSITIONS
     run.attrs["protocol"] = json.dumps(spec_dict(protocol))
     run.attrs["snapshot_strains"] = json.dumps([float(x) for x in snapshot_strains])
     run.attrs["dtype"] = str(np.dtype(net.positions.dtype))

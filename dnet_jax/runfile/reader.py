@@ -10,8 +10,9 @@ import h5py
 import numpy as np
 
 from ..io import provenance, read_network_group
+from ..network import unwrap
 from ..run import event_records
-from .layout import BREAK_FIELDS, FIELDS, SCHEMA, RunFileError
+from .layout import BREAK_FIELDS, FIELDS, POSITIONS, SCHEMA, RunFileError
 
 
 def read_run(path) -> dict:
@@ -54,6 +55,9 @@ def _read_run(f) -> dict:
            "events": _read_events(f["events"]),
            "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
     out["snapshot_strains"] = json.loads(f["run"].attrs.get("snapshot_strains", "[]"))
+    # files written before bonds kept fixed images stored positions wrapped into the cell:
+    # the states read from them are unwrapped here (`network.unwrap`)
+    unwrapped = f["run"].attrs.get("positions", "wrapped") == POSITIONS
     out["provenance"] = {k: str(f["run"].attrs[k]) for k in provenance()
                          if k in f["run"].attrs}
     out["snapshots"] = {
@@ -74,6 +78,12 @@ def _read_run(f) -> dict:
                                  "break_ratio": g["break_ratio"][()],
                                  "velocity": g["velocity"][()]}
     _check_shapes(out)
+    if not unwrapped:
+        states = list(out["snapshots"].values()) + [out["checkpoint"] or {}]
+        for st in states:
+            if "positions" in st:
+                st["positions"] = np.asarray(unwrap(net, st["positions"]), np.float64).astype(
+                    st["positions"].dtype)
     return out
 
 

@@ -88,11 +88,6 @@ def _sigma(net, s, box):
     return jnp.stack([st["total"], st["sacrificial"], st["matrix"]])
 
 
-def _wrap(d):
-    """Minimum-image difference of fractional positions."""
-    return d - jnp.round(d)
-
-
 def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
     """Move to the next recorded equilibrium. Returns ``(new_state, event)``. Pure and jittable.
 
@@ -173,7 +168,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
 
     def trial(e, start, warm):
         box = box_at(e)
-        r, warm = relaxer.relax_warm(net, box, jnp.mod(start, 1.0), warm)
+        r, warm = relaxer.relax_warm(net, box, start, warm)
         q = load_ratio(net, r.positions, box)
         return r, q, jnp.sum(q > 1.0), warm
 
@@ -251,7 +246,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         g = (x0 - lo) / d
         g = jnp.clip(jnp.where(sign < 0, jnp.floor(g), jnp.ceil(g)), 1.0, n_steps - 1.0)
         p = jnp.where(hi - lo > several, lo + g * d, p)
-        start = (s_lo + (p - lo) / (hi - lo) * _wrap(r.positions - s_lo)) if extrapolate \
+        start = (s_lo + (p - lo) / (hi - lo) * (r.positions - s_lo)) if extrapolate \
             else s_acc
         p = jnp.where(first, e0 + step, p)
         start = jnp.where(first, start0, start)
@@ -317,7 +312,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     # Non-affine velocity ds/deps of a plain step, for the next warm start; zero after a break
     # (the break changes the response), unchanged for a stopped member.
     velocity = jnp.where(state.done, state.velocity,
-                         jnp.where(broke, 0.0, _wrap(c.relax.positions - s_acc)
+                         jnp.where(broke, 0.0, (c.relax.positions - s_acc)
                                    / (sgn * jnp.where(step > 0, step, 1.0))))
     new_state = StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio,
                              velocity)
