@@ -248,3 +248,58 @@ def cg_solve(hvp, b, precond, settings: CGSettings = CGSettings()) -> LinearSolv
 
     x, (k, res) = jax.lax.custom_linear_solve(hvp, b, solve, symmetric=True, has_aux=True)
     return LinearSolve(x=x, iterations=k, residual=res, converged=res <= settings.rtol)
+
+
+def projector(net: Network):
+    """``u -> u`` with zeros on padding nodes and no net translation (a zero mode of every
+    periodic network), for arrays of shape ``(n, 2)``."""
+    valid = net.node_valid[:, None]
+    n_valid = jnp.maximum(jnp.sum(net.node_valid), 1)
+
+    def project(u):
+        u = jnp.where(valid, u, 0.0)
+        return jnp.where(valid, u - jnp.sum(u, 0) / n_valid, 0.0)
+
+    return project
+
+
+def hessian_fn(net: Network, positions, box):
+    """``v -> H v`` at ``positions``, linearised once for the repeated products of a CG."""
+    return jax.linearize(jax.grad(lambda y: total_energy(net, y, box)), positions)[1]
+
+
+def factor_solve(net: Network, positions, box, b, factor, rtol: float = 1e-10,
+                 max_iter: int = 200):
+    """``K x = b`` with the exact Hessian at ``positions`` by CG preconditioned with a sparse
+    ``factor`` (`factor.Preconditioner`), at most ``max_iter`` iterations.
+
+    ``b`` and ``x`` have shape ``(n, 2)`` (forces and real displacements); the net translation
+    is projected out of both. Returns ``(x, iterations, converged)``; negative curvature
+    (an unstable state, where the linear response is not defined) reports ``converged =
+    False``.
+
+    Examples:
+        The linear response of the ring at rest to a unit pull on its middle bond, with the
+        exact Hessian and the factor as preconditioner: that bond stretches by 2/3 (in series
+        with the other two).
+
+        >>> import jax, numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax import factor as fct
+        >>> ring = toy.ring()       # a ring of 3 along y, at rest, k = 1
+
+        >>> @jax.jit
+        ... def response(b):
+        ...     pc = fct.build(ring, ring.positions, ring.box)
+        ...     return factor_solve(ring, ring.positions, ring.box, b, pc)
+        >>> x, iterations, ok = response(np.array([[0.0, 0.0], [0.0, -1.0], [0.0, 1.0]]))
+        >>> round(float(x[2, 1] - x[1, 1]), 6), bool(ok)
+        (0.666667, True)
+    """
+    from . import factor as fct
+
+    project = projector(net)
+    hvp = hessian_fn(net, positions, box)
+    run = pcg(lambda v: project(hvp(v)), project(b), lambda r: project(fct.apply(factor, r)),
+              rtol, max_iter)
+    return run.x, run.iterations, run.converged & ~run.negative

@@ -21,7 +21,6 @@ import json
 import os
 import tempfile
 
-import equinox as eqx
 import h5py
 import jax
 import jax.numpy as jnp
@@ -113,11 +112,10 @@ def spec_dict(spec) -> dict:
     if isinstance(spec, dict):
         return dict(spec)
     quiet = dict(getattr(type(spec), "quiet_defaults", ()))
-    out = {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)
-           if not (f.name in quiet and getattr(spec, f.name) == quiet[f.name])}
-    # settings objects among the fields (a protocol's loading) are saved by their names
-    return {k: v.name if isinstance(v, eqx.Module) and hasattr(v, "name") else v
-            for k, v in out.items()}
+    # a settings object in parts (a protocol) is saved in its flat form
+    fields = spec.flat() if hasattr(spec, "flat") else {
+        f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}
+    return {k: v for k, v in fields.items() if not (k in quiet and v == quiet[k])}
 
 
 def write_network_group(group: h5py.Group, net: Network, spec=None, report=None):

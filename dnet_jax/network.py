@@ -395,7 +395,7 @@ def bond_images(net: Network) -> Array:
         [[-1.0, 0.0]]
     """
     ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
-    return jax.lax.stop_gradient(-jnp.round(ref))
+    return jax.lax.stop_gradient(0.0 - jnp.round(ref))  # (0.0 -: no negative zeros)
 
 
 def unwrap(net: Network, positions) -> Array:

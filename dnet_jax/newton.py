@@ -34,16 +34,41 @@ engine against ``jax.hessian`` and FIRE.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 from . import factor as fct
-from .cg import pcg
+from .cg import factor_solve, hessian_fn, pcg, projector
 from .factor import CHOLMOD_MODES, release_factors, use_cholmod  # noqa: F401 (re-exported)
 from .energy import total_energy
 from .network import Network
 from .relax import FireSettings, RelaxResult, force_norms, relax as fire_relax, relax_result
+
+
+FACTORS = ("exact", "equilibrium", "tensile")
+"""The tangents a Newton minimiser can factorise, from the fastest to the safest (flat names):
+``exact`` the exact tangent at every factorisation where CG saw no negative curvature
+(``compression = 1``, ``refactor_exact``), ``equilibrium`` the exact tangent at an event's
+equilibrium and the tensile part inside relaxations, ``tensile`` the tensile part always
+(positive definite at every state: never rejected)."""
+_FACTOR_FIELDS = {"exact": (1.0, True), "equilibrium": (1.0, False), "tensile": (0.0, False)}
+NEWTON_FLAT_DEFAULTS = {"factor": "exact", "cholmod": "by_size", "low_rank": 16,
+                        "forcing": 0.0, "renew_cg": 0}
+"""Newton's fields of the flat protocol form (`scenes.protocol`) and their defaults there."""
+
+
+def _only_flat(settings, fields) -> None:
+    """Raise if ``settings`` has a field outside ``fields`` away from its default (the flat
+    protocol form could not save it)."""
+    default = type(settings)()
+    off = [f.name for f in dataclasses.fields(settings)
+           if f.name not in fields and getattr(settings, f.name) != getattr(default, f.name)]
+    if off:
+        raise ValueError(f"{type(settings).__name__} settings {off} have no field in the flat "
+                         f"protocol form, which files save; keep them at their defaults")
 
 
 TANGENT_RTOL = 1e-5
@@ -95,6 +120,11 @@ class NewtonSettings(eqx.Module):
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
+        fallback_alpha: FIRE's ``alpha_start`` in the fallback and in the FIRE relaxations a
+            protocol runs beside Newton (`fire`).
+        cholmod: CHOLMOD's factorisation kind, set on the host before each event
+            (`factor.use_cholmod`): ``"by_size"`` (``"simplicial"`` below 10,000 nodes,
+            ``"supernodal"`` from there on), ``"simplicial"``, ``"supernodal"`` or ``"auto"``.
 
     Examples:
         >>> s = NewtonSettings(force_tol=1e-10)
@@ -117,6 +147,8 @@ class NewtonSettings(eqx.Module):
     line_search: int = eqx.field(static=True, default=30)
     fallback: bool = eqx.field(static=True, default=True)
     fallback_steps: int = eqx.field(static=True, default=200_000)
+    fallback_alpha: float = eqx.field(static=True, default=0.1)
+    cholmod: str = eqx.field(static=True, default="by_size")
 
     def __check_init__(self):
         checks = [
@@ -137,6 +169,10 @@ class NewtonSettings(eqx.Module):
              f"renew_cg must be an integer >= 0, got {self.renew_cg}"),
             (isinstance(self.line_search, int) and self.line_search >= 1,
              f"line_search must be an integer >= 1, got {self.line_search}"),
+            (self.cholmod in CHOLMOD_MODES,
+             f"cholmod must be one of {list(CHOLMOD_MODES)}, got {self.cholmod!r}"),
+            (0 < self.fallback_alpha < 1,
+             f"fire_alpha must lie in (0, 1), got {self.fallback_alpha}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -145,7 +181,8 @@ class NewtonSettings(eqx.Module):
     @property
     def fire(self) -> FireSettings:
         """The FIRE settings of the fallback (same force tolerance)."""
-        return FireSettings(force_tol=self.force_tol, max_steps=self.fallback_steps)
+        return FireSettings(force_tol=self.force_tol, max_steps=self.fallback_steps,
+                            alpha_start=self.fallback_alpha)
 
     def relax(self, net: Network, box, positions=None) -> RelaxResult:
         """The minimiser interface: relax ``net`` in ``box`` by Newton (see :func:`relax`)."""
@@ -162,7 +199,98 @@ class NewtonSettings(eqx.Module):
 
     holds_factors = True
     """Whether its warm starts hold sparse factors that live to the end of a jitted call (the
-    cascades bound how many: `StretchProtocol.cascade_factor_limit`)."""
+    cascades bound how many: `scenes.parts.Cascade.factor_limit`)."""
+
+    name = "newton"
+    needs_float64 = True
+    """CHOLMOD factorises in double precision."""
+
+    @property
+    def carries_warm(self) -> bool:
+        """Whether an event may start from the factor the last one ended with (``renew_cg``)."""
+        return self.renew_cg > 0
+
+    @property
+    def factor(self) -> str | None:
+        """The flat name of the factorised tangent (`FACTORS`), None if it has none."""
+        return next((k for k, v in _FACTOR_FIELDS.items()
+                     if v == (self.compression, self.refactor_exact)), None)
+
+    def flat(self) -> dict:
+        """The flat protocol fields of this minimiser (`scenes.protocol`); raises
+        ``ValueError`` for settings the flat form has no field for.
+
+        Examples:
+            >>> NewtonSettings(force_tol=1e-8).flat()["factor"]
+            'equilibrium'
+        """
+        out = {"minimiser": self.name, "force_tol": self.force_tol,
+               "max_fire_steps": self.fallback_steps, "fire_alpha": self.fallback_alpha,
+               "factor": self.factor, "cholmod": self.cholmod, "low_rank": self.low_rank,
+               "forcing": self.forcing, "renew_cg": self.renew_cg}
+        flat_fields = {"force_tol", "fallback_steps", "fallback_alpha", "compression",
+                       "refactor_exact", "cholmod", "low_rank", "forcing", "renew_cg"}
+        _only_flat(self, flat_fields)
+        if self.factor is None:
+            raise ValueError(f"compression = {self.compression} has no flat name; the flat "
+                             f"form factorises one of {list(FACTORS)}")
+        return out
+
+    @classmethod
+    def from_flat(cls, flat: dict) -> "NewtonSettings":
+        """The Newton minimiser of flat protocol fields (the rest at their defaults).
+
+        Examples:
+            >>> m = NewtonSettings.from_flat({"force_tol": 1e-8, "factor": "tensile"})
+            >>> m.force_tol, m.compression, m.refactor_exact
+            (1e-08, 0.0, False)
+        """
+        kw = {**NEWTON_FLAT_DEFAULTS, **{k: v for k, v in flat.items()
+                                         if k in NEWTON_FLAT_DEFAULTS}}
+        factor = kw.pop("factor")
+        if factor not in FACTORS:
+            raise ValueError(f"factor must be one of {list(FACTORS)}, got {factor!r}")
+        compression, refactor_exact = _FACTOR_FIELDS[factor]
+        extra = {k: flat[f] for k, f in (("force_tol", "force_tol"),
+                                         ("fallback_steps", "max_fire_steps"),
+                                         ("fallback_alpha", "fire_alpha")) if f in flat}
+        return cls(compression=compression, refactor_exact=refactor_exact, **kw, **extra)
+
+    def safer(self) -> list:
+        """This minimiser and the ones with each safer factor after it (`FACTORS`): the
+        chain an event goes down when CHOLMOD rejects a factor (:meth:`run_event`)."""
+        if self.factor is None:
+            return [self]
+        return [dataclasses.replace(self, compression=_FACTOR_FIELDS[f][0],
+                                    refactor_exact=_FACTOR_FIELDS[f][1])
+                for f in FACTORS[FACTORS.index(self.factor):]]
+
+    def run_event(self, event, n_nodes: int, warm=None):
+        """Run one jitted event, ``event(minimiser, warm) -> (state, event, warm)``, with the
+        Newton minimiser's host-side safeguard. CHOLMOD rejects a tangent that is not positive
+        definite by raising, which no jitted code can catch, so an event at which a factor is
+        refused is recomputed from the same state with the next safer factor
+        (``"exact"`` -> ``"equilibrium"`` -> ``"tensile"``, the last positive definite by
+        construction), from a new factor, and flagged ``psd_retry``. CHOLMOD's kind is set
+        for ``n_nodes`` first, and its factors are freed when memory calls for it
+        (`factor.release_factors`), which invalidates every factor: only where no ``warm`` is
+        carried in.
+        """
+        use_cholmod(self.cholmod, n_nodes=n_nodes)
+        if warm is None:
+            release_factors()
+        chain = self.safer()
+        for k, minimiser in enumerate(chain):
+            start = warm if k == 0 else None
+            try:  # the FFI's error surfaces when the result is materialised: block inside
+                new, ev, w = jax.block_until_ready(event(minimiser, start))
+            except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
+                if k == len(chain) - 1 or "not positive definite" not in str(err):
+                    raise
+                continue
+            if k:
+                ev = eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
+            return new, ev, w
 
     exact_tangent = True
     """The event kernel's warm starts and crossing predictions follow the exact strain
@@ -191,7 +319,8 @@ class NewtonSettings(eqx.Module):
         inv_box_t = jnp.linalg.inv(box).T
 
         def tangent(w):
-            u, k, ok = solve(net, positions, box, affine_force(), w, self, rtol=TANGENT_RTOL)
+            u, k, ok = factor_solve(net, positions, box, affine_force(), w, TANGENT_RTOL,
+                                    self.max_cg)
             return jnp.where(ok, u @ inv_box_t, 0.0), k, ok
 
         def fresh(_):
@@ -209,24 +338,6 @@ class NewtonSettings(eqx.Module):
         if self.renew_cg == 0:  # no carried factor: one compiled path
             return fresh(None)
         return jax.lax.cond(warm.valid, carried, fresh, warm)
-
-
-def _projector(net: Network):
-    """``u -> u`` with zeros on padding nodes and no net translation (a zero mode of every
-    periodic network), for arrays of shape ``(n, 2)``."""
-    valid = net.node_valid[:, None]
-    n_valid = jnp.maximum(jnp.sum(net.node_valid), 1)
-
-    def project(u):
-        u = jnp.where(valid, u, 0.0)
-        return jnp.where(valid, u - jnp.sum(u, 0) / n_valid, 0.0)
-
-    return project
-
-
-def _hessian(net: Network, positions, box):
-    """``v -> H v`` at ``positions``, linearised once for the repeated products of a CG."""
-    return jax.linearize(jax.grad(lambda y: total_energy(net, y, box)), positions)[1]
 
 
 def relax(net: Network, box, positions=None, settings: NewtonSettings = NewtonSettings()
@@ -297,7 +408,7 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
     box_inv = jnp.linalg.inv(box)
     tol = jnp.asarray(settings.force_tol, s0.dtype)
     radius = settings.max_displacement
-    project = _projector(net)
+    project = projector(net)
 
     def evaluate(s):
         e, g = jax.value_and_grad(lambda x: total_energy(net, x, box))(s)
@@ -343,7 +454,7 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
     def body(c):
         s, e, f, rms, it, tok, solves, facts, indef, _, rms_prev = c
         precond = lambda r: project(fct.apply(tok, r))
-        hvp = _hessian(net, s, box)
+        hvp = hessian_fn(net, s, box)
         b = project(f)
         # Inexact Newton: a solve accurate enough to reach the tolerance in this step (a
         # residual of a third of it), never looser than 0.1 nor tighter than cg_rtol.
@@ -409,40 +520,6 @@ def relax_warm(net: Network, box, positions, factor, settings: NewtonSettings = 
         fire_steps = zero
     return relax_result(s, e, rms, f_max, it + fire_steps, rms < tol, solves, facts,
                         ~newton_ok, indef), tok
-
-
-def solve(net: Network, positions, box, b, factor, settings: NewtonSettings = NewtonSettings(),
-          rtol: float = 1e-10):
-    """``K x = b`` with the exact Hessian at ``positions`` by CG preconditioned with ``factor``.
-
-    ``b`` and ``x`` have shape ``(n, 2)`` (forces and real displacements); the net translation
-    is projected out of both. Returns ``(x, iterations, converged)``; negative curvature
-    (an unstable state, where the linear response is not defined) reports ``converged =
-    False``.
-
-    Examples:
-        The linear response of the ring at rest to a unit pull on its middle bond, with the
-        exact Hessian and the factor as preconditioner: that bond stretches by 2/3 (in series
-        with the other two).
-
-        >>> import jax, numpy as np
-        >>> from dnet_jax import toy
-        >>> from dnet_jax import factor as fct
-        >>> ring = toy.ring()       # a ring of 3 along y, at rest, k = 1
-
-        >>> @jax.jit
-        ... def response(b):
-        ...     pc = fct.build(ring, ring.positions, ring.box)
-        ...     return solve(ring, ring.positions, ring.box, b, pc)
-        >>> x, iterations, ok = response(np.array([[0.0, 0.0], [0.0, -1.0], [0.0, 1.0]]))
-        >>> round(float(x[2, 1] - x[1, 1]), 6), bool(ok)
-        (0.666667, True)
-    """
-    project = _projector(net)
-    hvp = _hessian(net, positions, box)
-    run = pcg(lambda v: project(hvp(v)), project(b), lambda r: project(fct.apply(factor, r)),
-              rtol, settings.max_cg)
-    return run.x, run.iterations, run.converged & ~run.negative
 
 
 relax_jit = jax.jit(relax)

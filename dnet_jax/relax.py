@@ -43,6 +43,7 @@ with two equilibria, benchmarks/LOG.md).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Protocol
 
 import equinox as eqx
@@ -117,9 +118,54 @@ class FireSettings(eqx.Module):
         """Relax, carrying ``warm`` along (unused by FIRE); returns ``(RelaxResult, warm)``."""
         return relax(net, box, positions, self), warm
 
+    name = "fire"
+    needs_float64 = False
+    carries_warm = False
+    """FIRE carries nothing from one event to the next."""
+
+    @property
+    def fire(self) -> "FireSettings":
+        """The FIRE settings of FIRE relaxations beside this minimiser's: itself."""
+        return self
+
+    def flat(self) -> dict:
+        """The flat protocol fields of this minimiser (`scenes.protocol`); raises
+        ``ValueError`` for settings the flat form has no field for.
+
+        Examples:
+            >>> FireSettings(force_tol=1e-8).flat()
+            {'minimiser': 'fire', 'force_tol': 1e-08, 'max_fire_steps': 200000, 'fire_alpha': 0.1}
+        """
+        default = FireSettings()
+        off = [f.name for f in dataclasses.fields(self)
+               if f.name not in ("force_tol", "max_steps", "alpha_start")
+               and getattr(self, f.name) != getattr(default, f.name)]
+        if off:
+            raise ValueError(f"FireSettings settings {off} have no field in the flat protocol "
+                             f"form, which files save; keep them at their defaults")
+        return {"minimiser": self.name, "force_tol": self.force_tol,
+                "max_fire_steps": self.max_steps, "fire_alpha": self.alpha_start}
+
+    @classmethod
+    def from_flat(cls, flat: dict) -> "FireSettings":
+        """The FIRE minimiser of flat protocol fields (the rest at their defaults).
+
+        Examples:
+            >>> FireSettings.from_flat({"force_tol": 1e-8, "fire_alpha": 0.2}).alpha_start
+            0.2
+        """
+        kw = {k: flat[f] for k, f in (("force_tol", "force_tol"), ("max_steps", "max_fire_steps"),
+                                      ("alpha_start", "fire_alpha")) if f in flat}
+        return cls(**kw)
+
+    def run_event(self, event, n_nodes: int, warm=None):
+        """Run one jitted event, ``event(minimiser, warm) -> (state, event, warm)`` (FIRE needs
+        no host-side care; `NewtonSettings.run_event` has some)."""
+        return event(self, warm)
+
     holds_factors = False
     """Whether its warm starts hold sparse factors that live to the end of a jitted call (the
-    cascades bound how many: `StretchProtocol.cascade_factor_limit`)."""
+    cascades bound how many: `scenes.parts.Cascade.factor_limit`)."""
 
     exact_tangent = False
     """FIRE has no strain tangent: the event kernel extrapolates the last step's velocity."""

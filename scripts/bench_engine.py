@@ -61,6 +61,7 @@ def network_path(args, n):
 
 def one(args):
     """Run one variant on one network (child process); print one JSON line."""
+    import equinox as eqx
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -76,14 +77,13 @@ def one(args):
     protocol = preset(name, max_strain=args.max_strain, **overrides)
     state0 = initial_state(net)
     t = time.perf_counter()
-    from dnet_jax.scenes.protocol import FACTORS
-
-    safer = FACTORS[FACTORS.index(protocol.factor):] if protocol.minimiser == "newton" else []
-    warm = [protocol] + [protocol.replace(factor=f) for f in safer[1:]]
-    if protocol.minimiser == "newton":
+    # compile the event of every minimiser an event may retry with (Newton: safer factors)
+    safer = protocol.minimiser.safer() if hasattr(protocol.minimiser, "safer") else []
+    warm = [protocol] + [eqx.tree_at(lambda q: q.minimiser, protocol, m) for m in safer[1:]]
+    if hasattr(protocol.minimiser, "cholmod"):
         from dnet_jax.newton import use_cholmod
 
-        use_cholmod(protocol.cholmod, n_nodes=net.n_nodes)
+        use_cholmod(protocol.minimiser.cholmod, n_nodes=net.n_nodes)
     for p in warm:
         jax.block_until_ready(advance_host(state0, p))
     compile_s = time.perf_counter() - t

@@ -33,6 +33,13 @@ def _close(name, got, want):
         # a round-off change of 1e-15 in a position (the analytic spring forces that replaced
         # jax.grad's for FIRE did that) moves it by 1e-13 absolute; every other float to 1e-12
         atol = 1e-12 if name.endswith("velocity") else 1e-300
+        # a residual force at an equilibrium is round-off (~1e-16): absolute, 1e-14
+        atol = 1e-14 if name.endswith("rms_force") else atol
+        if name.endswith("positions"):
+            # the golden files predate fixed bond images, and stored positions wrapped into
+            # the cell: the same state, up to whole cells
+            d = np.asarray(got, float) - np.asarray(want, float)
+            got = np.asarray(want, float) + (d - np.round(d))
         np.testing.assert_allclose(np.asarray(got, float), np.asarray(want, float), rtol=1e-12,
                                    atol=atol, err_msg=name)
         if isinstance(want, int):

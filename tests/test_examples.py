@@ -33,7 +33,7 @@ SLOW = {
     # each compiles a CHOLMOD or CG program of its own (1 to 3 s): slow to keep the default
     # suite under 4 min (measured: 4 min 07 s on a clean clone with them)
     "dnet_jax.factor.factorise", "dnet_jax.factor.build", "dnet_jax.factor.wrap",
-    "dnet_jax.factor.apply", "dnet_jax.factor.remove_broken", "dnet_jax.newton.solve",
+    "dnet_jax.factor.apply", "dnet_jax.factor.remove_broken", "dnet_jax.cg.factor_solve",
     "dnet_jax.response.newton_refine", "dnet_jax.bond_removal.removal_response",
     "dnet_jax.relax.fire_minimizer",
 }

@@ -9,6 +9,7 @@ threshold on a backward path, at a strain known in closed form.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from dnet_jax.network import make_network
 from dnet_jax.scenes import StretchProtocol, initial_state
@@ -70,3 +71,44 @@ def test_a_crossing_on_a_backward_path_is_located_to_root_tol():
     # the grid strains before it are those of the backward path
     np.testing.assert_allclose([float(e.eps) for e in events[:4]],
                                [-0.01, -0.02, -0.03, -0.04], atol=1e-12)
+
+
+def test_protocols_in_parts_save_as_before_and_keep_their_point_ids():
+    """A protocol holds its parts (stepping, cascade, minimiser object, stop, loading) and
+    saves its flat form, as files did before it had parts: the sweep point ids of these
+    protocols are those the flat protocol of the landed code gave (computed with it, commit
+    55262ac), so existing sweep directories resume."""
+    from dnet_jax.generate import NetworkSpec
+    from dnet_jax.io import spec_dict
+    from dnet_jax.newton import NewtonSettings
+    from dnet_jax.relax import FireSettings
+    from dnet_jax.scenes import preset
+    from dnet_jax.scenes.parts import Cascade, Stepping, StopSettings
+    from dnet_jax.sweep import point_id
+
+    spec = spec_dict(NetworkSpec(n_matrix=400, M=3.0, mu_m=0.2, lam_m=3.0, seed=1))
+    landed = {
+        "79e142c1435a": preset("strict"), "b91dd37abae9": preset("fast"),
+        "15ca0928fa17": preset("accurate"), "05ed4a052edf": preset("newton"),
+        "a3923467e754": StretchProtocol(cascade="overdamped", overdamped_scheme="rkc",
+                                        fire_alpha=0.2),
+        "15eab444b19e": preset("newton", factor="tensile", cholmod="simplicial", renew_cg=5,
+                               cascade_factor_limit=0)}
+    for pid, protocol in landed.items():
+        assert point_id(spec, spec_dict(protocol)) == pid
+        assert StretchProtocol(**spec_dict(protocol)) == protocol  # the saved form reads back
+    # built from parts, the same protocol as from flat keywords
+    parts = StretchProtocol(
+        stepping=Stepping(root_method="secant", warm_start="extrapolate", locate="every",
+                          max_skip=50),
+        minimiser=NewtonSettings(force_tol=1e-8, compression=1.0, refactor_exact=True),
+        cascade=Cascade(), stop=StopSettings())
+    assert parts == preset("newton")
+    assert type(preset("fast").minimiser) is FireSettings
+    # settings the flat form cannot hold are refused when saved, not dropped
+    odd = StretchProtocol(minimiser=FireSettings(dt_max=0.2))
+    with pytest.raises(ValueError, match="dt_max"):
+        spec_dict(odd)
+    # Newton's fields with the FIRE minimiser mean nothing: refused, not ignored
+    with pytest.raises(ValueError, match="Newton minimiser"):
+        StretchProtocol(factor="tensile")

@@ -62,8 +62,8 @@ def test_bisection_isolates_a_single_break_to_root_tol():
     broke = [e for e in events if bool(e.broke)]
     assert len(broke) == 1
     ev = broke[0]
-    assert 0.055 < float(ev.eps) <= 0.055 + 2 * PROTO.root_tol
-    assert 0 < float(ev.bracket) <= PROTO.root_tol
+    assert 0.055 < float(ev.eps) <= 0.055 + 2 * PROTO.stepping.root_tol
+    assert 0 < float(ev.bracket) <= PROTO.stepping.root_tol
     assert int(ev.relaxations) > 10  # bisection trials
     assert not bool(state.network.intact[2]) and bool(state.network.intact[4])
 
@@ -78,8 +78,8 @@ def test_secant_isolates_the_same_break_in_fewer_trials():
     broke = [e for e in events if bool(e.broke)]
     assert len(broke) == 1
     ev = broke[0]
-    assert 0.055 < float(ev.eps) <= 0.055 + proto.root_tol
-    assert 0 < float(ev.bracket) <= proto.root_tol and int(ev.n_over) == 1
+    assert 0.055 < float(ev.eps) <= 0.055 + proto.stepping.root_tol
+    assert 0 < float(ev.bracket) <= proto.stepping.root_tol and int(ev.n_over) == 1
     assert int(ev.relaxations) <= 1 + 3 + 1  # trial step, <= 3 probes, one cascade round
     assert not bool(state.network.intact[2]) and bool(state.network.intact[4])
 
@@ -103,9 +103,9 @@ def _check_equilibria(net, proto):
     def check(state, ev, wall):
         over, fnorm = _equilibrium_residuals(state.network, state.positions, state.eps)
         assert not bool(over)
-        assert float(fnorm) < proto.force_tol
+        assert float(fnorm) < proto.minimiser.force_tol
         if float(ev.bracket) > 0:
-            assert int(ev.n_over) == 1 and float(ev.bracket) <= proto.root_tol
+            assert int(ev.n_over) == 1 and float(ev.bracket) <= proto.stepping.root_tol
         seen.append(ev)
 
     masks = []
@@ -177,7 +177,7 @@ def test_float32_refuses_a_root_tol_below_its_resolution(double_net):
     from dnet_jax.cli import PRESET_NAMES
     from dnet_jax.scenes.stretch import PRESETS
     assert sorted(PRESET_NAMES) == sorted(PRESETS)
-    assert preset("fast", d_eps=2e-3).d_eps == 2e-3
+    assert preset("fast", d_eps=2e-3).stepping.d_eps == 2e-3
 
 
 def test_double_network_events_are_consistent(double_net):
@@ -332,7 +332,7 @@ def test_percolation(double_net):
 def test_unknown_cascade_rule_is_refused():
     with pytest.raises(ValueError, match="cascade"):
         StretchProtocol(cascade="avalanche")
-    assert StretchProtocol(cascade="all").cascade == "all"
+    assert StretchProtocol(cascade="all").cascade.rule == "all"
 
 
 def test_stop_rule_stops_a_stalled_run():

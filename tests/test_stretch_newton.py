@@ -39,7 +39,7 @@ def test_located_crossing_on_the_chain():
     net = chain(**CHAIN)
     proto = StretchProtocol(**{**BASE, "root_method": "bisect", "max_strain": 0.2})
     ev = _lone_break(net, proto)
-    assert 0.055 < float(ev.eps) <= 0.055 + proto.root_tol
+    assert 0.055 < float(ev.eps) <= 0.055 + proto.stepping.root_tol
     literal = StretchProtocol(**{**BASE, "locate": "multiple", "max_strain": 0.2})
     assert abs(float(_lone_break(net, literal).eps) - 0.06) < 1e-12
 
@@ -58,8 +58,9 @@ def test_failure_point_at_the_located_crossing():
                                    "max_strain": 0.2})
         out = failure(stretch(net, proto)[1], n_intact0=net)
         assert out["eps_star"] == pytest.approx(grid_peak, abs=1e-12)
-        assert abs(out["eps_star_crossing"] - 0.055) <= proto.root_tol
-        assert out["sigma_star_crossing"] == pytest.approx(0.055 * 1.055 / 6, abs=proto.root_tol)
+        assert abs(out["eps_star_crossing"] - 0.055) <= proto.stepping.root_tol
+        assert out["sigma_star_crossing"] == pytest.approx(0.055 * 1.055 / 6,
+                                                           abs=proto.stepping.root_tol)
         assert out["sigma_star"] < out["sigma_star_crossing"] - 1e-4
         assert out["f_crossing"] == 0.0     # the state before the break: nothing broken yet
 
@@ -89,7 +90,7 @@ def test_predicted_crossing_on_the_chain():
                         "newton": dict(minimiser="newton")}.items():
         proto = StretchProtocol(**{**BASE, **knobs, "max_strain": 0.2})
         runs[name] = ev = _lone_break(net, proto)
-        assert 0.055 < float(ev.eps) <= 0.055 + proto.root_tol
+        assert 0.055 < float(ev.eps) <= 0.055 + proto.stepping.root_tol
     assert abs(float(runs["newton"].eps) - float(runs["fire-bisect"].eps)) < 1e-8
     assert int(runs["newton"].relaxations) <= 4 < int(runs["fire-bisect"].relaxations)
 

@@ -65,9 +65,9 @@ def cmd_stretch(args) -> int:
     """
     given, protocol = _protocol_from_args(args)
     strains = sorted(set(args.snapshot_strain or []))
-    if any(not 0 < x <= protocol.max_strain for x in strains):
+    if any(not 0 < x <= protocol.stop.max_strain for x in strains):
         raise UsageError(f"--snapshot-strain must lie in (0, max_strain = "
-                         f"{protocol.max_strain:g}], got {strains}")
+                         f"{protocol.stop.max_strain:g}], got {strains}")
     if args.resume and (given or args.preset != "strict" or args.dtype != "float64" or strains):
         raise UsageError("--resume continues a run with its own settings; give no protocol, "
                          "--preset, --dtype or --snapshot-strain options with it")
@@ -94,7 +94,7 @@ def cmd_stretch(args) -> int:
         except ValueError as e:  # e.g. a z_m above the undiluted coordination
             raise UsageError(str(e))
     tty = sys.stderr.isatty()
-    bar = tqdm(total=round(protocol.max_strain, 6), unit="strain", file=sys.stderr,
+    bar = tqdm(total=round(protocol.stop.max_strain, 6), unit="strain", file=sys.stderr,
                mininterval=0.2 if tty else 10.0, disable=args.json and not tty, bar_format=(
                    "{l_bar}{bar}| eps {n:.3f}/{total:.2f} [{elapsed}<{remaining}{postfix}]"))
     t0 = time.perf_counter()
@@ -209,7 +209,7 @@ def cmd_sweep(args) -> int:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
     if args.batch < 0:
         raise UsageError(f"--batch must be >= 0, got {args.batch}")
-    if args.batch and protocol.minimiser != "fire":
+    if args.batch and protocol.minimiser.name != "fire":
         raise UsageError("--batch runs the FIRE minimiser only (--minimiser fire)")
     progress = not args.json or sys.stderr.isatty()
     with contextlib.ExitStack() as stack:

@@ -65,7 +65,7 @@ def resume(path, protocol_cls):
         >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
         >>> _ = stretch_to_file(ring, StretchProtocol(d_eps=0.05, max_strain=0.5), path)
         >>> writer, state, protocol = resume(path, StretchProtocol)   # from the last checkpoint
-        >>> round(float(state.eps), 6), protocol.d_eps
+        >>> round(float(state.eps), 6), protocol.stepping.d_eps
         (0.25, 0.05)
         >>> writer.close()
     """

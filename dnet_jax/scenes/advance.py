@@ -108,7 +108,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
 
 def _no_factor(state: StretchState, protocol: StretchProtocol):
     """The warm start of an event that starts afresh (the minimiser's ``no_warm``)."""
-    return protocol.relaxer.no_warm(state.network, state.positions)
+    return protocol.minimiser.no_warm(state.network, state.positions)
 
 
 def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None,
@@ -119,7 +119,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     ``(new_state, event, warm)``. FIRE: ``warm`` is None. Newton: a preconditioner, where
     `factor.empty` (no factor) starts afresh.
 
-    ``target`` (default ``protocol.max_strain``) is the control parameter the loading moves
+    ``target`` (default ``protocol.stop.max_strain``) is the control parameter the loading moves
     towards: above the state's strain the event steps forward, below it backward (unloading),
     by the same rules in either direction; a step never jumps past the grid step that reaches
     the target, and at the target (or past it) the event takes no step.
@@ -140,14 +140,15 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     """
     net, s_acc, eps0 = state.network, state.positions, state.eps
     loading = protocol.loading
-    relaxer = protocol.relaxer
-    every = protocol.locate == "every"
-    extrapolate = protocol.warm_start == "extrapolate"
+    relaxer = protocol.minimiser
+    step_s = protocol.stepping
+    every = step_s.locate == "every"
+    extrapolate = step_s.warm_start == "extrapolate"
     # the step starts along the velocity (extrapolated, or the minimiser's exact tangent)
     follow = extrapolate or relaxer.exact_tangent
-    secant = protocol.root_method == "secant"
+    secant = step_s.root_method == "secant"
     dtype = s_acc.dtype
-    target = protocol.max_strain if target is None else target
+    target = protocol.stop.max_strain if target is None else target
     # The event runs in the coordinate e = sgn eps, which grows along the step whichever way
     # the loading goes (a product with +-1 is exact: forward, e is eps bit for bit).
     sgn = jnp.where(jnp.asarray(target, dtype) < eps0, -1.0, 1.0).astype(dtype)
@@ -172,10 +173,10 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         q = load_ratio(net, r.positions, box)
         return r, q, jnp.sum(q > 1.0), warm
 
-    d = protocol.d_eps
-    delta = protocol.root_tol / 3.0
+    d = step_s.d_eps
+    delta = step_s.root_tol / 3.0
     m_left = jnp.maximum(jnp.ceil((sgn * target - e0) / d - GRID_SLACK), 1.0)
-    if protocol.max_skip > 1 or every:
+    if step_s.max_skip > 1 or every:
         # Each bond's strain / lam extrapolated linearly from the last step (Newton: along the
         # exact tangent): the predicted distance in e to the first crossing.
         q1 = load_ratio(net, s_acc + velocity * d, box_at(e0 + d))
@@ -186,11 +187,11 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
                                              (1.0 - q_acc) / dq, jnp.inf)), 0.0)
     else:
         dist = jnp.inf
-    if protocol.max_skip > 1:
+    if step_s.max_skip > 1:
         # Jump m grid steps at once, to at most half the predicted distance to the first
         # crossing (an exact tangent: the grid step before it).
         reach = dist if relaxer.exact_tangent else JUMP_REACH * dist
-        m = jnp.clip(jnp.floor(reach / d), 1.0, jnp.minimum(float(protocol.max_skip), m_left))
+        m = jnp.clip(jnp.floor(reach / d), 1.0, jnp.minimum(float(step_s.max_skip), m_left))
         m = jnp.where(jnp.abs(eps0) < DENSE_STRAIN, 1.0, m)  # the branch that G is fitted on
     else:
         m = 1.0
@@ -219,10 +220,10 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
 
     def left(lo, hi, n, need):
         grid = (hi - lo > several) & (n > 0)
-        return grid | (sub_step(lo, hi, n, need) & (hi - lo > protocol.root_tol))
+        return grid | (sub_step(lo, hi, n, need) & (hi - lo > step_s.root_tol))
 
     def cond(c):
-        return c.first | (left(c.lo, c.hi, c.n, c.need) & (c.k < protocol.max_root_trials))
+        return c.first | (left(c.lo, c.hi, c.n, c.need) & (c.k < step_s.max_root_trials))
 
     def body(c):
         lo, hi, s_lo, q_lo, r, q, n, k = c.lo, c.hi, c.s_lo, c.q_lo, c.r, c.q, c.n, c.k
@@ -291,7 +292,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     c = rule(net, r_hi.positions, box, cascade_relaxer, break_ratio=state.break_ratio,
              warm=warm, **extra)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
-    cascade_relax = over.astype(jnp.int32) if protocol.cascade == "overdamped" else c.rounds
+    cascade_relax = over.astype(jnp.int32) if protocol.cascade.rule == "overdamped" \
+        else c.rounds
     # A cascade happened if it broke a bond: a bond over threshold in a state that was not
     # converged can fall back below it when the cascade's first pass relaxes that state.
     broke = jnp.sum(c.n_broken) > 0

@@ -20,6 +20,7 @@ The state, the record, the event functions and the protocol are re-exported here
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import equinox as eqx
@@ -38,27 +39,19 @@ _advance_batch = jax.jit(jax.vmap(advance, in_axes=(0, None)))
 
 def advance_batch(state: StretchState, protocol: StretchProtocol):
     """:func:`advance` of every member of a batch (leading axis of ``state``), jitted, with no
-    ``cascade_factor_limit``: under ``vmap`` the switch to FIRE would run both branches."""
-    return _advance_batch(state, protocol.replace(cascade_factor_limit=0))
-
-
-def _not_positive_definite(err: Exception) -> bool:
-    return "not positive definite" in str(err)
+    cascade factor limit: under ``vmap`` the switch to FIRE would run both branches."""
+    cascade = dataclasses.replace(protocol.cascade, factor_limit=0)
+    return _advance_batch(state, eqx.tree_at(lambda p: p.cascade, protocol, cascade))
 
 
 def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool = False,
                  warm=None, carry: bool = False):
-    """:func:`advance_jit` (or :data:`advance_batch`) with the Newton minimiser's one host-side
-    safeguard: CHOLMOD rejects a tangent that is not positive definite by raising, which no
-    jitted code can catch, so an event at which a factor is refused is recomputed from the same
-    state with the next safer ``factor`` (``"exact"`` -> ``"equilibrium"`` -> ``"tensile"``,
-    the last positive definite by construction), from a new factor, and flagged
-    ``psd_retry``.
+    """:func:`advance_jit` (or :data:`advance_batch`) run by the protocol's minimiser
+    (``minimiser.run_event``: Newton recomputes an event whose factor CHOLMOD refused with a
+    safer one and flags it ``psd_retry``; FIRE needs nothing).
 
     With ``carry`` (single runs) the event starts from ``warm`` (:func:`advance_warm`) and
-    ``(new_state, event, warm)`` is returned. CHOLMOD's factors are freed when memory calls
-    for it (`factor.release_factors`), which invalidates every factor: only where no ``warm``
-    is carried in.
+    ``(new_state, event, warm)`` is returned.
 
     Examples:
         >>> import numpy as np
@@ -71,31 +64,15 @@ def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool =
         >>> round(float(event.eps), 12), bool(event.psd_retry)
         (0.05, False)
     """
-    if batched:
-        step = lambda st, p, w: (*advance_batch(st, p), None)
-    else:
-        step = advance_warm_jit
-    out = lambda new, ev, w: (new, ev, w) if carry else (new, ev)
-    if protocol.minimiser != "newton":
-        return out(*step(state, protocol, None))
-    from ..factor import release_factors, use_cholmod
+    def event(minimiser, start):
+        p = eqx.tree_at(lambda q: q.minimiser, protocol, minimiser)
+        if batched:
+            return (*advance_batch(state, p), None)
+        start = _no_factor(state, p) if start is None else start
+        return advance_warm_jit(state, p, start)
 
-    use_cholmod(protocol.cholmod, n_nodes=state.positions.shape[-2])
-    if warm is None:
-        release_factors()
-    order = FACTORS[FACTORS.index(protocol.factor):]  # from the given one to the safest
-    for k, factor in enumerate(order):
-        start = warm if k == 0 and warm is not None else _no_factor(state, protocol)
-        try:  # the FFI's error surfaces when the result is materialised: block inside the try
-            new, ev, w = jax.block_until_ready(step(state, protocol.replace(factor=factor),
-                                                    start))
-        except Exception as err:  # jax.errors.JaxRuntimeError from the FFI call
-            if factor == order[-1] or not _not_positive_definite(err):
-                raise
-            continue
-        if k:
-            ev = eqx.tree_at(lambda e: e.psd_retry, ev, jnp.ones_like(ev.psd_retry))
-        return out(new, ev, w)
+    new, ev, w = protocol.minimiser.run_event(event, state.positions.shape[-2], warm)
+    return (new, ev, w) if carry else (new, ev)
 
 
 RENEW_EVERY = 20
@@ -114,7 +91,8 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
             writing).
         history: events already recorded before ``state`` (when continuing a run); they count
             for the stop rule and are returned with the new ones.
-        renew_every: Newton with ``protocol.renew_cg > 0``: each event starts from the
+        renew_every: a minimiser that carries its warm start (Newton with ``renew_cg > 0``,
+            ``minimiser.carries_warm``): each event starts from the
             preconditioner the last one ended with (:func:`advance_warm`), except at event
             numbers divisible by this, which factorise afresh. A run continued from event
             ``n`` (a checkpoint) repeats the uninterrupted run's arithmetic bit for bit when
@@ -151,7 +129,7 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
     warm = None
     while True:
         t = time.perf_counter()
-        if len(events) % renew_every == 0 or protocol.renew_cg == 0:
+        if len(events) % renew_every == 0 or not protocol.minimiser.carries_warm:
             warm = None
         state, ev, warm = advance_host(state, protocol, warm=warm, carry=True)
         ev = jax.device_get(ev)
