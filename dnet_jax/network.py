@@ -365,34 +365,27 @@ def coordination(net: Network) -> dict:
 
 def reference_separations(net: Network) -> Array:
     """Minimum-image fractional separations ``s_j - s_i`` of the bonds in the reference
-    positions ``net.positions``, shape ``(b, 2)``: what fixes each bond's periodic image
-    (`dnet_jax.energy.image_shifts`). No derivative flows through them.
-
-    Examples:
-        >>> import numpy as np
-        >>> net = make_network([[0.1, 0.5], [0.9, 0.5]], 2.0 * np.eye(2), [[0, 1]],
-        ...                    l0=0.4, mu=1.0, lam=0.5, kind=0)    # across the boundary
-        >>> np.asarray(reference_separations(net)).round(6).tolist()
-        [[-0.2, 0.0]]
-    """
+    positions ``net.positions``, shape ``(b, 2)``; no derivative flows through them (the
+    example of `bond_images` shows one)."""
     ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
     return jax.lax.stop_gradient(ref + bond_images(net))
 
 
 def bond_images(net: Network) -> Array:
     """Each bond's fixed periodic image, shape ``(b, 2)`` (whole cell vectors, fractional): the
-    image of the minimum-image separation in the reference positions ``net.positions``, where
+    image of its minimum-image separation in the reference positions ``net.positions``, where
     every bond spans well under half the cell. A bond's fractional vector is ``s_j - s_i +
-    image`` at any state whose positions were moved continuously from the reference (the
-    minimisers never wrap them back into the cell; `unwrap` brings wrapped ones back). It
-    depends on the reference only, never on the current positions, so no motion flips it.
+    image`` at any state moved continuously from the reference (the minimisers never wrap
+    positions back into the cell; `unwrap` brings wrapped ones back). It depends on the
+    reference only, so no motion flips it.
 
     Examples:
         >>> import numpy as np
         >>> net = make_network([[0.1, 0.5], [0.9, 0.5]], 2.0 * np.eye(2), [[0, 1]],
         ...                    l0=0.4, mu=1.0, lam=0.5, kind=0)    # across the boundary
-        >>> np.asarray(bond_images(net)).tolist()
-        [[-1.0, 0.0]]
+        >>> images, ref = bond_images(net), reference_separations(net)
+        >>> np.asarray(images).tolist(), np.asarray(ref).round(6).tolist()
+        ([[-1.0, 0.0]], [[-0.2, 0.0]])
     """
     ref = net.positions[net.bonds[:, 1]] - net.positions[net.bonds[:, 0]]
     return jax.lax.stop_gradient(0.0 - jnp.round(ref))  # (0.0 -: no negative zeros)

@@ -20,7 +20,7 @@ import numpy as np
 
 from ._jax_md import energy as jmd_energy
 from ._jax_md import partition, space
-from .relax import FireSettings, fire_minimizer
+from .minimise.fire import FireSettings, fire_minimizer
 
 SIZE_RATIO = 1.4
 """Radius ratio of the two disk sizes of every packing (the paper's ``R`` and ``1.4 R``)."""

@@ -114,7 +114,7 @@ def small_sweep(out_dir: str) -> dict:
     """
     from .io import spec_dict
     from .scenes import StretchProtocol
-    from .sweep import grid_points, open_sweep
+    from .sweep.grid import grid_points, open_sweep
 
     points = grid_points({"lam_m": [2.0, 3.0]}, [0], base={"n_matrix": 144})
     return open_sweep(out_dir, spec_dict(StretchProtocol(d_eps=0.05, max_strain=0.3)), points)
@@ -131,7 +131,7 @@ def ring_run():
         >>> run.n_events, run.breaks["bond"].tolist(), run.breaks["event"].tolist()
         (5, [1], [4])
     """
-    from .run import Recorder
+    from .records.run import Recorder
     from .scenes import StretchProtocol, stretch
 
     net, protocol = ring(), StretchProtocol(d_eps=0.05, max_strain=0.5)

@@ -20,7 +20,8 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 from _bench import best_of, write_json  # noqa: E402
-from dnet_jax import energy, generate, relax, response  # noqa: E402
+from dnet_jax import energy, generate, response  # noqa: E402
+from dnet_jax.minimise import fire as relax  # noqa: E402
 
 
 

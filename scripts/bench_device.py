@@ -36,7 +36,8 @@ import numpy as np  # noqa: E402
 from _bench import best_of, write_json  # noqa: E402
 from bench_forces import _network  # noqa: E402
 from bench_relax import fire_step_s  # noqa: E402
-from dnet_jax import energy, relax  # noqa: E402
+from dnet_jax import energy  # noqa: E402
+from dnet_jax.minimise import fire as relax  # noqa: E402
 
 
 def batch_throughput(net, sizes, steps: int = 400, repeat: int = 3) -> list[dict]:

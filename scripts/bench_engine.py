@@ -81,7 +81,7 @@ def one(args):
     safer = protocol.minimiser.safer() if hasattr(protocol.minimiser, "safer") else []
     warm = [protocol] + [eqx.tree_at(lambda q: q.minimiser, protocol, m) for m in safer[1:]]
     if hasattr(protocol.minimiser, "cholmod"):
-        from dnet_jax.newton import use_cholmod
+        from dnet_jax.minimise.newton import use_cholmod
 
         use_cholmod(protocol.minimiser.cholmod, n_nodes=net.n_nodes)
     for p in warm:

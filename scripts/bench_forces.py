@@ -126,7 +126,7 @@ def _network(size, path=None):
     if path:
         import h5py
 
-        from dnet_jax.io import read_network_group
+        from dnet_jax.io.hdf5 import read_network_group
 
         with h5py.File(path, "r") as f:
             return read_network_group(f["network"] if "network" in f else f)

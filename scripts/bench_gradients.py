@@ -26,8 +26,11 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from _bench import best_of, machine, write_json  # noqa: E402
-from dnet_jax import energy, generate, implicit, relax, response, surrogate  # noqa: E402
-from dnet_jax.propagator import PropagatorSettings  # noqa: E402
+from dnet_jax import energy, generate, response  # noqa: E402
+from dnet_jax.response import implicit  # noqa: E402
+from dnet_jax.minimise import fire as relax  # noqa: E402
+from dnet_jax.design import surrogate  # noqa: E402
+from dnet_jax.response.propagator import PropagatorSettings  # noqa: E402
 
 
 def check(name, f, x0, steps, rows):

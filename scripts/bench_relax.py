@@ -25,7 +25,8 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 
 from _bench import best_of, write_json  # noqa: E402
-from dnet_jax import energy, generate, relax  # noqa: E402
+from dnet_jax import energy, generate  # noqa: E402
+from dnet_jax.minimise import fire as relax  # noqa: E402
 
 
 

@@ -30,7 +30,9 @@ import sparsax  # noqa: E402
 
 from _bench import write_json  # noqa: E402
 import dnet_jax as dn  # noqa: E402
-from dnet_jax import energy, newton, tangent  # noqa: E402
+from dnet_jax import energy  # noqa: E402
+from dnet_jax.minimise import newton  # noqa: E402
+from dnet_jax.linalg import tangent  # noqa: E402
 
 
 def best(fn, make, repeat=3):

@@ -40,7 +40,7 @@ def collect(dirs: list[str], where: dict | None = None) -> tuple[list[dict], dic
     """Rows of every directory (those ``where`` selects, `damage.sweep_damage`), tagged with
     its ``rule`` (first directory wins for a point that two hold), and the pooled pre-peak
     cascade sizes by ``(rule, network, n_matrix)``."""
-    from dnet_jax.damage import sweep_damage
+    from dnet_jax.analysis.damage import sweep_damage
 
     rows, sizes, seen = [], {}, set()
     for d in dirs:

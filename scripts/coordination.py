@@ -118,8 +118,8 @@ def stretches(dirs, n_matrix: int) -> list[str]:
 
     from dnet_jax import analysis
     from dnet_jax.network import MATRIX
-    from dnet_jax.run import load_run
-    from dnet_jax.sweep import read_table
+    from dnet_jax.records.run import load_run
+    from dnet_jax.sweep.grid import read_table
 
     got = []
     for d in dirs:

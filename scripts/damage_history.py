@@ -22,9 +22,9 @@ import numpy as np
 def history(path: str, strains, network: str, sizes=None) -> dict | None:
     """``f`` and ``G_S alone / G_S alone at the start`` at each of ``strains`` for one run
     (None unless it is of ``network`` and, if given, one of ``sizes``)."""
-    from dnet_jax import damage
-    from dnet_jax.rigidity import load_bearing
-    from dnet_jax.run import load_run
+    from dnet_jax.analysis import damage
+    from dnet_jax.analysis.rigidity import load_bearing
+    from dnet_jax.records.run import load_run
 
     run = load_run(path)
     net, spec = run.network, run.spec

@@ -29,8 +29,9 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
-from dnet_jax import design, generate, plot, surrogate  # noqa: E402
-from dnet_jax.propagator import PropagatorSettings  # noqa: E402
+from dnet_jax import design, generate, plot  # noqa: E402
+from dnet_jax.design import surrogate  # noqa: E402
+from dnet_jax.response.propagator import PropagatorSettings  # noqa: E402
 from dnet_jax.scenes.stretch import preset  # noqa: E402
 from surrogate_ranking import failure_of  # noqa: E402
 

@@ -29,7 +29,7 @@ export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
 O=${OUT:-out/device}
 mkdir -p "$O"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv 2>&1 | tee "$O/gpu.csv"
-python3 -c "import jax, dnet_jax.relax; print(jax.__version__, jax.devices())" || exit 4
+python3 -c "import jax, dnet_jax.minimise.fire; print(jax.__version__, jax.devices())" || exit 4
 cd scripts && timeout 500 python3 bench_device.py --nets ../.device/net128.h5 ../.device/net320.h5 \
     --batch 1 4 16 --stretch ../.device/net320.h5 --budget 200 -o "$O/bench_device.json" 2>&1 \
     | grep -v "cpu_aot_loader" | tee "$O/log.txt"

@@ -28,7 +28,9 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dnet_jax import generate, run, runfile  # noqa: E402
+from dnet_jax import generate  # noqa: E402
+from dnet_jax.records import run  # noqa: E402
+from dnet_jax.records import runfile  # noqa: E402
 from dnet_jax.scenes.protocol import preset  # noqa: E402
 
 BASE = dict(network="double", n_matrix=400, M=3.0, mu_m=0.2, lam_m=3.0, seed=0)

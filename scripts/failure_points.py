@@ -25,8 +25,8 @@ def main():
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    from dnet_jax.analysis import failure
-    from dnet_jax.run import load_run
+    from dnet_jax.analysis.observables import failure
+    from dnet_jax.records.run import load_run
 
     first = None
     print("| run | minimiser | locate | break events | eps* | Sigma* | f | eps_star_crossing "

@@ -34,7 +34,7 @@ def main():
 
     from dnet_jax import analysis, plot, sweep
     from dnet_jax.network import coordination
-    from dnet_jax.run import load_run
+    from dnet_jax.records.run import load_run
 
     rows = []
     for d in args.sweep_dirs:

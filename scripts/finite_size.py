@@ -46,7 +46,7 @@ def with_damage(sweep_dirs: list[str], max_rigid_nodes: int) -> tuple[list[dict]
     """`damage.sweep_damage` (the rows with their damage columns, ``G_M_pinned``, ``inv_L``,
     and the pre-peak cascade sizes) with ``eps_ratio``: ``eps*_D / eps*_M`` of each double
     network over the single matrix network of the same seed and size."""
-    from dnet_jax.damage import sweep_damage
+    from dnet_jax.analysis.damage import sweep_damage
 
     out, sizes = [], {}
     for d in sweep_dirs:
@@ -123,7 +123,7 @@ def main():
     import matplotlib.pyplot as plt
 
     from dnet_jax import plot
-    from dnet_jax.rigidity import MAX_DENSE_NODES
+    from dnet_jax.analysis.rigidity import MAX_DENSE_NODES
 
     rows, sizes = with_damage(args.sweep_dirs, args.max_rigid_nodes or MAX_DENSE_NODES)
     if args.rows:

@@ -24,7 +24,7 @@ FORMS = {"a + b / L": lambda n: 1 / math.sqrt(n), "a + b ln L": lambda n: 0.5 * 
 def fits(rows: list[dict], lowest: int, highest: int | None, at_n=(320.0**2,)) -> list:
     """``(form, sizes fitted, {quantity: [(value, error) at each at_n]}, chi2_dof of f)`` for
     each form, fitted over all sizes and over those from ``lowest`` up (to ``highest``)."""
-    from dnet_jax.stats import fit_line, seed_means
+    from dnet_jax.analysis.stats import fit_line, seed_means
 
     double = [r for r in rows if r["network"] == "double"
               and (highest is None or r["n_matrix"] <= highest)]
@@ -65,7 +65,7 @@ def main():
         print(f"| `{form}` | {side(sizes[0])} to {side(sizes[-1])} | {cells} | {chi2:.2f} |")
     if not larger:
         return
-    from dnet_jax.stats import seed_means
+    from dnet_jax.analysis.stats import seed_means
 
     print("\n| size (out of sample) | quantity | measured (seeds) | "
           + " | ".join(f"`{f}`, {side(s[0])} up" for f, s, _, _ in table) + " |")

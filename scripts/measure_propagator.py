@@ -18,7 +18,7 @@ import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
 from dnet_jax import generate  # noqa: E402
-from dnet_jax.propagator import PropagatorSettings, propagator  # noqa: E402
+from dnet_jax.response.propagator import PropagatorSettings, propagator  # noqa: E402
 
 
 def main(argv=None):

@@ -28,7 +28,7 @@ import numpy as np
 def crack_columns(run, eps_star: float, fractions) -> dict:
     """Cracks, and as many random breaks' cracks, at each fraction of ``eps_star`` and at the
     peak's snapshot (the state that defines ``f``, before any cascade at the same strain)."""
-    from dnet_jax.damage import microcracks, random_cracks
+    from dnet_jax.analysis.damage import microcracks, random_cracks
     from dnet_jax.network import SACRIFICIAL
 
     n_s = int(np.sum(np.asarray(run.network.kind) == SACRIFICIAL))
@@ -57,8 +57,8 @@ def main():
 
     jax.config.update("jax_enable_x64", True)
     from dnet_jax import analysis
-    from dnet_jax.damage import sweep_damage
-    from dnet_jax.run import load_run
+    from dnet_jax.analysis.damage import sweep_damage
+    from dnet_jax.records.run import load_run
 
     rows, _ = sweep_damage(args.sweep_dir, {"network": ["double"]})
     for r in rows:

@@ -3,7 +3,8 @@
 A network (NET) is relaxed at strain EPS (FIRE, rms force 1e-10), its most strained bond is
 removed, and the flow is integrated without further breaks by the overdamped rule's two
 schemes, each with its error control: Heun (the time step capped at ``0.5 / max_i sum_b k_b``)
-and RKC (`dnet_jax.rkc`, the stages its stability needs). Reported: force evaluations to rms
+and RKC (`dnet_jax.minimise.rkc`, the stages its stability needs). Reported: force evaluations to
+rms
 force 1e-4 at several tolerances, and the largest difference in load ratio ``strain / lam``
 from a Heun run at tolerance 1e-6, at the Heun run's end time and at 20 times along the flow.
 The measurement behind the RKC tolerance (1e-5) in ``docs/engine.md``.
@@ -22,12 +23,12 @@ jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from dnet_jax import rkc  # noqa: E402
-from dnet_jax.breaking import most_strained  # noqa: E402
+from dnet_jax.minimise import rkc  # noqa: E402
+from dnet_jax.breaking.rules import most_strained  # noqa: E402
 from dnet_jax.energy import bond_strains, spring_forces  # noqa: E402
 from dnet_jax.loading import strained_box  # noqa: E402
-from dnet_jax.io import load_network  # noqa: E402
-from dnet_jax.relax import FireSettings, relax  # noqa: E402
+from dnet_jax.io.hdf5 import load_network  # noqa: E402
+from dnet_jax.minimise.fire import FireSettings, relax  # noqa: E402
 
 
 def flows(net, s0, box, stop=1e-4):

@@ -22,8 +22,9 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
-from dnet_jax import analysis, generate, implicit, plot, response  # noqa: E402
-from dnet_jax.propagator import PropagatorSettings, propagator  # noqa: E402
+from dnet_jax import analysis, generate, plot, response  # noqa: E402
+from dnet_jax.response import implicit  # noqa: E402
+from dnet_jax.response.propagator import PropagatorSettings, propagator  # noqa: E402
 
 
 def sem(v):

@@ -32,7 +32,7 @@ import numpy as np
 def states(run, eps_star: float, fractions) -> dict:
     """``tag -> (event, eps)``: the last event at or below each fraction of ``eps_star``, the
     peak, and the events just before and at the loss of load-bearing (``lost-``, ``lost``)."""
-    from dnet_jax.damage import rigidity_lost
+    from dnet_jax.analysis.damage import rigidity_lost
 
     eps = np.asarray(run.events["eps"])
     out = {}
@@ -49,10 +49,10 @@ def states(run, eps_star: float, fractions) -> dict:
 
 def rigidity_columns(run, eps_star: float, fractions) -> dict:
     """The rigidity of the intact sacrificial bonds at each of :func:`states`."""
-    from dnet_jax.damage import intact_after
+    from dnet_jax.analysis.damage import intact_after
     from dnet_jax.network import SACRIFICIAL
-    from dnet_jax.rigid_clusters import rigid_clusters
-    from dnet_jax.rigidity import load_bearing
+    from dnet_jax.analysis.rigid_clusters import rigid_clusters
+    from dnet_jax.analysis.rigidity import load_bearing
 
     net = run.network
     n_s = int(np.sum(np.asarray(net.kind) == SACRIFICIAL))
@@ -90,8 +90,8 @@ def main():
     import matplotlib.pyplot as plt
 
     from dnet_jax import analysis, plot
-    from dnet_jax.run import load_run
-    from dnet_jax.sweep import read_table
+    from dnet_jax.records.run import load_run
+    from dnet_jax.sweep.grid import read_table
 
     if (args.sweep_dir is None) == (args.rows is None):
         ap.error("give exactly one of SWEEP_DIR and --rows")

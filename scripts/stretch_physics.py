@@ -25,7 +25,9 @@ import equinox as eqx  # noqa: E402
 import numpy as np  # noqa: E402
 
 from _bench import write_json  # noqa: E402
-from dnet_jax import analysis, generate, plot, run, runfile  # noqa: E402
+from dnet_jax import analysis, generate, plot  # noqa: E402
+from dnet_jax.records import run  # noqa: E402
+from dnet_jax.records import runfile  # noqa: E402
 from dnet_jax.loading import strained_box  # noqa: E402
 from dnet_jax.network import SACRIFICIAL  # noqa: E402
 from dnet_jax.scenes.stretch import preset  # noqa: E402

@@ -24,8 +24,10 @@ import numpy as np  # noqa: E402
 from scipy.stats import spearmanr  # noqa: E402
 
 from _bench import write_json  # noqa: E402
-from dnet_jax import analysis, design, generate, implicit, surrogate  # noqa: E402
-from dnet_jax.propagator import PropagatorSettings  # noqa: E402
+from dnet_jax import analysis, design, generate  # noqa: E402
+from dnet_jax.response import implicit  # noqa: E402
+from dnet_jax.design import surrogate  # noqa: E402
+from dnet_jax.response.propagator import PropagatorSettings  # noqa: E402
 from dnet_jax.scenes.stretch import preset, stretch  # noqa: E402
 
 

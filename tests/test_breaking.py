@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import breaking, energy, relax
+from dnet_jax import breaking, energy
+from dnet_jax.minimise import fire as relax
 from dnet_jax.network import make_network
 
 SETTINGS = relax.FireSettings(force_tol=1e-9, max_steps=100_000)
@@ -162,7 +163,7 @@ def test_rkc_step_is_stable_past_the_explicit_limit_and_second_order():
     (second order: 4 in the limit; measured 5.6, the stiff modes damped faster still)."""
     from scipy.linalg import expm
 
-    from dnet_jax.rkc import rkc_stages, rkc_step
+    from dnet_jax.minimise.rkc import rkc_stages, rkc_step
 
     rng = np.random.default_rng(0)
     q, _ = np.linalg.qr(rng.normal(size=(20, 20)))
@@ -213,7 +214,7 @@ def test_newton_cascade_goes_on_by_fire_past_its_factor_limit(double_net):
     event's memory). The cascade breaks the same bonds and ends in the same equilibrium (to the
     force tolerance: both relax to rms force 1e-9, positions agree to about 1e-8), with fewer
     factorisations and FIRE's many steps."""
-    from dnet_jax.newton import NewtonSettings
+    from dnet_jax.minimise.newton import NewtonSettings
 
     newton = NewtonSettings(force_tol=1e-9)
     box = energy.strained_box(double_net.box, 0.55)   # a cascade of 9 breaks

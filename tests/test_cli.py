@@ -228,7 +228,8 @@ def _stretch_on_a_full_disk(net_file, tmp_path, capsys):
     import resource
     import signal
 
-    from dnet_jax import io, runfile
+    from dnet_jax import io
+    from dnet_jax.records import runfile
     from dnet_jax.scenes import StretchProtocol
     header = tmp_path / "header.h5"
     runfile.RunWriter(str(header), io.load_network(str(net_file))[0], StretchProtocol()).close()
@@ -253,7 +254,7 @@ def _stretch_on_a_full_disk(net_file, tmp_path, capsys):
 def test_stretch_preset_options_and_snapshots(net_file, tmp_path, capsys):
     """A preset with an override, a requested snapshot; the file records the settings used.
     Bad combinations exit with status 2 and write nothing."""
-    from dnet_jax import runfile
+    from dnet_jax.records import runfile
     run = tmp_path / "fast.h5"
     capsys.readouterr()
     assert main(["stretch", str(net_file), "--preset", "fast", "--d-eps", "5e-3",
@@ -281,7 +282,7 @@ def test_stretch_on_the_newton_engine(net_file, tmp_path, capsys):
     """--minimiser newton --locate every (the acceptance check's combination): the settings
     are saved, the summary counts the sparse work; newton with float32 exits 2, writing
     nothing."""
-    from dnet_jax import runfile
+    from dnet_jax.records import runfile
     run = tmp_path / "newton.h5"
     capsys.readouterr()
     assert main(["stretch", str(net_file), "--minimiser", "newton", "--locate", "every",

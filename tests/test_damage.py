@@ -1,14 +1,14 @@
-"""Damage analysis (`dnet_jax.damage`): the periodic extent of a cascade, the single
+"""Damage analysis (`dnet_jax.analysis.damage`): the periodic extent of a cascade, the single
 sacrificial network losing its load-bearing path exactly when it fails, cracks and their null
 model. (The load-bearing test itself: `tests/test_rigidity.py`.)"""
 
 import numpy as np
 import pytest
 
-from dnet_jax import damage
-from dnet_jax.analysis import failure
+from dnet_jax.analysis import damage
+from dnet_jax.analysis.observables import failure
 from dnet_jax.network import SACRIFICIAL, make_network
-from dnet_jax.rigidity import load_bearing
+from dnet_jax.analysis.rigidity import load_bearing
 
 
 def test_cascade_extent_takes_the_minimum_image():
@@ -25,7 +25,7 @@ def test_single_sacrificial_network_loses_its_path_when_it_fails(sacrificial_net
     """Stretched to failure (fast preset), the single sacrificial network stops bearing load
     at its crack: the event where it loses rigidity is past the peak and no later than the
     stress falls below 10 % of it, and no rigid path is left at the end."""
-    from dnet_jax.run import Recorder
+    from dnet_jax.records.run import Recorder
     from dnet_jax.scenes import preset, stretch
 
     protocol = preset("fast", max_strain=1.5)
@@ -51,7 +51,7 @@ def test_single_sacrificial_network_loses_its_path_when_it_fails(sacrificial_net
 def test_fit_line_weights_and_widens():
     """A weighted line through three points with error bars: exact data give chi2 = 0 and
     the weighted errors; scatter beyond the bars widens them by sqrt(chi2/dof)."""
-    from dnet_jax.analysis import fit_line
+    from dnet_jax.analysis.observables import fit_line
 
     x = np.array([1 / 32, 1 / 48, 1 / 64])
     exact = fit_line(x, 1.0 + 2.0 * x, sem=np.full(3, 0.01))

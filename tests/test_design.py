@@ -5,9 +5,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import design, surrogate
+from dnet_jax import design
+from dnet_jax.design import surrogate
 from dnet_jax.network import MATRIX, SACRIFICIAL
-from dnet_jax.propagator import PropagatorSettings
+from dnet_jax.response.propagator import PropagatorSettings
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import h5py
 import numpy as np
 
 from dnet_jax.cli import main
-from dnet_jax.workers import ONE_THREAD_BLAS
+from dnet_jax.sweep.workers import ONE_THREAD_BLAS
 
 from conftest import NETWORK_FILES
 

@@ -186,7 +186,7 @@ def test_a_bond_keeps_its_reference_image_past_half_the_box():
     there): central differences agree with the force on both sides, and FIRE relaxes the
     bond to its rest length 1.2 (with the minimum image it could not converge: the
     N_M = 400 reference double network stalled so after its failure cascade at eps = 2)."""
-    from dnet_jax import relax
+    from dnet_jax.minimise import fire as relax
     net = _long_bond()
     box, h = net.box, 1e-6
     for x in (0.499, 0.5, 0.501):  # node 1 at fractional x: extent 0.299 .. 0.301 + 0.2

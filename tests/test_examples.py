@@ -17,25 +17,27 @@ import dnet_jax
 # (FIRE, Newton and the sparse response, 7 s); network generation (7 to 11 s); stretches,
 # sweeps, cascades and design steps (5 to 15 s each)
 SLOW = {
-    "dnet_jax.implicit", "dnet_jax.propagator", "dnet_jax.scenes.propagator",
-    "dnet_jax.breaking.overdamped_cascade", "dnet_jax.generate.double_network",
-    "dnet_jax.generate.matrix_network", "dnet_jax.newton.relax_warm",
-    "dnet_jax.response.equilibrate", "dnet_jax.scenes.stretch.stretch_batch",
-    "dnet_jax.surrogate.neighbour_setup", "dnet_jax.surrogate.neighbour_amplitude",
-    "dnet_jax.design.objectives", "dnet_jax.bond_removal.removal_propagators",
-    "dnet_jax.design.optimise", "dnet_jax.design.pareto_front",
-    "dnet_jax.sweep.run_sweep", "dnet_jax.damage.sweep_damage", "dnet_jax.workers.run_point",
-    "dnet_jax.workers.run_batch",
-    "dnet_jax.workers.dask_executor",
+    "dnet_jax.response.implicit", "dnet_jax.response.propagator", "dnet_jax.scenes.propagator",
+    "dnet_jax.breaking.overdamped.overdamped_cascade", "dnet_jax.generate.double_network",
+    "dnet_jax.generate.matrix_network", "dnet_jax.minimise.newton.relax_warm",
+    "dnet_jax.response.linear.equilibrate", "dnet_jax.scenes.stretch.stretch_batch",
+    "dnet_jax.design.surrogate.neighbour_setup", "dnet_jax.design.surrogate.neighbour_amplitude",
+    "dnet_jax.design.study.objectives", "dnet_jax.response.bond_removal.removal_propagators",
+    "dnet_jax.design.study.optimise", "dnet_jax.design.study.pareto_front",
+    "dnet_jax.sweep.runner.run_sweep", "dnet_jax.analysis.damage.sweep_damage",
+    "dnet_jax.sweep.workers.run_point",
+    "dnet_jax.sweep.workers.run_batch",
+    "dnet_jax.sweep.workers.dask_executor",
     "dnet_jax.cli.networks.cmd_generate", "dnet_jax.cli.runs.cmd_stretch",
     "dnet_jax.cli.runs.cmd_sweep", "dnet_jax.cli.runs.cmd_propagator",
     "dnet_jax.cli.networks.plot_run",
     # each compiles a CHOLMOD or CG program of its own (1 to 3 s): slow to keep the default
     # suite under 4 min (measured: 4 min 07 s on a clean clone with them)
-    "dnet_jax.factor.factorise", "dnet_jax.factor.build", "dnet_jax.factor.wrap",
-    "dnet_jax.factor.apply", "dnet_jax.factor.remove_broken", "dnet_jax.cg.factor_solve",
-    "dnet_jax.response.newton_refine", "dnet_jax.bond_removal.removal_response",
-    "dnet_jax.relax.fire_minimizer",
+    "dnet_jax.linalg.factor.factorise", "dnet_jax.linalg.factor.build",
+    "dnet_jax.linalg.factor.wrap", "dnet_jax.linalg.factor.apply",
+    "dnet_jax.linalg.factor.remove_broken", "dnet_jax.linalg.cg.factor_solve",
+    "dnet_jax.response.linear.newton_refine", "dnet_jax.response.bond_removal.removal_response",
+    "dnet_jax.minimise.fire.fire_minimizer",
 }
 
 
@@ -64,8 +66,8 @@ EXAMPLES = _examples()
 
 def test_the_package_has_examples():
     ids = {p.id for p in EXAMPLES}
-    assert {"dnet_jax.sweep", "dnet_jax.workers", "dnet_jax.analysis"} <= ids
-    assert {"dnet_jax.design.optimise", "dnet_jax.implicit.equilibrium"} <= ids
+    assert {"dnet_jax.sweep.grid", "dnet_jax.sweep.workers", "dnet_jax.analysis.observables"} <= ids
+    assert {"dnet_jax.design.study.optimise", "dnet_jax.response.implicit.equilibrium"} <= ids
 
 
 @pytest.mark.parametrize("module, slow", EXAMPLES)

@@ -23,7 +23,9 @@ import h5py
 import numpy as np
 import pytest
 
-from dnet_jax import io, network, run, runfile
+from dnet_jax import io, network
+from dnet_jax.records import run
+from dnet_jax.records import runfile
 from dnet_jax.cli import build_parser, main
 
 from conftest import NETWORK_FILES
@@ -182,7 +184,7 @@ def _vocabulary(tmp_path, run_file):
 
 def test_fuzzed_command_lines(tmp_path, run_file, monkeypatch):
     from dnet_jax import generate, plot, response, sweep
-    from dnet_jax import propagator
+    from dnet_jax.response import propagator
 
     def reached(*a, **k):
         raise _Reached

@@ -133,8 +133,8 @@ def test_denser_matrix_packing_raises_z_m(double_net):
 def test_ids_of_default_specs_did_not_change():
     """phi_m is left out of a saved spec at its default: a sweep point's id (a hash of its spec)
     is what it was before the field existed (the literal: computed by the code before)."""
-    from dnet_jax.io import spec_dict
-    from dnet_jax.sweep import geometry_id, point_id
+    from dnet_jax.io.hdf5 import spec_dict
+    from dnet_jax.sweep.grid import geometry_id, point_id
 
     d = spec_dict(generate.NetworkSpec(n_matrix=400, seed=3))
     assert "phi_m" not in d

@@ -12,9 +12,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import energy, implicit, relax, response, surrogate
+from dnet_jax import energy, response
+from dnet_jax.response import implicit
+from dnet_jax.minimise import fire as relax
+from dnet_jax.design import surrogate
 from dnet_jax.network import MATRIX, SACRIFICIAL
-from dnet_jax.propagator import PropagatorSettings, propagator
+from dnet_jax.response.propagator import PropagatorSettings, propagator
 
 RTOL = 1e-5
 

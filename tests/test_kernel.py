@@ -79,12 +79,12 @@ def test_protocols_in_parts_save_as_before_and_keep_their_point_ids():
     protocols are those the flat protocol of the landed code gave (computed with it, commit
     55262ac), so existing sweep directories resume."""
     from dnet_jax.generate import NetworkSpec
-    from dnet_jax.io import spec_dict
-    from dnet_jax.newton import NewtonSettings
-    from dnet_jax.relax import FireSettings
+    from dnet_jax.io.hdf5 import spec_dict
+    from dnet_jax.minimise.newton import NewtonSettings
+    from dnet_jax.minimise.fire import FireSettings
     from dnet_jax.scenes import preset
     from dnet_jax.scenes.parts import Cascade, Stepping, StopSettings
-    from dnet_jax.sweep import point_id
+    from dnet_jax.sweep.grid import point_id
 
     spec = spec_dict(NetworkSpec(n_matrix=400, M=3.0, mu_m=0.2, lam_m=3.0, seed=1))
     landed = {

@@ -12,7 +12,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import breaking, energy, newton, relax, tangent
+from dnet_jax import breaking, energy
+from dnet_jax.minimise import newton
+from dnet_jax.minimise import fire as relax
+from dnet_jax.linalg import tangent
 from dnet_jax.network import make_network
 
 TIGHT_FIRE = relax.FireSettings(force_tol=1e-10, max_steps=1_000_000)
@@ -149,7 +152,7 @@ def test_woodbury_columns_remove_broken_bonds_from_the_factor(double_net, loaded
     """The factor taken before three bonds broke, corrected by their Woodbury columns, inverts
     the tangent without them (same shift) to round-off; bonds beyond the free columns are
     reported as an overflow and leave the preconditioner as it was."""
-    from dnet_jax import factor
+    from dnet_jax.linalg import factor
 
     box, s_eq, _, _ = loaded
     q = breaking.load_ratio(double_net, s_eq, box)

@@ -7,8 +7,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import bond_removal, energy, relax
-from dnet_jax.propagator import (PropagatorSettings, origin_candidates, prestrained_state,
+from dnet_jax import energy
+from dnet_jax.response import bond_removal
+from dnet_jax.minimise import fire as relax
+from dnet_jax.response.propagator import (PropagatorSettings, origin_candidates, prestrained_state,
                                  propagator)
 
 
@@ -87,7 +89,7 @@ def test_direct_and_cg_propagators_agree(double_net):
     """The Sherman-Morrison propagators per unit origin tension from the sparse LU and from the
     vmapped CG agree to the CG tolerance, and the scene gives the same maps with either."""
     warnings.simplefilter("ignore", RuntimeWarning)
-    from dnet_jax.propagator import linear_prestrain
+    from dnet_jax.response.propagator import linear_prestrain
     s, box = linear_prestrain(double_net, 1e-3)
     origins = origin_candidates(double_net, s, box)[:4]
     direct = bond_removal.removal_propagators_direct(double_net, origins)
@@ -121,7 +123,8 @@ def test_propagator_plots(double_net):
 def test_decay_exponent_recovers_a_power_law():
     """An exact |x|^-2 profile (with a sign flip beyond |x| = 5 that the fit must skip) gives
     p = 2; the folded profile averages +x and -x."""
-    from dnet_jax import analysis, propagator
+    from dnet_jax import analysis
+    from dnet_jax.response import propagator
 
     x = np.arange(-6, 7, dtype=float)
     v = np.where(x == 0, 1.0, 0.3 * np.abs(np.where(x == 0, 1, x)) ** -2.0)
@@ -135,7 +138,7 @@ def test_decay_exponent_recovers_a_power_law():
 
 def test_paired_origins(double_net):
     """Reusing origins across mu_m: the same bonds, and a stiffer matrix takes more load."""
-    from dnet_jax import implicit
+    from dnet_jax.response import implicit
 
     st = PropagatorSettings(n_origins=15, half_width=2)
     base = propagator(double_net, st)

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import energy, relax
+from dnet_jax import energy
+from dnet_jax.minimise import fire as relax
 from dnet_jax.network import stack
 
 SETTINGS = relax.FireSettings(force_tol=1e-8, max_steps=50_000)
@@ -112,7 +113,7 @@ def test_stiff_matrix_at_large_strain_needs_the_stable_time_step(double_net):
     """mu_m = 1 at eps = 1: the default dt_max = 0.4 is past the Verlet limit of the stiffest
     modes, and FIRE oscillates (about 2e4 steps here); the stability mass caps the step and
     it converges in a few hundred. Default networks (mu_m = 0.2) keep mass 1."""
-    from dnet_jax import implicit
+    from dnet_jax.response import implicit
 
     stiff = implicit.with_stiffness(double_net, mu_m=1.0)
     box = energy.strained_box(stiff.box, 1.0)

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dnet_jax import energy, relax, response
+from dnet_jax import energy, response
+from dnet_jax.minimise import fire as relax
 from dnet_jax.network import MATRIX, SACRIFICIAL, make_network
 
 

@@ -1,4 +1,5 @@
-"""Rigidity (`dnet_jax.rigidity`): the load-bearing modulus against an independent relaxation
+"""Rigidity (`dnet_jax.analysis.rigidity`): the load-bearing modulus against an independent
+relaxation
 and a cut across the box; rigid clusters on cases worked out by hand (a bowtie, a periodic
 triangular lattice and its floppy remains), each cluster rigid on its own and maximal (the
 union of two clusters that meet is two), and the relation between the two tests on randomly
@@ -7,12 +8,12 @@ damaged networks: load-bearing implies a rigid cluster across the box, not the c
 import numpy as np
 import pytest
 
-from dnet_jax.analysis import percolates
+from dnet_jax.analysis.observables import percolates
 from dnet_jax.energy import stress_yy
 from dnet_jax.network import SACRIFICIAL, make_network, reference_separations
-from dnet_jax.relax import FireSettings, relax_jit
-from dnet_jax.rigid_clusters import rigid_clusters
-from dnet_jax.rigidity import load_bearing
+from dnet_jax.minimise.fire import FireSettings, relax_jit
+from dnet_jax.analysis.rigid_clusters import rigid_clusters
+from dnet_jax.analysis.rigidity import load_bearing
 
 
 def test_load_bearing_is_the_uniaxial_modulus_of_a_relaxed_stretch(sacrificial_net):
@@ -146,7 +147,7 @@ def test_load_bearing_needs_a_rigid_cluster_across_but_not_conversely(sacrificia
 def _dense_modulus(net, intact):
     """The uniaxial modulus by a dense SVD least-squares solve of the same problem, as
     `load_bearing` states it, and its relaxed energy over the affine one."""
-    from dnet_jax import rigidity
+    from dnet_jax.analysis import rigidity
 
     sel = rigidity.selected_bonds(net, intact, SACRIFICIAL)
     k = np.asarray(net.mu)[sel] / np.asarray(net.l0)[sel]
@@ -164,7 +165,7 @@ def test_the_sparse_and_the_dense_solve_give_one_modulus(sacrificial_net, monkey
     below 1e-18: far under ``FLOPPY``) or equal to 1e-8 relative (the refinement solves the
     normal equations to 1e-12; the softest load-bearing state here is at 1e-3 of its affine
     energy)."""
-    from dnet_jax import rigidity
+    from dnet_jax.analysis import rigidity
 
     monkeypatch.setattr(rigidity, "CONFIRM", 0.0)
     both = 0

@@ -10,7 +10,8 @@ import h5py
 import numpy as np
 import pytest
 
-from dnet_jax import io, runfile
+from dnet_jax import io
+from dnet_jax.records import runfile
 from dnet_jax.scenes import StretchProtocol
 
 # secant root finding and extrapolated warm starts: the checkpoint must carry the velocity
@@ -26,7 +27,8 @@ CHILD = textwrap.dedent("""
     import json, os, signal, sys
     import jax
     jax.config.update("jax_enable_x64", True)
-    from dnet_jax import io, runfile
+    from dnet_jax import io
+    from dnet_jax.records import runfile
     from dnet_jax.scenes import StretchProtocol
     net = io.load_network(sys.argv[4])[0]
     kill_at = int(sys.argv[2])

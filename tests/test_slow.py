@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from dnet_jax import energy, generate, relax, response
+from dnet_jax import energy, generate, response
+from dnet_jax.minimise import fire as relax
 
 
 @pytest.mark.slow

@@ -88,7 +88,7 @@ def test_secant_isolates_the_same_break_in_fewer_trials():
 def _equilibrium_residuals(net, positions, eps):
     """``(any intact bond over threshold, rms force)`` at strain ``eps`` (one compiled call
     per event instead of a few dozen eager operations)."""
-    from dnet_jax.relax import force_norms
+    from dnet_jax.minimise.fire import force_norms
     box = energy.strained_box(net.box, eps)
     over = breaking.over_threshold(net, positions, box).any()
     return over, force_norms(net, energy.real_forces(net, positions, box))[0]
@@ -389,8 +389,8 @@ def test_fire_alpha_reaches_fire_and_is_saved_only_when_set(double_net):
     1.5e-9, the distance a 1e-10 force tolerance leaves, so 1e-8 is the bound), and the
     saved protocol leaves it out at its default, so earlier run files and sweep point ids
     stay valid."""
-    from dnet_jax.io import spec_dict
-    from dnet_jax.relax import relax
+    from dnet_jax.io.hdf5 import spec_dict
+    from dnet_jax.minimise.fire import relax
 
     assert StretchProtocol(fire_alpha=0.2).fire.alpha_start == 0.2
     assert StretchProtocol().fire.alpha_start == 0.1
@@ -417,7 +417,7 @@ def test_overdamped_scheme_reaches_the_cascade_and_is_saved_only_when_set(monkey
     does (0.25, the ring's strain grid of 0.05) and relaxes the open chain to zero stress, and
     the saved protocol leaves the field out at its default."""
     from dnet_jax import breaking, toy
-    from dnet_jax.io import spec_dict
+    from dnet_jax.io.hdf5 import spec_dict
     from dnet_jax.scenes import stretch
 
     seen = []
@@ -448,7 +448,7 @@ def test_overdamped_atol_reaches_the_cascade_and_is_saved_only_when_set():
     same strain; the saved protocol leaves it out at its default; out of range is refused,
     naming the field."""
     from dnet_jax import breaking, toy
-    from dnet_jax.io import spec_dict
+    from dnet_jax.io.hdf5 import spec_dict
     from dnet_jax.scenes import stretch
 
     assert "overdamped_atol" not in spec_dict(StretchProtocol())

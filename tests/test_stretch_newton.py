@@ -50,7 +50,7 @@ def test_failure_point_at_the_located_crossing():
     carries nothing). The recorded equilibria peak on the grid below it, at a strain that
     depends on d_eps; with the located crossing's state (sigma_before) the failure point is
     the analytic one at both steps, to root_tol (dSigma/deps is about 1/6)."""
-    from dnet_jax.analysis import failure
+    from dnet_jax.analysis.observables import failure
 
     net = chain(**CHAIN)
     for d_eps, grid_peak in ((1e-2, 0.05), (4e-3, 0.052)):

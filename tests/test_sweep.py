@@ -13,10 +13,12 @@ import pytest
 from conftest import NETWORK_FILES, SMALL
 from test_runfile import PROTO as _PROTO
 
-from dnet_jax import io, runfile, sweep, workers
+from dnet_jax import io, sweep
+from dnet_jax.records import runfile
+from dnet_jax.sweep import workers
 from dnet_jax.cli import main
 from dnet_jax.generate import NetworkSpec
-from dnet_jax.io import spec_dict
+from dnet_jax.io.hdf5 import spec_dict
 from dnet_jax.scenes import StretchProtocol
 
 PROTO = {**_PROTO, "max_strain": 0.35}  # traced: the run-file tests' compiled event
@@ -342,7 +344,7 @@ def test_workers_end_when_the_sweep_process_is_killed(tmp_path):
     script = tmp_path / "parent.py"  # a file: spawned workers import its ``work``
     script.write_text(f"""
 import os, time
-from dnet_jax.workers import process_executor
+from dnet_jax.sweep.workers import process_executor
 def work(path):
     open(path, "w").write(str(os.getpid()))
     time.sleep(120)

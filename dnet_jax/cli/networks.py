@@ -103,8 +103,8 @@ def cmd_info(args) -> int:
 
 
 def _run_info(args, path) -> int:
-    from ..run import progress
-    from ..runfile import RunFileError
+    from ..records.run import progress
+    from ..records.runfile import RunFileError
 
     try:
         p = progress(path)
@@ -130,7 +130,7 @@ def _run_info(args, path) -> int:
 
 
 def _sweep_info(args, path) -> int:
-    from ..sweep import SweepError, progress
+    from ..sweep.grid import SweepError, progress
 
     try:
         p = progress(path)
@@ -160,7 +160,7 @@ def cmd_modulus(args) -> int:
         (0, 0.333333333)
     """
     _setup_jax()
-    from ..response import CGSettings, equilibrate, modulus_report
+    from ..response.linear import CGSettings, equilibrate, modulus_report
     if not (0 < args.cg_rtol < 1):
         raise UsageError(f"--cg-rtol must lie in (0, 1), got {args.cg_rtol}")
     net, _ = _read(args.network_file)
@@ -214,7 +214,8 @@ def plot_run(path, stem) -> list[str]:
 
     Examples:
         >>> import os, tempfile
-        >>> from dnet_jax import runfile, toy
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.records import runfile
         >>> from dnet_jax.scenes import StretchProtocol
         >>> folder = tempfile.mkdtemp()
         >>> path = os.path.join(folder, "run.h5")
@@ -229,7 +230,7 @@ def plot_run(path, stem) -> list[str]:
     matplotlib.use("Agg")
 
     from .. import plot
-    from ..run import load_run
+    from ..records.run import load_run
     out = []
     for name, ax in plot.run_figures(load_run(path), title=os.path.basename(path)).items():
         _save(ax, f"{stem}_{name}.png")
@@ -253,7 +254,7 @@ def cmd_plot(args) -> int:
         raise UsageError(f"-o/--output must end in .png, .pdf or .svg, got {args.output!r}")
     _setup_jax()
     if _is_run_file(args.network_file):
-        from ..runfile import RunFileError
+        from ..records.runfile import RunFileError
         try:  # (the run is read before any figure is written)
             files = plot_run(args.network_file, os.path.splitext(args.output)[0])
         except RunFileError as e:

@@ -18,7 +18,7 @@ from .networks import _spec_from_args, plot_run
 def _summary(path, wall_s) -> tuple[dict, set]:
     """The run's summary row (`run.summarise`) with the command's wall time (compilation
     included), and the names of its parameter columns (spec and protocol)."""
-    from ..run import load_run, summarise
+    from ..records.run import load_run, summarise
     run = load_run(path)
     out = summarise(run)
     out["command_wall_s"] = wall_s
@@ -77,7 +77,7 @@ def cmd_stretch(args) -> int:
     _setup_jax()
     from tqdm import tqdm
 
-    from .. import runfile
+    from ..records import runfile
     if args.resume:  # every input is checked before the progress bar appears
         if not os.path.exists(args.resume):
             raise UsageError(f"--resume: no such file {args.resume!r}")
@@ -202,7 +202,8 @@ def cmd_sweep(args) -> int:
         >>> sorted(os.listdir(out_dir))
         ['manifest.json', 'networks', 'runs', 'summary.csv']
     """
-    from .. import sweep, workers
+    from .. import sweep
+    from ..sweep import workers
     from ..io import spec_dict
     grid, fixed, seeds, protocol = _sweep_definition(args)
     if args.workers is not None and args.workers < 0:
@@ -254,7 +255,7 @@ def cmd_propagator(args) -> int:
         >>> [round(v, 3) for v in out["dsigma_sb"]]       # y = 0 row: the x-neighbours gain stress
         [0.006, 0.085, 0.124, 0.069, 0.011]
     """
-    from ..propagator import PropagatorSettings
+    from ..response.propagator import PropagatorSettings
     try:
         settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,
                                       max_angle=args.max_angle, half_width=args.half_width,
@@ -268,7 +269,7 @@ def cmd_propagator(args) -> int:
     import warnings
 
     from ..io import write_propagator
-    from ..propagator import propagator
+    from ..response.propagator import propagator
     net, _ = _read(args.network_file)
     t0 = time.perf_counter()
     with warnings.catch_warnings():

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..propagator import folded_profile
+from ..response.propagator import folded_profile
 from ._common import _axes
 
 

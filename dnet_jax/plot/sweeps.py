@@ -39,7 +39,7 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
         >>> len(ax.lines) >= 1, ax.get_xlabel()
         (True, '$M$')
     """
-    from ..stats import UNUSED_PARAMETERS, seed_means
+    from ..analysis.stats import UNUSED_PARAMETERS, seed_means
 
     ax = _axes(ax)
     fmt = lambda v: f"{v:g}" if isinstance(v, (int, float)) else str(v)  # noqa: E731
@@ -92,7 +92,7 @@ def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
         >>> len(axes)
         3
     """
-    from ..stats import with_modulus_share
+    from ..analysis.stats import with_modulus_share
 
     if axes is None:
         import matplotlib.pyplot as plt
@@ -118,7 +118,7 @@ def finite_size(rows, y: str, fit: dict | None = None, ax=None):
     Examples:
         >>> rows = [{"network": "double", "inv_L": 1 / n, "seed": s, "status": "done",
         ...          "eps_star": 2.0 - 3.0 / n + 0.01 * s} for n in (32, 64) for s in (0, 1)]
-        >>> from dnet_jax.stats import fit_line
+        >>> from dnet_jax.analysis.stats import fit_line
         >>> ax = finite_size(rows, "eps_star", fit_line([1 / 32, 1 / 64], [1.8, 1.9]))
         >>> ax.get_xlabel(), bool(ax.get_xlim()[0] <= 0)
         ('$1 / L = N_M^{-1/2}$', True)

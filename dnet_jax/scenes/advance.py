@@ -35,10 +35,10 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ..breaking import _unrelaxed, load_ratio, work_counts
+from ..breaking.rules import _unrelaxed, load_ratio, work_counts
 from ..energy import stress
 from ..network import MATRIX, SACRIFICIAL
-from ..response import affine_force
+from ..response.linear import affine_force
 from .protocol import DENSE_STRAIN, StretchProtocol
 from .state import Event, StretchState
 

@@ -1,7 +1,7 @@
 """The stress propagator scene (the paper's Fig. 3): measure the propagator of a network and
-write it to a file. The measurement itself is the library module `dnet_jax.propagator`
+write it to a file. The measurement itself is the library module `dnet_jax.response.propagator`
 (origins, binning, linear and nonlinear changes, maps; its docstring explains the method);
-the file layout is `io.write_propagator` (schema ``dnet_jax.propagator/1``).
+the file layout is `io.write_propagator` (schema ``dnet_jax.response.propagator/1``).
 
 Examples (not run here: a propagator takes seconds)::
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from ..io import write_propagator
 from ..network import Network
-from ..propagator import PropagatorSettings, propagator
+from ..response.propagator import PropagatorSettings, propagator
 
 __all__ = ["PropagatorSettings", "measure_to_file", "propagator"]
 
@@ -26,7 +26,7 @@ def measure_to_file(net: Network, settings: PropagatorSettings, path: str,
     Examples:
         >>> import os, tempfile
         >>> from dnet_jax import io, toy
-        >>> from dnet_jax.propagator import PropagatorSettings
+        >>> from dnet_jax.response.propagator import PropagatorSettings
         >>> net = toy.double_network()   # the stored N_M = 400 double network
 
         >>> path = os.path.join(tempfile.mkdtemp(), "prop.h5")

@@ -28,8 +28,8 @@ import jax.numpy as jnp
 
 from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES
 from ..loading import UNIAXIAL, Loading, as_loading
-from ..newton import FACTORS, NEWTON_FLAT_DEFAULTS, NewtonSettings  # noqa: F401
-from ..relax import FireSettings
+from ..minimise.newton import FACTORS, NEWTON_FLAT_DEFAULTS, NewtonSettings  # noqa: F401
+from ..minimise.fire import FireSettings
 from .parts import (CASCADE_MINIMISERS, LOCATES, ROOT_METHODS, WARM_STARTS,  # noqa: F401
                     Cascade, Stepping, StopSettings)
 from .stop import STOP_REASONS, StopRule, should_stop  # noqa: F401 (re-exported)

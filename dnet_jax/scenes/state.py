@@ -1,6 +1,6 @@
 """What a stretch run carries from event to event (`StretchState`, and `initial_state`, where a
 run starts) and what it records at each (`Event`): immutable pytrees, the same in a single
-run, a vmapped batch and a run file (`dnet_jax.runfile.FIELDS` are `Event`'s fields).
+run, a vmapped batch and a run file (`dnet_jax.records.runfile.FIELDS` are `Event`'s fields).
 """
 
 from __future__ import annotations

@@ -97,7 +97,7 @@ def stretch(net: Network, protocol: StretchProtocol = StretchProtocol(), state=N
             numbers divisible by this, which factorise afresh. A run continued from event
             ``n`` (a checkpoint) repeats the uninterrupted run's arithmetic bit for bit when
             ``n`` is such an event; results otherwise differ at round-off level
-            (:mod:`dnet_jax.runfile` checkpoints at multiples of it).
+            (:mod:`dnet_jax.records.runfile` checkpoints at multiples of it).
 
     Returns:
         ``(state, events)``: the final state and the list of `Event` records (host arrays).

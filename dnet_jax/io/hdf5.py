@@ -1,0 +1,298 @@
+"""Reading and writing networks: HDF5 (native, here), BinV2 (the authors' binary format) and
+LAMMPS data (`dnet_jax.io.formats`, re-exported here), and any of them by extension (`read_any`,
+`write_any`).
+
+HDF5 layout (``schema`` attribute = :data:`SCHEMA`)::
+
+    /network/{positions, box, bonds, l0, mu, lam, kind, intact, bond_valid, node_valid,
+              in_sacrificial, in_matrix}          datasets, stored bit-exactly
+    /network.attrs: schema, dnet_jax_version, jax_version, created, spec (JSON), report (JSON)
+
+Writes go to a temporary file in the same folder that is renamed into place on success, so a
+failed or interrupted write never leaves a half-written file under the requested name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime
+import json
+import os
+import tempfile
+
+import h5py
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import __version__
+from ..network import Network, validate
+
+SCHEMA = "dnet_jax.network/1"
+_FIELDS = ("positions", "box", "bonds", "l0", "mu", "lam", "kind", "intact", "bond_valid",
+           "node_valid", "in_sacrificial", "in_matrix")
+
+
+# the dtype kinds each field may have on disk (f: float; i, u: integer; b: bool)
+_KINDS = {"positions": "f", "box": "f", "bonds": "iu", "l0": "f", "mu": "f", "lam": "f",
+          "kind": "iu", "intact": "b", "bond_valid": "b", "node_valid": "b",
+          "in_sacrificial": "b", "in_matrix": "b"}
+_KIND_NAMES = {"f": "floating point", "iu": "integer", "b": "boolean"}
+
+
+class NetworkFileError(ValueError):
+    """A file that is not a readable network of the expected format.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "junk.h5")
+        >>> _ = open(path, "w").write("not HDF5")
+        >>> read_any(path)
+        Traceback (most recent call last):
+        ...
+        dnet_jax.io.NetworkFileError: ...junk.h5...
+    """
+
+
+@contextlib.contextmanager
+def atomic_path(path: str):
+    """Yield a temporary path next to ``path``; rename it to ``path`` only on success.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "out.txt")
+        >>> with atomic_path(path) as tmp:
+        ...     _ = open(tmp, "w").write("done")
+        ...     os.path.exists(path)                  # nothing at path until the block succeeds
+        False
+        >>> open(path).read()
+        'done'
+    """
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
+    os.close(fd)
+    try:
+        yield tmp
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> the usual permissions
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+
+
+def provenance() -> dict:
+    """Versions and creation time (UTC, ISO 8601) stored with every file written.
+
+    Examples:
+        >>> sorted(provenance())
+        ['created', 'dnet_jax_version', 'jax_version']
+    """
+    return {"dnet_jax_version": __version__, "jax_version": jax.__version__,
+            "created": datetime.datetime.now(datetime.timezone.utc).isoformat()}
+
+
+def spec_dict(spec) -> dict:
+    """A `NetworkSpec` (or any eqx.Module of plain fields, or a dict) as a JSON-able dict.
+    Fields the class names in ``quiet_defaults`` are left out at those values (fields added
+    after specs were first saved: earlier files and sweep point ids stay valid).
+
+    Examples:
+        >>> from dnet_jax.generate import NetworkSpec
+        >>> d = spec_dict(NetworkSpec(n_matrix=400))
+        >>> d["n_matrix"], d["network"], "phi_m" in d, spec_dict(None)
+        (400, 'double', False, {})
+        >>> spec_dict(NetworkSpec(n_matrix=400, phi_m=1.05))["phi_m"]
+        1.05
+    """
+    if spec is None:
+        return {}
+    if isinstance(spec, dict):
+        return dict(spec)
+    quiet = dict(getattr(type(spec), "quiet_defaults", ()))
+    # a settings object in parts (a protocol) is saved in its flat form
+    fields = spec.flat() if hasattr(spec, "flat") else {
+        f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}
+    return {k: v for k, v in fields.items() if not (k in quiet and v == quiet[k])}
+
+
+def write_network_group(group: h5py.Group, net: Network, spec=None, report=None):
+    """Write ``net`` (and its generation spec and report) into an open HDF5 group.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> import h5py, os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "group.h5")
+        >>> with h5py.File(path, "w") as f:
+        ...     write_network_group(f.create_group("net"), net)
+        >>> with h5py.File(path, "r") as f:
+        ...     back = read_network_group(f["net"])
+        >>> back.n_bonds, bool(np.array_equal(back.l0, net.l0))
+        (1, True)
+    """
+    for name in _FIELDS:
+        group.create_dataset(name, data=np.asarray(getattr(net, name)))
+    group.attrs["schema"] = SCHEMA
+    for k, v in provenance().items():
+        group.attrs[k] = v
+    group.attrs["spec"] = json.dumps(spec_dict(spec))
+    group.attrs["report"] = json.dumps(report or {})
+
+
+def read_network_group(group: h5py.Group) -> Network:
+    """The network stored in an open HDF5 group (:func:`write_network_group`'s layout).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> import h5py, os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.h5")
+        >>> save_network(path, net)
+        >>> with h5py.File(path, "r") as f:
+        ...     read_network_group(f["network"]).n_bonds
+        1
+    """
+    if group.attrs.get("schema") != SCHEMA:
+        raise NetworkFileError(f"unknown network schema {group.attrs.get('schema')!r} "
+                               f"(expected {SCHEMA!r})")
+    missing = [f for f in _FIELDS if f not in group]
+    if missing:
+        raise NetworkFileError(f"network group lacks datasets {missing}")
+    arrays = {}
+    for f in _FIELDS:
+        v = np.asarray(group[f][()])
+        want = _KINDS[f]
+        if v.dtype.kind not in want:
+            raise NetworkFileError(f"network/{f}: dtype must be {_KIND_NAMES[want]}, got "
+                                   f"{v.dtype}")
+        arrays[f] = jnp.asarray(v)
+    try:
+        return validate(Network(**arrays))
+    except ValueError as e:
+        raise NetworkFileError(f"network/{e}") from e
+
+
+def save_network(path: str, net: Network, spec=None, report=None):
+    """Save a network to HDF5 atomically (see the module docstring for the layout).
+
+    The file is built in memory and then written with one plain write, so a write that fails
+    (a full disk, a file-size limit) is an ``OSError`` that leaves any previous file at
+    ``path`` intact and no temporary file (HDF5 itself can crash the process when its own
+    writes fail).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.h5")
+        >>> save_network(path, net)
+        >>> back, meta = load_network(path)
+        >>> back.n_bonds, bool(np.array_equal(back.positions, net.positions))
+        (1, True)
+    """
+    import io as _io
+
+    buf = _io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        write_network_group(f.create_group("network"), net, spec, report)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as out:
+            out.write(buf.getbuffer())
+
+
+def load_network(path: str) -> tuple[Network, dict]:
+    """Load a network from HDF5. Returns ``(network, meta)`` with ``spec``, ``report`` and
+    provenance. Raises `NetworkFileError` on a truncated, foreign or corrupt file, and on a
+    well-formed file whose network is not valid (`network.validate`).
+
+    Examples:
+        >>> import os, tempfile
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.1, 0.1], [0.4, 0.1]], np.eye(2), [[0, 1]], 0.3, 1.0, 0.5, 0)
+        >>> path = os.path.join(tempfile.mkdtemp(), "net.h5")
+        >>> save_network(path, net)
+        >>> back, meta = load_network(path)
+        >>> bool(np.array_equal(back.positions, net.positions)), back.n_bonds
+        (True, 1)
+        >>> load_network(os.path.join(tempfile.mkdtemp(), "missing.h5"))
+        Traceback (most recent call last):
+        ...
+        dnet_jax.io.NetworkFileError: ...
+    """
+    try:
+        with h5py.File(path, "r") as f:
+            if "network" not in f:
+                raise NetworkFileError(f"{path}: no /network group (not a dnet_jax file)")
+            g = f["network"]
+            net = read_network_group(g)
+            meta = {k: (json.loads(v) if k in ("spec", "report") else v)
+                    for k, v in g.attrs.items()}
+    except NetworkFileError as e:
+        if str(e).startswith(str(path)):
+            raise
+        raise NetworkFileError(f"{path}: {e}") from e
+    except (OSError, KeyError, ValueError) as e:
+        raise NetworkFileError(f"{path}: not a readable dnet_jax HDF5 file ({e})") from e
+    return net, meta
+
+
+# --- propagator results ---------------------------------------------------------------------
+
+PROPAGATOR_SCHEMA = "dnet_jax.propagator/1"
+
+
+def propagator_settings_dict(settings) -> dict:
+    """The settings as a JSON-able dict (the CG settings flattened with a ``cg_`` prefix).
+
+    Examples:
+        >>> from dnet_jax.response.propagator import PropagatorSettings
+        >>> d = propagator_settings_dict(PropagatorSettings())
+        >>> d["eps0"], "cg_rtol" in d, "cg" in d
+        (0.001, True, False)
+    """
+    out = {k: getattr(settings, k) for k in settings.__dataclass_fields__ if k != "cg"}
+    out.update({f"cg_{k}": getattr(settings.cg, k) for k in settings.cg.__dataclass_fields__})
+    return out
+
+
+def write_propagator(path: str, result: dict, settings, source: str = ""):
+    """Write a `propagator.propagator` result (with its `propagator.PropagatorSettings`) to
+    HDF5 (schema ``dnet_jax.propagator/1``): the maps, their standard errors, the y = 0
+    profiles, the origin bonds, the settings and provenance. Written to a temporary file and
+    renamed, so no half-written file is ever left.
+
+    Examples:
+        >>> import os, tempfile, h5py
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.response.propagator import PropagatorSettings, propagator
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+        >>> settings = PropagatorSettings(n_origins=3, half_width=1)
+
+        >>> path = os.path.join(tempfile.mkdtemp(), "prop.h5")
+        >>> write_propagator(path, propagator(ring, settings), settings, source="toy ring")
+        >>> with h5py.File(path) as f:
+        ...     f.attrs["schema"], f.attrs["source"], f["dsigma_sb"].shape
+        ('dnet_jax.propagator/1', 'toy ring', (3, 3))
+    """
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema"] = PROPAGATOR_SCHEMA
+            f.attrs["settings"] = json.dumps(propagator_settings_dict(settings))
+            f.attrs["source"] = source
+            for k, v in provenance().items():
+                f.attrs[k] = v
+            for k, v in result.items():
+                if isinstance(v, np.ndarray):
+                    f.create_dataset(k, data=v)
+                else:
+                    f.attrs[k] = v

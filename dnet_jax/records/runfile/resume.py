@@ -1,0 +1,280 @@
+"""Running a stretch into a run file, and continuing one: `stretch_to_file`, `resume_file`,
+`resume` (the newest checkpoint, copied into a fresh file that replaces the old one
+atomically) and `write_lock` (one writer per file).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+
+import h5py
+import jax.numpy as jnp
+import numpy as np
+
+from .. import disk
+from ...io import atomic_path
+from .layout import BREAK_FIELDS, FIELDS, RunFileError, RunWriteError, _create, _put_snapshot
+from .reader import events_of, read_run, run_status
+from .writer import RunWriter
+
+
+def _rebuild(tmp, run, protocol, k):
+    """Write the run up to its checkpoint (``k`` events) into a fresh file ``tmp``."""
+    cp, net = run["checkpoint"], run["network"]
+    breaks_keep = run["breaks"]["event"] < k
+    f = _create(tmp, net, protocol, None, run["snapshot_strains"])
+    f["network"].attrs["spec"] = json.dumps(run["spec"])
+    for name in FIELDS:
+        d = f["events"][name]
+        d.resize(k, axis=0)
+        d[...] = run["events"][name][:k]
+    for name in BREAK_FIELDS:
+        d = f["breaks"][name]
+        vals = run["breaks"][name][breaks_keep]
+        d.resize(vals.shape[0], axis=0)
+        d[...] = vals
+    g = f["checkpoint/0"]
+    g["positions"][...] = cp["positions"]
+    g["intact"][...] = cp["intact"]
+    g["break_ratio"][...] = cp["break_ratio"]
+    g["velocity"][...] = cp["velocity"]
+    g["eps"][0] = cp["eps"]
+    g["n_events"][0] = k
+    for name, snap in run["snapshots"].items():  # those of the kept events
+        if name != "end" and snap["event"] < k:
+            _put_snapshot(f[f"snapshots/{name}"], snap["event"], snap["eps"], snap["sigma"],
+                          snap["positions"], snap["intact"])
+    f.close()
+
+
+def resume(path, protocol_cls):
+    """Reopen a run file for writing from its newest checkpoint.
+
+    Returns ``(writer, state, protocol)``; events after the checkpoint are dropped (they are
+    recomputed identically).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> import os, tempfile
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> _ = stretch_to_file(ring, StretchProtocol(d_eps=0.05, max_strain=0.5), path)
+        >>> writer, state, protocol = resume(path, StretchProtocol)   # from the last checkpoint
+        >>> round(float(state.eps), 6), protocol.stepping.d_eps
+        (0.25, 0.05)
+        >>> writer.close()
+    """
+    from ...scenes.stretch import StretchState
+
+    run = read_run(path)
+    if run["checkpoint"] is None:
+        raise RunFileError(f"{path}: no checkpoint to resume from")
+    cp = run["checkpoint"]
+    k = cp["n_events"]
+    protocol = protocol_cls(**run["protocol"])
+    net = run["network"]
+    dtype = run["dtype"]
+    try:  # the rebuilt file replaces the old one atomically
+        with atomic_path(path) as tmp:
+            _rebuild(tmp, run, protocol, k)
+    except (OSError, RuntimeError) as e:
+        raise RunWriteError(f"{path}: could not rebuild the run file to resume it "
+                            f"({disk.first_line(e)}); the file is unchanged") from e
+    run_net = net.astype(jnp.dtype(dtype))
+    state = StretchState(run_net.with_intact(jnp.asarray(cp["intact"])),
+                         *(jnp.asarray(cp[k], dtype) for k in ("positions", "eps")),
+                         jnp.zeros((), bool),
+                         *(jnp.asarray(cp[k], dtype) for k in ("break_ratio", "velocity")))
+    writer = RunWriter(path, net, protocol, _file=h5py.File(path, "r+", libver="latest"))
+    writer._prev_intact = cp["intact"]
+    writer._state = state
+    writer.slot = 1  # slot 0 holds the resumed checkpoint
+    if k and writer.peak == -np.inf:
+        # The stored peak lay in the dropped tail: the recomputed tail will reach it again.
+        writer.peak = float(np.max(run["events"]["stress"][:k, 0, 1, 1]))
+    if k:
+        writer._last = (k - 1, float(run["events"]["eps"][k - 1]),
+                        float(run["events"]["stress"][k - 1, 0, 1, 1]), cp["positions"],
+                        cp["intact"])
+    return writer, state, protocol
+
+
+def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, callback=None,
+                    snapshot_strains=(), _resume: bool = False):
+    """Run the stretch protocol, writing every event to the run file at ``path``.
+
+    The run uses the dtype of ``net`` (float64 by default; ``net.astype(jnp.float32)`` for
+    float32), which is recorded and kept on resume. ``snapshot_strains``: strains at which to
+    keep a snapshot besides the peak and the end. With ``_resume`` (see :func:`resume_file`)
+    the run continues from the file's checkpoint. Returns the final state.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> state = stretch_to_file(ring, protocol, path)
+        >>> from dnet_jax.records.runfile import run_status
+        >>> run = read_run(path)
+        >>> run["events"]["eps"].round(6).tolist(), run["breaks"]["bond"].tolist()
+        ([0.05, 0.1, 0.15, 0.2, 0.25], [1])
+        >>> run_status(path)
+        'done'
+    """
+    from ...scenes.stretch import initial_state, stretch
+
+    with write_lock(path):
+        if _resume:
+            writer, state, protocol = resume(path, type(protocol))
+            history = events_of(read_run(path))
+        else:
+            writer = RunWriter(path, net, protocol, spec, checkpoint_every,
+                               snapshot_strains=snapshot_strains)
+            state, history = initial_state(net), []
+        writer.every = checkpoint_every
+
+        def record(st, ev, wall):
+            writer.write(st, ev, wall)
+            if callback is not None:
+                callback(st, ev, wall)
+
+        with writer:
+            state, _ = stretch(state.network, protocol, state, callback=record,
+                               history=history, renew_every=checkpoint_every)
+            writer.finish()
+    return state
+
+
+@contextlib.contextmanager
+def write_lock(path):
+    """Hold ``path + ".lock"`` (an exclusive ``flock``) while a run file is written: a second
+    process that starts or resumes the same run file is refused with a `RunFileError` instead
+    of writing over the first. The lock dies with its process (a killed run leaves no stale
+    lock, only perhaps the empty lock file, which the next writer takes); a run that ends
+    removes the file. Where ``fcntl`` is missing (not POSIX) nothing is locked.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> with write_lock(path):
+        ...     with write_lock(path):            # as a second process would
+        ...         pass
+        Traceback (most recent call last):
+        ...
+        dnet_jax.records.runfile.RunFileError: ...run.h5: another process is writing this run file
+        (...)
+        >>> os.path.exists(path + ".lock")        # released
+        False
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        yield
+        return
+    lock = f"{path}.lock"
+    fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise RunFileError(f"{path}: another process is writing this run file (it holds "
+                           f"{lock})")
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(lock)
+        os.close(fd)
+
+
+def writer_active(path) -> bool:
+    """Whether a process holds the write lock of the run file ``path`` now (`write_lock`):
+    the run is being written (running, or resuming). Tests the lock without taking it for
+    longer than the test, and creates no lock file.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> writer_active(path)
+        False
+        >>> with write_lock(path):
+        ...     writer_active(path)
+        True
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover
+        return False
+    try:
+        fd = os.open(f"{path}.lock", os.O_RDWR)
+    except OSError:  # no lock file: nobody writes
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return True
+    else:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return False
+    finally:
+        os.close(fd)
+
+
+def live_status(path) -> str:
+    """`run_status` with ``"running"`` where a process holds the file's write lock now
+    (`writer_active`): what ``dnet info`` shows for a run file or a sweep's point.
+
+    Examples:
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
+        >>> with write_lock(path):
+        ...     live_status(path)
+        'running'
+        >>> live_status(path)
+        'todo'
+    """
+    return "running" if writer_active(path) else run_status(path)
+
+
+def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):
+    """Continue a (possibly killed) run in ``path`` to its end; returns the final state.
+
+    A run killed before its first checkpoint (its file holds the network, the protocol and
+    perhaps a few events) starts again from the beginning with the file's network, protocol,
+    spec and snapshot strains: the same run as the one that was killed.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()      # a ring of 3 along y, one weak
+
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> protocol = StretchProtocol(d_eps=0.05, max_strain=0.5)   # strict, coarse steps
+
+        >>> import os, tempfile
+        >>> path = os.path.join(tempfile.mkdtemp(), "ring.h5")
+        >>> _ = stretch_to_file(ring, protocol, path)
+        >>> _ = resume_file(path)              # a finished run resumes to itself
+        >>> read_run(path)["events"]["eps"].shape
+        (5,)
+    """
+    from ...scenes.stretch import StretchProtocol
+
+    cls = protocol_cls or StretchProtocol
+    run = read_run(path)
+    if run["checkpoint"] is None:
+        return stretch_to_file(run["network"], cls(**run["protocol"]), path,
+                               spec=run["spec"] or None, checkpoint_every=checkpoint_every,
+                               callback=callback, snapshot_strains=run["snapshot_strains"])
+    return stretch_to_file(run["network"], cls(**run["protocol"]), path,
+                           checkpoint_every=checkpoint_every, callback=callback, _resume=True)
