@@ -38,7 +38,7 @@ from ._jax_md import space
 from ._jax_md import util as jmd_util
 from jaxtyping import Array, Float
 
-from .loading import strained_box  # noqa: F401 (the examples' box; loadings own it)
+from .loading import UNIAXIAL, strained_box  # noqa: F401 (strained_box: the examples')
 from .network import MATRIX, SACRIFICIAL, Network, bond_images
 
 
@@ -335,4 +335,4 @@ def stress_yy(net: Network, positions, box) -> Array:
         [0.0165, 0.0165, 0.0]
     """
     s = stress(net, positions, box)
-    return jnp.stack([s["total"][1, 1], s["sacrificial"][1, 1], s["matrix"][1, 1]])
+    return UNIAXIAL.reported(jnp.stack([s["total"], s["sacrificial"], s["matrix"]]))

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..loading import loading_of
 from ..network import SACRIFICIAL, Network, reference_separations
 from .rigid_clusters import rigid_clusters
 from .rigidity import MAX_DENSE_NODES, load_bearing, nodes_touched
@@ -81,7 +82,7 @@ def cascades(run) -> dict:
     ev, br = run.events, run.breaks
     events = np.flatnonzero(np.asarray(ev["broke"], bool))
     n_broken = np.asarray(ev["n_broken"]).reshape(-1, 2)[events]
-    sigma = np.asarray(ev["stress"])[events, 0, 1, 1]
+    sigma = loading_of(run.protocol).reported(np.asarray(ev["stress"])[events, 0])
     before = np.asarray(ev["sigma_before"]).reshape(-1, 3)[events, 0]
     mid = bond_midpoints(run.network)
     box = np.asarray(run.network.box)

@@ -14,14 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..loading import UNIAXIAL, Loading, loading_of
 from ..network import MATRIX, SACRIFICIAL
 # the sweep-table statistics, re-exported (analysis.seed_means, analysis.fit_line, ...)
 from .stats import (UNUSED_PARAMETERS, curve_error, fit_line, seed_means,  # noqa: F401
                     select, standard_error, with_modulus_share)
 
 
-def curves(events) -> dict:
-    """Host arrays over events: ``eps``, ``sigma`` (total, sacrificial, matrix ``Sigma_yy``),
+def curves(events, loading: Loading = UNIAXIAL) -> dict:
+    """Host arrays over events: ``eps``, ``sigma`` (total, sacrificial, matrix stress that the
+    ``loading`` reports: ``Sigma_yy`` of the uniaxial stretch),
     ``n_intact`` ``(k, 2)``, ``n_broken`` ``(k, 2)``, ``broke``, ``sigma_before``.
 
     Examples:
@@ -36,7 +38,7 @@ def curves(events) -> dict:
     """
     return {
         "eps": np.array([float(e.eps) for e in events]),
-        "sigma": np.array([np.asarray(e.stress)[:, 1, 1] for e in events]).reshape(-1, 3),
+        "sigma": np.array([loading.reported(np.asarray(e.stress)) for e in events]).reshape(-1, 3),
         "sigma_before": np.array([np.asarray(e.sigma_before) for e in events]).reshape(-1, 3),
         "n_intact": np.array([np.asarray(e.n_intact) for e in events]).reshape(-1, 2),
         "n_broken": np.array([np.asarray(e.n_broken) for e in events]).reshape(-1, 2),
@@ -59,7 +61,8 @@ def intact_counts(net) -> tuple[int, int]:
     return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
 
 
-def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
+def failure(run, n_intact0=None, g_strain: float = 0.01, loading: Loading | None = None
+            ) -> dict:
     """Failure observables of a run.
 
     Args:
@@ -67,6 +70,8 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
         n_intact0: with events only: the network the run started from, or its intact bonds
             ``(sacrificial, matrix)`` (a `Run` knows them).
         g_strain: largest strain used for the initial slope ``G``.
+        loading: whose reported stress (default: a `Run`'s own, from its protocol; the
+            uniaxial stretch's ``Sigma_yy`` for events).
 
     Returns a dict: ``G`` (initial slope of ``Sigma_yy``, a fit ``G eps + b eps^2`` over the
     elastic events up to ``g_strain``) and ``G_S``, ``G_M`` (the same fit of its sacrificial
@@ -96,6 +101,8 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
         >>> out["sigma_star_crossing"]       # here each break's state before equals the event's
         0.4
     """
+    if loading is None:
+        loading = loading_of(getattr(run, "protocol", None))
     if hasattr(run, "event_records"):
         events, n_intact0 = run.event_records(), run.n_intact0
     else:
@@ -105,7 +112,7 @@ def failure(run, n_intact0=None, g_strain: float = 0.01) -> dict:
                              "intact (sacrificial, matrix) counts), or pass a run.Run")
         if hasattr(n_intact0, "intact"):
             n_intact0 = intact_counts(n_intact0)
-    c = curves(events)
+    c = curves(events, loading)
     eps, sig = c["eps"], c["sigma"][:, 0]
     if eps.size == 0:
         raise ValueError("no events: nothing to analyse")

@@ -10,6 +10,8 @@ import os
 import sys
 import time
 
+import numpy as np
+
 from .common import UsageError, _emit, _read, _setup_jax
 
 from .networks import _spec_from_args, plot_run
@@ -103,7 +105,8 @@ def cmd_stretch(args) -> int:
     def progress(state, ev, wall):
         counts["events"] += 1
         bar.n = round(float(ev.eps), 6)
-        bar.set_postfix_str(f"stress {float(ev.stress[0, 1, 1]):.4f}, intact S/M "
+        sigma = float(protocol.loading.reported(np.asarray(ev.stress))[0])
+        bar.set_postfix_str(f"stress {sigma:.4f}, intact S/M "
                             f"{int(ev.n_intact[0])}/{int(ev.n_intact[1])}, "
                             f"{counts['events'] / (time.perf_counter() - t0):.0f} ev/s",
                             refresh=False)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..loading import loading_of
 from ..network import MATRIX, SACRIFICIAL, Network
 from ._common import COLORS, _axes
 
@@ -137,7 +138,7 @@ def fig2(single_s, single_m, double, axes=None, title: str | None = None):
         _, axes = plt.subplots(1, 2, figsize=(10, 3.8), constrained_layout=True)
 
     def sigma(run):
-        return run.events["eps"], run.events["stress"][:, :, 1, 1]
+        return run.events["eps"], loading_of(run.protocol).reported(run.events["stress"])
 
     for run, name, kind in ((single_s, "single S", SACRIFICIAL), (single_m, "single M", MATRIX)):
         eps, sig = sigma(run)
@@ -165,16 +166,15 @@ def run_figures(run, title: str | None = None) -> dict:
         >>> sorted(run_figures(run))
         ['cascades', 'end', 'peak', 'stress_strain']
     """
-    from ..energy import strained_box
-
     ev = run.events
-    out = {"stress_strain": stress_strain(ev["eps"], ev["stress"][:, :, 1, 1])}
+    loading = loading_of(run.protocol)
+    out = {"stress_strain": stress_strain(ev["eps"], loading.reported(ev["stress"]))}
     if title:
         out["stress_strain"].set_title(title)
     net = run.network
     for name, snap in run.snapshots.items():
         ax = network(net.with_intact(snap["intact"]), snap["positions"],
-                     strained_box(net.box, snap["eps"]))
+                     loading.box(net.box, snap["eps"]))
         ax.set_title(f"{name}: eps = {snap['eps']:.3f}")
         out[name] = ax
     out["cascades"] = cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1))

@@ -35,6 +35,7 @@ import equinox as eqx
 import numpy as np
 
 from .. import analysis
+from ..loading import loading_of
 from ..network import MATRIX, SACRIFICIAL, Network
 from .runfile.reader import event_records  # noqa: F401 (re-exported)
 from .runfile.writer import new_breaks
@@ -107,7 +108,8 @@ def _run_of(r: dict) -> Run:
     if "end" not in snaps and cp is not None and cp["n_events"] > 0:
         ev = r["events"]
         k = cp["n_events"] - 1
-        snaps["end"] = {"event": k, "eps": cp["eps"], "sigma": float(ev["stress"][k, 0, 1, 1]),
+        sigma = loading_of(r["protocol"]).reported(ev["stress"][k])[0]
+        snaps["end"] = {"event": k, "eps": cp["eps"], "sigma": float(sigma),
                         "positions": cp["positions"], "intact": cp["intact"]}
     events = dict(r["events"])
     return Run(network=r["network"], protocol=r["protocol"], spec=r["spec"], events=events,
@@ -140,6 +142,7 @@ class Recorder:
         from ..io import provenance, spec_dict
 
         self.net, self.protocol, self.spec = net, spec_dict(protocol), spec_dict(spec)
+        self.loading = loading_of(self.protocol)
         self.targets = sorted(float(x) for x in snapshot_strains)
         self.rows, self.breaks, self.snapshots = [], [], {}
         self.prev = np.asarray(net.intact)
@@ -156,7 +159,7 @@ class Recorder:
         if bool(event.broke):
             self.breaks.append(new_breaks(self.prev, state, k))
         self.prev = np.asarray(state.network.intact)
-        sig = float(np.asarray(event.stress)[0, 1, 1])
+        sig = float(self.loading.reported(np.asarray(event.stress))[0])
         snap = {"event": k, "eps": float(event.eps), "sigma": sig,
                 "positions": np.asarray(state.positions), "intact": self.prev}
         if sig > self.peak:
@@ -277,7 +280,8 @@ def progress(path) -> dict:
            else int(raw["checkpoint"]["n_events"])}
     if k == 0:
         return out
-    out.update(eps=float(ev["eps"][-1]), sigma=float(ev["stress"][-1, 0, 1, 1]),
+    sigma = loading_of(raw["protocol"]).reported(ev["stress"][-1])[0]
+    out.update(eps=float(ev["eps"][-1]), sigma=float(sigma),
                broken=[int(x) for x in np.sum(ev["n_broken"], axis=0)])
     return {**out, "summary": summarise(_run_of(raw))}
 

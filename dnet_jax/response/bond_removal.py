@@ -21,6 +21,7 @@ import jax.numpy as jnp
 from jaxtyping import Array, Float
 
 from ..energy import bond_vectors, spring_constants
+from ..loading import UNIAXIAL
 from ..network import Network
 from .linear import CGSettings, LinearSolve, cg_solve, hvp_fn, preconditioner
 
@@ -84,11 +85,11 @@ def removal_response(net: Network, positions, box, bond,
 
     def quantities(t):
         s = positions + t * sol.x  # a real displacement (jax-md's transform convention)
-        return (bond_stress_contributions(removed, s, box)[:, 1, 1],
+        return (UNIAXIAL.reported(bond_stress_contributions(removed, s, box)),
                 bond_tensions(removed, s, box))
 
     (_, _), (dc, dt) = jax.jvp(quantities, (jnp.zeros(()),), (jnp.ones(()),))
-    c0 = bond_stress_contributions(net, positions, box)[bond, 1, 1]
+    c0 = UNIAXIAL.reported(bond_stress_contributions(net, positions, box)[bond])
     t0 = bond_tensions(net, positions, box)[bond]
     return RemovalResponse(du=sol.x, d_sigma_yy=dc.at[bond].set(-c0),
                            d_tension=dt.at[bond].set(-t0), tension0=t0, solve=sol)

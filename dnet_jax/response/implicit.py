@@ -33,7 +33,8 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from ..energy import real_forces, strained_box, stress_yy
+from ..energy import real_forces, stress_yy
+from ..loading import UNIAXIAL
 from ..network import MATRIX, SACRIFICIAL, Network
 from ..minimise.fire import FireSettings, relax
 from .linear import CGSettings, cg_solve, newton_refine, preconditioner
@@ -71,7 +72,7 @@ def equilibrium(net: Network, box, positions=None,
 
     Args:
         net: the network (its intact mask is fixed: a derivative at fixed mask).
-        box: the box, shape ``(2, 2)``, e.g. ``strained_box(net.box, eps)`` with ``eps`` traced.
+        box: the box, shape ``(2, 2)``, e.g. ``UNIAXIAL.box(net.box, eps)`` with ``eps`` traced.
         positions: start of the relaxation (default ``net.positions``); carries no derivative.
         settings: forward and tangent solver settings.
 
@@ -164,6 +165,6 @@ def relaxed_stress(net: Network, eps, positions=None,
         >>> round(float(jax.grad(sigma_of)(1.0)), 9)  # dSigma/dmu_s = Sigma / mu_s, implicitly
         0.036666667
     """
-    box = strained_box(net.box, eps)
+    box = UNIAXIAL.box(net.box, eps)
     s, rms = equilibrium(net, box, positions, settings)
     return stress_yy(net, s, box), rms

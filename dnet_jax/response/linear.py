@@ -32,7 +32,7 @@ from jaxtyping import Array, Float
 from ..linalg.cg import (PRECONDITIONERS, CGSettings, LinearSolve, block_jacobi,  # noqa: F401
                  cg_solve, hvp_fn, preconditioner)
 from ..energy import stress_yy, total_energy
-from ..loading import UNIAXIAL, Loading, strained_box
+from ..loading import UNIAXIAL, Loading
 from ..network import MATRIX, SACRIFICIAL, Network
 
 
@@ -233,7 +233,7 @@ def strain_response(net: Network, positions=None, eps0=0.0,
     """
     s_star = net.positions if positions is None else positions
     b = affine_force(net, s_star, eps0)
-    box = strained_box(net.box, eps0)
+    box = UNIAXIAL.box(net.box, eps0)
     return cg_solve(hvp_fn(net, s_star, box), b, preconditioner(net, s_star, box, settings),
                     settings)
 

@@ -34,8 +34,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..energy import (area, bond_stress_contributions, bond_tensions, bond_vectors,
-                      strained_box)
+from ..energy import area, bond_stress_contributions, bond_tensions, bond_vectors
+from ..loading import UNIAXIAL
 from ..network import SACRIFICIAL, Network
 from ..minimise.fire import FireSettings, relax
 from .bond_removal import removal_propagators, removal_propagators_direct, stiffness_lu
@@ -101,7 +101,7 @@ def prestrained_state(net: Network, eps0: float, force_tol: float = 1e-11):
         >>> np.asarray(box).round(6).tolist()              # diag(L / (1 + eps0), L (1 + eps0))
         [[2.997003, 0.0], [0.0, 3.003]]
     """
-    box = strained_box(net.box, eps0)
+    box = UNIAXIAL.box(net.box, eps0)
     r = jax.jit(relax)(net, box, None, FireSettings(force_tol=force_tol, max_steps=1_000_000))
     s, _ = newton_polish(net, r.positions, box)
     return s, box
@@ -148,7 +148,7 @@ def linear_prestrain(net: Network, eps0: float, settings: CGSettings = CGSetting
         ([0.001, 0.001, 0.001], 3.003)
     """
     du = strain_response(net, None, 0.0, settings).x
-    return _displaced(net, eps0 * du), strained_box(net.box, eps0)
+    return _displaced(net, eps0 * du), UNIAXIAL.box(net.box, eps0)
 
 
 def _displaced(net, u):
@@ -172,7 +172,7 @@ def linear_prestrain_direct(net: Network, eps0: float, lu=None):
     """
     lu = stiffness_lu(net) if lu is None else lu
     du = lu.solve(np.asarray(affine_force(net)).reshape(-1))
-    return _displaced(net, eps0 * du.reshape(-1, 2)), strained_box(net.box, eps0)
+    return _displaced(net, eps0 * du.reshape(-1, 2)), UNIAXIAL.box(net.box, eps0)
 
 
 def _changes_linear(net, origins, settings, lu=None):
@@ -200,14 +200,14 @@ def _changes_nonlinear(net, origins, settings):
     s, box = prestrained_state(net, settings.eps0, settings.force_tol)
     fire = FireSettings(force_tol=settings.force_tol, max_steps=1_000_000)
     a = float(area(box))
-    c_old = bond_stress_contributions(net, s, box)[:, 1, 1] * a
+    c_old = UNIAXIAL.reported(bond_stress_contributions(net, s, box)) * a
     t_old = bond_tensions(net, s, box)
 
     @jax.jit
     def one(b):
         removed = net.with_intact(net.intact.at[b].set(False))
         r = relax(removed, box, s, fire)
-        dc = bond_stress_contributions(removed, r.positions, box)[:, 1, 1] * a - c_old
+        dc = UNIAXIAL.reported(bond_stress_contributions(removed, r.positions, box)) * a - c_old
         dt = bond_tensions(removed, r.positions, box) - t_old
         return dc / t_old[b], dt / t_old[b], r.converged
 

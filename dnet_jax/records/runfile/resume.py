@@ -96,11 +96,11 @@ def resume(path, protocol_cls):
     writer.slot = 1  # slot 0 holds the resumed checkpoint
     if k and writer.peak == -np.inf:
         # The stored peak lay in the dropped tail: the recomputed tail will reach it again.
-        writer.peak = float(np.max(run["events"]["stress"][:k, 0, 1, 1]))
+        writer.peak = float(np.max(writer.loading.reported(run["events"]["stress"][:k, 0])))
     if k:
         writer._last = (k - 1, float(run["events"]["eps"][k - 1]),
-                        float(run["events"]["stress"][k - 1, 0, 1, 1]), cp["positions"],
-                        cp["intact"])
+                        float(writer.loading.reported(run["events"]["stress"][k - 1, 0])),
+                        cp["positions"], cp["intact"])
     return writer, state, protocol
 
 

@@ -13,7 +13,8 @@ import h5py
 import numpy as np
 
 from .. import disk
-from ...io import atomic_path
+from ...io import atomic_path, spec_dict
+from ...loading import loading_of
 from .layout import (EVENT_CHUNK, BREAK_FIELDS, FIELDS, ROOM, RunWriteError, _create,
                      _put_snapshot, _snapshot_name)
 
@@ -70,6 +71,7 @@ class RunWriter:
     def __init__(self, path, net, protocol, spec=None, checkpoint_every: int = 20, _file=None,
                  snapshot_strains=()):
         self.path = path
+        self.loading = loading_of(spec_dict(protocol))
         if _file is None:  # the header is complete before the file appears at ``path``
             try:
                 with atomic_path(path) as tmp:
@@ -145,7 +147,7 @@ class RunWriter:
         self.n += 1
         self.pending += 1
         self._state = state
-        sig = float(np.asarray(event.stress)[0, 1, 1])
+        sig = float(self.loading.reported(np.asarray(event.stress))[0])
         snap = (self.n - 1, float(event.eps), sig, state.positions, state.network.intact)
         if sig > self.peak:
             self.peak = sig
