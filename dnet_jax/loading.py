@@ -67,9 +67,26 @@ class Loading(eqx.Module):
     def reported(self, stress) -> Array:
         raise NotImplementedError
 
-    def to_dict(self) -> dict:
-        """What a saved protocol stores of this loading (its name and fields)."""
-        return {"name": self.name}
+    clamps = False
+    """Whether the loading holds some nodes in place (`constrained`); minimisers that cannot
+    hold nodes (Newton projects out a free translation) refuse such a loading."""
+
+    def constrained(self, net):
+        """The network the minimisers relax: ``net`` itself, or with the held nodes marked as
+        not free (``node_valid`` False: no force moves them; their bonds still act)."""
+        return net
+
+    def saved(self):
+        """What a saved protocol stores: the name, with the fields if there are any.
+
+        Examples:
+            >>> UNIAXIAL.saved(), ClampedStrip(clamp=0.1).saved()
+            ('uniaxial', {'name': 'clamped_strip', 'clamp': 0.1})
+        """
+        import dataclasses
+
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        return {"name": self.name, **fields} if fields else self.name
 
 
 class UniaxialStretch(Loading):
@@ -97,7 +114,72 @@ class UniaxialStretch(Loading):
 UNIAXIAL = UniaxialStretch()
 """The paper's loading, the default of every scene."""
 
-LOADINGS = {UniaxialStretch.name: UniaxialStretch}
+
+class ClampedStrip(Loading):
+    """A strip held by clamps at its top and bottom, stretched along y, periodic along x only
+    (what a notched sample needs).
+
+    The strip is a network with no bond across the cell's y boundary (`strip_network` cuts
+    them), so top and bottom are free surfaces; the nodes within ``clamp`` (a fraction of the
+    cell height) of the bottom and of the top edge of the strip are held at their fractional
+    positions, and the cell's height grows as ``L_y = L_y0 (1 + eps)`` while its width stays:
+    the clamps move apart affinely and the strip relaxes between them. The reported stress is
+    ``Sigma_yy`` of the cell, the clamps' force per unit width over the cell height.
+
+    Examples:
+        >>> import numpy as np
+        >>> strip = ClampedStrip(clamp=0.05)
+        >>> np.asarray(strip.box(2.0 * np.eye(2), 0.5)).tolist()     # width kept
+        [[2.0, 0.0], [0.0, 3.0]]
+    """
+
+    name: ClassVar[str] = "clamped_strip"
+    clamps = True
+    clamp: float = eqx.field(static=True, default=0.05)
+
+    def __check_init__(self):
+        if not 0 < self.clamp < 0.5:
+            raise ValueError(f"clamp must lie in (0, 0.5) of the cell height, got {self.clamp}")
+
+    def box(self, box0, eps) -> Float[Array, "2 2"]:
+        one = jnp.ones_like(eps)
+        return jnp.diag(jnp.stack([one, one * (1.0 + eps)])) @ box0
+
+    def reported(self, stress) -> Array:
+        return stress[..., 1, 1]
+
+    def held(self, net) -> Array:
+        """The clamped nodes, ``(n,)``: within ``clamp`` of the strip's lowest and highest
+        node (reference fractional y)."""
+        y = net.positions[:, 1]
+        lo = jnp.min(jnp.where(net.node_valid, y, jnp.inf))
+        hi = jnp.max(jnp.where(net.node_valid, y, -jnp.inf))
+        return net.node_valid & ((y <= lo + self.clamp) | (y >= hi - self.clamp))
+
+    def constrained(self, net):
+        return eqx.tree_at(lambda n: n.node_valid, net, net.node_valid & ~self.held(net))
+
+
+def strip_network(net):
+    """``net`` made a strip for `ClampedStrip`: every bond across the cell's y boundary (its
+    fixed image has a y component, `network.bond_images`) cut, so the strip's top and bottom
+    are free; periodic along x as before. Place the strip inside the cell first (a cell taller
+    than the strip leaves room for it to stretch into).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> ring = toy.ring()                   # three bonds along y, one across the boundary
+        >>> np.asarray(strip_network(ring).bond_valid).tolist()
+        [True, True, False]
+    """
+    from .network import bond_images
+
+    across = bond_images(net)[:, 1] != 0
+    return eqx.tree_at(lambda n: n.bond_valid, net, net.bond_valid & ~across)
+
+
+LOADINGS = {UniaxialStretch.name: UniaxialStretch, ClampedStrip.name: ClampedStrip}
 """Loadings by name, as saved protocols store them."""
 
 
@@ -110,7 +192,7 @@ def loading_named(name: str) -> Loading:
         >>> loading_named("shear")
         Traceback (most recent call last):
         ...
-        ValueError: loading must be one of ['uniaxial'], got 'shear'
+        ValueError: loading must be one of ['clamped_strip', 'uniaxial'], got 'shear'
     """
     if name not in LOADINGS:
         raise ValueError(f"loading must be one of {sorted(LOADINGS)}, got {name!r}")
@@ -126,7 +208,10 @@ def as_loading(value) -> Loading:
     """
     if isinstance(value, Loading):
         return value
-    return loading_named(value["name"] if isinstance(value, dict) else value)
+    if isinstance(value, dict):
+        fields = {k: v for k, v in value.items() if k != "name"}
+        return LOADINGS[loading_named(value["name"]).name](**fields)
+    return loading_named(value)
 
 
 def loading_of(protocol: dict | None) -> Loading:

@@ -112,3 +112,52 @@ def test_protocols_in_parts_save_as_before_and_keep_their_point_ids():
     # Newton's fields with the FIRE minimiser mean nothing: refused, not ignored
     with pytest.raises(ValueError, match="Newton minimiser"):
         StretchProtocol(factor="tensile")
+
+
+def test_a_clamped_strip_relaxes_between_its_clamps_and_breaks_where_series_springs_do():
+    """A chain of five springs in series along y (stiffnesses 1, 2, 1, 4, 1; the bond across
+    the cell's y boundary cut by `strip_network`), its end nodes clamped, stretched by the
+    `ClampedStrip` loading (the cell's height grows, its width stays): the clamps move apart to
+    ``5 (1 + eps)``, every bond carries the same tension ``T = 5 eps / sum(1 / mu)``, so bond
+    strains are ``T / mu`` (a non-affine relaxation) and ``Sigma_yy = 5 T / 36``. The weak bond
+    (lam = 0.05, mu = 1) breaks where ``T = 0.05``: ``eps = 0.0375``, located to root_tol."""
+    from dnet_jax import energy
+    from dnet_jax.loading import ClampedStrip, strip_network
+
+    lam = (0.5, 0.5, 0.05, 0.5, 0.5, 0.5)
+    net = chain(lam=lam)
+    net = strip_network(net.with_params(mu=jnp.array([1.0, 2.0, 1.0, 4.0, 1.0, 1.0])))
+    assert np.asarray(net.bond_valid).tolist() == [True] * 5 + [False]
+    loading = ClampedStrip(clamp=0.05)
+    assert np.asarray(loading.held(net)).tolist() == [True, False, False, False, False, True]
+    protocol = StretchProtocol(d_eps=1e-2, force_tol=1e-11, max_strain=0.2, locate="every",
+                               root_tol=1e-9, loading=loading)
+    state, events = drive(initial_state(net), protocol, 0.2, 3)
+    inv = 1.0 + 0.5 + 1.0 + 0.25 + 1.0
+    for ev in events[:3]:
+        eps = float(ev.eps)
+        if bool(ev.broke):
+            break
+        tension = 5 * eps / inv
+        np.testing.assert_allclose(float(ev.stress[0, 1, 1]), 5 * tension / 36, rtol=1e-9)
+    s = state.positions
+    box = loading.box(net.box, state.eps)
+    np.testing.assert_allclose(np.asarray(s)[[0, 5]], np.asarray(net.positions)[[0, 5]],
+                               atol=0)  # the clamps hold their nodes
+    strains = np.asarray(energy.bond_strains(net, s, box))[:5]
+    np.testing.assert_allclose(strains, 5 * float(state.eps) / inv / np.array([1, 2, 1, 4, 1]),
+                               rtol=1e-8)
+    # on to the break: the weak bond goes at eps = 0.05 * inv / 5
+    state, more = drive(state, protocol, 0.2, 3)
+    broke = [e for e in more if bool(e.broke)]
+    assert broke and abs(float(broke[0].eps) - 0.05 * inv / 5) <= 1e-9
+    assert not bool(state.network.intact[2])
+    assert np.asarray(state.network.node_valid).all()  # held nodes are nodes again
+    # the loading is saved with its clamp and read back; Newton cannot hold nodes
+    from dnet_jax.io import spec_dict
+
+    saved = spec_dict(protocol)
+    assert saved["loading"] == {"name": "clamped_strip", "clamp": 0.05}
+    assert StretchProtocol(**saved) == protocol
+    with pytest.raises(ValueError, match="holds nodes in place"):
+        StretchProtocol(minimiser="newton", loading=loading)

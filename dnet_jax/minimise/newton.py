@@ -45,7 +45,8 @@ from ..linalg.cg import factor_solve
 from ..linalg.factor import CHOLMOD_MODES, release_factors, use_cholmod  # noqa: F401 (re-exported)
 from ..network import Network
 from . import newton_engine as engine
-from .fire import FireSettings, RelaxResult, only_flat
+from .fire import FireSettings, RelaxResult
+from .result import NotFlatError, only_flat
 
 
 FACTORS = ("exact", "equilibrium", "tensile")
@@ -161,7 +162,13 @@ class NewtonSettings(eqx.Module):
             (self.cholmod in CHOLMOD_MODES,
              f"cholmod must be one of {list(CHOLMOD_MODES)}, got {self.cholmod!r}"),
             (0 < self.fallback_alpha < 1,
-             f"fire_alpha must lie in (0, 1), got {self.fallback_alpha}"),
+             f"fallback_alpha (flat: fire_alpha) must lie in (0, 1), got {self.fallback_alpha}"),
+            (0 <= self.forcing < 1, f"forcing must lie in [0, 1), got {self.forcing}"),
+            (0 <= self.compression <= 1,
+             f"compression must lie in [0, 1], got {self.compression}"),
+            (isinstance(self.fallback_steps, int) and self.fallback_steps >= 1,
+             f"fallback_steps (flat: max_fire_steps) must be an integer >= 1, "
+             f"got {self.fallback_steps}"),
         ]
         for ok, msg in checks:
             if not ok:
@@ -221,7 +228,7 @@ class NewtonSettings(eqx.Module):
                        "refactor_exact", "cholmod", "low_rank", "forcing", "renew_cg"}
         only_flat(self, flat_fields)
         if self.factor is None:
-            raise ValueError(f"compression = {self.compression} has no flat name; the flat "
+            raise NotFlatError(f"compression = {self.compression} has no flat name; the flat "
                              f"form factorises one of {list(FACTORS)}")
         return out
 

@@ -15,6 +15,10 @@ from jaxtyping import Array, Bool, Float, Int
 from ..network import Network
 
 
+class NotFlatError(ValueError):
+    """A minimiser's settings that the flat protocol form, which files save, cannot hold."""
+
+
 def only_flat(settings, fields) -> None:
     """Raise if a minimiser's ``settings`` has a field outside ``fields`` away from its
     default: the flat protocol form, which files save, could not hold it."""
@@ -22,7 +26,7 @@ def only_flat(settings, fields) -> None:
     off = [f.name for f in dataclasses.fields(settings)
            if f.name not in fields and getattr(settings, f.name) != getattr(default, f.name)]
     if off:
-        raise ValueError(f"{type(settings).__name__} settings {off} have no field in the flat "
+        raise NotFlatError(f"{type(settings).__name__} settings {off} have no field in the flat "
                          f"protocol form, which files save; keep them at their defaults")
 
 

@@ -31,7 +31,7 @@ from jaxtyping import Array, Float
 
 from ..linalg.cg import (PRECONDITIONERS, CGSettings, LinearSolve, block_jacobi,  # noqa: F401
                  cg_solve, hvp_fn, preconditioner)
-from ..energy import stress_yy, total_energy
+from ..energy import stress, total_energy
 from ..loading import UNIAXIAL, Loading
 from ..network import MATRIX, SACRIFICIAL, Network
 
@@ -216,8 +216,10 @@ def affine_force(net: Network, positions=None, eps0=0.0, loading: Loading = UNIA
 
 
 def strain_response(net: Network, positions=None, eps0=0.0,
-                    settings: CGSettings = CGSettings()) -> LinearSolve:
-    """Non-affine displacement per unit strain ``du/deps``, shape ``(n, 2)`` (real units).
+                    settings: CGSettings = CGSettings(), loading: Loading = UNIAXIAL
+                    ) -> LinearSolve:
+    """Non-affine displacement per unit strain ``du/deps`` of ``loading``, shape ``(n, 2)``
+    (real units).
 
     ``positions`` must be a relaxed state at strain ``eps0`` (default: the network's own
     positions at zero strain, where a generated network is exactly stress-free).
@@ -232,14 +234,16 @@ def strain_response(net: Network, positions=None, eps0=0.0,
         (True, True)
     """
     s_star = net.positions if positions is None else positions
-    b = affine_force(net, s_star, eps0)
-    box = UNIAXIAL.box(net.box, eps0)
+    b = affine_force(net, s_star, eps0, loading)
+    box = loading.box(net.box, eps0)
     return cg_solve(hvp_fn(net, s_star, box), b, preconditioner(net, s_star, box, settings),
                     settings)
 
 
-def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSettings()) -> Moduli:
-    """``dSigma_yy/deps`` of the total stress and of its sacrificial and matrix parts.
+def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSettings(),
+           loading: Loading = UNIAXIAL) -> Moduli:
+    """``dSigma/deps`` of the stress that ``loading`` reports (the uniaxial stretch's
+    ``Sigma_yy``, the default), total and its sacrificial and matrix parts.
 
     Jit-compatible and vmappable. For one network alone, pass ``net.only_kind(kind)``.
     Units of ``mu_s``; the solve of the non-affine response is in ``Moduli.solve``.
@@ -257,11 +261,12 @@ def moduli(net: Network, positions=None, eps0=0.0, settings: CGSettings = CGSett
         (0.333333333333, 0.0, True)
     """
     s_star = net.positions if positions is None else positions
-    sol = strain_response(net, s_star, eps0, settings)
+    sol = strain_response(net, s_star, eps0, settings, loading)
 
     def sigma(t):
-        s, box = _positions(net, s_star, eps0, t * sol.x, t)
-        return stress_yy(net, s, box)
+        s, box = _positions(net, s_star, eps0, t * sol.x, t, loading)
+        st = stress(net, s, box)
+        return loading.reported(jnp.stack([st["total"], st["sacrificial"], st["matrix"]]))
 
     g = jax.jvp(sigma, (jnp.zeros(()),), (jnp.ones(()),))[1]
     return Moduli(G=g[0], G_sacrificial=g[1], G_matrix=g[2], solve=sol)

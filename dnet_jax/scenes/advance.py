@@ -1,29 +1,30 @@
-"""One event of the quasistatic stretch (the strict protocol of ``docs/model.md``) per call.
+"""The event kernel: one recorded equilibrium per call, along any loading, forward or backward.
 
-Each call of :func:`advance` (pure, jitted, vmappable) moves a `StretchState` to its next
-recorded equilibrium:
+Every scene drives this kernel. Each call of :func:`advance_warm` (pure, jitted, vmappable;
+:func:`advance` without the warm start) moves a `StretchState` towards a target value of the
+control parameter (the applied strain of the protocol's loading, `dnet_jax.loading`):
 
-1. Trial step ``eps + d_eps`` (an affine change of box; fractional positions are the warm start,
-   optionally extrapolated along the last step's non-affine velocity), relaxed by the
-   protocol's minimiser (FIRE, or Newton: `relax`'s minimiser interface) to rms force
-   ``< force_tol``. With ``max_skip > 1`` the trial may jump several steps while no bond is
-   predicted to cross; a jump that puts a bond over is searched back on the strain grid. On the
-   Newton engine the event's first equilibrium is factorised once, and the exact strain tangent
-   ``ds/deps`` from that factor is the warm start and the crossing prediction.
-2. No bond over threshold: accept the step. Exactly one: break it at that strain
+1. Step the control parameter by ``d_eps`` towards the target (never past it), which changes
+   the boundary condition (the uniaxial stretch: the box only; fractional positions are the
+   warm start, optionally extrapolated along the last step's non-affine velocity, or the
+   minimiser's exact tangent ``ds/deps``), and relax with the protocol's minimiser to rms
+   force ``< force_tol``. With ``max_skip > 1`` a step may jump several grid steps while no
+   bond is predicted to cross; a jump that puts a bond over is searched back on the grid.
+2. No bond over threshold: accept the step. Exactly one: break it at that grid value
    (``locate="multiple"``, the paper's wording) or locate its crossing (``locate="every"``).
-   More than one: shrink the bracket [last accepted strain, trial strain] on "any bond over
-   threshold" until it is below ``root_tol`` in strain (by bisection, or by a safeguarded
-   secant on each bond's ``strain / lam``), which locates the first crossing; if two bonds
-   still cross within it, the most strained breaks first.
-3. The cascade runs to completion by the protocol's rule (``breaking.CASCADE_RULES``; the
-   default is the paper's quasistatic rule).
+   More than one: shrink the bracket [last accepted value, trial value] on "any bond over
+   threshold" until it is below ``root_tol`` (by bisection, or by a safeguarded secant on each
+   bond's ``strain / lam``), which locates the first crossing.
+3. The cascade runs to completion by the protocol's rule (``breaking.CASCADE_RULES``).
 4. The new equilibrium is recorded in an `Event`.
 
-The state and the record are `scenes.state`'s; `scenes.stretch` holds what runs on the host:
-`advance_host` (one event with the Newton engine's safeguard) and the loops that call it
-event after event. The mask changes between minimisations; no shape
-changes and nothing recompiles.
+The event runs in the coordinate ``e = sgn eps``, which grows along the step whichever way the
+loading goes, so one bracket logic serves both directions and the forward path is bit for bit
+the one before backward steps existed. Nothing assumes the strain grows; stop rules are the
+scene's (`scenes.stop` for the stretch). The minimiser owns its event start (``event_start``:
+FIRE keeps the last velocity, Newton factorises and solves for the exact tangent) and its
+host-side care (``run_event``, `scenes.stretch.advance_host`). The mask changes between
+minimisations; no shape changes and nothing recompiles.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from ..breaking.rules import _unrelaxed, load_ratio, work_counts
 from ..energy import stress
 from ..network import MATRIX, SACRIFICIAL
 from ..response.linear import affine_force
+from .parts import GRID_SLACK
 from .protocol import DENSE_STRAIN, StretchProtocol
 from .state import Event, StretchState
 
@@ -52,7 +54,7 @@ class _Search(eqx.Module):
     hi: Array  # strain with some over (before the first pass: the step's top)
     s_lo: Array  # relaxed positions at lo, (n, 2)
     q_lo: Array  # strain / lam of every bond at lo, (b,)
-    r: Any  # the relaxation at hi (`relax.RelaxResult`)
+    r: Any  # the relaxation at hi (`minimise.RelaxResult`)
     q: Array  # strain / lam at hi
     n: Array  # bonds over threshold at hi
     k: Array  # probes so far
@@ -67,20 +69,34 @@ class _Search(eqx.Module):
     first: Array  # the next pass is the step itself
 
 
-GRID_SLACK = 1e-6
-"""Slack of the count of grid steps left to the target: a target on the grid, reached up to
-round-off, counts as reached."""
 GRID_BRACKET = 1.5
 """A bracket wider than this many grid steps ``d_eps`` spans several of them (its width is a
 whole number of steps up to round-off, so any value strictly between 1 and 2 would do)."""
 JUMP_REACH = 0.5
 """With ``max_skip > 1`` and no exact tangent, a jump goes at most this fraction of the way to
 the predicted first crossing (the prediction extrapolates the last step linearly)."""
+PROBE_OFFSETS = 3.0
+"""A secant probe lies ``root_tol / PROBE_OFFSETS`` to one side of its predicted crossing, so
+that two probes either side close a bracket below ``root_tol``."""
+SUB_GRID = 0.5
+"""A final bracket narrower than this many grid steps is a located crossing's (recorded)."""
 SECANT_TRIES = 2
 """Secant probes that may fail to halve the bracket before a bisection step."""
 TINY = 1e-300
 """Guard of the secant's division by a load-ratio difference that is zero (float64; in float32
 it is 0 and the division gives inf, which the clip to the bracket handles the same way)."""
+
+
+def reached(eps, target, d_eps):
+    """Whether a forward path at ``eps`` has reached ``target``, up to ``GRID_SLACK`` grid
+    steps (grid strains are sums of steps, off by round-off): the kernel takes no step there,
+    and a scene's stop rule must agree (`scenes.stop.StopRule` for the stretch).
+
+    Examples:
+        >>> bool(reached(0.49999999999999994, 0.5, 0.05)), bool(reached(0.45, 0.5, 0.05))
+        (True, False)
+    """
+    return target - eps <= GRID_SLACK * d_eps
 
 
 def _sigma(net, s, box):
@@ -114,15 +130,17 @@ def _no_factor(state: StretchState, protocol: StretchProtocol):
 def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None,
                  target=None):
     """:func:`advance` that also takes and returns the minimiser's warm start (Newton: the
-    preconditioner, `factor.Preconditioner`, in use at the end of the event), so that the next
-    event can start from it instead of a new factorisation. Returns
+    preconditioner, `linalg.factor.Preconditioner`, in use at the end of the event), so that
+    the next event can start from it instead of a new factorisation. Returns
     ``(new_state, event, warm)``. FIRE: ``warm`` is None. Newton: a preconditioner, where
-    `factor.empty` (no factor) starts afresh.
+    `linalg.factor.empty` (no factor) starts afresh; ``warm=None`` starts afresh for any
+    minimiser.
 
     ``target`` (default ``protocol.stop.max_strain``) is the control parameter the loading moves
     towards: above the state's strain the event steps forward, below it backward (unloading),
     by the same rules in either direction; a step never jumps past the grid step that reaches
-    the target, and at the target (or past it) the event takes no step.
+    the target (the step that would pass it ends on it), and at the target (to ``GRID_SLACK``
+    steps, `reached`) the event takes no step.
 
     Examples:
         >>> import numpy as np
@@ -139,6 +157,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         (0.0, False)
     """
     net, s_acc, eps0 = state.network, state.positions, state.eps
+    warm = protocol.minimiser.no_warm(net, s_acc) if warm is None else warm
     loading = protocol.loading
     relaxer = protocol.minimiser
     step_s = protocol.stepping
@@ -167,14 +186,16 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         warm)
     velocity = sgn * velocity  # ds/de
 
+    free = loading.constrained(net)  # the network the minimiser moves (held nodes fixed)
+
     def trial(e, start, warm):
         box = box_at(e)
-        r, warm = relaxer.relax_warm(net, box, start, warm)
+        r, warm = relaxer.relax_warm(free, box, start, warm)
         q = load_ratio(net, r.positions, box)
         return r, q, jnp.sum(q > 1.0), warm
 
     d = step_s.d_eps
-    delta = step_s.root_tol / 3.0
+    delta = step_s.root_tol / PROBE_OFFSETS
     m_left = jnp.maximum(jnp.ceil((sgn * target - e0) / d - GRID_SLACK), 1.0)
     if step_s.max_skip > 1 or every:
         # Each bond's strain / lam extrapolated linearly from the last step (Newton: along the
@@ -195,12 +216,13 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         m = jnp.where(jnp.abs(eps0) < DENSE_STRAIN, 1.0, m)  # the branch that G is fitted on
     else:
         m = 1.0
-    step = m * d
+    # never past the target: the last step ends on it
+    step = jnp.minimum(m * d, sgn * target - e0)
     if every and follow:
         # A crossing predicted before the next grid strain: step just past it instead.
         step = jnp.where(dist + delta < step, dist + delta, step)
     # a stopped member of a batch, or a state at its target, takes a zero-length step
-    at_target = sgn * target - e0 <= 0.0
+    at_target = reached(e0, sgn * target, d)
     step = jnp.where(state.done | at_target, 0.0, step).astype(dtype)
     start0 = s_acc + velocity * step if follow else s_acc
 
@@ -281,7 +303,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     lo, e_hi, r_hi, n_hi, k, ok = found.lo, found.hi, found.r, found.n, found.k, found.ok
     steps, need, warm, work = found.steps, found.need, found.warm, found.work
     unfinished = left(lo, e_hi, n_hi, need)
-    bracket = jnp.where((k > 0) & (e_hi - lo < 0.5 * d), e_hi - lo, 0.0)
+    # the bracket of a located crossing (below the grid step; a grid search's is not recorded)
+    bracket = jnp.where((k > 0) & (e_hi - lo < SUB_GRID * d), e_hi - lo, 0.0)
     eps_hi = sgn * e_hi
     box = box_at(e_hi)
     sigma_before = loading.reported(_sigma(net, r_hi.positions, box))
@@ -289,8 +312,10 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     # The cascade (a no-op when nothing is over threshold), by the protocol's rule.
     over = n_hi > 0
     rule, cascade_relaxer, extra = protocol.cascade_parts(dtype)
-    c = rule(net, r_hi.positions, box, cascade_relaxer, break_ratio=state.break_ratio,
+    c = rule(free, r_hi.positions, box, cascade_relaxer, break_ratio=state.break_ratio,
              warm=warm, **extra)
+    if loading.clamps:  # the held nodes are nodes of the network again
+        c = eqx.tree_at(lambda c: c.network.node_valid, c, net.node_valid)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
     cascade_relax = over.astype(jnp.int32) if protocol.cascade.rule == "overdamped" \
         else c.rounds

@@ -20,6 +20,10 @@ LOCATES = ("multiple", "every")
 WARM_STARTS = ("affine", "extrapolate")
 CASCADE_MINIMISERS = ("same", "fire")
 
+GRID_SLACK = 1e-6
+"""Slack of the count of grid steps left to the target: a target on the grid, reached up to
+round-off, counts as reached."""
+
 
 def _check(checks):
     for ok, msg in checks:

@@ -30,6 +30,7 @@ from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES
 from ..loading import UNIAXIAL, Loading, as_loading
 from ..minimise.newton import FACTORS, NEWTON_FLAT_DEFAULTS, NewtonSettings  # noqa: F401
 from ..minimise.fire import FireSettings
+from ..minimise.result import NotFlatError
 from .parts import (CASCADE_MINIMISERS, LOCATES, ROOT_METHODS, WARM_STARTS,  # noqa: F401
                     Cascade, Stepping, StopSettings)
 from .stop import STOP_REASONS, StopRule, should_stop  # noqa: F401 (re-exported)
@@ -145,8 +146,15 @@ class StretchProtocol(eqx.Module):
         if minimiser is None or own:
             start = minimiser.flat() if minimiser is not None else {}
             minimiser = _minimiser_of({**start, **own})
+        try:  # what a file saves must read back: the flat fields' ranges hold for parts too
+            _check_flat(minimiser.flat())
+        except NotFlatError:
+            pass
         self.minimiser = minimiser
         self.loading = as_loading(flat.get("loading", loading))
+        if self.loading.clamps and self.minimiser.holds_factors:
+            raise ValueError(f"loading {self.loading.name!r} holds nodes in place, which "
+                             f"minimiser {self.minimiser.name!r} cannot; use minimiser 'fire'")
 
     def flat(self) -> dict:
         """The flat form (every flat field, `FLAT_FIELDS`); raises ``ValueError`` if the
@@ -161,7 +169,7 @@ class StretchProtocol(eqx.Module):
         out.update({k: getattr(self.cascade, v) for k, v in _CASCADE.items()})
         out.update({k: getattr(self.stop, v) for k, v in _STOP.items()})
         out.update({**NEWTON_FLAT_DEFAULTS, **self.minimiser.flat()})
-        out["loading"] = self.loading.name
+        out["loading"] = self.loading.saved()
         return out
 
     @property
@@ -194,7 +202,9 @@ class StretchProtocol(eqx.Module):
             >>> StretchProtocol().replace(d_eps=2e-3).stepping.d_eps
             0.002
         """
-        return StretchProtocol(**{**self.flat(), **changes})
+        return StretchProtocol(loading=self.loading, stepping=self.stepping,
+                               cascade=self.cascade, minimiser=self.minimiser, stop=self.stop,
+                               **changes)
 
 
 PRESETS = {

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .parts import GRID_SLACK
+
 
 STOP_REASONS = ("no_intact_bonds", "stalled", "stress_drop", "max_strain")
 """Why a stretch stopped (`StopRule.reason`), in the order the rule tests them: no intact bond
@@ -57,7 +59,9 @@ class StopRule:
             "no_intact_bonds": int(np.sum(event.n_intact)) == 0,
             "stalled": p.max_unconverged > 0 and self.unconverged >= p.max_unconverged,
             "stress_drop": self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak,
-            "max_strain": float(event.eps) >= p.max_strain}
+            # as the kernel sees its target (`scenes.advance.reached`)
+            "max_strain": float(event.eps) >= p.max_strain - GRID_SLACK
+            * float(self.protocol.stepping.d_eps)}
         self.reason = next((name for name in STOP_REASONS if tests[name]), None)
         self.stop = self.reason is not None
         return self.stop

@@ -1,7 +1,7 @@
 """Quasistatic stretch to failure: the strict protocol of ``docs/model.md``, run event by event.
 
 :func:`stretch` calls `advance_host` (one event: `scenes.advance`) until the stop rule
-(`scenes.protocol.should_stop`) ends the run: the stress has fallen below ``stop_fraction``
+(`scenes.stop.StopRule`) ends the run: the stress has fallen below ``stop_fraction``
 of its peak, or ``max_strain`` is reached; :func:`stretch_batch` does the same for a vmapped
 batch, each member by its own rule. Each event, as `scenes.advance` describes it:
 
