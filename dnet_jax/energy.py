@@ -15,8 +15,8 @@ is a change of box only (`dnet_jax.loading.strained_box`). A broken bond has ``e
 contributes exactly zero energy, force and stress, and no array changes shape.
 
 The minimisers' hot loops take their forces from :func:`spring_forces`, the same gradient
-written out analytically (segment sums over the bonds instead of autodiff's scatter: a FIRE
-step is 1.25 to 1.3 times faster on CPUs), tested equal to ``-jax.grad`` of the jax-md energy
+written out analytically (segment sums over the bonds instead of autodiff's scatter, which is
+slower on CPUs: benchmarks/LOG.md), tested equal to ``-jax.grad`` of the jax-md energy
 to round-off; everything else (stress, gradients, the tangent) differentiates the jax-md energy.
 
 The stress is the Irving-Kirkwood (virial) tensor, tension positive,
@@ -144,8 +144,8 @@ def spring_forces(net: Network, positions, box, active=None):
     The forces of :func:`real_forces` (``-jax.grad`` of the jax-md energy) written out, equal
     to round-off: a bond of spring constant ``k``, vector ``d = r_j - r_i`` and length ``l``
     pulls its node ``i`` by ``k (l - l0) d / l`` and node ``j`` by the opposite, summed per
-    node by segment sums (a gather and two sums instead of autodiff's scatter: 1.2 to 1.3
-    times faster on CPUs). The strains come from the same bond vectors, so a loop that tests
+    node by segment sums (a gather and two sums instead of autodiff's scatter). The strains come
+    from the same bond vectors, so a loop that tests
     thresholds after every force evaluation (the overdamped rule) makes one pass, not two.
     ``active`` (boolean, ``(b,)``; default ``net.active``) picks the bonds that exert force:
     the strains before a break and the forces after it come from one pass. Forces on invalid

@@ -24,8 +24,11 @@ A loading is an immutable settings object (``eqx.Module``) with
   that the scene records;
 * ``name``: its name in saved protocols (:func:`loading_named` reads it back).
 
-Run files written before loadings were named carry none; they are uniaxial stretches
-(:func:`loading_of`).
+The other loading is :class:`ClampedStrip`: a strip periodic along x only (`strip_network`
+cuts the bonds across the cell's y boundary), held by clamps at its top and bottom that move
+apart as the cell's height grows; its held nodes are fixed for the minimisers
+(``constrained``). Run files written before loadings were named carry none; they are uniaxial
+stretches (:func:`loading_of`).
 """
 
 from __future__ import annotations

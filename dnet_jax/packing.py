@@ -14,6 +14,7 @@ from __future__ import annotations
 import functools
 import math
 
+import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -29,6 +30,14 @@ PACKING_TOL = 1e-10
 PACKING_MAX_STEPS = 1_000_000
 """FIRE step limit of a packing's relaxation."""
 
+
+
+class _Packing(eqx.Module):
+    """The packing loop's carry: FIRE's state, the neighbour list, the steps so far."""
+
+    state: object
+    neighbors: object
+    steps: object
 
 def _require(ok: bool, msg: str):
     if not ok:
@@ -139,16 +148,15 @@ def _packing_program(radius: float, side: float, tol: float, max_steps: int):
             return jnp.max(jnp.linalg.norm(unscale(st.force), axis=-1))
 
         def cond(c):
-            st, nb, k = c
-            return ((fmax(st) >= tol) & (k < steps + _PACKING_CHUNK)
-                    & jnp.logical_not(nb.did_buffer_overflow))
+            return ((fmax(c.state) >= tol) & (c.steps < steps + _PACKING_CHUNK)
+                    & jnp.logical_not(c.neighbors.did_buffer_overflow))
 
         def body(c):
-            st, nb, k = c
-            st = apply(st, neighbor=nb, species=species, free=free)
-            return st, nb.update(st.position), k + 1
+            st = apply(c.state, neighbor=c.neighbors, species=species, free=free)
+            return _Packing(st, c.neighbors.update(st.position), c.steps + 1)
 
-        st, nb, k = jax.lax.while_loop(cond, body, (state, nbrs, steps))
+        c = jax.lax.while_loop(cond, body, _Packing(state, nbrs, steps))
+        st, nb, k = c.state, c.neighbors, c.steps
         return st, nb, k, fmax(st)
 
     update = jax.jit(neighbor_fn.update)

@@ -213,7 +213,7 @@ def cmd_sweep(args) -> int:
         raise UsageError(f"--workers must be >= 0, got {args.workers}")
     if args.batch < 0:
         raise UsageError(f"--batch must be >= 0, got {args.batch}")
-    if args.batch and protocol.minimiser.name != "fire":
+    if args.batch and not protocol.minimiser.batchable:
         raise UsageError("--batch runs the FIRE minimiser only (--minimiser fire)")
     progress = not args.json or sys.stderr.isatty()
     with contextlib.ExitStack() as stack:

@@ -174,8 +174,8 @@ class DesignSettings(eqx.Module):
     which the field may move one bond from the level (ln 10: within a decade), and the CG
     settings (tolerance 1e-8: the objectives to ~1e-8, ample for an optimiser; the final
     objectives are re-evaluated with it too; preconditioned by a CHOLMOD factor of the
-    stress-free Hessian, 22x faster than block Jacobi for the surrogate at N_M = 48^2,
-    ``docs/results.md``; ``"jacobi"`` where no CHOLMOD runs, e.g. on a GPU).
+    stress-free Hessian, much faster than block Jacobi for the surrogate
+    (``docs/gradients.md``); ``"jacobi"`` where no CHOLMOD runs, e.g. on a GPU).
 
     Examples:
         >>> s = DesignSettings(steps=20)

@@ -69,9 +69,8 @@ _cholmod_mode = {"current": "auto"}
 SUPERNODAL_FROM_NODES = 10_000
 """Node count from which ``"by_size"`` picks supernodal CHOLMOD (N_M = 100^2).
 
-Measured on one core (``docs/engine.md``): simplicial is 1.6x faster per stretch at 48^2 and
-about 1.8x per break event at 64^2 (solver table); supernodal is 1.37x faster at 128^2.
-The crossover, interpolated in log N_M between 64^2 and 128^2, lies near 100^2."""
+Simplicial factors are faster at 48^2 and 64^2, supernodal ones at 128^2; the crossover,
+interpolated in log N_M between them, lies near 100^2 (the measurements: docs/engine.md)."""
 
 
 def cholmod_for(mode: str, n_nodes: int) -> str:
@@ -79,9 +78,9 @@ def cholmod_for(mode: str, n_nodes: int) -> str:
 
     ``"by_size"`` (the protocol's default) is ``"simplicial"`` below
     :data:`SUPERNODAL_FROM_NODES` nodes and ``"supernodal"`` from there on: a simplicial
-    factorisation grows faster with size than a supernodal one (3.1x slower at 128^2), its
-    triangular solves stay faster (1.7x), and the engine does 50 to 70 solves per
-    factorisation. Any other mode is returned as it is.
+    factorisation grows faster with size than a supernodal one, its triangular solves stay
+    faster, and the engine does tens of solves per factorisation. Any other mode is returned as
+    it is.
 
     Examples:
         >>> cholmod_for("by_size", 64 * 64), cholmod_for("by_size", 128 * 128)

@@ -121,6 +121,8 @@ class FireSettings(eqx.Module):
     needs_float64 = False
     carries_warm = False
     """FIRE carries nothing from one event to the next."""
+    batchable = True
+    """FIRE runs under ``jax.vmap`` (vmapped batches of networks, GPUs)."""
 
     @property
     def fire(self) -> "FireSettings":
@@ -248,6 +250,13 @@ def fire_minimizer(force_fn, shift_fn, settings: FireSettings):
     return init, apply, lambda f: f / c
 
 
+class _Descent(eqx.Module):
+    """The FIRE loop's carry: jax-md's `FireDescentState` and the steps so far."""
+
+    state: object
+    steps: object
+
+
 def relax(net: Network, box, positions=None,
           settings: FireSettings = FireSettings()) -> RelaxResult:
     """Minimise the spring energy over node positions at fixed ``box`` with FIRE.
@@ -282,7 +291,7 @@ def relax(net: Network, box, positions=None,
     # unwrapped: positions move continuously from the reference (`network.bond_images`)
     _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=False)
 
-    def force(s):  # the analytic spring forces: -grad of the jax-md energy, 1.3x faster
+    def force(s):  # the analytic spring forces: -grad of the jax-md energy
         return spring_forces(net, s, box)[0]
 
     init, apply, unscale = fire_minimizer(force, shift, settings)
@@ -291,18 +300,17 @@ def relax(net: Network, box, positions=None,
     def rms(state):
         return force_norms(net, unscale(state.force))[0]
 
-    def cond(carry):
-        state, step = carry
-        return (rms(state) >= tol) & (step < settings.max_steps)
+    def cond(c):
+        return (rms(c.state) >= tol) & (c.steps < settings.max_steps)
 
-    def body(carry):
-        state, step = carry
-        return apply(state), step + 1
+    def body(c):
+        return _Descent(apply(c.state), c.steps + 1)
 
     mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
             else jnp.ones((), s0.dtype))
     state0 = init(s0, mass=mass)
-    state, steps = jax.lax.while_loop(cond, body, (state0, jnp.zeros((), jnp.int32)))
+    c = jax.lax.while_loop(cond, body, _Descent(state0, jnp.zeros((), jnp.int32)))
+    state, steps = c.state, c.steps
     f_rms, f_max = force_norms(net, unscale(state.force))
     return relax_result(state.position, total_energy(net, state.position, box), f_rms, f_max,
                         steps, f_rms < tol)

@@ -86,8 +86,8 @@ class NewtonSettings(eqx.Module):
             exact tangent, positive definite at a stable equilibrium but rejected by CHOLMOD
             at an unstable one (the stretch protocol then reruns the event with a safer factor);
             0 factorises the tensile part only, positive definite at every state, a weaker
-            preconditioner (3 to 5 times more CG iterations at eps = 0.3 to 1, measured at
-            N_M = 64^2). Factors taken inside a relaxation (at its start when none is given,
+            preconditioner (more CG iterations: benchmarks/LOG.md). Factors taken inside a
+            relaxation (at its start when none is given,
             and every refactorisation) are of the tensile part, so :func:`relax` never meets a
             rejection, unless ``refactor_exact``.
         refactor_exact: refactorise inside a relaxation with ``compression`` too, and only where
@@ -105,8 +105,8 @@ class NewtonSettings(eqx.Module):
         renew_cg: 0 (default): every event of the stretch protocol factorises the tangent at
             its first equilibrium. Above 0, an event starts from the factor the last event
             ended with and keeps it if the solve for ``ds/deps`` took at most this many CG
-            iterations (half the factorisations at N_M = 48^2 and 64^2 with 5, no measured
-            gain in time, and at 64^2 a missed crossing after a jump: docs/engine.md).
+            iterations (fewer factorisations, no gain in time where it was measured:
+            benchmarks/LOG.md).
         line_search: largest number of step halvings.
         fallback: finish by FIRE when Newton fails.
         fallback_steps: FIRE step limit of the fallback.
@@ -200,6 +200,8 @@ class NewtonSettings(eqx.Module):
     name = "newton"
     needs_float64 = True
     """CHOLMOD factorises in double precision."""
+    batchable = False
+    """CHOLMOD has no batched solve: a vmapped batch would factorise member by member."""
 
     @property
     def carries_warm(self) -> bool:

@@ -43,12 +43,13 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     """
     from concurrent.futures import as_completed
 
+    from ..scenes import StretchProtocol
     from .workers import batches, process_executor, run_unit
 
     protocol = manifest["protocol"]
     if not (isinstance(batch, int) and batch >= 0):
         raise SweepError(f"batch must be an integer >= 0, got {batch!r}")
-    if batch and protocol.get("minimiser", "fire") != "fire":
+    if batch and not StretchProtocol(**protocol).minimiser.batchable:
         raise SweepError("a vmapped batch runs the FIRE minimiser only (CHOLMOD has no "
                          "batched solve); use worker processes for Newton")
     todo = list(manifest["points"].items())

@@ -274,8 +274,8 @@ def dask_executor(scheduler: str, workers: int | None = None, processes: bool = 
         n = workers or os.cpu_count()
         kwargs = {"env": _one_thread_env()} if processes else {}
         # Dask's nannies give their workers MALLOC_TRIM_THRESHOLD_=65536 (glibc then returns
-        # freed memory to the system at once); a point ran 1.19x slower with it (two 64^2
-        # points in two processes: 163.5 s against 137.2 s), so it is unset here (a value
+        # freed memory to the system at once); points ran slower with it
+        # (docs/sweeps.md), so it is unset here (a value
         # in this process's environment is still passed on).
         with dask.config.set({"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_":
                               None}), \
