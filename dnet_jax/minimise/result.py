@@ -31,22 +31,50 @@ def only_flat(settings, fields) -> None:
 
 
 class Minimiser(Protocol):
-    """The minimiser interface (`dnet_jax.minimise.fire`'s module docstring): `FireSettings`,
-    `NewtonSettings`.
+    """The minimiser interface: what the cascades, the event kernel and the protocol ask of a
+    minimiser (`FireSettings`, `NewtonSettings`).
+
+    * relaxing: ``relax(net, box, positions)``, ``prepare(net, positions, box) -> warm``,
+      ``relax_warm(net, box, positions, warm) -> (RelaxResult, warm)``;
+    * an event's start and host-side care: ``event_start(net, positions, box, affine_force,
+      velocity, warm) -> (warm, ds/deps, solves, factorisations)``, ``no_warm(net,
+      positions)``, ``run_event(event, n_nodes, warm)``;
+    * saving: ``name``, ``flat() -> dict``, ``from_flat(flat)`` (a class method);
+    * what it can do: ``exact_tangent`` (its event start solves for ``ds/deps``),
+      ``holds_factors`` (warm starts live to the end of a jitted call), ``carries_warm`` (an
+      event may start from the last one's), ``needs_float64``, ``batchable`` (runs under vmap),
+      and ``fire`` (the FIRE settings of FIRE relaxations beside its own).
 
     Examples:
         >>> from dnet_jax.minimise import FireSettings, NewtonSettings
-        >>> [callable(getattr(m, "relax_warm")) for m in (FireSettings(), NewtonSettings())]
-        [True, True]
+        >>> members = ("relax", "prepare", "relax_warm", "event_start", "no_warm", "run_event",
+        ...            "flat", "from_flat", "exact_tangent", "holds_factors", "carries_warm",
+        ...            "needs_float64", "batchable", "fire", "name")
+        >>> all(hasattr(m, k) for m in (FireSettings(), NewtonSettings()) for k in members)
+        True
     """
 
     force_tol: float
+    name: str
+    exact_tangent: bool
+    holds_factors: bool
+    carries_warm: bool
+    needs_float64: bool
+    batchable: bool
 
     def relax(self, net: Network, box, positions=None) -> "RelaxResult": ...
 
     def prepare(self, net: Network, positions, box): ...
 
     def relax_warm(self, net: Network, box, positions, warm): ...
+
+    def event_start(self, net: Network, positions, box, affine_force, velocity, warm): ...
+
+    def no_warm(self, net: Network, positions): ...
+
+    def run_event(self, event, n_nodes: int, warm=None): ...
+
+    def flat(self) -> dict: ...
 
 
 class RelaxResult(eqx.Module):

@@ -30,7 +30,7 @@ from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES
 from ..loading import UNIAXIAL, Loading, as_loading
 from ..minimise.newton import FACTORS, NEWTON_FLAT_DEFAULTS, NewtonSettings  # noqa: F401
 from ..minimise.fire import FireSettings
-from ..minimise.result import NotFlatError
+from ..minimise.result import Minimiser, NotFlatError
 from .parts import (CASCADE_MINIMISERS, LOCATES, ROOT_METHODS, WARM_STARTS,  # noqa: F401
                     Cascade, Stepping, StopSettings)
 from .stop import STOP_REASONS, StopRule, should_stop  # noqa: F401 (re-exported)
@@ -120,7 +120,7 @@ class StretchProtocol(eqx.Module):
     loading: Loading = eqx.field(static=True)
     stepping: Stepping
     cascade: Cascade
-    minimiser: FireSettings | NewtonSettings
+    minimiser: Minimiser
     stop: StopSettings
 
     FLAT_FIELDS = FLAT_FIELDS
