@@ -1,5 +1,5 @@
 """Stretch runs at the extremes of the parameters (issue 12, item 5): every run must end with a
-stated reason (`run.stop_reason`) and no NaN, in float64 and in float32.
+stated reason (`analysis.stop_reason`) and no NaN, in float64 and in float32.
 
 Cases (double networks at N_M = 400 unless said; M = 3, mu_m = 0.2, lam_m = 3 otherwise):
 mu_m = 1e-4 and 10, lam_m = 0.5 and 10, M = 2, M = 10 (N_M = 1600, so N_S = 16), the
@@ -31,6 +31,7 @@ import numpy as np  # noqa: E402
 from dnet_jax import generate  # noqa: E402
 from dnet_jax.records import run  # noqa: E402
 from dnet_jax.records import runfile  # noqa: E402
+from dnet_jax.analysis.summary import summarise  # noqa: E402
 from dnet_jax.scenes.protocol import preset  # noqa: E402
 
 BASE = dict(network="double", n_matrix=400, M=3.0, mu_m=0.2, lam_m=3.0, seed=0)
@@ -64,7 +65,7 @@ def one(name, spec_kw, dtype, preset_name, tmp):
     runfile.stretch_to_file(net, proto, path)
     wall = time.perf_counter() - t
     r = run.load_run(path)
-    row = run.summarise(r)
+    row = summarise(r)
     final = np.asarray(r.snapshots["end"]["positions"]) if "end" in r.snapshots else np.zeros(1)
     nan = bool(np.isnan(r.events["stress"]).any() or np.isnan(r.events["eps"]).any()
                or np.isnan(final).any())

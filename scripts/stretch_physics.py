@@ -28,6 +28,7 @@ from _bench import write_json  # noqa: E402
 from dnet_jax import analysis, generate, plot  # noqa: E402
 from dnet_jax.records import run  # noqa: E402
 from dnet_jax.records import runfile  # noqa: E402
+from dnet_jax.analysis.summary import summarise  # noqa: E402
 from dnet_jax.loading import strained_box  # noqa: E402
 from dnet_jax.network import SACRIFICIAL  # noqa: E402
 from dnet_jax.scenes.stretch import preset  # noqa: E402
@@ -37,7 +38,7 @@ NETWORKS = ("single-s", "single-m", "double")
 
 def one_run(network, n, seed, protocol, out):
     """One network kind and seed stretched to failure (an existing finished run file is
-    reused): `run.summarise`'s row, plus where the sacrificial breaks lie."""
+    reused): `analysis.summarise`'s row, plus where the sacrificial breaks lie."""
     path = os.path.join(out, f"{network}_s{seed}.h5")
     spec = generate.NetworkSpec(network=network, n_matrix=n * n, M=3.0, mu_m=0.2, lam_m=3.0,
                                 seed=seed)
@@ -45,7 +46,7 @@ def one_run(network, n, seed, protocol, out):
         net, _ = generate.build(spec)
         runfile.stretch_to_file(net, protocol, path, spec=spec)
     r = run.load_run(path)
-    row = {**run.summarise(r), "network": network, "seed": seed, "path": path}
+    row = {**summarise(r), "network": network, "seed": seed, "path": path}
     net = r.network
     kind, active = np.asarray(net.kind), np.asarray(net.active)
     for name in ("peak", "end"):

@@ -6,7 +6,8 @@ import pytest
 from dnet_jax import analysis
 from dnet_jax.records import runfile
 from dnet_jax.network import MATRIX, SACRIFICIAL
-from dnet_jax.records.run import Recorder, load_run, stop_reason, summarise, summary_columns
+from dnet_jax.analysis.summary import stop_reason, summarise, summary_columns
+from dnet_jax.records.run import Recorder, load_run
 from dnet_jax.scenes import StretchProtocol, stretch
 
 from test_runfile import PROTO as _PROTO

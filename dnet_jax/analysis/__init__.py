@@ -1,8 +1,10 @@
-"""Analysis of runs and tables: failure observables (`observables`, re-exported here with the
-table statistics of `stats`); `damage`, `rigidity`, `rigid_clusters` by name.
+"""Analysis of runs and tables: failure observables (`observables`), a run's one-row summary
+(`summary`), re-exported here with the table statistics of `stats`; `damage`, `rigidity`,
+`rigid_clusters` by name.
 """
 
 from .observables import (  # noqa: F401
     UNUSED_PARAMETERS, curve_error, fit_line, seed_means, select, standard_error,
     with_modulus_share, curves, intact_counts, failure, percolates, localisation,
     decay_exponent)
+from .summary import progress, stop_reason, summarise, summary_columns  # noqa: F401

@@ -91,7 +91,7 @@ def select(rows, **where) -> list[dict]:
 def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None = "double"
                ) -> list[dict]:
     """Mean and standard error over seeds of column ``y`` against column ``x`` of a sweep
-    table (``sweep.read_table`` or ``run.summarise`` rows), one group per value of ``hue``.
+    table (``sweep.read_table`` or ``analysis.summarise`` rows), one group per value of ``hue``.
 
     Rows of another ``network`` (``None``: any), rows whose ``status`` is not ``"done"`` and
     rows where ``y`` is missing or not finite are left out. Returns, per group in order of

@@ -78,7 +78,7 @@ def cmd_generate(args) -> int:
 
 def cmd_info(args) -> int:
     """``dnet info``: sizes, coordination and rattlers of a network file; where a run file
-    stands (also while it is being written: `run.progress`); how far a sweep directory has
+    stands (also while it is being written: `analysis.progress`); how far a sweep directory has
     got (`sweep.progress`).
 
     Examples:
@@ -103,7 +103,7 @@ def cmd_info(args) -> int:
 
 
 def _run_info(args, path) -> int:
-    from ..records.run import progress
+    from ..analysis.summary import progress
     from ..records.runfile import RunFileError
 
     try:

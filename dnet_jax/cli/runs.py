@@ -18,9 +18,10 @@ from .networks import _spec_from_args, plot_run
 
 
 def _summary(path, wall_s) -> tuple[dict, set]:
-    """The run's summary row (`run.summarise`) with the command's wall time (compilation
+    """The run's summary row (`analysis.summarise`) with the command's wall time (compilation
     included), and the names of its parameter columns (spec and protocol)."""
-    from ..records.run import load_run, summarise
+    from ..analysis.summary import summarise
+    from ..records.run import load_run
     run = load_run(path)
     out = summarise(run)
     out["command_wall_s"] = wall_s

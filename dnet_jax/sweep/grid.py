@@ -8,7 +8,7 @@ one directory::
     networks/<geometry>.h5   each packing, generated once per spec and seed (points that
                              differ only in bond stiffness or threshold share it)
     runs/<point_id>.h5       each point's run file (`runfile`: written as it goes, resumable)
-    summary.csv              one row per point: id, status, error, then `run.summarise`'s row
+    summary.csv              one row per point: id, status, error, then `analysis.summarise`'s row
     jax_cache/<host>/        compiled events, shared by the workers and by reruns, one
                              folder per kind of CPU
 

@@ -114,6 +114,6 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
 
 def _complete(row) -> bool:
     """Whether a table row is a finished point's, with every column of today's summary."""
-    from ..records.run import summary_columns
+    from ..analysis.summary import summary_columns
 
     return bool(row) and row.get("status") == "done" and set(summary_columns()) <= set(row)

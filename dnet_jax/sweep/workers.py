@@ -86,7 +86,8 @@ def _run_path(out_dir, pid):
 
 
 def _row(out_dir, pid):
-    from ..records.run import load_run, summarise
+    from ..analysis.summary import summarise
+    from ..records.run import load_run
 
     return {"point": pid, "status": "done", "error": None,
             **summarise(load_run(_run_path(out_dir, pid)))}
