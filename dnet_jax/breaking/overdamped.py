@@ -15,7 +15,8 @@ import jax.numpy as jnp
 from jaxtyping import Array
 
 from ..minimise import rkc
-from .rules import CascadeResult, _unrelaxed, most_strained, work_counts
+from ..minimise.result import unrelaxed
+from .rules import CascadeResult, most_strained, work_counts
 from ..energy import bond_vectors, node_forces, spring_forces, total_energy
 from ..network import SACRIFICIAL, Network
 from ..minimise.fire import FireSettings, Minimiser, force_norms, relax_result
@@ -235,7 +236,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     f0, strain0 = spring_forces(n0, positions, box)
     init = _Flow(n0, positions, f0, force_norms(n0, f0)[0], top_ratio(n0, strain0),
                  jnp.asarray(dt_reset, positions.dtype), broken0, zero, zero, ratios0,
-                 jnp.ones((), bool), jnp.zeros((), bool), _unrelaxed(positions), warm,
+                 jnp.ones((), bool), jnp.zeros((), bool), unrelaxed(positions), warm,
                  jnp.zeros(2, jnp.int32))
     c = jax.lax.while_loop(cond, body, init)
     n, s, f, rms, top, broken, k, evals = c.network, c.s, c.f, c.rms, c.top, c.broken, \

@@ -24,7 +24,8 @@ from jaxtyping import Array, Bool, Float, Int
 
 from ..energy import bond_strains
 from ..network import SACRIFICIAL, Network
-from ..minimise.fire import FireSettings, Minimiser, RelaxResult, relax_result
+from ..minimise.fire import FireSettings, Minimiser, RelaxResult
+from ..minimise.result import unrelaxed
 
 
 def load_ratio(net: Network, positions, box) -> Float[Array, " b"]:
@@ -117,12 +118,6 @@ class CascadeResult(eqx.Module):
     warm: object = None
 
 
-def _unrelaxed(positions) -> RelaxResult:
-    """The loop carry's stand-in before a cascade's first relaxation (never returned)."""
-    zero = jnp.zeros((), positions.dtype)
-    return relax_result(positions, zero, zero, zero, 0, False)
-
-
 class _Rounds(eqx.Module):
     """The carry of a relaxing cascade's break-and-relax rounds (`_cascade`)."""
 
@@ -177,7 +172,7 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
                        (ok | fresh) & r.converged, jnp.where(over, ratio, ratios), warm,
                        work + work_counts(r), jnp.zeros((), bool))
 
-    init = _Rounds(net, _unrelaxed(positions), jnp.zeros(2, jnp.int32), zero, zero,
+    init = _Rounds(net, unrelaxed(positions), jnp.zeros(2, jnp.int32), zero, zero,
                    jnp.ones((), bool), ratios0, warm, jnp.zeros(2, jnp.int32), jnp.ones((), bool))
     c = jax.lax.while_loop(cond, body, init)
     n, r, broken, k, steps, ok = c.network, c.relax, c.broken, c.rounds, c.steps, c.ok

@@ -129,6 +129,20 @@ def relax_result(positions, energy, rms_force, max_force, steps, converged, solv
                        fallback=jnp.asarray(fallback), indefinite=i32(indefinite))
 
 
+def unrelaxed(positions) -> "RelaxResult":
+    """A loop carry's stand-in for a relaxation before the first one (never returned as a
+    result: ``converged`` is False).
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> r = unrelaxed(jnp.zeros((3, 2)))
+        >>> r.positions.shape, bool(r.converged), int(r.steps)
+        ((3, 2), False, 0)
+    """
+    zero = jnp.zeros((), positions.dtype)
+    return relax_result(positions, zero, zero, zero, 0, False)
+
+
 def force_norms(net: Network, forces) -> tuple[Array, Array]:
     """``(rms, max)`` of the node force magnitudes over valid nodes.
 

@@ -36,7 +36,8 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ..breaking.rules import _unrelaxed, load_ratio, work_counts
+from ..breaking.rules import load_ratio, work_counts
+from ..minimise.result import unrelaxed
 from ..energy import stress
 from ..network import MATRIX, SACRIFICIAL
 from ..response.linear import affine_force
@@ -119,12 +120,7 @@ def advance(state: StretchState, protocol: StretchProtocol = StretchProtocol()):
         >>> round(float(event.eps), 12), bool(event.broke), bool(event.converged)
         (0.05, False, True)
     """
-    return advance_warm(state, protocol, _no_factor(state, protocol))[:2]
-
-
-def _no_factor(state: StretchState, protocol: StretchProtocol):
-    """The warm start of an event that starts afresh (the minimiser's ``no_warm``)."""
-    return protocol.minimiser.no_warm(state.network, state.positions)
+    return advance_warm(state, protocol)[:2]
 
 
 def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtocol(), warm=None,
@@ -295,7 +291,7 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
 
     zero = jnp.zeros((), jnp.int32)
     none_over = jnp.sum(q_acc > jnp.inf)  # the dtype of a count of bonds over
-    init = _Search(lo=e0, hi=e0 + step, s_lo=s_acc, q_lo=q_acc, r=_unrelaxed(s_acc), q=q_acc,
+    init = _Search(lo=e0, hi=e0 + step, s_lo=s_acc, q_lo=q_acc, r=unrelaxed(s_acc), q=q_acc,
                    n=none_over, k=zero, ok=jnp.ones((), bool), sign=-jnp.ones((), dtype),
                    w_ref=step, j=zero, steps=zero, need=jnp.zeros((), bool), warm=warm0,
                    work=jnp.zeros(2, jnp.int32), first=jnp.ones((), bool))

@@ -28,7 +28,7 @@ import jax
 import jax.numpy as jnp
 
 from ..network import Network
-from .advance import _no_factor, advance, advance_jit, advance_warm, advance_warm_jit  # noqa: F401
+from .advance import advance, advance_jit, advance_warm, advance_warm_jit  # noqa: F401
 from .protocol import (DENSE_STRAIN, FACTORS, PRESETS, ROOT_METHODS, WARM_STARTS, StopRule,  # noqa: F401
                        StretchProtocol, check_precision, preset, should_stop)
 from .state import Event, StretchState, initial_state  # noqa: F401
@@ -68,7 +68,8 @@ def advance_host(state: StretchState, protocol: StretchProtocol, batched: bool =
         p = eqx.tree_at(lambda q: q.minimiser, protocol, minimiser)
         if batched:
             return (*advance_batch(state, p), None)
-        start = _no_factor(state, p) if start is None else start
+        # the warm start's shapes in every call (Newton: `factor.empty`): one compilation
+        start = minimiser.no_warm(state.network, state.positions) if start is None else start
         return advance_warm_jit(state, p, start)
 
     new, ev, w = protocol.minimiser.run_event(event, state.positions.shape[-2], warm)
