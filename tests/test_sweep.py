@@ -477,3 +477,21 @@ def test_sweep_killed_at_20_random_moments_resumes_bitwise(tmp_path):
         assert all(got[key] == ref_runs[key] for key in ref_runs), k
     print("run files present at each kill:", outcomes)
     assert len(set(outcomes)) > 1  # the kills fell at different stages
+
+
+def test_workers_default_to_the_cores_the_process_may_use():
+    """Pinned to one core (``taskset``, a batch scheduler), a sweep starts one worker, not one
+    per core of the machine."""
+    import os
+
+    from dnet_jax.sweep.workers import usable_cores
+
+    if not hasattr(os, "sched_setaffinity"):
+        pytest.skip("no CPU affinity on this platform")
+    before = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, {min(before)})
+        assert usable_cores() == 1
+    finally:
+        os.sched_setaffinity(0, before)
+    assert usable_cores() == len(before)

@@ -62,7 +62,7 @@ def network(net: Network, positions=None, box=None, ax=None, show_broken=False, 
     return ax
 
 
-def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None):
+def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None, color=None):
     """Stress-strain curve (like the paper's Fig. 2).
 
     Args:
@@ -71,6 +71,8 @@ def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None
         parts: with ``(k, 3)`` input, also draw the sacrificial (red dashed) and matrix (blue
             dotted) parts.
         mark_failure: mark the maximum (``eps*``, ``Sigma*``).
+        label, color: of the total's curve; ``color`` defaults to black with its parts drawn,
+            else to the axes' next colour, so that overlaid curves tell apart.
 
     Examples:
         >>> import numpy as np
@@ -80,18 +82,29 @@ def stress_strain(eps, sigma, ax=None, parts=True, mark_failure=True, label=None
         >>> ax = stress_strain(eps, sigma)            # total, its two parts, the failure point
         >>> ax.get_xlabel().startswith("strain"), len(ax.lines)
         (True, 4)
+
+        Two overlaid totals get two colours (the design notebook's overlay):
+
+        >>> ax = stress_strain(eps, sigma[:, 0], parts=False, label="a")
+        >>> ax = stress_strain(eps, 0.5 * sigma[:, 0], ax=ax, parts=False, label="b")
+        >>> len({line.get_color() for line in ax.lines if line.get_label() in ("a", "b")})
+        2
     """
     ax = _axes(ax)
     eps = np.asarray(eps)
     sigma = np.asarray(sigma)
     total = sigma if sigma.ndim == 1 else sigma[:, 0]
-    ax.plot(eps, total, color="k", lw=1.5, label=label or "total")
-    if parts and sigma.ndim == 2:
+    with_parts = parts and sigma.ndim == 2
+    if color is None and with_parts:
+        color = "k"
+    (line,) = ax.plot(eps, total, color=color, lw=1.5, label=label or "total")
+    if with_parts:
         ax.plot(eps, sigma[:, 1], "--", color=COLORS[SACRIFICIAL], lw=1.2, label="sacrificial")
         ax.plot(eps, sigma[:, 2], ":", color=COLORS[MATRIX], lw=1.5, label="matrix")
     if mark_failure and total.size:
         i = int(np.argmax(total))
-        ax.plot([eps[i]], [total[i]], "o", mfc="none", mec="k", ms=8)
+        ax.plot([eps[i]], [total[i]], "o", mfc="none", mec=line.get_color(),
+                color=line.get_color(), ms=8)
     ax.set_xlabel(r"strain $\epsilon$")
     ax.set_ylabel(r"stress $\Sigma_{yy}$")
     ax.legend(frameon=False)

@@ -44,7 +44,7 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     from concurrent.futures import as_completed
 
     from ..scenes import StretchProtocol
-    from .workers import batches, process_executor, run_unit
+    from .workers import batches, process_executor, run_unit, usable_cores
 
     protocol = manifest["protocol"]
     if not (isinstance(batch, int) and batch >= 0):
@@ -89,7 +89,7 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
             bar.set_postfix_str(f"running {running}, failed {failed}", refresh=False)
             bar.update(len(unit_rows))
 
-    workers = os.cpu_count() if workers is None else workers
+    workers = usable_cores() if workers is None else workers
     if executor is None and workers == 0:
         for points, batched in units:
             done(run_unit(out_dir, points, protocol, batched))

@@ -232,6 +232,20 @@ def _worker_init():
     threading.Thread(target=watch, daemon=True, name="dnet-parent-watchdog").start()
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, as ``taskset`` or a batch
+    scheduler sets it), not the machine's count.
+
+    Examples:
+        >>> usable_cores() >= 1
+        True
+    """
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # no affinity on this platform (macOS)
+        return os.cpu_count() or 1
+
+
 def _one_thread_env() -> dict:
     return {**ONE_THREAD_BLAS, WORKER_ENV: "1",
             "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {ONE_THREAD_XLA}".strip()}
@@ -272,7 +286,7 @@ def dask_executor(scheduler: str, workers: int | None = None, processes: bool = 
     if scheduler == "local":
         import dask
 
-        n = workers or os.cpu_count()
+        n = workers or usable_cores()
         kwargs = {"env": _one_thread_env()} if processes else {}
         # Dask's nannies give their workers MALLOC_TRIM_THRESHOLD_=65536 (glibc then returns
         # freed memory to the system at once); points ran slower with it
