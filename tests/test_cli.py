@@ -315,3 +315,21 @@ def test_propagator_command(net_file, tmp_path, capsys):
     bad = tmp_path / "bad.h5"
     assert main(["propagator", str(net_file), "--eps0", "1", "-o", str(bad)]) == 2
     assert not bad.exists()
+
+
+def test_every_option_says_what_it_is_and_a_missing_sweep_file_is_one_line(tmp_path, capsys):
+    """``dnet generate --help`` and ``dnet stretch --help``: every option has a help text (the
+    network parameters, seed, dtype, plots and output among them); a sweep file that does not
+    exist is one line naming it, exit 2."""
+    from dnet_jax.cli import build_parser
+
+    parser = build_parser()
+    subs = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name in ("generate", "stretch"):
+        bare = [a.option_strings for a in subs.choices[name]._actions
+                if a.option_strings and not a.help and "-h" not in a.option_strings]
+        assert bare == [], (name, bare)
+    capsys.readouterr()
+    assert main(["sweep", str(tmp_path / "missing.toml"), "-o", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing.toml: no such sweep file" in err[0]

@@ -21,22 +21,31 @@ from .runs import cmd_propagator, cmd_stretch, cmd_sweep
 
 __all__ = ["main", "build_parser", "UsageError", "PRESET_NAMES"]
 
+JSON_HELP = "print exactly one JSON object on stdout"
+
 
 def _generation_options(p, default_n):
-    p.add_argument("--network", choices=["double", "single-s", "single-m"], default="double")
+    p.add_argument("--network", choices=["double", "single-s", "single-m"], default="double",
+                   help="the double network, or its sacrificial or matrix network alone "
+                        "(default double)")
     p.add_argument("--n-matrix", type=_int("--n-matrix"), default=default_n,
                    help=f"number of matrix disks N_M (default {default_n}; the paper: 320**2)")
     p.add_argument("--M", type=_float("--M"), default=3.0, help="R_s / R_m > 1 (default 3)")
-    p.add_argument("--mu-s", type=_float("--mu-s"), default=1.0)
-    p.add_argument("--lam-s", type=_float("--lam-s"), default=0.5)
-    p.add_argument("--mu-m", type=_float("--mu-m"), default=0.2)
-    p.add_argument("--lam-m", type=_float("--lam-m"), default=3.0)
+    p.add_argument("--mu-s", type=_float("--mu-s"), default=1.0,
+                   help="sacrificial bond stiffness, the unit of stress (default 1)")
+    p.add_argument("--lam-s", type=_float("--lam-s"), default=0.5,
+                   help="sacrificial bond strain threshold (default 0.5)")
+    p.add_argument("--mu-m", type=_float("--mu-m"), default=0.2,
+                   help="matrix bond stiffness, in units of mu_s (default 0.2)")
+    p.add_argument("--lam-m", type=_float("--lam-m"), default=3.0,
+                   help="matrix bond strain threshold (default 3)")
     p.add_argument("--z-m", type=_float("--z-m"), default=None,
                    help="dilute the matrix to this mean coordination")
     p.add_argument("--phi-m", type=_float("--phi-m"), default=1.0,
                    help="area fraction of the matrix packing, in [0.9, 1.5] (default 1.0, "
                         "the paper's; 1.05 raises z_m at M = 3 from 5.14 to 5.35)")
-    p.add_argument("--seed", type=_int("--seed"), default=0)
+    p.add_argument("--seed", type=_int("--seed"), default=0,
+                   help="seed of the packings and the dilution (default 0)")
 
 
 def _protocol_options(st):
@@ -110,15 +119,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     g = sub.add_parser("generate", help="generate a network and save it to HDF5")
     _generation_options(g, default_n=48**2)
-    g.add_argument("-o", "--output", default="net.h5")
-    g.add_argument("--json", action="store_true")
+    g.add_argument("-o", "--output", default="net.h5",
+                   help="the network file to write, .h5 (default net.h5; dnet convert makes "
+                        ".bin and .data)")
+    g.add_argument("--json", action="store_true", help=JSON_HELP)
     g.set_defaults(func=cmd_generate)
 
     i = sub.add_parser("info", help="nodes, bonds, coordination, rattlers, box of a network "
                        "file; where a run file or a sweep directory stands")
     i.add_argument("network_file", help="a network file, a run file (also one being written) "
                    "or a sweep directory")
-    i.add_argument("--json", action="store_true")
+    i.add_argument("--json", action="store_true", help=JSON_HELP)
     i.set_defaults(func=cmd_info)
 
     m = sub.add_parser("modulus", help="linear-response moduli at zero strain")
@@ -126,13 +137,13 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--cg-rtol", type=_float("--cg-rtol"), default=1e-10)
     m.add_argument("--pre-relax-tol", type=_float("--pre-relax-tol"), default=1e-10,
                    help="relax with FIRE first if the rms force exceeds this")
-    m.add_argument("--json", action="store_true")
+    m.add_argument("--json", action="store_true", help=JSON_HELP)
     m.set_defaults(func=cmd_modulus)
 
     c = sub.add_parser("convert", help="convert between .h5, .bin (BinV2) and .data (LAMMPS)")
     c.add_argument("input")
     c.add_argument("output")
-    c.add_argument("--json", action="store_true")
+    c.add_argument("--json", action="store_true", help=JSON_HELP)
     c.set_defaults(func=cmd_convert)
 
     st = sub.add_parser("stretch", help="quasistatic stretch to failure (the main job)")
@@ -140,14 +151,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a network (.h5 or .bin); default: generate one from the options")
     _generation_options(st, default_n=32**2)
     _protocol_options(st)
-    st.add_argument("--dtype", choices=["float64", "float32"], default="float64")
+    st.add_argument("--dtype", choices=["float64", "float32"], default="float64",
+                    help="precision of the run (default float64; float32 needs a force_tol "
+                         "and root_tol of about 1e-5)")
     st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
                     metavar="EPS", help="also keep a snapshot at this strain (repeatable)")
     st.add_argument("--resume", default=None, metavar="RUN.h5",
                     help="continue a killed or unfinished run file")
-    st.add_argument("--no-plots", action="store_true")
-    st.add_argument("-o", "--output", default="run.h5")
-    st.add_argument("--json", action="store_true")
+    st.add_argument("--no-plots", action="store_true",
+                    help="write no figures beside the run file")
+    st.add_argument("-o", "--output", default="run.h5",
+                    help="the run file to write (default run.h5)")
+    st.add_argument("--json", action="store_true", help=JSON_HELP)
     st.set_defaults(func=cmd_stretch)
 
     sw = sub.add_parser("sweep", help="stretch a grid of networks to failure, one run file "
@@ -175,7 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
     _protocol_options(sw)
     sw.set_defaults(preset=None, dtype="float64")
     sw.add_argument("-o", "--output", required=True, help="the sweep's directory")
-    sw.add_argument("--json", action="store_true")
+    sw.add_argument("--json", action="store_true", help=JSON_HELP)
     sw.set_defaults(func=cmd_sweep)
 
     pr = sub.add_parser("propagator", help="stress propagator of one broken sacrificial bond")
@@ -191,13 +206,13 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--nonlinear", action="store_true",
                     help="delete each origin and relax with FIRE instead of linear response")
     pr.add_argument("--solver", choices=["direct", "cg"], default="direct")
-    pr.add_argument("--json", action="store_true")
+    pr.add_argument("--json", action="store_true", help=JSON_HELP)
     pr.set_defaults(func=cmd_propagator)
 
     pl = sub.add_parser("plot", help="draw a network, or a run's curves and snapshots")
     pl.add_argument("network_file")
     pl.add_argument("-o", "--output", default="net.png")
-    pl.add_argument("--json", action="store_true")
+    pl.add_argument("--json", action="store_true", help=JSON_HELP)
     pl.set_defaults(func=cmd_plot)
     return p
 

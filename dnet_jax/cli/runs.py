@@ -152,6 +152,8 @@ def _sweep_definition(args):
         try:
             with open(args.sweep_file, "rb") as f:
                 doc = tomllib.load(f)
+        except FileNotFoundError:
+            raise UsageError(f"{args.sweep_file}: no such sweep file")
         except (OSError, tomllib.TOMLDecodeError) as e:
             raise UsageError(f"{args.sweep_file}: {e}")
         unknown = sorted(set(doc) - {"grid", "network", "seeds", "protocol"})
