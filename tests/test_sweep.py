@@ -9,6 +9,7 @@ generated and both points share one compiled event.
 import json
 import os
 
+import numpy as np
 import pytest
 from conftest import NETWORK_FILES, SMALL
 from test_runfile import PROTO as _PROTO
@@ -30,9 +31,9 @@ def _points():
     return sweep.grid_points(GRID, [11], FIXED)
 
 
-def _prepare(out):
+def _prepare(out, proto=PROTO):
     """A sweep directory with the test networks in place."""
-    protocol = spec_dict(StretchProtocol(**PROTO))
+    protocol = spec_dict(StretchProtocol(**proto))
     manifest = sweep.open_sweep(str(out), protocol, _points())
     net, _ = io.load_network(NETWORK_FILES["double"])
     ids = {sweep.geometry_id(spec) for spec in _points()}
@@ -495,3 +496,25 @@ def test_workers_default_to_the_cores_the_process_may_use():
     finally:
         os.sched_setaffinity(0, before)
     assert usable_cores() == len(before)
+
+
+def test_a_stalled_point_is_flagged_not_counted_as_done(tmp_path, capsys):
+    """FIRE capped at 3 steps cannot follow the network: each run stops ``stalled`` after
+    three unconverged events. Such a point is finished but has no failure point: the table
+    says ``stalled``, `sweep.progress` and ``dnet info`` count it apart from the done ones,
+    and `analysis.seed_means` leaves its eps* out (counting it in ``stalled``)."""
+    from dnet_jax.analysis import seed_means
+    from dnet_jax.cli import main
+
+    rows = sweep.run_sweep(str(tmp_path), _prepare(tmp_path, {**PROTO, "max_fire_steps": 3}),
+                           workers=0, progress=False)
+    assert [r["status"] for r in rows] == ["stalled", "stalled"]
+    assert all(r["stop_reason"] == "stalled" for r in rows)
+    p = sweep.progress(str(tmp_path))
+    assert (p["stalled"], p["done"], p["failed"]) == (2, 0, 0)
+    (means,) = seed_means(rows, "lam_m", "eps_star")
+    assert means["n"].tolist() == [0, 0] and means["stalled"].tolist() == [1, 1]
+    assert np.isnan(means["mean"]).all()
+    capsys.readouterr()
+    assert main(["info", str(tmp_path)]) == 0
+    assert "done 0, stalled 2" in capsys.readouterr().out

@@ -88,16 +88,18 @@ def select(rows, **where) -> list[dict]:
                    for k, v in where.items())]
 
 
-def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None = "double"
-               ) -> list[dict]:
+def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None = "double",
+               stalled: bool = False) -> list[dict]:
     """Mean and standard error over seeds of column ``y`` against column ``x`` of a sweep
     table (``sweep.read_table`` or ``analysis.summarise`` rows), one group per value of ``hue``.
 
     Rows of another ``network`` (``None``: any), rows whose ``status`` is not ``"done"`` and
-    rows where ``y`` is missing or not finite are left out. Returns, per group in order of
-    its ``hue`` value: ``{"hue", "x", "mean", "sem", "n"}`` with arrays over the sorted ``x``
-    values (numbers, or names such as the ``network``); ``sem`` is the sample standard deviation
-    over ``sqrt(n)`` (NaN for one seed).
+    rows where ``y`` is missing or not finite are left out; a ``"stalled"`` row (its run
+    stopped because the minimiser could not follow the network: no failure point) is left out
+    unless ``stalled=True``, and counted in ``"stalled"``. Returns, per group in order of its
+    ``hue`` value: ``{"hue", "x", "mean", "sem", "n", "stalled"}`` with arrays over the sorted
+    ``x`` values (numbers, or names such as the ``network``); ``sem`` is the sample standard
+    deviation over ``sqrt(n)`` (NaN for one seed); ``stalled`` the stalled rows left out.
 
     Examples:
         >>> rows = [{"M": 2, "seed": s, "eps_star": e, "network": "double", "status": "done"}
@@ -105,23 +107,36 @@ def seed_means(rows, x: str, y: str, hue: str | None = None, network: str | None
         >>> [(g["x"].tolist(), g["mean"].round(6).tolist(), g["n"].tolist())
         ...  for g in seed_means(rows, "M", "eps_star")]
         [([2], [1.1], [2])]
+        >>> rows.append({**rows[0], "seed": 2, "eps_star": 2.5, "status": "stalled"})
+        >>> [(g["mean"].round(6).tolist(), g["n"].tolist(), g["stalled"].tolist())
+        ...  for g in seed_means(rows, "M", "eps_star")]      # left out, and counted
+        [([1.1], [2], [1])]
     """
-    keep = [r for r in rows
-            if r.get("status", "done") == "done"
-            and (network is None or r.get("network") == network)
+    ok = ("done", "stalled") if stalled else ("done",)
+    mine = [r for r in rows if (network is None or r.get("network") == network)]
+    keep = [r for r in mine if r.get("status", "done") in ok
             and r.get(y) is not None and np.isfinite(float(r[y]))]
+    left_out = {}
+    for r in mine:
+        if r.get("status") == "stalled" and not stalled:
+            key = (r.get(hue) if hue else None, r[x])
+            left_out[key] = left_out.get(key, 0) + 1
     groups = {}
+    for h, v in left_out:  # (an x with stalled rows only: n = 0, mean NaN)
+        groups.setdefault(h, {}).setdefault(v, [])
     for r in keep:
         h = r.get(hue) if hue else None
         groups.setdefault(h, {}).setdefault(r[x], []).append(float(r[y]))
     out = []
     for h in sorted(groups, key=lambda v: (v is None, v)):
         xs = sorted(groups[h])
-        vals = [np.asarray(groups[h][v]) for v in xs]
+        vals = [np.asarray(groups[h][v], float) for v in xs]
         n = np.array([v.size for v in vals])
-        sem = np.array([standard_error(v) for v in vals])
-        out.append({"hue": h, "x": np.asarray(xs), "mean": np.array([v.mean() for v in vals]),
-                    "sem": sem, "n": n})
+        sem = np.array([standard_error(v) if v.size else np.nan for v in vals])
+        mean = np.array([v.mean() if v.size else np.nan for v in vals])
+        out.append({"hue": h, "x": np.asarray(xs), "mean": mean,
+                    "sem": sem, "n": n,
+                    "stalled": np.array([left_out.get((h, v), 0) for v in xs])})
     return out
 
 

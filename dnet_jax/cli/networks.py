@@ -137,8 +137,9 @@ def _sweep_info(args, path) -> int:
     except SweepError as e:
         raise UsageError(str(e))
     lines = [f"sweep: {path}",
-             f"points: {p['n_points']} (done {p['done']}, running {p['running']}, partial "
-             f"{p['partial']}, todo {p['todo']}; failed in the last run {p['failed']})"]
+             f"points: {p['n_points']} (done {p['done']}, stalled {p['stalled']}, running "
+             f"{p['running']}, partial {p['partial']}, todo {p['todo']}; failed in the last "
+             f"run {p['failed']})"]
     lines += [f"{pid}: {status}" for pid, status in p["points"].items() if status != "done"]
     _emit(args, p, lines)
     return 0

@@ -234,7 +234,9 @@ def cmd_sweep(args) -> int:
         rows = sweep.run_sweep(args.output, manifest, workers=args.workers,
                                progress=progress, executor=executor, batch=args.batch)
     failed = [r for r in rows if r["status"] == "failed"]
-    out = {"points": len(rows), "done": len(rows) - len(failed), "failed": len(failed),
+    stalled = sum(r["status"] == "stalled" for r in rows)
+    out = {"points": len(rows), "done": len(rows) - len(failed) - stalled, "stalled": stalled,
+           "failed": len(failed),
            "table": os.path.join(args.output, "summary.csv"),
            "wall_s": time.perf_counter() - t0,
            "errors": {r["point"]: r["error"] for r in failed}}

@@ -239,7 +239,9 @@ def point_status(out_dir: str, pid: str) -> str:
 def progress(out_dir: str) -> dict:
     """How far the sweep in ``out_dir`` has got: the number of points, how many are
     ``"done"``, ``"running"`` (a process is writing the point's run file), ``"partial"``
-    (stopped with a checkpoint: a rerun of the sweep resumes it), ``"todo"``, and how many of
+    (stopped with a checkpoint: a rerun of the sweep resumes it), ``"todo"``, ``"stalled"``
+    (finished, but its run stopped because the minimiser could not follow the network: no
+    failure point; the table's ``status``), and how many of
     the points neither done nor running failed in the last run (``summary.csv``); ``points``:
     each point's status. Raises `SweepError` where ``out_dir`` holds no readable manifest.
 
@@ -257,13 +259,17 @@ def progress(out_dir: str) -> dict:
     points = list(read_manifest(out_dir)["points"])
     table = os.path.join(out_dir, "summary.csv")
     try:
-        failed = {r["point"] for r in read_table(table) if r.get("status") == "failed"} \
-            if os.path.exists(table) else set()
+        rows = read_table(table) if os.path.exists(table) else []
+        failed = {r["point"] for r in rows if r.get("status") == "failed"}
+        stalled = {r["point"] for r in rows if r.get("status") == "stalled"}
     except (OSError, ValueError, KeyError, csv.Error):
-        failed = set()
+        failed, stalled = set(), set()
     status = {pid: live_status(os.path.join(out_dir, "runs", f"{pid}.h5")) for pid in points}
-    counts = {k: sum(v == k for v in status.values()) for k in ("done", "running", "partial",
-                                                                 "todo")}
+    # a finished run that stopped stalled (the table says so) is not a done point
+    status = {pid: "stalled" if s == "done" and pid in stalled else s
+              for pid, s in status.items()}
+    counts = {k: sum(v == k for v in status.values()) for k in ("done", "stalled", "running",
+                                                                 "partial", "todo")}
     return {"n_points": len(points), **counts,
             "failed": sum(pid in failed and status[pid] in ("partial", "todo") for pid in points),
             "points": status}

@@ -9,6 +9,10 @@ import os
 from ..records.table import read_table, write_table
 from .grid import SweepError, point_status
 
+FINISHED = ("done", "stalled")
+"""Table statuses of a point whose run file is complete (``stalled``: its run stopped because
+the minimiser could not follow the network; its row is not a failure point)."""
+
 
 def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress=True,
               executor=None, batch: int = 0) -> list[dict]:
@@ -116,4 +120,4 @@ def _complete(row) -> bool:
     """Whether a table row is a finished point's, with every column of today's summary."""
     from ..analysis.summary import summary_columns
 
-    return bool(row) and row.get("status") == "done" and set(summary_columns()) <= set(row)
+    return bool(row) and row.get("status") in FINISHED and set(summary_columns()) <= set(row)

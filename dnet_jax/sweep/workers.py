@@ -89,8 +89,10 @@ def _row(out_dir, pid):
     from ..analysis.summary import summarise
     from ..records.run import load_run
 
-    return {"point": pid, "status": "done", "error": None,
-            **summarise(load_run(_run_path(out_dir, pid)))}
+    row = summarise(load_run(_run_path(out_dir, pid)))
+    # a run the minimiser could not follow is finished but no failure point: flagged
+    status = "stalled" if row.get("stop_reason") == "stalled" else "done"
+    return {"point": pid, "status": status, "error": None, **row}
 
 
 def _failed(pid, spec, e):
