@@ -333,3 +333,23 @@ def test_every_option_says_what_it_is_and_a_missing_sweep_file_is_one_line(tmp_p
     assert main(["sweep", str(tmp_path / "missing.toml"), "-o", str(tmp_path / "s")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing.toml: no such sweep file" in err[0]
+
+
+def test_stretch_refuses_to_overwrite_a_run_file_unless_asked(tmp_path, capsys):
+    """``-o`` on an existing file is refused (exit 2, one line, the file untouched) unless
+    ``--overwrite``; ``--resume`` is the way to continue it."""
+    from dnet_jax import io, toy
+
+    net = tmp_path / "ring.h5"
+    io.save_network(str(net), toy.ring())
+    run = tmp_path / "run.h5"
+    args = ["stretch", str(net), "-o", str(run), "--d-eps", "0.05", "--max-strain", "0.5",
+            "--no-plots"]
+    assert main(args) == 0
+    before = run.read_bytes()
+    capsys.readouterr()
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists; give --overwrite" in err[0]
+    assert run.read_bytes() == before
+    assert main(args + ["--overwrite"]) == 0

@@ -161,7 +161,10 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--no-plots", action="store_true",
                     help="write no figures beside the run file")
     st.add_argument("-o", "--output", default="run.h5",
-                    help="the run file to write (default run.h5)")
+                    help="the run file to write (default run.h5); an existing one is refused "
+                         "unless --overwrite")
+    st.add_argument("--overwrite", action="store_true",
+                    help="replace an existing run file at -o")
     st.add_argument("--json", action="store_true", help=JSON_HELP)
     st.set_defaults(func=cmd_stretch)
 
