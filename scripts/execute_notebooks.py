@@ -1,10 +1,13 @@
-"""Execute the notebooks in a Jupyter kernel and keep the executed copies, outputs and figures
-included, under ``docs/notebooks/`` (what the docs show; ``tests/test_notebooks.py`` runs the
-same notebooks at N_M = 400 without keeping them).
+"""Execute the notebooks headless in a Jupyter kernel (no ``jupyter nbconvert`` needed: the test
+extra's nbclient runs them) and keep the executed copies, outputs and figures included, under
+``out/notebooks/`` (``--docs``: refresh the committed copies in ``docs/notebooks/`` that the
+docs show; ``tests/test_notebooks.py`` runs the same notebooks at N_M = 400 without keeping
+them).
 
     pip install -e ".[test]"      # nbclient, nbformat, ipykernel
-    python scripts/execute_notebooks.py                      # every notebook, its own sizes
+    python scripts/execute_notebooks.py                      # every notebook -> out/notebooks
     python scripts/execute_notebooks.py quickstart --env DNET_N_MATRIX=400
+    python scripts/execute_notebooks.py --docs               # refresh docs/notebooks/
 
 Each notebook runs in a fresh temporary directory (the sweep notebook writes its sweep there);
 ``--env NAME=VALUE`` sets the environment variables the notebooks read (``DNET_N_MATRIX``,
@@ -29,8 +32,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("names", nargs="*", help="notebook names (default: all)")
     ap.add_argument("--env", action="append", default=[], metavar="NAME=VALUE")
-    ap.add_argument("-o", "--output", default=str(ROOT / "docs" / "notebooks"))
+    ap.add_argument("-o", "--output", default=str(ROOT / "out" / "notebooks"),
+                    help="where the executed copies go (default out/notebooks)")
+    ap.add_argument("--docs", action="store_true",
+                    help="write them to docs/notebooks/, the committed copies the docs show")
     args = ap.parse_args(argv)
+    if args.docs:
+        args.output = str(ROOT / "docs" / "notebooks")
     paths = sorted((ROOT / "notebooks").glob("*.ipynb"))
     if args.names:
         paths = [p for p in paths if p.stem in args.names]
