@@ -76,6 +76,11 @@ def failure_vs(rows, x: str = "M", y: str = "eps_star", hue: str | None = "lam_m
     return ax
 
 
+_NETWORK_KEYS = ("network", "n_matrix", "M", "mu_s", "lam_s", "mu_m", "lam_m", "z_m", "phi_m",
+                 "seed")
+"""The columns that name a network (`sweep.AXES` and the seed)."""
+
+
 def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
     """The paper's Fig. 4 columns from a sweep table: failure strain ``eps*``, failure stress
     ``Sigma*`` and the sacrificial share of the modulus ``G_S / G_D`` (double networks; the
@@ -91,6 +96,17 @@ def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
         >>> axes = failure_panels(rows)                  # eps*, Sigma*, G_S / G_D against M
         >>> len(axes)
         3
+
+        Against mu_m, with a second threshold swept at mu_m = 0.2 only: the share panel has a
+        point at every mu_m (each network once, whatever its threshold).
+
+        >>> rows = [{"network": "double", "M": 3.5, "mu_m": mu, "lam_m": lam, "seed": 0,
+        ...          "status": "done", "eps_star": 1.0, "sigma_star": 1.0, "G": 1.0, "G_S": g}
+        ...         for mu, lam, g in [(0.1, 3.0, 0.8), (0.2, 3.0, 0.7), (0.2, 1.0, 0.7),
+        ...                            (0.5, 3.0, 0.5)]]
+        >>> axes = failure_panels(rows, x="mu_m")
+        >>> [float(x) for x in axes[2].containers[0].lines[0].get_xdata()]
+        [0.1, 0.2, 0.5]
     """
     from ..analysis.stats import with_modulus_share
 
@@ -99,9 +115,15 @@ def failure_panels(rows, x: str = "M", hue: str | None = "lam_m", axes=None):
         _, axes = plt.subplots(1, 3, figsize=(13, 3.8), constrained_layout=True)
     share = [r for r in with_modulus_share(rows) if r["G_S/G_D"] is not None]
     threshold = hue in ("lam_s", "lam_m")  # the modulus does not depend on it: one curve,
-    if threshold and share:  # from the first threshold's rows (the rest: the same networks)
-        first = min(r[hue] for r in share)
-        share = [r for r in share if r[hue] == first]
+    if threshold:  # one row per network (x, seed and the rest but the threshold): the
+        seen, unique = set(), []  # thresholds' rows of a network have the same modulus
+        for r in share:
+            key = tuple(sorted((k, str(v)) for k, v in r.items()
+                               if k in _NETWORK_KEYS and k != hue))
+            if key not in seen:
+                seen.add(key)
+                unique.append(r)
+        share = unique
     failure_vs(rows, x=x, y="eps_star", hue=hue, ax=axes[0])
     failure_vs(rows, x=x, y="sigma_star", hue=hue, ax=axes[1])
     failure_vs(share, x=x, y="G_S/G_D", hue=None if threshold else hue, ax=axes[2],
