@@ -363,6 +363,21 @@ def coordination(net: Network) -> dict:
     return out
 
 
+def intact_counts(net) -> tuple[int, int]:
+    """Intact ``(sacrificial, matrix)`` bonds of ``net`` (padding excluded).
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> net = toy.one_bond()    # one bond along y, at rest
+
+        >>> intact_counts(net), intact_counts(net.with_intact(net.intact & False))
+        ((1, 0), (0, 0))
+    """
+    active, kind = np.asarray(net.active), np.asarray(net.kind)
+    return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
+
+
 def reference_separations(net: Network) -> Array:
     """Minimum-image fractional separations ``s_j - s_i`` of the bonds in the reference
     positions ``net.positions``, shape ``(b, 2)``; no derivative flows through them (the

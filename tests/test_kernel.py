@@ -6,19 +6,17 @@ its stress on the way down must retrace the way up; along x they have strain
 threshold on a backward path, at a strain known in closed form.
 """
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from dnet_jax.network import make_network
 from dnet_jax.scenes import StretchProtocol, initial_state
-from dnet_jax.scenes.advance import advance_warm
+from dnet_jax.scenes.advance import advance_warm_jit as step
 
 from test_breaking import chain
 
 PROTO = StretchProtocol(d_eps=1e-2, force_tol=1e-9, max_strain=0.2)
-step = jax.jit(advance_warm)
 
 
 def drive(state, protocol, target, n):

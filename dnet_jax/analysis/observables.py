@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..loading import UNIAXIAL, Loading, loading_of
-from ..network import MATRIX, SACRIFICIAL
+from ..network import MATRIX, SACRIFICIAL, intact_counts  # noqa: F401 (re-exported)
 # the sweep-table statistics, re-exported (analysis.seed_means, analysis.fit_line, ...)
 from .stats import (UNUSED_PARAMETERS, curve_error, fit_line, seed_means,  # noqa: F401
                     select, standard_error, with_modulus_share)
@@ -44,21 +44,6 @@ def curves(events, loading: Loading = UNIAXIAL) -> dict:
         "n_broken": np.array([np.asarray(e.n_broken) for e in events]).reshape(-1, 2),
         "broke": np.array([bool(e.broke) for e in events]),
     }
-
-
-def intact_counts(net) -> tuple[int, int]:
-    """Intact ``(sacrificial, matrix)`` bonds of ``net`` (padding excluded).
-
-    Examples:
-        >>> import numpy as np
-        >>> from dnet_jax import toy
-        >>> net = toy.one_bond()    # one bond along y, at rest
-
-        >>> intact_counts(net), intact_counts(net.with_intact(net.intact & False))
-        ((1, 0), (0, 0))
-    """
-    active, kind = np.asarray(net.active), np.asarray(net.kind)
-    return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
 
 
 def failure(run, n_intact0=None, g_strain: float = 0.01, loading: Loading | None = None

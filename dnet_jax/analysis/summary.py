@@ -18,7 +18,7 @@ import numpy as np
 
 from ..loading import loading_of
 from ..network import MATRIX, SACRIFICIAL
-from ..records.run import Run, _run_of
+from ..records.run import Run, run_from_read
 from . import observables as analysis
 
 
@@ -123,7 +123,7 @@ def progress(path) -> dict:
     sigma = loading_of(raw["protocol"]).reported(ev["stress"][-1])[0]
     out.update(eps=float(ev["eps"][-1]), sigma=float(sigma),
                broken=[int(x) for x in np.sum(ev["n_broken"], axis=0)])
-    return {**out, "summary": summarise(_run_of(raw))}
+    return {**out, "summary": summarise(run_from_read(raw))}
 
 
 def stop_reason(run: Run) -> str:

@@ -55,6 +55,11 @@ from .result import Minimiser, RelaxResult, force_norms, only_flat, relax_result
 from ..network import Network
 
 
+_FLAT_NAMES = {"force_tol": "force_tol", "max_steps": "max_fire_steps",
+               "alpha_start": "fire_alpha"}
+"""`FireSettings` field -> its name in the flat protocol form (the rest stay at their defaults)."""
+
+
 class FireSettings(eqx.Module):
     """FIRE parameters and stopping rule (static: a change recompiles, a new network does not).
 
@@ -137,9 +142,9 @@ class FireSettings(eqx.Module):
             >>> FireSettings(force_tol=1e-8).flat()
             {'minimiser': 'fire', 'force_tol': 1e-08, 'max_fire_steps': 200000, 'fire_alpha': 0.1}
         """
-        only_flat(self, ("force_tol", "max_steps", "alpha_start"))
-        return {"minimiser": self.name, "force_tol": self.force_tol,
-                "max_fire_steps": self.max_steps, "fire_alpha": self.alpha_start}
+        only_flat(self, _FLAT_NAMES)
+        return {"minimiser": self.name,
+                **{name: getattr(self, field) for field, name in _FLAT_NAMES.items()}}
 
     @classmethod
     def from_flat(cls, flat: dict) -> "FireSettings":
@@ -149,9 +154,7 @@ class FireSettings(eqx.Module):
             >>> FireSettings.from_flat({"force_tol": 1e-8, "fire_alpha": 0.2}).alpha_start
             0.2
         """
-        kw = {k: flat[f] for k, f in (("force_tol", "force_tol"), ("max_steps", "max_fire_steps"),
-                                      ("alpha_start", "fire_alpha")) if f in flat}
-        return cls(**kw)
+        return cls(**{field: flat[name] for field, name in _FLAT_NAMES.items() if name in flat})
 
     def run_event(self, event, n_nodes: int, warm=None):
         """Run one jitted event, ``event(minimiser, warm) -> (state, event, warm)`` (FIRE needs

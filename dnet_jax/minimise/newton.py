@@ -56,6 +56,11 @@ FACTORS = ("exact", "equilibrium", "tensile")
 equilibrium and the tensile part inside relaxations, ``tensile`` the tensile part always
 (positive definite at every state: never rejected)."""
 _FACTOR_FIELDS = {"exact": (1.0, True), "equilibrium": (1.0, False), "tensile": (0.0, False)}
+_FLAT_NAMES = {"force_tol": "force_tol", "fallback_steps": "max_fire_steps",
+               "fallback_alpha": "fire_alpha", "cholmod": "cholmod", "low_rank": "low_rank",
+               "forcing": "forcing", "renew_cg": "renew_cg"}
+"""`NewtonSettings` field -> its name in the flat protocol form (``factor`` stands for
+``compression`` and ``refactor_exact``, `_FACTOR_FIELDS`)."""
 NEWTON_FLAT_DEFAULTS = {"factor": "exact", "cholmod": "by_size", "low_rank": 16,
                         "forcing": 0.0, "renew_cg": 0}
 """Newton's fields of the flat protocol form (`scenes.protocol`) and their defaults there."""
@@ -222,17 +227,12 @@ class NewtonSettings(eqx.Module):
             >>> NewtonSettings(force_tol=1e-8).flat()["factor"]
             'equilibrium'
         """
-        out = {"minimiser": self.name, "force_tol": self.force_tol,
-               "max_fire_steps": self.fallback_steps, "fire_alpha": self.fallback_alpha,
-               "factor": self.factor, "cholmod": self.cholmod, "low_rank": self.low_rank,
-               "forcing": self.forcing, "renew_cg": self.renew_cg}
-        flat_fields = {"force_tol", "fallback_steps", "fallback_alpha", "compression",
-                       "refactor_exact", "cholmod", "low_rank", "forcing", "renew_cg"}
-        only_flat(self, flat_fields)
+        only_flat(self, {*_FLAT_NAMES, "compression", "refactor_exact"})
         if self.factor is None:
             raise NotFlatError(f"compression = {self.compression} has no flat name; the flat "
-                             f"form factorises one of {list(FACTORS)}")
-        return out
+                               f"form factorises one of {list(FACTORS)}")
+        return {"minimiser": self.name, "factor": self.factor,
+                **{name: getattr(self, field) for field, name in _FLAT_NAMES.items()}}
 
     @classmethod
     def from_flat(cls, flat: dict) -> "NewtonSettings":
@@ -243,16 +243,12 @@ class NewtonSettings(eqx.Module):
             >>> m.force_tol, m.compression, m.refactor_exact
             (1e-08, 0.0, False)
         """
-        kw = {**NEWTON_FLAT_DEFAULTS, **{k: v for k, v in flat.items()
-                                         if k in NEWTON_FLAT_DEFAULTS}}
-        factor = kw.pop("factor")
+        factor = flat.get("factor", NEWTON_FLAT_DEFAULTS["factor"])
         if factor not in FACTORS:
             raise ValueError(f"factor must be one of {list(FACTORS)}, got {factor!r}")
         compression, refactor_exact = _FACTOR_FIELDS[factor]
-        extra = {k: flat[f] for k, f in (("force_tol", "force_tol"),
-                                         ("fallback_steps", "max_fire_steps"),
-                                         ("fallback_alpha", "fire_alpha")) if f in flat}
-        return cls(compression=compression, refactor_exact=refactor_exact, **kw, **extra)
+        kw = {field: flat[name] for field, name in _FLAT_NAMES.items() if name in flat}
+        return cls(compression=compression, refactor_exact=refactor_exact, **kw)
 
     def safer(self) -> list:
         """This minimiser and the ones with each safer factor after it (`FACTORS`): the

@@ -34,7 +34,7 @@ import equinox as eqx
 import numpy as np
 
 from ..loading import loading_of
-from ..network import MATRIX, SACRIFICIAL, Network
+from ..network import Network, intact_counts
 from .runfile.reader import event_records  # noqa: F401 (re-exported)
 from .runfile.writer import new_breaks
 
@@ -74,8 +74,7 @@ class Run(eqx.Module):
     @property
     def n_intact0(self) -> tuple[int, int]:
         """Intact ``(sacrificial, matrix)`` bonds at the start."""
-        active, kind = np.asarray(self.network.active), np.asarray(self.network.kind)
-        return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
+        return intact_counts(self.network)
 
     def event_records(self) -> list:
         """The events as records with `scenes.stretch.Event`'s field names (what
@@ -97,10 +96,10 @@ def load_run(path) -> Run:
     """
     from .runfile import read_run
 
-    return _run_of(read_run(path))
+    return run_from_read(read_run(path))
 
 
-def _run_of(r: dict) -> Run:
+def run_from_read(r: dict) -> Run:
     """The `Run` of a run file read by `runfile.read_run` (:func:`load_run`)."""
     snaps = dict(r["snapshots"])
     cp = r["checkpoint"]

@@ -41,7 +41,7 @@ from ..minimise.result import unrelaxed
 from ..energy import stress
 from ..network import MATRIX, SACRIFICIAL
 from ..response.linear import affine_force
-from .parts import GRID_SLACK
+from .parts import GRID_SLACK, reached
 from .protocol import DENSE_STRAIN, StretchProtocol
 from .state import Event, StretchState
 
@@ -86,18 +86,6 @@ SECANT_TRIES = 2
 TINY = 1e-300
 """Guard of the secant's division by a load-ratio difference that is zero (float64; in float32
 it is 0 and the division gives inf, which the clip to the bracket handles the same way)."""
-
-
-def reached(eps, target, d_eps):
-    """Whether a forward path at ``eps`` has reached ``target``, up to ``GRID_SLACK`` grid
-    steps (grid strains are sums of steps, off by round-off): the kernel takes no step there,
-    and a scene's stop rule must agree (`scenes.stop.StopRule` for the stretch).
-
-    Examples:
-        >>> bool(reached(0.49999999999999994, 0.5, 0.05)), bool(reached(0.45, 0.5, 0.05))
-        (True, False)
-    """
-    return target - eps <= GRID_SLACK * d_eps
 
 
 def _sigma(net, s, box):

@@ -25,6 +25,19 @@ GRID_SLACK = 1e-6
 round-off, counts as reached."""
 
 
+
+def reached(eps, target, d_eps):
+    """Whether a forward path at ``eps`` has reached ``target``, up to ``GRID_SLACK`` grid
+    steps (grid strains are sums of steps, off by round-off): the kernel takes no step there,
+    and a scene's stop rule must agree (`scenes.stop.StopRule` for the stretch calls this).
+
+    Examples:
+        >>> bool(reached(0.49999999999999994, 0.5, 0.05)), bool(reached(0.45, 0.5, 0.05))
+        (True, False)
+    """
+    return target - eps <= GRID_SLACK * d_eps
+
+
 def _check(checks):
     for ok, msg in checks:
         if not ok:

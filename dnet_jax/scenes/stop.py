@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .parts import GRID_SLACK
+from .parts import reached
 
 
 STOP_REASONS = ("no_intact_bonds", "stalled", "stress_drop", "max_strain")
@@ -59,9 +59,9 @@ class StopRule:
             "no_intact_bonds": int(np.sum(event.n_intact)) == 0,
             "stalled": p.max_unconverged > 0 and self.unconverged >= p.max_unconverged,
             "stress_drop": self.broke and self.peak > 0 and sig < p.stop_fraction * self.peak,
-            # as the kernel sees its target (`scenes.advance.reached`)
-            "max_strain": float(event.eps) >= p.max_strain - GRID_SLACK
-            * float(self.protocol.stepping.d_eps)}
+            # as the kernel sees its target
+            "max_strain": bool(reached(float(event.eps), p.max_strain,
+                                       float(self.protocol.stepping.d_eps)))}
         self.reason = next((name for name in STOP_REASONS if tests[name]), None)
         self.stop = self.reason is not None
         return self.stop
