@@ -8,25 +8,22 @@ this package changes no global configuration.
 
 __version__ = "0.1.0"
 
-from . import analysis, breaking, design, energy, generate, io, loading, network, plot  # noqa: E402
-from . import response, scenes, sweep, toy  # noqa: E402
-from .analysis import damage  # noqa: E402
-from .design import surrogate  # noqa: E402
-from .linalg import tangent  # noqa: E402
-from .minimise import fire, newton  # noqa: E402
-from .minimise import fire as relax  # noqa: E402  (the module's name before the layers)
-from .records import run, runfile  # noqa: E402
-from .response import bond_removal, implicit, propagator  # noqa: E402
-from .generate import NetworkSpec  # noqa: E402
-from .loading import UNIAXIAL, UniaxialStretch  # noqa: E402
-from .minimise import FireSettings, NewtonSettings, RelaxResult  # noqa: E402
-from .network import MATRIX, SACRIFICIAL, Network  # noqa: E402
-from .response.linear import CGSettings, Moduli  # noqa: E402
-from .scenes import StretchProtocol, preset  # noqa: E402
+from ._lazy import attach
 
-__all__ = ["analysis", "bond_removal", "breaking", "damage", "design", "energy", "fire",
-           "generate", "implicit", "io", "loading", "network", "newton", "plot", "propagator",
-           "relax", "response", "run", "runfile", "scenes", "surrogate", "sweep", "tangent",
-           "toy", "CGSettings", "FireSettings", "MATRIX", "Moduli", "Network", "NetworkSpec",
-           "NewtonSettings", "RelaxResult", "SACRIFICIAL", "StretchProtocol", "UNIAXIAL",
-           "UniaxialStretch", "preset", "__version__"]
+__getattr__, __dir__, __all__ = attach(__name__, {
+    **dict.fromkeys(["analysis", "breaking", "design", "energy", "generate", "io", "loading",
+                     "network", "plot", "response", "scenes", "sweep", "toy"]),
+    "damage": ".analysis.damage", "surrogate": ".design.surrogate",
+    "tangent": ".linalg.tangent", "fire": ".minimise.fire", "newton": ".minimise.newton",
+    "relax": ".minimise.fire",  # the module's name before the layers
+    "run": ".records.run", "runfile": ".records.runfile",
+    "bond_removal": ".response.bond_removal", "implicit": ".response.implicit",
+    "propagator": ".response.propagator",
+    "NetworkSpec": ".generate:NetworkSpec", "UNIAXIAL": ".loading:UNIAXIAL",
+    "UniaxialStretch": ".loading:UniaxialStretch", "FireSettings": ".minimise:FireSettings",
+    "NewtonSettings": ".minimise:NewtonSettings", "RelaxResult": ".minimise:RelaxResult",
+    "MATRIX": ".network:MATRIX", "SACRIFICIAL": ".network:SACRIFICIAL",
+    "Network": ".network:Network", "CGSettings": ".response.linear:CGSettings",
+    "Moduli": ".response.linear:Moduli", "StretchProtocol": ".scenes:StretchProtocol",
+    "preset": ".scenes:preset"})
+__all__ = [*__all__, "__version__"]

@@ -353,3 +353,27 @@ def test_stretch_refuses_to_overwrite_a_run_file_unless_asked(tmp_path, capsys):
     assert len(err) == 1 and "exists; give --overwrite" in err[0]
     assert run.read_bytes() == before
     assert main(args + ["--overwrite"]) == 0
+
+
+def test_help_and_info_import_no_jax(net_file, tmp_path):
+    """``dnet --help``, ``dnet info NET.h5`` and ``dnet info SWEEP`` import neither JAX nor
+    jax-md (``jax_md._nn`` pulls in e3nn-jax: 5 s of every command's start before); each runs
+    in a fresh interpreter, where nothing else has imported them."""
+    import subprocess
+    import sys
+
+    from dnet_jax.sweep import grid_points, open_sweep
+
+    sweep = tmp_path / "sweep"
+    open_sweep(str(sweep), {"d_eps": 1e-3}, grid_points({"mu_m": [0.2]}, [0],
+                                                        base={"n_matrix": 400}))
+    probe = ("import sys, runpy; sys.argv = ['dnet'] + sys.argv[1:]\n"
+             "try:\n    runpy.run_module('dnet_jax.cli', run_name='__main__')\n"
+             "except SystemExit as e:\n    code = e.code\n"
+             "heavy = sorted(m for m in ('jax', 'jax_md', 'jax_md._nn', 'equinox') "
+             "if m in sys.modules)\n"
+             "print('HEAVY', heavy, code)")
+    for args in (["--help"], ["info", str(net_file)], ["info", str(sweep)]):
+        out = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True,
+                             text=True, check=True).stdout
+        assert out.strip().splitlines()[-1] == "HEAVY [] 0", (args, out[-300:])

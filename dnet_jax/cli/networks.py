@@ -14,14 +14,16 @@ from .common import UsageError, _emit, _read, _save, _setup_jax
 
 
 def _info_dict(net, meta) -> dict:
+    """Sizes and coordination of a `Network`, or of a file's arrays (`io.files.load_arrays`,
+    as a namespace), with numpy alone."""
     import numpy as np
 
-    from ..network import coordination
+    from ..topology import coordination, intact_counts
     box = np.asarray(net.box)
     c = coordination(net)
     out = {"nodes": int(np.asarray(net.node_valid).sum()),
            "bonds": int(np.asarray(net.bond_valid).sum()),
-           "bonds_intact": int(np.asarray(net.active).sum()),
+           "bonds_intact": sum(intact_counts(net)),
            "box": [[float(x) for x in row] for row in box]}
     out.update(c)
     if "n_nodes_s" in c and "n_nodes_m" in c and c["n_nodes_s"] > 0:
@@ -90,13 +92,17 @@ def cmd_info(args) -> int:
         >>> rc, out["nodes"], out["bonds"], out["n_nodes_s"]
         (0, 400, 1157, 44)
     """
-    _setup_jax()
     path = args.network_file
     if os.path.isdir(path):
         return _sweep_info(args, path)
     if _is_run_file(path):
+        _setup_jax()
         return _run_info(args, path)
-    net, meta = _read(path)
+    if os.path.splitext(path)[1].lower() in (".h5", ".hdf5"):
+        net, meta = _read_arrays(path)   # the native file, read without JAX
+    else:
+        _setup_jax()
+        net, meta = _read(path)
     info = _info_dict(net, meta)
     _emit(args, info, [f"{k}: {v}" for k, v in info.items()])
     return 0
@@ -199,6 +205,21 @@ def cmd_convert(args) -> int:
     else:
         print(f"wrote {args.output}")
     return 0
+
+
+def _read_arrays(path):
+    """A native network file's checked arrays as a namespace (no JAX), and its metadata."""
+    from types import SimpleNamespace
+
+    from ..io import NetworkFileError
+    from ..io.files import load_arrays
+    if not os.path.exists(path):
+        raise UsageError(f"{path}: no such file")
+    try:
+        arrays, meta = load_arrays(path)
+    except NetworkFileError as e:
+        raise UsageError(str(e))
+    return SimpleNamespace(**arrays), meta
 
 
 def _is_run_file(path) -> bool:

@@ -9,113 +9,22 @@ HDF5 layout (``schema`` attribute = :data:`SCHEMA`)::
     /network.attrs: schema, dnet_jax_version, jax_version, created, spec (JSON), report (JSON)
 
 Writes go to a temporary file in the same folder that is renamed into place on success, so a
-failed or interrupted write never leaves a half-written file under the requested name.
+failed or interrupted write never leaves a half-written file under the requested name
+(`files.atomic_path`). The arrays are read and checked in `files` (numpy alone); this module
+makes the `Network` of them.
 """
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
-import datetime
 import json
-import os
-import tempfile
 
 import h5py
-import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import __version__
-from ..network import Network, validate
-
-SCHEMA = "dnet_jax.network/1"
-_FIELDS = ("positions", "box", "bonds", "l0", "mu", "lam", "kind", "intact", "bond_valid",
-           "node_valid", "in_sacrificial", "in_matrix")
-
-
-# the dtype kinds each field may have on disk (f: float; i, u: integer; b: bool)
-_KINDS = {"positions": "f", "box": "f", "bonds": "iu", "l0": "f", "mu": "f", "lam": "f",
-          "kind": "iu", "intact": "b", "bond_valid": "b", "node_valid": "b",
-          "in_sacrificial": "b", "in_matrix": "b"}
-_KIND_NAMES = {"f": "floating point", "iu": "integer", "b": "boolean"}
-
-
-class NetworkFileError(ValueError):
-    """A file that is not a readable network of the expected format.
-
-    Examples:
-        >>> import os, tempfile
-        >>> path = os.path.join(tempfile.mkdtemp(), "junk.h5")
-        >>> _ = open(path, "w").write("not HDF5")
-        >>> read_any(path)
-        Traceback (most recent call last):
-        ...
-        dnet_jax.io.NetworkFileError: ...junk.h5...
-    """
-
-
-@contextlib.contextmanager
-def atomic_path(path: str):
-    """Yield a temporary path next to ``path``; rename it to ``path`` only on success.
-
-    Examples:
-        >>> import os, tempfile
-        >>> path = os.path.join(tempfile.mkdtemp(), "out.txt")
-        >>> with atomic_path(path) as tmp:
-        ...     _ = open(tmp, "w").write("done")
-        ...     os.path.exists(path)                  # nothing at path until the block succeeds
-        False
-        >>> open(path).read()
-        'done'
-    """
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=os.path.basename(path), dir=folder)
-    os.close(fd)
-    try:
-        yield tmp
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 -> the usual permissions
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-
-
-def provenance() -> dict:
-    """Versions and creation time (UTC, ISO 8601) stored with every file written.
-
-    Examples:
-        >>> sorted(provenance())
-        ['created', 'dnet_jax_version', 'jax_version']
-    """
-    return {"dnet_jax_version": __version__, "jax_version": jax.__version__,
-            "created": datetime.datetime.now(datetime.timezone.utc).isoformat()}
-
-
-def spec_dict(spec) -> dict:
-    """A `NetworkSpec` (or any eqx.Module of plain fields, or a dict) as a JSON-able dict.
-    Fields the class names in ``quiet_defaults`` are left out at those values (fields added
-    after specs were first saved: earlier files and sweep point ids stay valid).
-
-    Examples:
-        >>> from dnet_jax.generate import NetworkSpec
-        >>> d = spec_dict(NetworkSpec(n_matrix=400))
-        >>> d["n_matrix"], d["network"], "phi_m" in d, spec_dict(None)
-        (400, 'double', False, {})
-        >>> spec_dict(NetworkSpec(n_matrix=400, phi_m=1.05))["phi_m"]
-        1.05
-    """
-    if spec is None:
-        return {}
-    if isinstance(spec, dict):
-        return dict(spec)
-    quiet = dict(getattr(type(spec), "quiet_defaults", ()))
-    # a settings object in parts (a protocol) is saved in its flat form
-    fields = spec.flat() if hasattr(spec, "flat") else {
-        f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}
-    return {k: v for k, v in fields.items() if not (k in quiet and v == quiet[k])}
+from ..network import Network
+from .files import (_FIELDS, SCHEMA, NetworkFileError, atomic_path,  # noqa: F401 (re-exported)
+                    load_arrays, provenance, read_arrays, spec_dict)
 
 
 def write_network_group(group: h5py.Group, net: Network, spec=None, report=None):
@@ -159,24 +68,8 @@ def read_network_group(group: h5py.Group) -> Network:
         ...     read_network_group(f["network"]).n_bonds
         1
     """
-    if group.attrs.get("schema") != SCHEMA:
-        raise NetworkFileError(f"unknown network schema {group.attrs.get('schema')!r} "
-                               f"(expected {SCHEMA!r})")
-    missing = [f for f in _FIELDS if f not in group]
-    if missing:
-        raise NetworkFileError(f"network group lacks datasets {missing}")
-    arrays = {}
-    for f in _FIELDS:
-        v = np.asarray(group[f][()])
-        want = _KINDS[f]
-        if v.dtype.kind not in want:
-            raise NetworkFileError(f"network/{f}: dtype must be {_KIND_NAMES[want]}, got "
-                                   f"{v.dtype}")
-        arrays[f] = jnp.asarray(v)
-    try:
-        return validate(Network(**arrays))
-    except ValueError as e:
-        raise NetworkFileError(f"network/{e}") from e
+    arrays = read_arrays(group)
+    return Network(**{f: jnp.asarray(v) for f, v in arrays.items()})
 
 
 def save_network(path: str, net: Network, spec=None, report=None):
@@ -229,21 +122,8 @@ def load_network(path: str) -> tuple[Network, dict]:
         ...
         dnet_jax.io.NetworkFileError: ...
     """
-    try:
-        with h5py.File(path, "r") as f:
-            if "network" not in f:
-                raise NetworkFileError(f"{path}: no /network group (not a dnet_jax file)")
-            g = f["network"]
-            net = read_network_group(g)
-            meta = {k: (json.loads(v) if k in ("spec", "report") else v)
-                    for k, v in g.attrs.items()}
-    except NetworkFileError as e:
-        if str(e).startswith(str(path)):
-            raise
-        raise NetworkFileError(f"{path}: {e}") from e
-    except (OSError, KeyError, ValueError) as e:
-        raise NetworkFileError(f"{path}: not a readable dnet_jax HDF5 file ({e})") from e
-    return net, meta
+    arrays, meta = load_arrays(path)
+    return Network(**{f: jnp.asarray(v) for f, v in arrays.items()}), meta
 
 
 # --- propagator results ---------------------------------------------------------------------

@@ -34,22 +34,26 @@ and raises `RunWriteError`, and the run resumes from its last checkpoint once th
 A write that fails inside HDF5 all the same (another process filled the disk between the check
 and the write) is reported the same way, but HDF5 may then crash when the process exits.
 
-Modules: `layout` (the schema, the fields and the errors, a fresh file), `writer`
-(`RunWriter`: events, breaks, snapshots and checkpoints), `reader` (`read_run`, `run_status`,
-validated on load) and `resume` (`stretch_to_file`, `resume_file`, the writer's lock).
+Modules: `layout` (the schema, the fields and the errors, a fresh file), `status` (`run_status`,
+the writer's lock; without JAX, loaded alone by a sweep's table and ``dnet info``), `writer`
+(`RunWriter`: events, breaks, snapshots and checkpoints), `reader` (`read_run`, validated on
+load) and `resume` (`stretch_to_file`, `resume_file`). The names below load on first use
+(`dnet_jax._lazy`).
 """
 
+from ..._lazy import attach
 from .layout import (BREAK_CHUNK, BREAK_FIELDS, EVENT_CHUNK, FIELDS, ROOM, ROOM_METADATA,
                      SCHEMA, RunFileError, RunWriteError)
-from .reader import events_of, read_run, run_status
-from .resume import (live_status, resume, resume_file, stretch_to_file, write_lock,
-                     writer_active)
-from .writer import RunWriter
 
 # errors are named by the public module in tracebacks and pickles (sweep workers)
 RunFileError.__module__ = RunWriteError.__module__ = __name__
 
-__all__ = ["SCHEMA", "FIELDS", "BREAK_FIELDS", "EVENT_CHUNK", "BREAK_CHUNK", "ROOM",
-           "ROOM_METADATA", "RunFileError", "RunWriteError", "RunWriter", "read_run",
-           "run_status", "events_of", "resume", "resume_file", "stretch_to_file", "write_lock",
-           "writer_active", "live_status"]
+__getattr__, __dir__, __all__ = attach(__name__, {
+    **{name: ".status:" + name for name in ("run_status", "write_lock", "writer_active",
+                                            "live_status")},
+    **{name: ".reader:" + name for name in ("events_of", "read_run")},
+    **{name: ".resume:" + name for name in ("resume", "resume_file", "stretch_to_file")},
+    "RunWriter": ".writer:RunWriter", **dict.fromkeys(["layout", "status", "reader", "resume",
+                                                       "writer"])})
+__all__ = [*__all__, "SCHEMA", "FIELDS", "BREAK_FIELDS", "EVENT_CHUNK", "BREAK_CHUNK", "ROOM",
+           "ROOM_METADATA", "RunFileError", "RunWriteError"]

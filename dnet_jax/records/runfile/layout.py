@@ -11,7 +11,7 @@ import json
 import h5py
 import numpy as np
 
-from ...io import provenance, spec_dict, write_network_group
+from ...io.files import provenance, spec_dict
 
 SCHEMA = "dnet_jax.run/1"
 POSITIONS = "unwrapped"
@@ -81,6 +81,8 @@ def _put_snapshot(g, event, eps, sigma, positions, intact):
 
 
 def _create(path, net, protocol, spec=None, snapshot_strains=()):
+    from ...io.hdf5 import write_network_group  # JAX: loaded where a run file is made
+
     f = h5py.File(path, "w", libver="latest")
     write_network_group(f.create_group("network"), net, spec)
     run = f.create_group("run")

@@ -1,5 +1,5 @@
 """Reading run files: `read_run` (everything, validated: dtypes, shapes, finite positions),
-`run_status` (done, partial or todo, from the file's flags alone) and `events_of`.
+and `events_of` (`status.run_status` says where a file stands without reading it).
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import numpy as np
 from ...io import provenance, read_network_group
 from ...network import unwrap
 from .layout import BREAK_FIELDS, FIELDS, POSITIONS, SCHEMA, RunFileError
+from .status import run_status  # noqa: F401 (re-exported)
 
 
 class _Row:
@@ -142,32 +143,6 @@ def _check_shapes(run: dict):
                                f"{g['intact'].shape} must be ({n}, 2) and ({b},)")
         if not np.all(np.isfinite(g["positions"])):
             raise RunFileError(f"{where}/positions: not finite")
-
-
-def run_status(path) -> str:
-    """``"done"`` (the run wrote its end), ``"partial"`` (it stopped with a checkpoint to
-    resume from) or ``"todo"`` (no file, not a run file, a damaged one, or nothing to
-    resume), read from the file's flags alone (not its events).
-
-    Examples:
-        >>> import os, tempfile
-        >>> run_status(os.path.join(tempfile.mkdtemp(), "none.h5"))
-        'todo'
-    """
-    try:
-        f = h5py.File(path, "r", swmr=True)
-    except (OSError, FileNotFoundError):
-        return "todo"
-    with f:
-        try:
-            if f.get("run") is None or f["run"].attrs.get("schema") != SCHEMA:
-                return "todo"
-            if int(f["snapshots/end/valid"][0]):
-                return "done"
-            slots = [int(f[f"checkpoint/{k}/n_events"][0]) for k in ("0", "1")]
-        except (KeyError, ValueError, TypeError, IndexError, OSError):
-            return "todo"  # a damaged file: nothing to resume from
-        return "partial" if max(slots) >= 0 else "todo"
 
 
 def _read_events(group) -> dict:

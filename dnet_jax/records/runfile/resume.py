@@ -1,13 +1,11 @@
 """Running a stretch into a run file, and continuing one: `stretch_to_file`, `resume_file`,
 `resume` (the newest checkpoint, copied into a fresh file that replaces the old one
-atomically) and `write_lock` (one writer per file).
+atomically), holding the writer's lock (`status.write_lock`: one writer per file).
 """
 
 from __future__ import annotations
 
-import contextlib
 import json
-import os
 
 import h5py
 import jax.numpy as jnp
@@ -16,7 +14,8 @@ import numpy as np
 from .. import disk
 from ...io import atomic_path
 from .layout import BREAK_FIELDS, FIELDS, RunFileError, RunWriteError, _create, _put_snapshot
-from .reader import events_of, read_run, run_status
+from .reader import events_of, read_run
+from .status import run_status, write_lock, writer_active  # noqa: F401 (re-exported)
 from .writer import RunWriter
 
 
@@ -153,97 +152,6 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
                                history=history, renew_every=checkpoint_every)
             writer.finish()
     return state
-
-
-@contextlib.contextmanager
-def write_lock(path):
-    """Hold ``path + ".lock"`` (an exclusive ``flock``) while a run file is written: a second
-    process that starts or resumes the same run file is refused with a `RunFileError` instead
-    of writing over the first. The lock dies with its process (a killed run leaves no stale
-    lock, only perhaps the empty lock file, which the next writer takes); a run that ends
-    removes the file. Where ``fcntl`` is missing (not POSIX) nothing is locked.
-
-    Examples:
-        >>> import os, tempfile
-        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
-        >>> with write_lock(path):
-        ...     with write_lock(path):            # as a second process would
-        ...         pass
-        Traceback (most recent call last):
-        ...
-        dnet_jax.records.runfile.RunFileError: ...run.h5: another process is writing this run file
-        (...)
-        >>> os.path.exists(path + ".lock")        # released
-        False
-    """
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover
-        yield
-        return
-    lock = f"{path}.lock"
-    fd = os.open(lock, os.O_CREAT | os.O_RDWR, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        raise RunFileError(f"{path}: another process is writing this run file (it holds "
-                           f"{lock})")
-    try:
-        yield
-    finally:
-        with contextlib.suppress(OSError):
-            os.unlink(lock)
-        os.close(fd)
-
-
-def writer_active(path) -> bool:
-    """Whether a process holds the write lock of the run file ``path`` now (`write_lock`):
-    the run is being written (running, or resuming). Tests the lock without taking it for
-    longer than the test, and creates no lock file.
-
-    Examples:
-        >>> import os, tempfile
-        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
-        >>> writer_active(path)
-        False
-        >>> with write_lock(path):
-        ...     writer_active(path)
-        True
-    """
-    try:
-        import fcntl
-    except ImportError:  # pragma: no cover
-        return False
-    try:
-        fd = os.open(f"{path}.lock", os.O_RDWR)
-    except OSError:  # no lock file: nobody writes
-        return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        return True
-    else:
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        return False
-    finally:
-        os.close(fd)
-
-
-def live_status(path) -> str:
-    """`run_status` with ``"running"`` where a process holds the file's write lock now
-    (`writer_active`): what ``dnet info`` shows for a run file or a sweep's point.
-
-    Examples:
-        >>> import os, tempfile
-        >>> path = os.path.join(tempfile.mkdtemp(), "run.h5")
-        >>> with write_lock(path):
-        ...     live_status(path)
-        'running'
-        >>> live_status(path)
-        'todo'
-    """
-    return "running" if writer_active(path) else run_status(path)
 
 
 def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):
