@@ -377,3 +377,31 @@ def test_help_and_info_import_no_jax(net_file, tmp_path):
         out = subprocess.run([sys.executable, "-c", probe, *args], capture_output=True,
                              text=True, check=True).stdout
         assert out.strip().splitlines()[-1] == "HEAVY [] 0", (args, out[-300:])
+
+
+def test_plot_of_a_run_writes_the_one_file_named(tmp_path, capsys):
+    """``dnet plot RUN -o x.png`` writes x.png (one sheet: curve, cascades, snapshots) and no
+    other file; a snapshot figure's reference-box panel is as wide as it is high even where the
+    strained box is a sliver (`plot.snapshot`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from dnet_jax import io, plot, toy
+    from dnet_jax.loading import loading_of
+    from dnet_jax.records.run import load_run
+
+    net = tmp_path / "ring.h5"
+    io.save_network(str(net), toy.ring())
+    run = tmp_path / "run.h5"
+    assert main(["stretch", str(net), "-o", str(run), "--d-eps", "0.05", "--max-strain", "0.5",
+                 "--no-plots"]) == 0
+    before = set(os.listdir(tmp_path))
+    assert main(["plot", str(run), "-o", str(tmp_path / "x.png")]) == 0
+    assert set(os.listdir(tmp_path)) - before == {"x.png"}
+    r = load_run(str(run))
+    snap = dict(r.snapshots["end"], eps=1.8)    # drawn as if at eps = 1.8: box 0.37 x 2.8
+    strained, reference = plot.snapshot(r.network, snap, loading_of(r.protocol))
+    reference.figure.canvas.draw()
+    w, h = reference.get_window_extent().width, reference.get_window_extent().height
+    assert 0.8 < w / h < 1.25, (w, h)
+    assert strained.get_window_extent().width > 0.1 * w

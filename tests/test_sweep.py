@@ -85,6 +85,11 @@ def test_sweep_table(finished):
     assert _comparable(table) == _comparable(rows)
     for r in rows:
         assert (out / "runs" / f"{r['point']}.h5").exists()
+    # the columns read: point, the network's parameters, the results, then the settings
+    with open(out / "summary.csv") as f:
+        header = f.readline().strip().split(",")
+    assert header.index("lam_m") < header.index("eps_star") < header.index("wall_s") \
+        < header.index("d_eps") < header.index("force_tol")
 
 
 def test_rerun_reads_only(finished):

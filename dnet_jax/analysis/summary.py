@@ -31,16 +31,18 @@ _PERCOLATION = tuple(f"percolates{part}_{name}" for name in ("peak", "end")
 
 
 def summary_columns(spec_keys=(), protocol_keys=()) -> list[str]:
-    """The columns of :func:`summarise`'s row, in order (parameters first).
+    """The columns of :func:`summarise`'s row, in order: the network's parameters, the
+    results (failure, damage, percolation, work), then the protocol's settings and the
+    versions (a table reads left to right as what was run, what it gave, how).
 
     Examples:
         >>> cols = summary_columns(spec_keys=["seed"], protocol_keys=["d_eps"])
-        >>> cols[:2], "eps_star" in cols, "stop_reason" in cols
-        (['seed', 'd_eps'], True, True)
+        >>> cols[:2], cols.index("eps_star") < cols.index("d_eps"), "stop_reason" in cols
+        (['seed', 'G'], True, True)
     """
-    return (list(spec_keys) + list(protocol_keys) + list(_FAILURE)
+    return (list(spec_keys) + list(_FAILURE)
             + ["broken_sacrificial", "broken_matrix"] + list(_PERCOLATION) + list(_WORK)
-            + ["dnet_jax_version", "jax_version"])
+            + list(protocol_keys) + ["dnet_jax_version", "jax_version"])
 
 
 def summarise(run: Run) -> dict:
@@ -63,7 +65,7 @@ def summarise(run: Run) -> dict:
     clash = set(run.spec) & set(run.protocol)
     if clash:
         raise ValueError(f"spec and protocol share field names {sorted(clash)}")
-    row = {k: _plain(v) for k, v in {**run.spec, **run.protocol}.items()}
+    row = {k: _plain(v) for k, v in run.spec.items()}
     out = analysis.failure(run)
     row.update({k: out[k] for k in _FAILURE})
     row["broken_sacrificial"], row["broken_matrix"] = (int(x) for x in out["broken_at_end"])
@@ -82,6 +84,7 @@ def summarise(run: Run) -> dict:
                unconverged_events=int(np.sum(~ev["converged"].astype(bool))),
                converged=bool(np.all(ev["converged"])), stop_reason=stop_reason(run),
                wall_s=float(run.wall_s))
+    row.update({k: _plain(v) for k, v in run.protocol.items()})
     row["dnet_jax_version"] = str(run.provenance.get("dnet_jax_version", ""))
     row["jax_version"] = str(run.provenance.get("jax_version", ""))
     return row

@@ -261,7 +261,8 @@ def plot_run(path, stem) -> list[str]:
 
 
 def cmd_plot(args) -> int:
-    """``dnet plot``: draw a network file, or a run file's curves and snapshots.
+    """``dnet plot``: draw a network file, or a run file's curves and snapshots on one sheet
+(`plot.run_sheet`), into the file ``-o`` names.
 
     Examples:
         >>> import os, tempfile
@@ -276,12 +277,19 @@ def cmd_plot(args) -> int:
         raise UsageError(f"-o/--output must end in .png, .pdf or .svg, got {args.output!r}")
     _setup_jax()
     if _is_run_file(args.network_file):
+        import matplotlib
+        matplotlib.use("Agg")
+
+        from .. import plot
+        from ..records.run import load_run
         from ..records.runfile import RunFileError
         try:  # (the run is read before any figure is written)
-            files = plot_run(args.network_file, os.path.splitext(args.output)[0])
+            run = load_run(args.network_file)
         except RunFileError as e:
             raise UsageError(str(e))
-        print(json.dumps({"outputs": files}) if args.json else "wrote " + ", ".join(files))
+        fig = plot.run_sheet(run, title=os.path.basename(args.network_file))
+        _save(fig.axes[0], args.output)
+        print(json.dumps({"output": args.output}) if args.json else f"wrote {args.output}")
         return 0
     import matplotlib
     matplotlib.use("Agg")

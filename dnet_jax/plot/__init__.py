@@ -2,7 +2,8 @@
 ``ax=None`` (or ``axes=None``) and returns what it drew on.
 
 - `plot.runs`: one network and one run: `network` (the paper's Fig. 1 colours),
-  `stress_strain` (Fig. 2 with its parts), `cascade_sizes`, `fig2`, `run_figures`.
+  `stress_strain` (Fig. 2 with its parts), `cascade_sizes`, `fig2`, `snapshot`, `run_figures`,
+  `run_sheet`.
 - `plot.response`: the linear response: `propagator_map`, `propagator_profile`,
   `propagator_decay` (Fig. 3), `modulus_ratio` (Fig. 4e, f), `design_front`.
 - `plot.sweeps`: sweep tables and many runs: `failure_vs`, `failure_panels` (Fig. 4),
@@ -23,11 +24,12 @@ Examples:
 from ._common import COLORS
 from .response import (design_front, modulus_ratio, propagator_decay, propagator_map,
                        propagator_profile)
-from .runs import cascade_sizes, fig2, network, run_figures, stress_strain
+from .runs import (cascade_sizes, fig2, network, run_figures, run_sheet, snapshot,
+                   stress_strain)
 from .sweeps import (LABELS, cascade_ccdf, damage_curves, failure_panels, failure_vs,
                      finite_size, rigid_fraction)
 
 __all__ = ["COLORS", "LABELS", "cascade_ccdf", "cascade_sizes", "damage_curves", "design_front",
            "failure_panels", "failure_vs", "fig2", "finite_size", "modulus_ratio", "network",
            "propagator_decay", "propagator_map", "propagator_profile", "rigid_fraction",
-           "run_figures", "stress_strain"]
+           "run_figures", "run_sheet", "snapshot", "stress_strain"]

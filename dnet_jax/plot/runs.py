@@ -1,6 +1,8 @@
 """Figures of one network and one run: the network drawn like the paper's Fig. 1, stress-strain
-curves with their sacrificial and matrix parts (Fig. 2), cascade-size histograms, and every
-figure of a run file at once (what ``dnet plot run.h5`` saves).
+curves with their sacrificial and matrix parts (Fig. 2), cascade-size histograms, snapshots
+(strained and in the reference box), every figure of a run (`run_figures`, what ``dnet
+stretch`` saves) and one sheet of them all (`run_sheet`, what ``dnet plot run.h5 -o x.png``
+writes).
 """
 
 from __future__ import annotations
@@ -167,11 +169,44 @@ def fig2(single_s, single_m, double, axes=None, title: str | None = None):
     return axes
 
 
+def snapshot(net: Network, snap: dict, loading, axes=None):
+    """A snapshot of a run in two panels: the network in its strained box (its true shape,
+    narrow at large strain: a box of 3.8 x 30 at eps = 1.8) and, larger, the same relaxed
+    fractional positions drawn in the reference box, where the damage can be read at any
+    strain (non-affine motion kept, the affine stretch taken out). ``snap`` is a snapshot of
+    `run.Run` (``eps``, ``positions``, ``intact``). Returns ``(strained, reference)`` axes.
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.loading import loading_of
+        >>> run = toy.ring_run()      # the toy ring stretched in steps of 0.05, recorded
+        >>> strained, reference = snapshot(run.network, run.snapshots["peak"],
+        ...                                loading_of(run.protocol))
+        >>> reference.get_title()
+        'in the reference box'
+    """
+    box = np.asarray(loading.box(net.box, snap["eps"]))
+    if axes is None:
+        import matplotlib.pyplot as plt
+        # the strained panel as wide as its box's aspect allows, at least a sixth of the other
+        aspect = abs(np.linalg.det(box)) / max(np.linalg.norm(box[:, 1]), 1e-300) ** 2
+        fig, axes = plt.subplots(1, 2, figsize=(9, 6), gridspec_kw={
+            "width_ratios": [float(np.clip(aspect, 1 / 6, 1)), 1]})
+    strained, reference = axes
+    damaged = net.with_intact(snap["intact"])
+    network(damaged, snap["positions"], box, ax=strained)
+    network(damaged, snap["positions"], net.box, ax=reference)
+    strained.set_title("strained box")
+    reference.set_title("in the reference box")
+    reference.figure.suptitle(f"eps = {snap['eps']:.3f}")
+    return strained, reference
+
+
 def run_figures(run, title: str | None = None) -> dict:
-    """Every figure of one run (`run.Run`), each on its own new axes: ``"stress_strain"`` (the
-    curve with its parts and failure point), one per snapshot (``"peak"``, ``"end"``, requested
-    strains: the intact network in its strained box) and ``"cascades"`` (bonds broken per
-    event). Returns name -> axes, in that order (what ``dnet plot run.h5`` saves).
+    """Every figure of one run (`run.Run`), each on its own new figure: ``"stress_strain"``
+    (the curve with its parts and failure point), one per snapshot (``"peak"``, ``"end"``,
+    requested strains: `snapshot`'s two panels) and ``"cascades"`` (bonds broken per event).
+    Returns name -> axes, in that order (what ``dnet stretch`` saves as ``run_<name>.png``).
 
     Examples:
         >>> from dnet_jax import toy
@@ -184,11 +219,44 @@ def run_figures(run, title: str | None = None) -> dict:
     out = {"stress_strain": stress_strain(ev["eps"], loading.reported(ev["stress"]))}
     if title:
         out["stress_strain"].set_title(title)
-    net = run.network
     for name, snap in run.snapshots.items():
-        ax = network(net.with_intact(snap["intact"]), snap["positions"],
-                     loading.box(net.box, snap["eps"]))
-        ax.set_title(f"{name}: eps = {snap['eps']:.3f}")
-        out[name] = ax
+        _, out[name] = snapshot(run.network, snap, loading)
+        out[name].figure.suptitle(f"{name}: eps = {snap['eps']:.3f}")
     out["cascades"] = cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1))
     return out
+
+
+def run_sheet(run, title: str | None = None):
+    """One figure of a whole run (what ``dnet plot run.h5 -o run.png`` writes): the
+    stress-strain curve and the cascade sizes on top, each snapshot below, drawn in the
+    reference box (`snapshot`'s larger panel). Returns the figure.
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> fig = run_sheet(toy.ring_run())
+        >>> len(fig.axes)                  # curve, cascades, peak and end
+        4
+    """
+    import matplotlib.pyplot as plt
+
+    ev = run.events
+    loading = loading_of(run.protocol)
+    # in the order of the stretch: the requested strains, the peak, the end
+    names = sorted(run.snapshots, key=lambda n: float(run.snapshots[n]["eps"]) + (n == "end"))
+    cols = max(2, len(names))
+    fig = plt.figure(figsize=(4.5 * cols, 9), layout="constrained")
+    grid = fig.add_gridspec(2, 2 * cols)
+    half = cols  # the top row's two panels share the width
+    curve = stress_strain(ev["eps"], loading.reported(ev["stress"]),
+                          ax=fig.add_subplot(grid[0, :half]))
+    cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1),
+                  ax=fig.add_subplot(grid[0, half:]))
+    for i, name in enumerate(names):
+        snap = run.snapshots[name]
+        ax = fig.add_subplot(grid[1, 2 * i:2 * i + 2])
+        network(run.network.with_intact(snap["intact"]), snap["positions"], run.network.box,
+                ax=ax)
+        ax.set_title(f"{name}: eps = {snap['eps']:.3f} (reference box)")
+    if title:
+        curve.set_title(title)
+    return fig
