@@ -293,3 +293,33 @@ def test_a_file_with_wrapped_positions_reads_unwrapped(tmp_path, double_net):
     np.testing.assert_allclose(energy.bond_lengths(double_net, old["positions"], double_net.box),
                                energy.bond_lengths(double_net, double_net.positions,
                                                    double_net.box), atol=1e-12)
+
+
+def test_overdamped_scheme_defaults_to_rkc_and_saved_protocols_keep_theirs(tmp_path):
+    """A new overdamped protocol integrates by RKC and saves its scheme; one saved without the
+    field (every file from before, and a Heun run now) reads back as Heun; a protocol with
+    another cascade rule saves no scheme, so its point ids and manifests do not change."""
+    from dnet_jax import toy
+    from dnet_jax.io import spec_dict
+    from dnet_jax.scenes.protocol import saved_protocol
+    from dnet_jax.sweep import SweepError, grid_points, open_sweep
+
+    quasi, rkc = StretchProtocol(), StretchProtocol(cascade="overdamped")
+    heun = StretchProtocol(cascade="overdamped", overdamped_scheme="heun")
+    assert rkc.cascade.scheme == "rkc" and "overdamped_scheme" not in spec_dict(quasi)
+    assert spec_dict(rkc)["overdamped_scheme"] == "rkc"
+    assert "overdamped_scheme" not in spec_dict(heun)                 # saved as before
+    for p in (quasi, rkc, heun):                                     # read as it ran
+        assert StretchProtocol(**saved_protocol(spec_dict(p))) == p
+    path = str(tmp_path / "heun.h5")
+    runfile.stretch_to_file(toy.ring(), StretchProtocol(
+        cascade="overdamped", overdamped_scheme="heun", d_eps=0.05, max_strain=0.3), path)
+    assert runfile.read_run(path)["protocol"]["overdamped_scheme"] == "heun"
+    # an old overdamped sweep resumes under Heun and refuses RKC, naming the field
+    points = grid_points({"mu_m": [0.2]}, [0], base={"n_matrix": 400})
+    old = spec_dict(heun)       # what a Heun sweep's manifest held, before and now
+    assert "overdamped_scheme" not in old
+    open_sweep(str(tmp_path / "s"), old, points)
+    open_sweep(str(tmp_path / "s"), spec_dict(heun), points)
+    with pytest.raises(SweepError, match="overdamped_scheme"):
+        open_sweep(str(tmp_path / "s"), spec_dict(rkc), points)

@@ -66,7 +66,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
                        max_rounds: int = 1_000_000, break_ratio=None, warm=None,
                        atol: float | None = None, dt_reset: float = 1e-4,
                        max_steps: int = 2_000_000, handoff: float = 0.0,
-                       handoff_margin: float = 0.0, scheme: str = "heun") -> CascadeResult:
+                       handoff_margin: float = 0.0, scheme: str = "rkc") -> CascadeResult:
     """The rule of the authors' own code: after the first break, overdamped dynamics.
 
     The most strained over-threshold bond breaks; then ``dr/dt = F`` (drag 1) is integrated with
@@ -76,8 +76,8 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     steps; ``fire_steps`` counts force evaluations (plus the minimiser's steps after a
     hand-off).
 
-    ``scheme = "heun"`` (the default): explicit Euler-Heun, absolute error tolerance ``atol``
-    (default 1e-3) on the step's displacement. ``scheme = "rkc"``: second-order
+    ``scheme = "heun"``: explicit Euler-Heun, absolute error tolerance ``atol`` (default 1e-3)
+    on the step's displacement. ``scheme = "rkc"`` (the default since 2026-12-21): second-order
     Runge-Kutta-Chebyshev (`dnet_jax.minimise.rkc`), as many stages per step as its stability needs,
     tolerance ``atol`` (default 1e-5) on its local error estimate (real units): the stiff tail
     costs about ``sqrt(lambda_max)`` instead of ``lambda_max`` force evaluations per unit time

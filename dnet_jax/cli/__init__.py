@@ -81,8 +81,9 @@ def _protocol_options(st):
                     help="overdamped cascade: hand off only while every bond is below "
                          "1 - this of its threshold (default 0)")
     st.add_argument("--overdamped-scheme", choices=["heun", "rkc"], default=None,
-                    help="overdamped cascade: the integrator (default heun; rkc: "
-                         "Runge-Kutta-Chebyshev, far fewer force evaluations at large sizes)")
+                    help="overdamped cascade: the integrator (default rkc, Runge-Kutta-Chebyshev: "
+                         "2.8x to 6x faster than heun, explicit Euler-Heun, with the same "
+                         "failure point; heun was the default before 2026-12-21)")
     st.add_argument("--overdamped-atol", type=_float("--overdamped-atol"), default=None,
                     help="overdamped cascade: the integrator's error tolerance per step "
                          "(default 0: the scheme's own, heun 1e-3, rkc 1e-5)")

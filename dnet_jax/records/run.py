@@ -138,8 +138,11 @@ class Recorder:
 
     def __init__(self, net: Network, protocol, spec=None, snapshot_strains=()):
         from ..io import provenance, spec_dict
+        from ..scenes.protocol import saved_protocol
 
-        self.net, self.protocol, self.spec = net, spec_dict(protocol), spec_dict(spec)
+        # the protocol as a file read back gives it (`runfile.read_run`)
+        self.net, self.spec = net, spec_dict(spec)
+        self.protocol = saved_protocol(spec_dict(protocol))
         self.loading = loading_of(self.protocol)
         self.targets = sorted(float(x) for x in snapshot_strains)
         self.rows, self.breaks, self.snapshots = [], [], {}

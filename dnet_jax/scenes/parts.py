@@ -121,8 +121,10 @@ class Cascade(eqx.Module):
             below ``1 - handoff_margin`` of its threshold, the integration hands the rest of
             the cascade to the minimiser (`breaking.overdamped_cascade`; 0: integrate to the
             end).
-        scheme: overdamped only: ``"heun"`` (explicit Euler-Heun) or ``"rkc"``
-            (Runge-Kutta-Chebyshev: far fewer force evaluations on the stiff tail).
+        scheme: overdamped only: ``"rkc"`` (Runge-Kutta-Chebyshev, the default: 2.8x to 6x
+            faster than Heun at 48^2 to 128^2 with the same failure point) or ``"heun"``
+            (explicit Euler-Heun, the default before 2026-12-21: a saved overdamped protocol
+            without the field ran it, `scenes.protocol.saved_protocol`).
         atol: overdamped only: the integrator's error tolerance per step (real units); 0 takes
             the scheme's own (``breaking.OVERDAMPED_SCHEMES``).
 
@@ -140,7 +142,7 @@ class Cascade(eqx.Module):
     factor_limit: int = eqx.field(static=True, default=64)
     handoff: float = 1e-4
     handoff_margin: float = 0.0
-    scheme: str = eqx.field(static=True, default="heun")
+    scheme: str = eqx.field(static=True, default="rkc")
     atol: float = 0.0
 
     def __check_init__(self):

@@ -57,7 +57,31 @@ FLAT_FIELDS = tuple(_STEPPING) + tuple(_CASCADE) + tuple(_STOP) + _MINIMISER + (
 QUIET_DEFAULTS = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"), ("overdamped_atol", 0.0),
                   ("cascade_factor_limit", 64), ("loading", "uniaxial"))
 """Flat fields added after protocols were first saved, left out of a saved protocol at these
-values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid."""
+values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid.
+``overdamped_scheme`` is saved where the cascade is overdamped and its scheme is not Heun; its
+default is RKC since 2026-12-21, so a saved overdamped protocol without it ran Heun
+(`saved_protocol`), and a protocol with another cascade rule saves no scheme (it has none to
+use: `StretchProtocol.flat`)."""
+
+
+def saved_protocol(flat: dict) -> dict:
+    """A flat protocol as a file saved it, with the scheme it ran made explicit: an overdamped
+    cascade saved without ``overdamped_scheme`` ran Heun, the default until 2026-12-21 (files,
+    sweep manifests and their point ids from before keep what they ran). What every reader of a
+    saved protocol passes it through before ``StretchProtocol(**flat)``.
+
+    Examples:
+        >>> saved_protocol({"cascade": "overdamped"})["overdamped_scheme"]
+        'heun'
+        >>> StretchProtocol(cascade="overdamped").cascade.scheme       # a new protocol: RKC
+        'rkc'
+        >>> "overdamped_scheme" in saved_protocol({"cascade": "quasistatic"})
+        False
+    """
+    out = dict(flat)
+    if out.get("cascade") == "overdamped":
+        out.setdefault("overdamped_scheme", "heun")
+    return out
 
 
 def _check_flat(flat: dict) -> None:
@@ -167,6 +191,8 @@ class StretchProtocol(eqx.Module):
         """
         out = {k: getattr(self.stepping, v) for k, v in _STEPPING.items()}
         out.update({k: getattr(self.cascade, v) for k, v in _CASCADE.items()})
+        if self.cascade.rule != "overdamped":  # no scheme to use: saved as files before had it
+            out["overdamped_scheme"] = dict(QUIET_DEFAULTS)["overdamped_scheme"]
         out.update({k: getattr(self.stop, v) for k, v in _STOP.items()})
         out.update({**NEWTON_FLAT_DEFAULTS, **self.minimiser.flat()})
         out["loading"] = self.loading.saved()

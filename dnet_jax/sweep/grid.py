@@ -179,10 +179,13 @@ def open_sweep(out_dir: str, protocol: dict, points: list[dict]) -> dict:
     """
     path = os.path.join(out_dir, "manifest.json")
     if os.path.exists(path):
+        from ..scenes.protocol import saved_protocol
+
         old = read_manifest(out_dir)
-        if old["protocol"] != protocol:
-            diff = sorted(k for k in set(old["protocol"]) | set(protocol)
-                          if old["protocol"].get(k) != protocol.get(k))
+        # compared as run: an old overdamped sweep without a scheme ran Heun
+        before, now = saved_protocol(old["protocol"]), saved_protocol(protocol)
+        if before != now:
+            diff = sorted(k for k in set(before) | set(now) if before.get(k) != now.get(k))
             raise SweepError(f"{out_dir} holds a sweep with another protocol (differs in "
                              f"{diff}); use another output directory")
         manifest = old

@@ -48,9 +48,10 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     from concurrent.futures import as_completed
 
     from ..scenes import StretchProtocol
+    from ..scenes.protocol import saved_protocol
     from .workers import batches, process_executor, run_unit, usable_cores
 
-    protocol = manifest["protocol"]
+    protocol = saved_protocol(manifest["protocol"])  # what the manifest's points ran
     if not (isinstance(batch, int) and batch >= 0):
         raise SweepError(f"batch must be an integer >= 0, got {batch!r}")
     if batch and not StretchProtocol(**protocol).minimiser.batchable:

@@ -11,6 +11,7 @@ import numpy as np
 
 from ...io import provenance, read_network_group
 from ...network import unwrap
+from ...scenes.protocol import saved_protocol
 from .layout import BREAK_FIELDS, FIELDS, POSITIONS, SCHEMA, RunFileError
 from .status import run_status  # noqa: F401 (re-exported)
 
@@ -68,7 +69,8 @@ def _read_run(f) -> dict:
     if not isinstance(json.loads(f["run"].attrs["protocol"]), dict):
         raise RunFileError("run/protocol: not a JSON object of protocol settings")
     net = read_network_group(f["network"])
-    out = {"network": net, "protocol": json.loads(f["run"].attrs["protocol"]),
+    # the scheme an old overdamped run ran, made explicit (`scenes.protocol.saved_protocol`)
+    out = {"network": net, "protocol": saved_protocol(json.loads(f["run"].attrs["protocol"])),
            "dtype": str(f["run"].attrs.get("dtype", "float64")),
            "spec": json.loads(f["network"].attrs.get("spec", "{}")),
            "events": _read_events(f["events"]),
