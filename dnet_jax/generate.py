@@ -39,7 +39,7 @@ from .network import MATRIX, SACRIFICIAL, Network, make_network
 from .packing import (PACKING_MAX_STEPS, PACKING_TOL, SIZE_RATIO, _random_positions,  # noqa: F401
                       _species, disk_radius, overlapping_pairs, relax_packing)
 
-NETWORK_TYPES = ("double", "single-s", "single-m")
+NETWORK_TYPES = ("double", "single-s", "single-m", "double-m")
 
 
 def _require(ok: bool, msg: str):
@@ -55,8 +55,11 @@ class NetworkSpec(eqx.Module):
     """What to generate; saved with every network. All lengths in sacrificial bond lengths.
 
     Attributes:
-        network: ``"double"``, ``"single-s"`` (sacrificial alone, the paper's M = 0) or
-            ``"single-m"`` (an independent, unpinned matrix packing in the same box).
+        network: ``"double"``, ``"single-s"`` (sacrificial alone, the paper's M = 0),
+            ``"single-m"`` (an independent, unpinned matrix packing in the same box) or
+            ``"double-m"`` (the double network's own matrix bonds alone: the packing pinned
+            to the sacrificial nodes, the sacrificial bonds left out; `build` of the same
+            seed gives the double network's matrix bonds exactly).
         n_matrix: number of matrix disks N_M (the paper: 320**2).
         M: ratio R_s / R_m > 1; sets ``N_S = round(N_M / M**2)`` (even).
         mu_s, lam_s, mu_m, lam_m: bond stiffness and breaking strain of each network.
@@ -181,7 +184,8 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
               "M_effective": math.sqrt(n_m / n_s)}
     parts = []  # (pairs, lengths, kind)
 
-    if spec.network in ("double", "single-s"):
+    pinned_matrix = spec.network in ("double", "double-m")
+    if spec.network in ("double", "single-s", "double-m"):
         sp_s = _species(n_s)
         x_s, rep = relax_packing(_random_positions(k_s, n_s, side), sp_s, r_s, side,
                                  tol=spec.packing_tol)
@@ -190,8 +194,8 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
         parts.append((pairs, lengths, SACRIFICIAL))
         positions = x_s
 
-    if spec.network in ("double", "single-m"):
-        n_pin = n_s if spec.network == "double" else 0
+    if spec.network in ("double", "single-m", "double-m"):
+        n_pin = n_s if pinned_matrix else 0
         sp_m = np.empty(n_m, np.int64)
         n_small_free = n_m // 2 - (n_pin // 2)
         sp_m[n_pin:] = 1
@@ -217,10 +221,13 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
     if spec.z_m is not None:
         keep = dilute(kind, n_m, spec.z_m, k_z)
         pairs, lengths, kind = pairs[keep], lengths[keep], kind[keep]
+    if spec.network == "double-m":  # after the dilution: the double network's own matrix bonds
+        keep = kind == MATRIX
+        pairs, lengths, kind = pairs[keep], lengths[keep], kind[keep]
     mu, lam = _bond_parameters(kind, spec)
     n = positions.shape[0]
     in_s = np.zeros(n, bool)
-    in_s[: n_s if spec.network != "single-m" else 0] = True
+    in_s[: n_s if spec.network in ("double", "single-s") else 0] = True
     in_m = np.full(n, spec.network != "single-s")
     net = make_network(positions / side, side * np.eye(2), pairs, lengths, mu, lam, kind,
                        in_sacrificial=in_s, in_matrix=in_m, dtype=jnp.float64)

@@ -104,6 +104,23 @@ def test_single_matrix_network():
     np.testing.assert_allclose(np.asarray(net.box), rep["L"] * np.eye(2))
 
 
+def test_double_networks_own_matrix_alone(double_built):
+    """``double-m`` is the double network of the same seed without its sacrificial bonds: the
+    same nodes and the same matrix bonds exactly (undiluted and diluted), no sacrificial
+    member, so its failure is the double network's own matrix's (`eps*_D / eps*_M`)."""
+    for z_m in (None, 3.5):
+        spec = dict(seed=11, z_m=z_m, **SMALL)
+        double = double_built[0] if z_m is None else generate.build(
+            generate.NetworkSpec(network="double", **spec))[0]
+        own = generate.build(generate.NetworkSpec(network="double-m", **spec))[0]
+        m = np.asarray(double.kind) == MATRIX
+        assert bool(jnp.all(own.kind == MATRIX)) and not bool(own.in_sacrificial.any())
+        np.testing.assert_array_equal(np.asarray(own.positions), np.asarray(double.positions))
+        for f in ("bonds", "l0", "mu", "lam"):
+            np.testing.assert_array_equal(np.asarray(getattr(own, f)),
+                                          np.asarray(getattr(double, f))[m], err_msg=f)
+
+
 def test_dilution_hits_target_exactly_and_is_seeded(double_net):
     spec = generate.NetworkSpec(network="double", seed=11, z_m=3.5, **SMALL)
     net = generate.build(spec)[0]

@@ -62,7 +62,8 @@ def curve_error(ref_eps, ref_sigma, eps, sigma, eps_max: float, scale: float) ->
 
 
 #: Generation parameters that a network kind does not use (its rows carry the defaults).
-UNUSED_PARAMETERS = {"single-s": ("mu_m", "lam_m", "z_m"), "single-m": ("mu_s", "lam_s")}
+UNUSED_PARAMETERS = {"single-s": ("mu_m", "lam_m", "z_m"), "single-m": ("mu_s", "lam_s"),
+                     "double-m": ("mu_s", "lam_s")}
 
 
 def select(rows, **where) -> list[dict]:

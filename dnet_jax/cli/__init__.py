@@ -25,9 +25,11 @@ JSON_HELP = "print exactly one JSON object on stdout"
 
 
 def _generation_options(p, default_n):
-    p.add_argument("--network", choices=["double", "single-s", "single-m"], default="double",
-                   help="the double network, or its sacrificial or matrix network alone "
-                        "(default double)")
+    p.add_argument("--network", choices=["double", "single-s", "single-m", "double-m"],
+                   default="double",
+                   help="the double network, or its sacrificial or matrix network alone: "
+                        "single-m an unpinned matrix packing, double-m the double network's "
+                        "own matrix bonds (default double)")
     p.add_argument("--n-matrix", type=_int("--n-matrix"), default=default_n,
                    help=f"number of matrix disks N_M (default {default_n}; the paper: 320**2)")
     p.add_argument("--M", type=_float("--M"), default=3.0, help="R_s / R_m > 1 (default 3)")
