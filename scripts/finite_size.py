@@ -5,9 +5,12 @@ Reads ``SWEEP_DIR/summary.csv`` and every run file of the sweep (``dnet sweep`` 
 ``--network double single-s single-m`` and ``--n-matrix``), adds the damage columns of each
 run (`damage.damage_summary`: when the intact sacrificial bonds alone stop bearing load, the
 cascades, the microcracks and the largest rigid cluster at the peak) and ``eps*_D / eps*_M``
-(double over single matrix of the same seed and size), and writes ``OUT.json`` (every row),
-``OUT.md`` (means and standard errors over seeds per network and size, and the fits
-``a + b / L`` with ``L = sqrt(N_M)``, `analysis.fit_line`), ``OUT.png`` (`plot.finite_size`
+(double over single matrix of the same seed and size; ``eps_ratio_own`` over the double
+network's own matrix, ``double-m``, from the sweeps ``--own-matrix`` names), and writes
+``OUT.json`` (every row), ``OUT.md`` (means and standard errors over seeds per network and
+size, and the fits ``a + b / L`` with ``L = sqrt(N_M)`` through every size, with the
+leave-one-size-out jackknife in their errors: `analysis.extrapolate`, a rule fixed before
+looking at the data), ``OUT.png`` (`plot.finite_size`
 panels) and ``OUT_cascades.png`` (the distribution of cascade sizes before the peak,
 `plot.cascade_ccdf`).
 
@@ -16,14 +19,15 @@ panels) and ``OUT_cascades.png`` (the distribution of cascade sizes before the p
     python scripts/finite_size.py out/finite_size -o docs/finite_size
 
 Several sweep directories are read as one table (larger sizes run apart, say). ``--fit-up-to
-N`` fits only the sizes ``N_M <= N``, so larger ones test the extrapolation out of sample.
+N`` fits only the sizes ``N_M <= N`` (an out-of-sample test of larger ones; the reported fits
+use every size).
 The largest rigid cluster at the peak is left out (NaN) where the sacrificial bonds touch
 more than ``--max-rigid-nodes`` nodes (the dense QR's hours at 320^2). ``--rows OLD.json``
 adds the rows of an earlier ``OUT.json`` whose run files are gone (every column is in the
 row); a point read again from a sweep directory replaces its old row, and the cascade
 figure, which needs the run files, is drawn from the sweep directories alone:
 
-    python scripts/finite_size.py out/fs160 --rows docs/finite_size.json --fit-up-to 16384 \
+    python scripts/finite_size.py --rows docs/finite_size.json --own-matrix out/fs_own \
         -o docs/finite_size
 """
 
@@ -32,13 +36,15 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 
 import numpy as np
 
 COLUMNS = ("G", "G_M_pinned", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps",
-           "max_cascade_before_peak", "max_cascade", "mean_cascade", "max_extent_before_peak",
+           "eps_ratio_own", "max_cascade_before_peak", "max_cascade", "mean_cascade",
+           "max_extent_before_peak",
            "cracks_peak", "largest_crack_peak", "largest_rigid_peak")
-FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps")
+FIT = ("G", "eps_star", "sigma_star", "f", "eps_ratio", "eps_ratio_own", "rigidity_lost_eps")
 COUNTS = ("percolates_sacrificial_peak", "rigid_peak")
 
 
@@ -61,6 +67,24 @@ def with_damage(sweep_dirs: list[str], max_rigid_nodes: int) -> tuple[list[dict]
     return out, sizes
 
 
+def with_own_matrix(rows: list[dict], sweep_dirs: list[str]) -> list[dict]:
+    """``rows`` and the ``double-m`` runs of ``sweep_dirs`` (each double network's own matrix
+    bonds alone, `generate.NetworkSpec`; read from their ``summary.csv``, no damage columns),
+    with ``eps_ratio_own``: ``eps*_D / eps*_M`` over the double network's own matrix of the
+    same seed and size."""
+    from dnet_jax.records.table import read_table
+
+    own = [{**r, "inv_L": 1 / math.sqrt(r["n_matrix"])} for d in sweep_dirs
+           for r in read_table(os.path.join(d, "summary.csv"))
+           if r["network"] == "double-m" and r["status"] == "done"]
+    matrix = {(r["n_matrix"], r["seed"]): r["eps_star"] for r in own}
+    out = [r for r in rows if r["network"] != "double-m"] + own
+    for r in out:
+        m = matrix.get((r["n_matrix"], r["seed"]))
+        r["eps_ratio_own"] = (r["eps_star"] / m if r["network"] == "double" and m else None)
+    return out
+
+
 def merged(old_json: str, rows: list[dict]) -> list[dict]:
     """The rows of ``old_json`` (an earlier ``OUT.json``) that ``rows`` does not hold again
     (same network, size and seed), then ``rows``."""
@@ -78,7 +102,7 @@ def summary(rows: list[dict], fit_up_to: int | None = None) -> tuple[list[str], 
              + " | ".join(COUNTS) + " |", "|---" * (3 + len(COLUMNS) + len(COUNTS)) + "|"]
     fits = {}
     fitted = [r for r in rows if fit_up_to is None or r["n_matrix"] <= fit_up_to]
-    for network in ("double", "single-s", "single-m"):
+    for network in ("double", "single-s", "single-m", "double-m"):
         sizes = sorted({r["n_matrix"] for r in rows if r["network"] == network})
         for n in sizes:
             sel = [r for r in rows if r["network"] == network and r["n_matrix"] == n]
@@ -98,14 +122,18 @@ def summary(rows: list[dict], fit_up_to: int | None = None) -> tuple[list[str], 
             if not g or len(g[0]["x"]) < 2:
                 continue
             g = g[0]
-            fits[(network, c)] = analysis.fit_line(g["x"], g["mean"], g["sem"],
-                                                   at=[1 / 320.0, 0.0])
+            if len(g["x"]) >= 3:  # every size, leave-one-size-out errors (analysis.extrapolate)
+                fits[(network, c)] = analysis.extrapolate(g["x"], g["mean"], g["sem"],
+                                                          at=[1 / 320.0, 0.0])
     return lines, fits
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("sweep_dirs", nargs="+", metavar="sweep_dir")
+    ap.add_argument("sweep_dirs", nargs="*", metavar="sweep_dir")
+    ap.add_argument("--own-matrix", nargs="+", default=[], metavar="DIR",
+                    help="sweeps of double-m networks (eps*_D over the double network's own "
+                         "matrix: eps_ratio_own)")
     ap.add_argument("--fit-up-to", type=int, default=None, metavar="N_M",
                     help="fit only the sizes N_M <= this (default: all)")
     ap.add_argument("--max-rigid-nodes", type=int, default=None,
@@ -128,14 +156,19 @@ def main():
     rows, sizes = with_damage(args.sweep_dirs, args.max_rigid_nodes or MAX_DENSE_NODES)
     if args.rows:
         rows = merged(args.rows, rows)
+    if args.own_matrix:
+        rows = with_own_matrix(rows, args.own_matrix)
     lines, fits = summary(rows, args.fit_up_to)
-    fit_lines = ["| network | quantity | a (infinite size) | b | at N_M = 320^2 | chi2/dof |",
-                 "|---|---|---|---|---|---|"]
+    fit_lines = ["Fits `a + b / L` through every size; errors: the larger of the formal error "
+                 "and the jackknife over the fits leaving one size out (`analysis.extrapolate`)."
+                 "", "",
+                 "| network | quantity | at N_M = 320^2 | leave-one-size-out range | "
+                 "at infinite size | chi2/dof |", "|---|---|---|---|---|---|"]
     for (network, c), f in fits.items():
-        x320 = f["at"][0]
-        fit_lines.append(f"| {network} | {c} | {f['a']:.4g} ± {f['a_err']:.2g} | "
-                         f"{f['b']:.3g} ± {f['b_err']:.2g} | {x320[1]:.4g} ± {x320[2]:.2g} | "
-                         f"{f['chi2_dof']:.2g} |")
+        x320, inf = f["at"]
+        fit_lines.append(f"| {network} | {c} | {x320['value']:.4g} ± {x320['error']:.2g} | "
+                         f"{min(x320['loo']):.4g} to {max(x320['loo']):.4g} | "
+                         f"{inf['value']:.4g} ± {inf['error']:.2g} | {f['chi2_dof']:.2g} |")
     with open(args.out + ".md", "w") as fh:
         fh.write("\n".join(lines + [""] + fit_lines) + "\n")
     with open(args.out + ".json", "w") as fh:
@@ -145,7 +178,8 @@ def main():
               "max_cascade_before_peak")
     fig, axes = plt.subplots(2, 3, figsize=(15, 9))
     for ax, c in zip(axes.ravel(), panels):
-        plot.finite_size(rows, c, fits.get(("double", c)), ax=ax)
+        f = fits.get(("double", c))  # the star's error bar: leave-one-size-out included
+        plot.finite_size(rows, c, f and {**f, "a_err": f["at"][1]["error"]}, ax=ax)
     fig.tight_layout()
     fig.savefig(args.out + ".png", dpi=110)
     if not args.rows:               # the old rows' cascade sizes are in their run files only

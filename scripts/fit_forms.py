@@ -1,14 +1,13 @@
-"""How far the extrapolation of the double network's failure to the paper's N_M = 320^2 depends
-on the form of the fit and on the sizes fitted: `stats.fit_line` through the seed means of a
-finite-size table (``docs/finite_size.json``, written by ``scripts/finite_size.py``), with
-``x = 1 / L`` or ``x = ln L`` (``L = sqrt(N_M)``), over every size or from ``--from`` up, and
-``--up-to`` the largest size fitted (larger ones are compared out of sample). Prints a
-Markdown table: each fit's value at 320^2 for eps*, Sigma* and f, with errors (widened by the
-reduced chi-square where it exceeds 1), and the reduced chi-square of the f fit; with
-``--up-to``, a second table sets each fit's prediction at every larger size in the table
-against the seed mean measured there.
+"""The double network's failure extrapolated to the paper's N_M = 320^2, by a rule fixed before
+looking at the data: each form (``a + b / L`` and ``a + b ln L``, ``L = sqrt(N_M)``) is fitted
+through the seed means of *every* size in a finite-size table (``docs/finite_size.json``,
+written by ``scripts/finite_size.py``), and its error is the larger of the fit's formal error
+and the jackknife over the fits that leave one size out each (`analysis.extrapolate`). Prints
+a Markdown table (value at 320^2 ± error, the range of the leave-one-size-out values, the
+reduced chi-square of the fit through all sizes) and, per quantity, which size moves the
+answer most when left out.
 
-    python scripts/fit_forms.py docs/finite_size.json --from 2304 --up-to 16384
+    python scripts/fit_forms.py docs/finite_size.json [-o docs/finite_size_fits.json]
 """
 
 from __future__ import annotations
@@ -19,64 +18,57 @@ import math
 
 QUANTITIES = ("eps_star", "sigma_star", "f")
 FORMS = {"a + b / L": lambda n: 1 / math.sqrt(n), "a + b ln L": lambda n: 0.5 * math.log(n)}
+AT = 320.0**2
 
 
-def fits(rows: list[dict], lowest: int, highest: int | None, at_n=(320.0**2,)) -> list:
-    """``(form, sizes fitted, {quantity: [(value, error) at each at_n]}, chi2_dof of f)`` for
-    each form, fitted over all sizes and over those from ``lowest`` up (to ``highest``)."""
-    from dnet_jax.analysis.stats import fit_line, seed_means
+def fits(rows: list[dict]) -> list[dict]:
+    """One dict per form and quantity: the sizes, `analysis.extrapolate` at 320^2, chi2/dof."""
+    from dnet_jax.analysis.stats import extrapolate, seed_means
 
-    double = [r for r in rows if r["network"] == "double"
-              and (highest is None or r["n_matrix"] <= highest)]
+    double = [r for r in rows if r["network"] == "double"]
     out = []
     for form, x_of in FORMS.items():
-        for low in sorted({min(r["n_matrix"] for r in double), lowest}):
-            sel = [{**r, "x": x_of(r["n_matrix"])} for r in double if r["n_matrix"] >= low]
-            values, chi2 = {}, float("nan")
-            for q in QUANTITIES:
-                g = seed_means(sel, "x", q, network="double")[0]
-                fit = fit_line(g["x"], g["mean"], g["sem"], at=[x_of(n) for n in at_n])
-                values[q] = [a[1:] for a in fit["at"]]
-                chi2 = fit["chi2_dof"] if q == "f" else chi2
+        sel = [{**r, "x": x_of(r["n_matrix"])} for r in double]
+        for q in QUANTITIES:
+            g = seed_means(sel, "x", q, network="double")[0]
             sizes = sorted({r["n_matrix"] for r in sel})
-            out.append((form, sizes, values, chi2))
+            size_of = {x_of(n): n for n in sizes}
+            fit = extrapolate(g["x"], g["mean"], g["sem"], at=[x_of(AT)])
+            at = fit["at"][0]
+            loo = dict(sorted((size_of[float(x)], v) for x, v in zip(g["x"], at["loo"])))
+            out.append({"form": form, "quantity": q, "sizes": sizes, "value": at["value"],
+                        "formal": at["formal"], "jackknife": at["jackknife"],
+                        "error": at["error"], "loo": loo, "chi2_dof": fit["chi2_dof"]})
     return out
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("table", help="finite_size.json")
-    ap.add_argument("--from", dest="lowest", type=int, default=2304, metavar="N_M",
-                    help="the second range starts at this size (default 48^2)")
-    ap.add_argument("--up-to", type=int, default=None, metavar="N_M",
-                    help="fit only sizes up to this one (default: all)")
+    ap.add_argument("-o", "--output", default=None, help="also write the fits as JSON")
     args = ap.parse_args()
     with open(args.table) as fh:
         rows = json.load(fh)["rows"]
     side = lambda n: f"{round(math.sqrt(n))}^2"  # noqa: E731
-    print("| fit through the seed means | sizes | `eps*` at 320^2 | `Sigma*` | `f` | "
-          "chi-square / dof for `f` |")
-    print("|---|---|---|---|---|---|")
-    larger = sorted({r["n_matrix"] for r in rows if r["network"] == "double"
-                     and args.up_to is not None and r["n_matrix"] > args.up_to})
-    table = fits(rows, args.lowest, args.up_to, at_n=[320.0**2] + larger)
-    for form, sizes, values, chi2 in table:
-        cells = " | ".join(f"{v:.3f} ± {e:.3f}" for v, e in (values[q][0] for q in QUANTITIES))
-        print(f"| `{form}` | {side(sizes[0])} to {side(sizes[-1])} | {cells} | {chi2:.2f} |")
-    if not larger:
-        return
-    from dnet_jax.analysis.stats import seed_means
-
-    print("\n| size (out of sample) | quantity | measured (seeds) | "
-          + " | ".join(f"`{f}`, {side(s[0])} up" for f, s, _, _ in table) + " |")
-    print("|---" * (3 + len(table)) + "|")
-    for k, n in enumerate(larger, start=1):
-        here = [r for r in rows if r["network"] == "double" and r["n_matrix"] == n]
-        for q in QUANTITIES:
-            g = seed_means(here, "n_matrix", q, network="double")[0]
-            pred = " | ".join(f"{v[q][k][0]:.3f} ± {v[q][k][1]:.3f}" for _, _, v, _ in table)
-            print(f"| {side(n)} | `{q}` | {g['mean'][0]:.3f} ± {g['sem'][0]:.3f} "
-                  f"({len(here)}) | {pred} |")
+    table = fits(rows)
+    print("| form (all sizes) | quantity | at 320^2 | formal error | jackknife | "
+          "leave-one-size-out range | chi2/dof |")
+    print("|---|---|---|---|---|---|---|")
+    for f in table:
+        lo, hi = min(f["loo"].values()), max(f["loo"].values())
+        print(f"| `{f['form']}`, {side(f['sizes'][0])} to {side(f['sizes'][-1])} | "
+              f"`{f['quantity']}` | {f['value']:.3f} ± {f['error']:.3f} | {f['formal']:.3f} | "
+              f"{f['jackknife']:.3f} | {lo:.3f} to {hi:.3f} | {f['chi2_dof']:.2f} |")
+    print("\nleft out: the value at 320^2 without that size")
+    for f in table:
+        cells = ", ".join(f"{side(n)}: {v:.3f}" for n, v in f["loo"].items())
+        print(f"- `{f['form']}`, `{f['quantity']}`: {cells}")
+    if args.output:
+        with open(args.output, "w") as fh:
+            json.dump({"rule": "every size; error max(formal, jackknife over leave-one-size-"
+                       "out fits)", "fits": [{**f, "loo": {str(k): v for k, v in
+                                                           f["loo"].items()}} for f in table]},
+                      fh, indent=1)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """The M and mu_m dependence of the stress propagator and of G_S/G_D (paper Fig. 3, Fig. 4e, f).
 
 For each seed: the single sacrificial network and double networks at M in {2, 3, 4, 5}
-(mu_m = 0.2); then mu_m in {0.05, 0.2, 1.0} at M = 3 on the *same* network with the *same*
-origin bonds (drawn at mu_m = 0.2), so the mu_m comparison is paired. Each propagator is the
+(mu_m = 0.2); then mu_m in {0.001, 0.01, 0.05, 0.2, 1.0} at M = 3 on the *same* network with
+the *same* origin bonds (drawn at mu_m = 0.2), so the mu_m comparison is paired; the two
+smallest check the paper's limit, the single network's propagator as mu_m -> 0. The maps of
+the figure are the paper's: the single network and the double network at M = 5 (``--map-M``). Each propagator is the
 linear one (sparse LU); each G comes from linear response (CG). The decay along x is fitted with
 a power law and compared with Eshelby's x^-2. Writes a JSON file and two figures.
 
@@ -36,7 +38,9 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=96)
     p.add_argument("--M", type=float, nargs="+", default=[2.0, 3.0, 4.0, 5.0])
-    p.add_argument("--mu-m", type=float, nargs="+", default=[0.05, 0.2, 1.0])
+    p.add_argument("--mu-m", type=float, nargs="+", default=[0.001, 0.01, 0.05, 0.2, 1.0])
+    p.add_argument("--map-M", type=float, default=5.0,
+                   help="the double network whose maps the figure draws (the paper's M = 5)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--n-origins", type=int, default=200)
     p.add_argument("-o", "--output", default="out/propagator_sweep.json")
@@ -136,10 +140,10 @@ def figures(args, groups):
 
     os.makedirs(args.figures, exist_ok=True)
     fig, axes = plt.subplots(2, 3, figsize=(15, 9.5))
-    single, double = groups[("single", 0.0)], groups.get(("M", 3.0))
+    single, double = groups[("single", 0.0)], groups.get(("M", args.map_M))
     x = np.asarray(single[0]["x"])
     for col, (rs, title) in enumerate(((single, "single sacrificial"),
-                                       (double, "double, M = 3, mu_m = 0.2"))):
+                                       (double, f"double, M = {args.map_M:g}, mu_m = 0.2"))):
         for row, (key, lab) in enumerate((("map_yy", r"$\delta\Sigma_{yy}$ per bond"),
                                           ("map_sb", r"$\delta\sigma_{sb}$"))):
             plot.propagator_map(x, np.mean([r[key] for r in rs], 0), ax=axes[row, col],

@@ -160,3 +160,28 @@ def test_decay_and_ratio_plots():
     assert ax.get_xscale() == "log" and len(ax.lines) >= 1
     ax = plot.modulus_ratio([2, 3, 4], [0.8, 0.7, 0.6], [0.01, 0.01, 0.01])
     assert ax.get_ylabel() == "$G_S / G_D$"
+
+
+def test_vanishing_matrix_gives_back_the_single_network(double_net, sacrificial_net):
+    """The paper: "the propagator of a single sacrificial network is recovered for M = 0 or
+    mu_m = 0". The stored double network's sacrificial bonds are the single sacrificial network
+    of its seed, bond for bond, so the same origins can be removed in both: as mu_m -> 0 the
+    double network's map and modulus go to the single network's, linearly in mu_m (the
+    matrix's share of the response is O(mu_m)). Measured from mu_m = 1e-2 to 1e-6: 1.5 mu_m in
+    the map (largest entry 0.36) and 4 mu_m relative in G; the bounds are twice and 8 times
+    those."""
+    from dnet_jax import response
+    from dnet_jax.response.implicit import with_stiffness
+
+    settings = PropagatorSettings(n_origins=20, half_width=3)
+    single = propagator(sacrificial_net, settings)
+    g_single = float(response.moduli_jit(sacrificial_net).G)
+    gaps = []
+    for mu_m in (1e-3, 1e-4):
+        soft = with_stiffness(double_net, mu_m=mu_m)
+        r = propagator(soft, settings, origins=single["origins"])
+        gaps.append(float(np.max(np.abs(r["dsigma_sb"] - single["dsigma_sb"]))))
+        g = float(response.moduli_jit(soft).G)
+        assert abs(g - g_single) < 30 * mu_m * g_single, (mu_m, g, g_single)
+        assert gaps[-1] < 3 * mu_m, (mu_m, gaps)
+    assert 8 < gaps[0] / gaps[1] < 12        # linear in mu_m

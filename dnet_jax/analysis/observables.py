@@ -17,7 +17,7 @@ import numpy as np
 from ..loading import UNIAXIAL, Loading, loading_of
 from ..network import MATRIX, SACRIFICIAL, intact_counts  # noqa: F401 (re-exported)
 # the sweep-table statistics, re-exported (analysis.seed_means, analysis.fit_line, ...)
-from .stats import (UNUSED_PARAMETERS, curve_error, fit_line, seed_means,  # noqa: F401
+from .stats import (UNUSED_PARAMETERS, curve_error, extrapolate, fit_line, seed_means,  # noqa: F401
                     select, standard_error, with_modulus_share)
 
 

@@ -172,3 +172,45 @@ def fit_line(x, y, sem=None, at=()) -> dict:
                for x0 in at]
     return {"a": float(coef[0]), "a_err": float(np.sqrt(cov[0, 0])), "b": float(coef[1]),
             "b_err": float(np.sqrt(cov[1, 1])), "chi2_dof": chi2, "at": at_rows}
+
+
+def extrapolate(x, y, sem=None, at=()) -> dict:
+    """A finite-size extrapolation with a range rule fixed in advance: `fit_line` through every
+    point, and as its error the spread of the fits that leave one point (one size) out each.
+
+    The formal error of a two-parameter fit trusts the form ``a + b x`` over the whole range;
+    leaving out each size in turn shows how far one size moves the answer (a size that sits
+    off the line, a bend the form cannot follow). Returns, for each ``x0`` in ``at``:
+    ``value`` (the fit through all points), ``formal`` (its error, `fit_line`'s),
+    ``jackknife`` (the jackknife standard error over the leave-one-out values,
+    ``sqrt((n - 1) / n sum (v_i - mean v)**2)``), ``loo`` (those values, one per point left
+    out) and ``error`` (the larger of ``formal`` and ``jackknife``); and ``chi2_dof`` of the
+    fit through all points. Needs at least three points.
+
+    Examples:
+        >>> L = np.array([32.0, 48.0, 64.0, 96.0])
+        >>> out = extrapolate(1 / L, 2.0 + 3.0 / L, at=[0.0])
+        >>> round(out["at"][0]["value"], 9), round(out["at"][0]["jackknife"], 9)
+        (2.0, 0.0)
+        >>> bent = extrapolate(1 / L, 2.0 + 3.0 / L + np.array([0, 0.05, 0, 0]), at=[0.0])
+        >>> len(bent["at"][0]["loo"]), bent["at"][0]["jackknife"] > 0.01
+        (4, True)
+    """
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    s = None if sem is None else np.asarray(sem, float)
+    n = x.size
+    if n < 3:
+        raise ValueError(f"extrapolate needs at least 3 points (one to leave out), got {n}")
+    full = fit_line(x, y, s, at=at)
+    loo = []
+    for i in range(n):
+        keep = np.arange(n) != i
+        part = fit_line(x[keep], y[keep], None if s is None else s[keep], at=at)
+        loo.append([v for _, v, _ in part["at"]])
+    loo = np.asarray(loo).reshape(n, len(at))
+    jack = np.sqrt((n - 1) / n * np.sum((loo - loo.mean(0)) ** 2, axis=0))
+    rows = [{"x": x0, "value": v, "formal": e, "jackknife": float(j), "loo": loo[:, k].tolist(),
+             "error": float(max(e, j))}
+            for k, ((x0, v, e), j) in enumerate(zip(full["at"], jack))]
+    return {"at": rows, "chi2_dof": full["chi2_dof"], "a": full["a"], "a_err": full["a_err"],
+            "b": full["b"]}
