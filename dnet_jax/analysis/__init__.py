@@ -6,5 +6,5 @@
 from .observables import (  # noqa: F401
     UNUSED_PARAMETERS, curve_error, extrapolate, fit_line, seed_means, select, standard_error,
     with_modulus_share, curves, intact_counts, failure, percolates, localisation,
-    decay_exponent)
+    decay_exponent, tangent_modulus)
 from .summary import progress, stop_reason, summarise, summary_columns  # noqa: F401

@@ -46,6 +46,35 @@ def curves(events, loading: Loading = UNIAXIAL) -> dict:
     }
 
 
+def tangent_modulus(eps, sigma, broke, min_step: float | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The tangent modulus ``G = dSigma/deps`` along a stretch (the inset of the paper's
+    Fig. 2b), from its recorded equilibria: the slope between consecutive events with no
+    break at the later one (a break's stress drop is not a modulus), at their mean strain.
+    Pairs closer than ``min_step`` in strain are skipped (default: half the median step; a
+    located crossing can sit 1e-8 from the grid point before it, where the force tolerance's
+    stress error over the step is no modulus). ``sigma`` of shape ``(k,)`` or ``(k, parts)``
+    gives one column per part. Returns ``(eps_mid, G)``.
+
+    Examples:
+        >>> import numpy as np
+        >>> eps = np.array([0.0, 0.1, 0.2, 0.2, 0.3])
+        >>> sigma = np.array([0.0, 0.1, 0.2, 0.15, 0.25])       # slope 1; a drop at 0.2
+        >>> broke = np.array([False, False, False, True, False])
+        >>> mid, g = tangent_modulus(eps, sigma, broke)
+        >>> np.round(mid, 3).tolist(), np.round(g, 6).tolist()
+        ([0.05, 0.15, 0.25], [1.0, 1.0, 1.0])
+    """
+    eps, sigma, broke = np.asarray(eps, float), np.asarray(sigma, float), np.asarray(broke, bool)
+    de = np.diff(eps)
+    if min_step is None:
+        min_step = 0.5 * float(np.median(de[de > 0])) if np.any(de > 0) else 0.0
+    keep = (~broke[1:]) & (de > 0) & (de >= min_step)
+    ds = np.diff(sigma, axis=0)
+    g = ds[keep] / (de[keep][:, None] if sigma.ndim == 2 else de[keep])
+    return 0.5 * (eps[1:] + eps[:-1])[keep], g
+
+
 def failure(run, n_intact0=None, g_strain: float = 0.01, loading: Loading | None = None
             ) -> dict:
     """Failure observables of a run.

@@ -134,11 +134,14 @@ def cascade_sizes(sizes, ax=None):
     return ax
 
 
-def fig2(single_s, single_m, double, axes=None, title: str | None = None):
+def fig2(single_s, single_m, double, axes=None, title: str | None = None,
+         inset_strain: float | None = 0.6):
     """The paper's Fig. 2 from three runs (`run.Run`, one network each at the same ``M``):
     left, the single sacrificial (red) and single matrix (blue) networks; right, the double
     network (black) with its sacrificial (dashed) and matrix (dotted) parts of ``Sigma_yy``;
-    failure points (the stress maxima) circled. ``axes``: two axes (default: a new 1 x 2
+    failure points (the stress maxima) circled; inset (the paper's), the double network's
+    tangent modulus ``G = dSigma/deps`` and its parts up to ``inset_strain``
+    (`analysis.tangent_modulus`; None: no inset). ``axes``: two axes (default: a new 1 x 2
     figure). Returns the axes.
 
     Examples:
@@ -164,6 +167,21 @@ def fig2(single_s, single_m, double, axes=None, title: str | None = None):
     axes[0].set_ylabel(r"stress $\Sigma_{yy}$")
     axes[0].legend(frameon=False)
     stress_strain(*sigma(double), ax=axes[1], label="double")
+    if inset_strain is not None:
+        from ..analysis.observables import tangent_modulus
+
+        eps, sig = sigma(double)
+        mid, g = tangent_modulus(eps, sig, double.events["broke"])
+        sel = mid <= inset_strain
+        inset = axes[1].inset_axes([0.62, 0.12, 0.35, 0.35])
+        for col, style in ((0, dict(color="k", lw=1.0)),
+                           (1, dict(color=COLORS[SACRIFICIAL], ls="--", lw=1.0)),
+                           (2, dict(color=COLORS[MATRIX], ls=":", lw=1.2))):
+            inset.plot(mid[sel], g[sel, col], **style)
+        inset.set_xlabel(r"$\epsilon$", fontsize=8, labelpad=1)
+        inset.set_ylabel(r"$G = d\Sigma/d\epsilon$", fontsize=8, labelpad=1)
+        inset.tick_params(labelsize=7)
+        inset.set_ylim(bottom=0)
     if title:
         axes[0].set_title(title, loc="left")
     return axes
