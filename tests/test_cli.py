@@ -209,6 +209,8 @@ def test_stretch_json_plots_and_resume(net_file, tmp_path, capsys):
         assert k in out
     assert out["converged"] and out["events"] >= 100
     assert out["d_eps"] == 5e-3 and out["max_strain"] == 0.5  # the protocol's columns
+    # the network file's generation spec names the run (dnet info RUN showed network None)
+    assert out["network"] == "double" and out["seed"] == 11 and out["n_matrix"] == 400
     assert _matches_golden("stretch", out, run) >= 15
     for p in out["plots"]:
         assert (tmp_path / p.split("/")[-1]).exists()

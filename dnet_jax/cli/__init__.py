@@ -244,9 +244,9 @@ def main(argv=None) -> int:
 
 def call(argv) -> tuple[int, object]:
     """Run ``dnet`` on ``argv`` in this process, as from Python (a notebook, a test): returns
-    ``(exit status, output)``, the output being what the command printed on standard output,
-    parsed from JSON when ``argv`` has ``--json``. Its standard error (progress bars, an error
-    line) is dropped; the exit status says whether it failed.
+    ``(exit status, output)``: on success what the command printed on standard output, parsed
+    from JSON when ``argv`` has ``--json``; on failure the error line it printed on standard
+    error (progress bars and warnings there are dropped).
 
     Examples:
         >>> import os, tempfile
@@ -257,18 +257,22 @@ def call(argv) -> tuple[int, object]:
         >>> status, out = call(["info", path, "--json"])
         >>> status, out["nodes"], out["bonds"]
         (0, 3, 3)
-        >>> call(["info", path + ".missing"])[0]
-        2
+        >>> call(["info", path + ".missing"])
+        (2, 'dnet: error: ...ring.h5.missing: no such file')
     """
     import contextlib
     import io
     import json
 
-    out = io.StringIO()
-    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         status = main(list(argv))
+    if status != 0:
+        lines = [line for line in err.getvalue().replace("\r", "\n").splitlines()
+                 if line.strip()]
+        return status, lines[-1] if lines else ""
     text = out.getvalue()
-    return status, json.loads(text) if "--json" in argv and status == 0 and text else text
+    return status, json.loads(text) if "--json" in argv and text else text
 
 
 if __name__ == "__main__":

@@ -92,7 +92,8 @@ def cmd_stretch(args) -> int:
         except runfile.RunFileError as e:
             raise UsageError(f"--resume: {e}")
     elif args.network_file:
-        net, _ = _read(args.network_file)
+        net, meta = _read(args.network_file)
+        spec = meta.get("spec") or None   # the file's generation spec: the run's row names it
     else:
         from ..generate import build
         try:
