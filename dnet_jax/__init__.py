@@ -6,13 +6,11 @@ entry point (``jax.config.update("jax_enable_x64", True)`` for the float64 defau
 this package changes no global configuration.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
-from ._lazy import attach
+from ._lazy import attach as _attach
 
-__getattr__, __dir__, __all__ = attach(__name__, {
-    **dict.fromkeys(["analysis", "breaking", "design", "energy", "generate", "io", "loading",
-                     "network", "plot", "response", "scenes", "sweep", "toy"]),
+__getattr__, __dir__, __all__ = _attach(__name__, {  # and every subpackage and module
     "damage": ".analysis.damage", "surrogate": ".design.surrogate",
     "tangent": ".linalg.tangent", "fire": ".minimise.fire", "newton": ".minimise.newton",
     "relax": ".minimise.fire",  # the module's name before the layers
@@ -25,5 +23,5 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     "MATRIX": ".network:MATRIX", "SACRIFICIAL": ".network:SACRIFICIAL",
     "Network": ".network:Network", "CGSettings": ".response.linear:CGSettings",
     "Moduli": ".response.linear:Moduli", "StretchProtocol": ".scenes:StretchProtocol",
-    "preset": ".scenes:preset"})
+    "preset": ".scenes:preset"}, __path__)
 __all__ = [*__all__, "__version__"]

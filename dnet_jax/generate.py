@@ -38,8 +38,7 @@ import numpy as np
 from .network import MATRIX, SACRIFICIAL, Network, make_network
 from .packing import (PACKING_MAX_STEPS, PACKING_TOL, SIZE_RATIO, _random_positions,  # noqa: F401
                       _species, disk_radius, overlapping_pairs, relax_packing)
-
-NETWORK_TYPES = ("double", "single-s", "single-m", "double-m")
+from .topology import NETWORK_TYPES  # noqa: F401 (re-exported)
 
 
 def _require(ok: bool, msg: str):

@@ -26,6 +26,9 @@ import numpy as np
 SACRIFICIAL = 0
 MATRIX = 1
 KIND_NAMES = {SACRIFICIAL: "sacrificial", MATRIX: "matrix"}
+NETWORK_TYPES = ("double", "single-s", "single-m", "double-m")
+"""The networks `generate.NetworkSpec` builds (``network``): the double network, its
+sacrificial network alone, an unpinned matrix packing, the double network's own matrix."""
 
 
 def _active(net) -> np.ndarray:
@@ -108,8 +111,6 @@ def validate(net):
                                  f"again (bond {seen[row]}, same kind)")
             seen[row] = int(k)
     return net
-
-
 
 
 def coordination(net) -> dict:

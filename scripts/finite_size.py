@@ -19,8 +19,8 @@ panels) and ``OUT_cascades.png`` (the distribution of cascade sizes before the p
     python scripts/finite_size.py out/finite_size -o docs/finite_size
 
 Several sweep directories are read as one table (larger sizes run apart, say). ``--fit-up-to
-N`` fits only the sizes ``N_M <= N`` (an out-of-sample test of larger ones; the reported fits
-use every size).
+N`` fits only the sizes ``N_M <= N`` (an out-of-sample test of larger ones; by default, and
+in the docs, every size is fitted). A quantity measured at fewer than three sizes gets no fit.
 The largest rigid cluster at the peak is left out (NaN) where the sacrificial bonds touch
 more than ``--max-rigid-nodes`` nodes (the dense QR's hours at 320^2). ``--rows OLD.json``
 adds the rows of an earlier ``OUT.json`` whose run files are gone (every column is in the
@@ -60,11 +60,22 @@ def with_damage(sweep_dirs: list[str], max_rigid_nodes: int) -> tuple[list[dict]
         out += rows
         for k, v in more.items():
             sizes.setdefault(k, []).extend(v)
-    matrix = {(r["n_matrix"], r["seed"]): r["eps_star"] for r in out if r["network"] == "single-m"}
-    for r in out:
-        m = matrix.get((r["n_matrix"], r["seed"]))
-        r["eps_ratio"] = (r["eps_star"] / m if r["network"] == "double" and m else None)
-    return out, sizes
+    return paired_ratio(out, "single-m", "eps_ratio"), sizes
+
+
+def paired_ratio(rows: list[dict], reference: str, column: str) -> list[dict]:
+    """``rows`` with ``column``: each double network's ``eps*`` over that of the ``reference``
+    network of the same size and seed (None where either is missing); new dicts, the input
+    unchanged."""
+    ref = {(r["n_matrix"], r["seed"]): r.get("eps_star") for r in rows
+           if r["network"] == reference}
+    out = []
+    for r in rows:
+        m, e = ref.get((r["n_matrix"], r["seed"])), r.get("eps_star")
+        ok = r["network"] == "double" and m and e is not None
+        out.append({**r, column: e / m if ok else r.get(column) if r["network"] == "double"
+                    else None})
+    return out
 
 
 def with_own_matrix(rows: list[dict], sweep_dirs: list[str]) -> list[dict]:
@@ -77,12 +88,8 @@ def with_own_matrix(rows: list[dict], sweep_dirs: list[str]) -> list[dict]:
     own = [{**r, "inv_L": 1 / math.sqrt(r["n_matrix"])} for d in sweep_dirs
            for r in read_table(os.path.join(d, "summary.csv"))
            if r["network"] == "double-m" and r["status"] == "done"]
-    matrix = {(r["n_matrix"], r["seed"]): r["eps_star"] for r in own}
-    out = [r for r in rows if r["network"] != "double-m"] + own
-    for r in out:
-        m = matrix.get((r["n_matrix"], r["seed"]))
-        r["eps_ratio_own"] = (r["eps_star"] / m if r["network"] == "double" and m else None)
-    return out
+    return paired_ratio([r for r in rows if r["network"] != "double-m"] + own, "double-m",
+                        "eps_ratio_own")
 
 
 def merged(old_json: str, rows: list[dict]) -> list[dict]:

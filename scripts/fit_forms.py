@@ -32,10 +32,11 @@ def fits(rows: list[dict]) -> list[dict]:
         for q in QUANTITIES:
             g = seed_means(sel, "x", q, network="double")[0]
             sizes = sorted({r["n_matrix"] for r in sel})
-            size_of = {x_of(n): n for n in sizes}
             fit = extrapolate(g["x"], g["mean"], g["sem"], at=[x_of(AT)])
             at = fit["at"][0]
-            loo = dict(sorted((size_of[float(x)], v) for x, v in zip(g["x"], at["loo"])))
+            # each left-out point's size: the one whose x is nearest (x is 1/L or ln L of it)
+            nearest = [min(sizes, key=lambda n: abs(x_of(n) - x)) for x in g["x"]]
+            loo = dict(sorted(zip(nearest, at["loo"])))
             out.append({"form": form, "quantity": q, "sizes": sizes, "value": at["value"],
                         "formal": at["formal"], "jackknife": at["jackknife"],
                         "error": at["error"], "loo": loo, "chi2_dof": fit["chi2_dof"]})

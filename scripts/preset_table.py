@@ -52,7 +52,8 @@ def _rows(folder):
 
 
 def table(args):
-    sizes = sorted({int(d.split("_")[0]) for d in os.listdir(args.folder) if "_" in d})
+    sizes = sorted({int(d.split("_")[0]) for d in os.listdir(args.folder)
+                    if d.split("_")[0].isdigit() and d.split("_", 1)[1] in PRESET_ARGS})
     out = []
     for n in sizes:
         runs = {p: _rows(os.path.join(args.folder, f"{n}_{p}")) for p in PRESET_ARGS}
@@ -97,7 +98,10 @@ def main(argv=None):
     t.add_argument("folder")
     t.add_argument("-o", "--output", default="benchmarks/results/preset_table.json")
     args = p.parse_args(argv)
-    run(args) if args.cmd == "run" else table(args)
+    if args.cmd == "run":
+        run(args)
+    else:
+        table(args)
 
 
 if __name__ == "__main__":

@@ -4,8 +4,9 @@ For each seed: the single sacrificial network and double networks at M in {2, 3,
 (mu_m = 0.2); then mu_m in {0.001, 0.01, 0.05, 0.2, 1.0} at M = 3 on the *same* network with
 the *same* origin bonds (drawn at mu_m = 0.2), so the mu_m comparison is paired; the two
 smallest check the paper's limit, the single network's propagator as mu_m -> 0. The maps of
-the figure are the paper's: the single network and the double network at M = 5 (``--map-M``). Each propagator is the
-linear one (sparse LU); each G comes from linear response (CG). The decay along x is fitted with
+the figure are the paper's: the single network and the double network at M = 5
+(``--map-M``). Each propagator is the linear one (sparse LU); each G comes from linear response
+(CG). The decay along x is fitted with
 a power law and compared with Eshelby's x^-2. Writes a JSON file and two figures.
 
     python scripts/propagator_sweep.py [--n 96] [--seeds 0 1 2] [--n-origins 200]
@@ -46,6 +47,10 @@ def main(argv=None):
     p.add_argument("-o", "--output", default="out/propagator_sweep.json")
     p.add_argument("--figures", default="docs")
     args = p.parse_args(argv)
+    if args.map_M not in args.M:
+        p.error(f"--map-M {args.map_M:g} must be one of --M {args.M}")
+    if 3.0 not in args.M:
+        p.error(f"--M must include 3 (the mu_m sweep is at M = 3), got {args.M}")
     warnings.simplefilter("ignore", RuntimeWarning)
     rows = []
 

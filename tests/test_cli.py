@@ -407,3 +407,36 @@ def test_plot_of_a_run_writes_the_one_file_named(tmp_path, capsys):
     w, h = reference.get_window_extent().width, reference.get_window_extent().height
     assert 0.8 < w / h < 1.25, (w, h)
     assert strained.get_window_extent().width > 0.1 * w
+
+
+def test_every_module_is_an_attribute_after_import_dnet_jax():
+    """The packages load lazily (`dnet_jax._lazy`) but every module stays reachable by
+    attribute from ``import dnet_jax`` alone (``dn.analysis.damage``, as when the packages
+    imported everything), and a name never turns into the module that shares it
+    (``runfile.resume`` is the function, also after its module was imported). Two functions
+    are named as their modules on purpose: ``scenes.stretch`` and ``scenes.advance``."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import importlib, pkgutil, dnet_jax as dn, types\n"
+        "names = [m.name for m in pkgutil.walk_packages(dn.__path__, 'dnet_jax.')\n"
+        "         if not m.name.endswith('__main__')]\n"
+        "missing = []\n"
+        "for name in names:\n"
+        "    obj = dn\n"
+        "    for part in name.split('.')[1:]:\n"
+        "        obj = getattr(obj, part, None)\n"
+        "    if name in ('dnet_jax.scenes.stretch', 'dnet_jax.scenes.advance'):\n"
+        "        ok = callable(obj)\n"
+        "    else:\n"
+        "        ok = isinstance(obj, types.ModuleType) and obj.__name__ == name\n"
+        "    if not ok:\n"
+        "        missing.append(name)\n"
+        "from dnet_jax.records import runfile\n"
+        "import dnet_jax.records.runfile.resuming\n"
+        "print(len(names), missing, callable(runfile.resume) and runfile.resume.__name__)")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         check=True).stdout.strip().splitlines()[-1]
+    count, rest = out.split(" ", 1)
+    assert int(count) > 60 and rest == "[] resume", out

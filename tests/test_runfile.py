@@ -311,6 +311,8 @@ def test_overdamped_scheme_defaults_to_rkc_and_saved_protocols_keep_theirs(tmp_p
     assert "overdamped_scheme" not in spec_dict(heun)                 # saved as before
     for p in (quasi, rkc, heun):                                     # read as it ran
         assert StretchProtocol(**saved_protocol(spec_dict(p))) == p
+        assert StretchProtocol.from_saved(spec_dict(p)) == p
+        assert StretchProtocol(**p.flat()) == p                      # flat() says what it is
     path = str(tmp_path / "heun.h5")
     runfile.stretch_to_file(toy.ring(), StretchProtocol(
         cascade="overdamped", overdamped_scheme="heun", d_eps=0.05, max_strain=0.3), path)

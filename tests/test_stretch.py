@@ -415,7 +415,8 @@ def test_overdamped_scheme_reaches_the_cascade_and_is_saved_only_when_set(monkey
     cascade (recorded as the event is traced), a stretch of the toy ring under the overdamped
     rule by RKC breaks its weak bond at the grid strain where the Heun run of the docstrings
     does (0.25, the ring's strain grid of 0.05) and relaxes the open chain to zero stress, and
-    the saved protocol leaves the field out at its default."""
+    the saved protocol carries the field only where the rule is overdamped and the scheme is
+    not Heun (test_runfile: the default is RKC, a saved one without it ran Heun)."""
     from dnet_jax import breaking, toy
     from dnet_jax.io.hdf5 import spec_dict
     from dnet_jax.scenes import stretch
@@ -429,7 +430,8 @@ def test_overdamped_scheme_reaches_the_cascade_and_is_saved_only_when_set(monkey
     monkeypatch.setitem(breaking.CASCADE_RULES, "overdamped", recording)
 
     assert "overdamped_scheme" not in spec_dict(StretchProtocol())
-    assert spec_dict(StretchProtocol(overdamped_scheme="rkc"))["overdamped_scheme"] == "rkc"
+    assert "overdamped_scheme" not in spec_dict(StretchProtocol(overdamped_scheme="rkc"))
+    assert spec_dict(StretchProtocol(cascade="overdamped"))["overdamped_scheme"] == "rkc"
     with pytest.raises(ValueError, match="overdamped_scheme must be one of"):
         StretchProtocol(overdamped_scheme="euler")
     proto = StretchProtocol(d_eps=0.05, max_strain=0.5, cascade="overdamped",

@@ -53,8 +53,10 @@ def tangent_modulus(eps, sigma, broke, min_step: float | None = None
     break at the later one (a break's stress drop is not a modulus), at their mean strain.
     Pairs closer than ``min_step`` in strain are skipped (default: half the median step; a
     located crossing can sit 1e-8 from the grid point before it, where the force tolerance's
-    stress error over the step is no modulus). ``sigma`` of shape ``(k,)`` or ``(k, parts)``
-    gives one column per part. Returns ``(eps_mid, G)``.
+    stress error over the step is no modulus). ``eps``, ``broke``: shape ``(k,)``, one entry
+    per event (strain; whether bonds broke in it); ``sigma``: shape ``(k,)`` or ``(k, parts)``
+    (stress in units of ``mu_s``; one column per part). Returns ``(eps_mid, G)``, shapes
+    ``(j,)`` and ``(j,)`` or ``(j, parts)``, ``G`` in units of ``mu_s`` per unit strain.
 
     Examples:
         >>> import numpy as np
@@ -66,6 +68,9 @@ def tangent_modulus(eps, sigma, broke, min_step: float | None = None
         ([0.05, 0.15, 0.25], [1.0, 1.0, 1.0])
     """
     eps, sigma, broke = np.asarray(eps, float), np.asarray(sigma, float), np.asarray(broke, bool)
+    if not (eps.shape[0] == sigma.shape[0] == broke.shape[0]):
+        raise ValueError(f"eps, sigma and broke must have one entry per event, got "
+                         f"{eps.shape[0]}, {sigma.shape[0]}, {broke.shape[0]}")
     de = np.diff(eps)
     if min_step is None:
         min_step = 0.5 * float(np.median(de[de > 0])) if np.any(de > 0) else 0.0

@@ -184,8 +184,9 @@ def extrapolate(x, y, sem=None, at=()) -> dict:
     ``value`` (the fit through all points), ``formal`` (its error, `fit_line`'s),
     ``jackknife`` (the jackknife standard error over the leave-one-out values,
     ``sqrt((n - 1) / n sum (v_i - mean v)**2)``), ``loo`` (those values, one per point left
-    out) and ``error`` (the larger of ``formal`` and ``jackknife``); and ``chi2_dof`` of the
-    fit through all points. Needs at least three points.
+    out) and ``error`` (the larger of ``formal`` and ``jackknife``); and, of the fit through
+    all points, ``a``, ``b``, their formal errors ``a_err``, ``b_err`` and ``chi2_dof`` (as
+    `fit_line`). Needs at least three points.
 
     Examples:
         >>> L = np.array([32.0, 48.0, 64.0, 96.0])
@@ -200,7 +201,7 @@ def extrapolate(x, y, sem=None, at=()) -> dict:
     s = None if sem is None else np.asarray(sem, float)
     n = x.size
     if n < 3:
-        raise ValueError(f"extrapolate needs at least 3 points (one to leave out), got {n}")
+        raise ValueError(f"x must hold at least 3 points (one to leave out), got {n}")
     full = fit_line(x, y, s, at=at)
     loo = []
     for i in range(n):
@@ -213,4 +214,4 @@ def extrapolate(x, y, sem=None, at=()) -> dict:
              "error": float(max(e, j))}
             for k, ((x0, v, e), j) in enumerate(zip(full["at"], jack))]
     return {"at": rows, "chi2_dof": full["chi2_dof"], "a": full["a"], "a_err": full["a_err"],
-            "b": full["b"]}
+            "b": full["b"], "b_err": full["b_err"]}

@@ -144,7 +144,7 @@ def stop_reason(run: Run) -> str:
     if run.n_events == 0:
         return "no_events"
     ev = run.events
-    rule = StopRule(StretchProtocol(**run.protocol))
+    rule = StopRule(StretchProtocol.from_saved(run.protocol))
     for k in range(run.n_events):
         rule.update(SimpleNamespace(eps=ev["eps"][k], stress=ev["stress"][k],
                                     broke=ev["broke"][k], converged=ev["converged"][k],

@@ -13,3 +13,8 @@ from .overdamped import (  # noqa: F401
 CASCADE_RULES = {"quasistatic": quasistatic_cascade, "all": all_cascade,
                  "overdamped": overdamped_cascade}
 """The cascade rules by name (`scenes.parts.Cascade.rule`)."""
+
+from .._lazy import attach as _attach  # noqa: E402
+
+# every module of the package by name, loaded on first use (dnet_jax._lazy)
+__getattr__, __dir__, _ = _attach(__name__, {}, __path__)

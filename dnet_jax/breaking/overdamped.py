@@ -77,7 +77,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     hand-off).
 
     ``scheme = "heun"``: explicit Euler-Heun, absolute error tolerance ``atol`` (default 1e-3)
-    on the step's displacement. ``scheme = "rkc"`` (the default since 2026-12-21): second-order
+    on the step's displacement. ``scheme = "rkc"`` (the default since dnet_jax 0.2.0): second-order
     Runge-Kutta-Chebyshev (`dnet_jax.minimise.rkc`), as many stages per step as its stability needs,
     tolerance ``atol`` (default 1e-5) on its local error estimate (real units): the stiff tail
     costs about ``sqrt(lambda_max)`` instead of ``lambda_max`` force evaluations per unit time

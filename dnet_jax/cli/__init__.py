@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..topology import NETWORK_TYPES
 from .common import PRESET_NAMES, UsageError, _check_output, _float, _int, _Parser
 from .networks import cmd_convert, cmd_generate, cmd_info, cmd_modulus, cmd_plot
 from .runs import cmd_propagator, cmd_stretch, cmd_sweep
@@ -25,8 +26,7 @@ JSON_HELP = "print exactly one JSON object on stdout"
 
 
 def _generation_options(p, default_n):
-    p.add_argument("--network", choices=["double", "single-s", "single-m", "double-m"],
-                   default="double",
+    p.add_argument("--network", choices=NETWORK_TYPES, default="double",
                    help="the double network, or its sacrificial or matrix network alone: "
                         "single-m an unpinned matrix packing, double-m the double network's "
                         "own matrix bonds (default double)")
@@ -85,7 +85,7 @@ def _protocol_options(st):
     st.add_argument("--overdamped-scheme", choices=["heun", "rkc"], default=None,
                     help="overdamped cascade: the integrator (default rkc, Runge-Kutta-Chebyshev: "
                          "2.8x to 6x faster than heun, explicit Euler-Heun, with the same "
-                         "failure point; heun was the default before 2026-12-21)")
+                         "failure point; heun was the default before dnet_jax 0.2.0)")
     st.add_argument("--overdamped-atol", type=_float("--overdamped-atol"), default=None,
                     help="overdamped cascade: the integrator's error tolerance per step "
                          "(default 0: the scheme's own, heun 1e-3, rkc 1e-5)")

@@ -98,7 +98,8 @@ def cmd_info(args) -> int:
     if _is_run_file(path):
         _setup_jax()
         return _run_info(args, path)
-    if os.path.splitext(path)[1].lower() in (".h5", ".hdf5"):
+    from ..io.files import NATIVE_EXTENSIONS
+    if os.path.splitext(path)[1].lower() in NATIVE_EXTENSIONS:
         net, meta = _read_arrays(path)   # the native file, read without JAX
     else:
         _setup_jax()
@@ -262,7 +263,7 @@ def plot_run(path, stem) -> list[str]:
 
 def cmd_plot(args) -> int:
     """``dnet plot``: draw a network file, or a run file's curves and snapshots on one sheet
-(`plot.run_sheet`), into the file ``-o`` names.
+    (`plot.run_sheet`), into the file ``-o`` names.
 
     Examples:
         >>> import os, tempfile

@@ -4,12 +4,12 @@ the authors' BinV2 and LAMMPS data (`formats`), any of them by extension (`read_
 needs numpy and h5py alone, `hdf5` and `formats` JAX.
 """
 
-from .._lazy import attach
+from .._lazy import attach as _attach
 from .files import NetworkFileError
 
 NetworkFileError.__module__ = __name__  # raised as dnet_jax.io.NetworkFileError
 
-__getattr__, __dir__, __all__ = attach(__name__, {
+__getattr__, __dir__, __all__ = _attach(__name__, {
     **{name: ".files:" + name for name in (
         "SCHEMA", "atomic_path", "provenance", "spec_dict", "read_arrays", "load_arrays",
         "_FIELDS")},
@@ -19,5 +19,5 @@ __getattr__, __dir__, __all__ = attach(__name__, {
     **{name: ".formats:" + name for name in (
         "read_binv2", "write_binv2", "write_lammps_data", "read_any", "write_any", "_BOND",
         "_HEADER", "_NODE")},  # _BOND, _HEADER, _NODE: the BinV2 record layouts
-    **dict.fromkeys(["files", "hdf5", "formats"])})
+}, __path__)
 __all__ = [*__all__, "NetworkFileError"]

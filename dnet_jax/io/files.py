@@ -62,6 +62,10 @@ class NetworkFileError(ValueError):
     """
 
 
+NATIVE_EXTENSIONS = (".h5", ".hdf5")
+"""The extensions of the native network files (`load_arrays`, `hdf5.load_network`)."""
+
+
 def read_arrays(group: h5py.Group) -> dict[str, np.ndarray]:
     """The arrays of the network stored in an open HDF5 group, checked: the schema, every
     field present with a dtype of its kind, and the network well formed (`topology.validate`).
@@ -192,7 +196,7 @@ def spec_dict(spec) -> dict:
     if isinstance(spec, dict):
         return dict(spec)
     quiet = dict(getattr(type(spec), "quiet_defaults", ()))
-    # a settings object in parts (a protocol) is saved in its flat form
-    fields = spec.flat() if hasattr(spec, "flat") else {
-        f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)}
+    # a settings object in parts (a protocol) is saved in its saved (flat) form
+    fields = (spec.saved() if hasattr(spec, "saved") else spec.flat() if hasattr(spec, "flat")
+              else {f.name: getattr(spec, f.name) for f in dataclasses.fields(spec)})
     return {k: v for k, v in fields.items() if not (k in quiet and v == quiet[k])}

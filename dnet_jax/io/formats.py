@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import __version__
+from .files import NATIVE_EXTENSIONS
 from .hdf5 import NetworkFileError, atomic_path, load_network, write_network_group
 from ..network import MATRIX, SACRIFICIAL, Network, make_network, validate
 
@@ -176,7 +177,7 @@ def read_any(path: str) -> tuple[Network, dict]:
     ext = os.path.splitext(path)[1].lower()
     if not os.path.exists(path):
         raise NetworkFileError(f"{path}: no such file")
-    if ext in (".h5", ".hdf5"):
+    if ext in NATIVE_EXTENSIONS:
         return load_network(path)
     if ext == ".bin":
         return read_binv2(path), {"source": "BinV2", "path": os.path.abspath(path)}

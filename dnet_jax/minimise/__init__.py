@@ -10,3 +10,8 @@ condition and own everything about themselves.
 
 from .fire import FireSettings, Minimiser, RelaxResult  # noqa: F401
 from .newton import NewtonSettings  # noqa: F401
+
+from .._lazy import attach as _attach  # noqa: E402
+
+# every module of the package by name, loaded on first use (dnet_jax._lazy)
+__getattr__, __dir__, _ = _attach(__name__, {}, __path__)

@@ -33,3 +33,8 @@ __all__ = ["COLORS", "LABELS", "cascade_ccdf", "cascade_sizes", "damage_curves",
            "failure_panels", "failure_vs", "fig2", "finite_size", "modulus_ratio", "network",
            "propagator_decay", "propagator_map", "propagator_profile", "rigid_fraction",
            "run_figures", "run_sheet", "snapshot", "stress_strain"]
+
+from .._lazy import attach as _attach  # noqa: E402
+
+# every module of the package by name, loaded on first use (dnet_jax._lazy)
+__getattr__, __dir__, _ = _attach(__name__, {}, __path__)

@@ -192,7 +192,10 @@ def snapshot(net: Network, snap: dict, loading, axes=None):
     narrow at large strain: a box of 3.8 x 30 at eps = 1.8) and, larger, the same relaxed
     fractional positions drawn in the reference box, where the damage can be read at any
     strain (non-affine motion kept, the affine stretch taken out). ``snap`` is a snapshot of
-    `run.Run` (``eps``, ``positions``, ``intact``). Returns ``(strained, reference)`` axes.
+    `run.Run`: ``eps`` (the strain), ``positions`` (relaxed fractional positions, ``(n, 2)``),
+    ``intact`` (``(b,)``); ``loading`` maps the strain to the box (`loading.Loading`). Lengths
+    in sacrificial bond lengths. ``axes``: two axes (default: a new figure, titled with the
+    strain). Returns ``(strained, reference)`` axes.
 
     Examples:
         >>> from dnet_jax import toy
@@ -204,7 +207,8 @@ def snapshot(net: Network, snap: dict, loading, axes=None):
         'in the reference box'
     """
     box = np.asarray(loading.box(net.box, snap["eps"]))
-    if axes is None:
+    own = axes is None
+    if own:
         import matplotlib.pyplot as plt
         # the strained panel as wide as its box's aspect allows, at least a sixth of the other
         aspect = abs(np.linalg.det(box)) / max(np.linalg.norm(box[:, 1]), 1e-300) ** 2
@@ -216,8 +220,14 @@ def snapshot(net: Network, snap: dict, loading, axes=None):
     network(damaged, snap["positions"], net.box, ax=reference)
     strained.set_title("strained box")
     reference.set_title("in the reference box")
-    reference.figure.suptitle(f"eps = {snap['eps']:.3f}")
+    if own:
+        reference.figure.suptitle(f"eps = {snap['eps']:.3f}")
     return strained, reference
+
+
+def _cascades(events) -> np.ndarray:
+    """Bonds broken in each event that broke any (a run's ``events`` arrays)."""
+    return events["n_broken"][events["broke"].astype(bool)].sum(axis=1)
 
 
 def run_figures(run, title: str | None = None) -> dict:
@@ -240,7 +250,7 @@ def run_figures(run, title: str | None = None) -> dict:
     for name, snap in run.snapshots.items():
         _, out[name] = snapshot(run.network, snap, loading)
         out[name].figure.suptitle(f"{name}: eps = {snap['eps']:.3f}")
-    out["cascades"] = cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1))
+    out["cascades"] = cascade_sizes(_cascades(ev))
     return out
 
 
@@ -267,8 +277,7 @@ def run_sheet(run, title: str | None = None):
     half = cols  # the top row's two panels share the width
     curve = stress_strain(ev["eps"], loading.reported(ev["stress"]),
                           ax=fig.add_subplot(grid[0, :half]))
-    cascade_sizes(ev["n_broken"][ev["broke"].astype(bool)].sum(axis=1),
-                  ax=fig.add_subplot(grid[0, half:]))
+    cascade_sizes(_cascades(ev), ax=fig.add_subplot(grid[0, half:]))
     for i, name in enumerate(names):
         snap = run.snapshots[name]
         ax = fig.add_subplot(grid[1, 2 * i:2 * i + 2])

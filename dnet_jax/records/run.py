@@ -5,7 +5,8 @@ A stretch produces, event by event, a stress-strain history and a growing set of
 
 * ``network``: the network at the start (zero strain, every bond it started with);
 * ``protocol``, ``spec``: the protocol settings and the network's generation parameters, as
-  plain dicts (``StretchProtocol(**run.protocol)``, ``NetworkSpec(**run.spec)`` rebuild them);
+  plain dicts (``StretchProtocol.from_saved(run.protocol)``, ``NetworkSpec(**run.spec)``
+  rebuild them);
 * ``events``: one row per recorded equilibrium, a dict of arrays with the run file's fields
   (``runfile.FIELDS``: ``eps``, ``stress`` ``(k, 3, 2, 2)``, ``n_intact`` ``(k, 2)``, ...);
 * ``breaks``: one row per broken bond, in the order they broke (``event``, ``bond``, ``kind``,
@@ -33,7 +34,9 @@ from __future__ import annotations
 import equinox as eqx
 import numpy as np
 
+from ..io.files import provenance, spec_dict
 from ..loading import loading_of
+from ..scenes.protocol import saved_protocol
 from ..network import Network, intact_counts
 from .runfile.reader import event_records  # noqa: F401 (re-exported)
 from .runfile.writer import new_breaks
@@ -137,9 +140,6 @@ class Recorder:
     """
 
     def __init__(self, net: Network, protocol, spec=None, snapshot_strains=()):
-        from ..io import provenance, spec_dict
-        from ..scenes.protocol import saved_protocol
-
         # the protocol as a file read back gives it (`runfile.read_run`)
         self.net, self.spec = net, spec_dict(spec)
         self.protocol = saved_protocol(spec_dict(protocol))

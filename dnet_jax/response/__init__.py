@@ -9,3 +9,8 @@ from .linear import (  # noqa: F401
     PRECONDITIONERS, CGSettings, LinearSolve, block_jacobi, cg_solve, hvp_fn, preconditioner,
     Moduli, newton_refine, newton_polish, EQUILIBRATE_FIRE_TOL, EQUILIBRATE_FIRE_STEPS,
     equilibrate, affine_force, strain_response, moduli, moduli_jit, modulus_report)
+
+from .._lazy import attach as _attach  # noqa: E402
+
+# every module of the package by name, loaded on first use (dnet_jax._lazy)
+__getattr__, __dir__, _ = _attach(__name__, {}, __path__)

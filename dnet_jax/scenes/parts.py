@@ -123,7 +123,7 @@ class Cascade(eqx.Module):
             end).
         scheme: overdamped only: ``"rkc"`` (Runge-Kutta-Chebyshev, the default: 2.8x to 6x
             faster than Heun at 48^2 to 128^2 with the same failure point) or ``"heun"``
-            (explicit Euler-Heun, the default before 2026-12-21: a saved overdamped protocol
+            (explicit Euler-Heun, the default before dnet_jax 0.2.0: a saved overdamped protocol
             without the field ran it, `scenes.protocol.saved_protocol`).
         atol: overdamped only: the integrator's error tolerance per step (real units); 0 takes
             the scheme's own (``breaking.OVERDAMPED_SCHEMES``).

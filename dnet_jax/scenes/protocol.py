@@ -59,16 +59,16 @@ QUIET_DEFAULTS = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"), ("overdamp
 """Flat fields added after protocols were first saved, left out of a saved protocol at these
 values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid.
 ``overdamped_scheme`` is saved where the cascade is overdamped and its scheme is not Heun; its
-default is RKC since 2026-12-21, so a saved overdamped protocol without it ran Heun
+default is RKC since dnet_jax 0.2.0, so a saved overdamped protocol without it ran Heun
 (`saved_protocol`), and a protocol with another cascade rule saves no scheme (it has none to
-use: `StretchProtocol.flat`)."""
+use: `StretchProtocol.saved`)."""
 
 
 def saved_protocol(flat: dict) -> dict:
     """A flat protocol as a file saved it, with the scheme it ran made explicit: an overdamped
-    cascade saved without ``overdamped_scheme`` ran Heun, the default until 2026-12-21 (files,
-    sweep manifests and their point ids from before keep what they ran). What every reader of a
-    saved protocol passes it through before ``StretchProtocol(**flat)``.
+    cascade saved without ``overdamped_scheme`` ran Heun, the default before dnet_jax 0.2.0
+    (files, sweep manifests and their point ids from before keep what they ran);
+    `StretchProtocol.from_saved` builds the protocol of it.
 
     Examples:
         >>> saved_protocol({"cascade": "overdamped"})["overdamped_scheme"]
@@ -191,12 +191,39 @@ class StretchProtocol(eqx.Module):
         """
         out = {k: getattr(self.stepping, v) for k, v in _STEPPING.items()}
         out.update({k: getattr(self.cascade, v) for k, v in _CASCADE.items()})
-        if self.cascade.rule != "overdamped":  # no scheme to use: saved as files before had it
-            out["overdamped_scheme"] = dict(QUIET_DEFAULTS)["overdamped_scheme"]
         out.update({k: getattr(self.stop, v) for k, v in _STOP.items()})
         out.update({**NEWTON_FLAT_DEFAULTS, **self.minimiser.flat()})
         out["loading"] = self.loading.saved()
         return out
+
+    def saved(self) -> dict:
+        """What a file saves (`io.spec_dict`, which then leaves out the ``QUIET_DEFAULTS``):
+        the flat form, without ``overdamped_scheme`` where the cascade rule is not the
+        overdamped one (it has no scheme to use, and files from before the RKC default saved
+        none, so their point ids stay). `from_saved` reads it back.
+
+        Examples:
+            >>> "overdamped_scheme" in StretchProtocol().saved()
+            False
+            >>> StretchProtocol.from_saved(StretchProtocol().saved()) == StretchProtocol()
+            True
+        """
+        out = self.flat()
+        if self.cascade.rule != "overdamped":
+            del out["overdamped_scheme"]
+        return out
+
+    @classmethod
+    def from_saved(cls, flat: dict) -> "StretchProtocol":
+        """The protocol a file, sweep manifest or run record saved (`saved`), as it ran: an
+        overdamped cascade saved without a scheme ran Heun (`saved_protocol`). What every
+        reader of a saved protocol calls.
+
+        Examples:
+            >>> StretchProtocol.from_saved({"cascade": "overdamped"}).cascade.scheme
+            'heun'
+        """
+        return cls(**saved_protocol(flat))
 
     @property
     def fire(self) -> FireSettings:
@@ -227,7 +254,13 @@ class StretchProtocol(eqx.Module):
         Examples:
             >>> StretchProtocol().replace(d_eps=2e-3).stepping.d_eps
             0.002
+            >>> StretchProtocol().replace(cascade="overdamped").cascade.rule
+            'overdamped'
         """
+        if "cascade" in changes and isinstance(changes["cascade"], str):
+            # the flat field "cascade" (the rule) shares its name with the part: go by flat
+            return StretchProtocol(loading=self.loading, **{
+                k: v for k, v in {**self.flat(), **changes}.items() if k != "loading"})
         return StretchProtocol(loading=self.loading, stepping=self.stepping,
                                cascade=self.cascade, minimiser=self.minimiser, stop=self.stop,
                                **changes)

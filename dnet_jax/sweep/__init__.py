@@ -8,3 +8,8 @@ from .grid import (  # noqa: F401
 from .runner import run_sweep  # noqa: F401
 
 SweepError.__module__ = __name__  # raised as dnet_jax.sweep.SweepError
+
+from .._lazy import attach as _attach  # noqa: E402
+
+# every module of the package by name, loaded on first use (dnet_jax._lazy)
+__getattr__, __dir__, _ = _attach(__name__, {}, __path__)

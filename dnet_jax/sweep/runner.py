@@ -54,7 +54,7 @@ def run_sweep(out_dir: str, manifest: dict, workers: int | None = None, progress
     protocol = saved_protocol(manifest["protocol"])  # what the manifest's points ran
     if not (isinstance(batch, int) and batch >= 0):
         raise SweepError(f"batch must be an integer >= 0, got {batch!r}")
-    if batch and not StretchProtocol(**protocol).minimiser.batchable:
+    if batch and not StretchProtocol.from_saved(protocol).minimiser.batchable:
         raise SweepError("a vmapped batch runs the FIRE minimiser only (CHOLMOD has no "
                          "batched solve); use worker processes for Newton")
     todo = list(manifest["points"].items())

@@ -74,7 +74,8 @@ def run_point(out_dir: str, pid: str, spec: dict, protocol: dict) -> dict:
         if status == "partial":
             runfile.resume_file(path)
         elif status == "todo":
-            runfile.stretch_to_file(_network(out_dir, spec), StretchProtocol(**protocol), path,
+            runfile.stretch_to_file(_network(out_dir, spec),
+                                    StretchProtocol.from_saved(protocol), path,
                                     spec=NetworkSpec(**spec))
         return _row(out_dir, pid)
     except Exception as e:  # recorded in the table; the sweep goes on
@@ -200,7 +201,7 @@ def run_batch(out_dir: str, points: list[tuple[str, dict]], protocol: dict) -> l
         from ..scenes import StretchProtocol
         from ..scenes.stretch import stretch_batch
 
-        proto = StretchProtocol(**protocol)
+        proto = StretchProtocol.from_saved(protocol)
         nets = [_network(out_dir, spec) for _, spec in points]
         with contextlib.ExitStack() as stack_:
             writers = [stack_.enter_context(RunWriter(_run_path(out_dir, pid), net, proto,

@@ -37,23 +37,22 @@ and the write) is reported the same way, but HDF5 may then crash when the proces
 Modules: `layout` (the schema, the fields and the errors, a fresh file), `status` (`run_status`,
 the writer's lock; without JAX, loaded alone by a sweep's table and ``dnet info``), `writer`
 (`RunWriter`: events, breaks, snapshots and checkpoints), `reader` (`read_run`, validated on
-load) and `resume` (`stretch_to_file`, `resume_file`). The names below load on first use
+load) and `resuming` (`stretch_to_file`, `resume_file`, `resume`). The names below load on first use
 (`dnet_jax._lazy`).
 """
 
-from ..._lazy import attach
+from ..._lazy import attach as _attach
 from .layout import (BREAK_CHUNK, BREAK_FIELDS, EVENT_CHUNK, FIELDS, ROOM, ROOM_METADATA,
                      SCHEMA, RunFileError, RunWriteError)
 
 # errors are named by the public module in tracebacks and pickles (sweep workers)
 RunFileError.__module__ = RunWriteError.__module__ = __name__
 
-__getattr__, __dir__, __all__ = attach(__name__, {
+__getattr__, __dir__, __all__ = _attach(__name__, {
     **{name: ".status:" + name for name in ("run_status", "write_lock", "writer_active",
                                             "live_status")},
     **{name: ".reader:" + name for name in ("events_of", "read_run")},
-    **{name: ".resume:" + name for name in ("resume", "resume_file", "stretch_to_file")},
-    "RunWriter": ".writer:RunWriter", **dict.fromkeys(["layout", "status", "reader", "resume",
-                                                       "writer"])})
+    **{name: ".resuming:" + name for name in ("resume", "resume_file", "stretch_to_file")},
+    "RunWriter": ".writer:RunWriter"}, __path__)
 __all__ = [*__all__, "SCHEMA", "FIELDS", "BREAK_FIELDS", "EVENT_CHUNK", "BREAK_CHUNK", "ROOM",
            "ROOM_METADATA", "RunFileError", "RunWriteError"]

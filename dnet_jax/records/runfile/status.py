@@ -28,7 +28,7 @@ def run_status(path) -> str:
     """
     try:
         f = h5py.File(path, "r", swmr=True)
-    except (OSError, FileNotFoundError):
+    except OSError:
         return "todo"
     with f:
         try:

@@ -75,7 +75,7 @@ def resume(path, protocol_cls):
         raise RunFileError(f"{path}: no checkpoint to resume from")
     cp = run["checkpoint"]
     k = cp["n_events"]
-    protocol = protocol_cls(**run["protocol"])
+    protocol = protocol_cls.from_saved(run["protocol"])
     net = run["network"]
     dtype = run["dtype"]
     try:  # the rebuilt file replaces the old one atomically
@@ -181,8 +181,8 @@ def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=No
     cls = protocol_cls or StretchProtocol
     run = read_run(path)
     if run["checkpoint"] is None:
-        return stretch_to_file(run["network"], cls(**run["protocol"]), path,
+        return stretch_to_file(run["network"], cls.from_saved(run["protocol"]), path,
                                spec=run["spec"] or None, checkpoint_every=checkpoint_every,
                                callback=callback, snapshot_strains=run["snapshot_strains"])
-    return stretch_to_file(run["network"], cls(**run["protocol"]), path,
+    return stretch_to_file(run["network"], cls.from_saved(run["protocol"]), path,
                            checkpoint_every=checkpoint_every, callback=callback, _resume=True)
