@@ -173,7 +173,7 @@ def fig2(single_s, single_m, double, axes=None, title: str | None = None,
         eps, sig = sigma(double)
         mid, g = tangent_modulus(eps, sig, double.events["broke"])
         sel = mid <= inset_strain
-        inset = axes[1].inset_axes([0.62, 0.12, 0.35, 0.35])
+        inset = axes[1].inset_axes([0.6, 0.07, 0.37, 0.27])
         for col, style in ((0, dict(color="k", lw=1.0)),
                            (1, dict(color=COLORS[SACRIFICIAL], ls="--", lw=1.0)),
                            (2, dict(color=COLORS[MATRIX], ls=":", lw=1.2))):
