@@ -355,6 +355,19 @@ def test_stretch_refuses_to_overwrite_a_run_file_unless_asked(tmp_path, capsys):
     assert len(err) == 1 and "exists; give --overwrite" in err[0]
     assert run.read_bytes() == before
     assert main(args + ["--overwrite"]) == 0
+    # every command that writes a file: generate, convert, plot, propagator
+    existing = tmp_path / "existing"
+    for cmd, out in ((["generate", "--n-matrix", "400"], "x.h5"), (["convert", str(net)], "x.bin"),
+                     (["plot", str(net)], "x.png"), (["propagator", str(net)], "x.h5")):
+        target = existing.with_name(out)
+        target.write_bytes(b"keep")
+        argv = cmd + ([str(target)] if cmd[0] == "convert" else ["-o", str(target)])
+        capsys.readouterr()
+        assert main(argv) == 2, cmd
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "exists; give --overwrite" in err[0], (cmd, err)
+        assert target.read_bytes() == b"keep"
+    assert main(["convert", str(net), str(existing.with_name("x.bin")), "--overwrite"]) == 0
 
 
 def test_help_and_info_import_no_jax(net_file, tmp_path):

@@ -13,6 +13,7 @@ and, here, the argument parser and ``main``.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from ..topology import NETWORK_TYPES
@@ -124,7 +125,8 @@ def build_parser() -> argparse.ArgumentParser:
     _generation_options(g, default_n=48**2)
     g.add_argument("-o", "--output", default="net.h5",
                    help="the network file to write, .h5 (default net.h5; dnet convert makes "
-                        ".bin and .data)")
+                        ".bin and .data); an existing one is refused unless --overwrite")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing file at -o")
     g.add_argument("--json", action="store_true", help=JSON_HELP)
     g.set_defaults(func=cmd_generate)
 
@@ -145,7 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("convert", help="convert between .h5, .bin (BinV2) and .data (LAMMPS)")
     c.add_argument("input")
-    c.add_argument("output")
+    c.add_argument("output", help="the file to write (.h5, .bin or .data); an existing one is "
+                   "refused unless --overwrite")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing file at output")
     c.add_argument("--json", action="store_true", help=JSON_HELP)
     c.set_defaults(func=cmd_convert)
 
@@ -201,7 +205,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     pr = sub.add_parser("propagator", help="stress propagator of one broken sacrificial bond")
     pr.add_argument("network_file")
-    pr.add_argument("-o", "--output", default="prop.h5")
+    pr.add_argument("-o", "--output", default="prop.h5",
+                    help="the result file (default prop.h5); an existing one is refused unless "
+                         "--overwrite")
+    pr.add_argument("--overwrite", action="store_true", help="replace an existing file at -o")
     pr.add_argument("--n-origins", type=_int("--n-origins"), default=200)
     pr.add_argument("--eps0", type=_float("--eps0"), default=1e-3,
                     help="pre-strain (for the origin choice and --nonlinear)")
@@ -217,7 +224,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     pl = sub.add_parser("plot", help="draw a network, or a run's curves and snapshots")
     pl.add_argument("network_file")
-    pl.add_argument("-o", "--output", default="net.png")
+    pl.add_argument("-o", "--output", default="net.png",
+                    help="the figure (.png, .pdf or .svg; default net.png); an existing one is "
+                         "refused unless --overwrite")
+    pl.add_argument("--overwrite", action="store_true", help="replace an existing figure at -o")
     pl.add_argument("--json", action="store_true", help=JSON_HELP)
     pl.set_defaults(func=cmd_plot)
     return p
@@ -236,6 +246,11 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
         if getattr(args, "output", None) and args.func is not cmd_sweep:
             _check_output(args.output)  # (a sweep's output is a directory it creates)
+            if (os.path.exists(args.output) and not args.overwrite
+                    and not getattr(args, "resume", None)):
+                again = (f", or --resume {args.output} to continue it"
+                         if args.func is cmd_stretch else "")
+                raise UsageError(f"{args.output} exists; give --overwrite to replace it{again}")
         return args.func(args)
     except UsageError as e:
         print(f"dnet: error: {e}", file=sys.stderr)

@@ -76,9 +76,6 @@ def cmd_stretch(args) -> int:
                          "--preset, --dtype or --snapshot-strain options with it")
     if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
         raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
-    if not args.resume and not args.overwrite and os.path.exists(args.output):
-        raise UsageError(f"{args.output} exists; give --overwrite to replace it, or --resume "
-                         f"{args.output} to continue it")
     spec = None if (args.network_file or args.resume) else _spec_from_args(args)
     _setup_jax()
     from tqdm import tqdm
