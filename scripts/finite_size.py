@@ -181,7 +181,7 @@ def main():
     with open(args.out + ".json", "w") as fh:
         json.dump({"rows": rows, "fits": {f"{k[0]}:{k[1]}": v for k, v in fits.items()}}, fh,
                   indent=1, default=float)
-    panels = ("eps_star", "sigma_star", "f", "eps_ratio", "rigidity_lost_eps",
+    panels = ("eps_star", "sigma_star", "f", "eps_ratio_own", "rigidity_lost_eps",
               "max_cascade_before_peak")
     fig, axes = plt.subplots(2, 3, figsize=(15, 9))
     for ax, c in zip(axes.ravel(), panels):

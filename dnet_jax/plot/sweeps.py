@@ -15,6 +15,7 @@ LABELS = {"eps_star": r"$\epsilon^*$", "sigma_star": r"$\Sigma^*$ ($\mu_s$)", "f
           "z_m": "$z_m$", "n_matrix": "$N_M$", "G_S/G_D": "$G_S / G_D$",
           "inv_L": r"$1 / L = N_M^{-1/2}$", "rigidity_lost_eps": r"$\epsilon$ (S rigidity lost)",
           "eps_ratio": r"$\epsilon^*_D / \epsilon^*_M$",
+          "eps_ratio_own": r"$\epsilon^*_D / \epsilon^*_M$ (its own matrix)",
           "max_cascade_before_peak": "largest cascade before the peak (bonds)"}
 
 
