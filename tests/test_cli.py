@@ -335,6 +335,11 @@ def test_every_option_says_what_it_is_and_a_missing_sweep_file_is_one_line(tmp_p
     assert main(["sweep", str(tmp_path / "missing.toml"), "-o", str(tmp_path / "s")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing.toml: no such sweep file" in err[0]
+    binary = tmp_path / "image.png"           # (the fuzz found a binary file given as one)
+    binary.write_bytes(b"\x89PNG\r\n\x1a\n")
+    assert main(["sweep", str(binary), "-o", str(tmp_path / "s")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a TOML sweep file" in err[0]
 
 
 def test_stretch_refuses_to_overwrite_a_run_file_unless_asked(tmp_path, capsys):

@@ -157,6 +157,8 @@ def _sweep_definition(args):
             raise UsageError(f"{args.sweep_file}: no such sweep file")
         except (OSError, tomllib.TOMLDecodeError) as e:
             raise UsageError(f"{args.sweep_file}: {e}")
+        except UnicodeDecodeError:
+            raise UsageError(f"{args.sweep_file}: not a TOML sweep file (not UTF-8 text)")
         unknown = sorted(set(doc) - {"grid", "network", "seeds", "protocol"})
         if unknown:
             raise UsageError(f"{args.sweep_file}: unknown section(s) {unknown}; allowed: grid, "
