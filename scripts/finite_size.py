@@ -72,9 +72,13 @@ def paired_ratio(rows: list[dict], reference: str, column: str) -> list[dict]:
     out = []
     for r in rows:
         m, e = ref.get((r["n_matrix"], r["seed"])), r.get("eps_star")
-        ok = r["network"] == "double" and m and e is not None
-        out.append({**r, column: e / m if ok else r.get(column) if r["network"] == "double"
-                    else None})
+        if r["network"] != "double":
+            value = None
+        elif m and e is not None:
+            value = e / m
+        else:  # no reference run here: an earlier row's value stays
+            value = r.get(column)
+        out.append({**r, column: value})
     return out
 
 
