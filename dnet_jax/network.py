@@ -19,6 +19,8 @@ any non-affine motion (a node may travel past the cell's edge).
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -26,7 +28,8 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .topology import (KIND_NAMES, MATRIX, SACRIFICIAL, coordination,  # noqa: F401 (re-exported)
-                       intact_counts, validate)
+                       intact_counts, is_spatially_ordered, renumber_arrays, spatial_order,
+                       validate)
 
 
 class Network(eqx.Module):
@@ -295,3 +298,30 @@ def unwrap(net: Network, positions) -> Array:
     """
     d = positions - net.positions
     return net.positions + (d - jnp.round(d))
+
+
+def spatially_ordered(net: Network) -> Network:
+    """``net`` with its nodes numbered along a Morton curve and its bonds sorted to match
+    (`topology.spatial_order`): the same network (every bond keeps its ends, image, length and
+    parameters), numbered so that a pass over the bonds walks memory nearly in order: the
+    compiled FIRE step (``FireSettings(step="compiled")``) at ``N_M = 320**2`` runs about a
+    quarter faster on it (docs/engine.md). Host-side (numpy); a network already in order is
+    returned as it is.
+
+    Examples:
+        >>> import numpy as np
+        >>> net = make_network([[0.6, 0.1], [0.1, 0.1]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> out = spatially_ordered(net)
+        >>> np.asarray(out.positions).tolist(), np.asarray(out.bonds).tolist()
+        ([[0.1, 0.1], [0.6, 0.1]], [[1, 0]])
+        >>> spatially_ordered(out) is out
+        True
+    """
+    node_order, bond_order = spatial_order(net)
+    if (np.array_equal(node_order, np.arange(len(node_order)))
+            and np.array_equal(bond_order, np.arange(len(bond_order)))):
+        return net
+    arrays = {f.name: np.asarray(getattr(net, f.name)) for f in dataclasses.fields(net)}
+    out = renumber_arrays(arrays, node_order, bond_order)
+    return Network(**{k: jnp.asarray(v, dtype=getattr(net, k).dtype) for k, v in out.items()})

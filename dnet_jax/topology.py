@@ -159,3 +159,109 @@ def intact_counts(net) -> tuple[int, int]:
     """
     active, kind = _active(net), np.asarray(net.kind)
     return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
+
+
+NODE_ORDERS = ("morton", "file")
+"""How a network's nodes are numbered: along a Morton (Z-order) curve of the reference
+positions, bonds sorted to match (what generation writes and what reading renumbers older
+files to), or as some file had them."""
+
+
+def _morton_keys(positions, bits: int = 16) -> np.ndarray:
+    """Z-order keys of fractional positions: the bits of ``x`` and ``y`` (each cut to ``bits``
+    bits of the unit cell) interleaved, so that nearby keys are nearby points."""
+    q = np.floor(np.mod(np.asarray(positions, np.float64), 1.0) * (1 << bits)).astype(np.uint64)
+    q = np.minimum(q, (1 << bits) - 1)
+
+    def spread(x):  # 0b abcd -> 0b 0a0b0c0d
+        for shift, mask in ((8, 0x00FF00FF), (4, 0x0F0F0F0F), (2, 0x33333333),
+                            (1, 0x55555555)):
+            x = (x | (x << np.uint64(shift))) & np.uint64(mask)
+        return x
+
+    return spread(q[:, 0]) | (spread(q[:, 1]) << np.uint64(1))
+
+
+def spatial_order(net) -> tuple[np.ndarray, np.ndarray]:
+    """``(node_order, bond_order)``: the permutations that number the nodes along a Morton
+    curve of their reference positions and sort the bonds by their lower and then higher end
+    in that numbering, so that a pass over the bonds walks the node arrays nearly in order
+    (docs/engine.md, "The compiled FIRE step"). ``new[k] = old[order[k]]``.
+
+    Blocks are kept: the sacrificial nodes (``in_sacrificial``) come first and the sacrificial
+    bonds first, each block in curve order, and padding last. A double network's sacrificial
+    part is then its seed's single sacrificial network node for node and bond for bond, as it
+    was before renumbering.
+
+    Examples:
+        >>> import numpy as np
+        >>> from types import SimpleNamespace
+        >>> net = SimpleNamespace(positions=np.array([[0.9, 0.9], [0.1, 0.1], [0.6, 0.1]]),
+        ...                       bonds=np.array([[0, 2], [1, 2]]), node_valid=np.ones(3, bool),
+        ...                       bond_valid=np.ones(2, bool), kind=np.zeros(2, int),
+        ...                       in_sacrificial=np.ones(3, bool))
+        >>> [a.tolist() for a in spatial_order(net)]    # nodes 1, 2, 0; bond (1, 2) first
+        [[1, 2, 0], [1, 0]]
+    """
+    node_valid, bond_valid = np.asarray(net.node_valid), np.asarray(net.bond_valid)
+    keys = _morton_keys(net.positions)
+    node_order = np.lexsort((np.arange(len(keys)), keys, ~np.asarray(net.in_sacrificial),
+                             ~node_valid))
+    rank = np.empty_like(node_order)
+    rank[node_order] = np.arange(len(node_order))
+    ends = rank[np.asarray(net.bonds)]
+    lo, hi = ends.min(axis=1), ends.max(axis=1)
+    bond_order = np.lexsort((np.arange(len(lo)), hi, lo, np.asarray(net.kind), ~bond_valid))
+    return node_order, bond_order
+
+
+def is_spatially_ordered(net) -> bool:
+    """Whether ``net`` is numbered as `spatial_order` numbers it.
+
+    Examples:
+        >>> import numpy as np
+        >>> from types import SimpleNamespace
+        >>> net = SimpleNamespace(positions=np.array([[0.1, 0.1], [0.6, 0.1]]),
+        ...                       bonds=np.array([[0, 1]]), node_valid=np.ones(2, bool),
+        ...                       bond_valid=np.ones(1, bool), kind=np.zeros(1, int),
+        ...                       in_sacrificial=np.ones(2, bool))
+        >>> is_spatially_ordered(net)
+        True
+    """
+    node_order, bond_order = spatial_order(net)
+    return bool(np.array_equal(node_order, np.arange(len(node_order)))
+                and np.array_equal(bond_order, np.arange(len(bond_order))))
+
+
+NODE_FIELDS = ("positions", "node_valid", "in_sacrificial", "in_matrix")
+BOND_FIELDS = ("l0", "mu", "lam", "kind", "intact", "bond_valid")
+
+
+def renumber_arrays(arrays: dict, node_order, bond_order) -> dict:
+    """A network's arrays (a dict of the `network.Network` fields, numpy) renumbered:
+    node fields taken in ``node_order``, bond fields in ``bond_order``, and the bonds' node
+    indices mapped to the new numbering (each bond keeps its orientation, so its image and
+    every bond quantity are unchanged).
+
+    Examples:
+        >>> import numpy as np
+        >>> arrays = dict(positions=np.array([[0.6, 0.1], [0.1, 0.1]]), box=np.eye(2),
+        ...               bonds=np.array([[0, 1]]), l0=np.array([0.5]), mu=np.ones(1),
+        ...               lam=np.ones(1), kind=np.zeros(1, int), intact=np.ones(1, bool),
+        ...               bond_valid=np.ones(1, bool), node_valid=np.ones(2, bool),
+        ...               in_sacrificial=np.array([True, False]), in_matrix=np.ones(2, bool))
+        >>> out = renumber_arrays(arrays, np.array([1, 0]), np.array([0]))
+        >>> out["positions"].tolist(), out["bonds"].tolist(), out["in_sacrificial"].tolist()
+        ([[0.1, 0.1], [0.6, 0.1]], [[1, 0]], [False, True])
+    """
+    node_order, bond_order = np.asarray(node_order), np.asarray(bond_order)
+    rank = np.empty_like(node_order)
+    rank[node_order] = np.arange(len(node_order))
+    out = dict(arrays)
+    for name in NODE_FIELDS:
+        out[name] = np.asarray(arrays[name])[node_order]
+    for name in BOND_FIELDS:
+        out[name] = np.asarray(arrays[name])[bond_order]
+    bonds = np.asarray(arrays["bonds"])
+    out["bonds"] = rank[bonds[bond_order]].astype(bonds.dtype)
+    return out

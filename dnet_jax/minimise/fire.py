@@ -55,6 +55,12 @@ from .result import Minimiser, RelaxResult, force_norms, only_flat, relax_result
 from ..network import Network
 
 
+STEPS = ("xla", "compiled")
+"""Where a FIRE relaxation runs (`FireSettings.step`)."""
+
+_BACKEND_FIELDS = ("step", "threads")
+"""`FireSettings` fields that choose how, not what, it computes: not in the flat form."""
+
 _FLAT_NAMES = {"force_tol": "force_tol", "max_steps": "max_fire_steps",
                "alpha_start": "fire_alpha"}
 """`FireSettings` field -> its name in the flat protocol form (the rest stay at their defaults)."""
@@ -73,6 +79,12 @@ class FireSettings(eqx.Module):
         stable_dt: cap the time step below the velocity-Verlet stability limit of the
             network's stiffest mode (:func:`stability_mass`); without it a stiff matrix
             (``mu_m`` of 1 and more) at large strain makes FIRE oscillate without converging.
+        step: where the FIRE loop runs: ``"xla"`` (jax-md's ``fire_descent`` in a jitted
+            ``lax.while_loop``; every platform, float32 and float64) or ``"compiled"`` (the
+            same steps as one C++ loop, an XLA FFI custom call: CPU and float64 only,
+            `dnet_jax.native`; equal to round-off and several times faster at large sizes).
+            Not a physics setting: it is saved beside the results, not in the protocol.
+        threads: threads of the compiled step's bond sweep (``step="compiled"`` only).
 
     Examples:
         >>> s = FireSettings(force_tol=1e-10)
@@ -95,6 +107,8 @@ class FireSettings(eqx.Module):
     f_alpha: float = eqx.field(static=True, default=0.99)
     force_scale: float = eqx.field(static=True, default=1e6)
     stable_dt: bool = eqx.field(static=True, default=True)
+    step: str = eqx.field(static=True, default="xla")
+    threads: int = eqx.field(static=True, default=1)
 
     def __check_init__(self):
         if not (0 < self.force_tol < 1):
@@ -109,6 +123,10 @@ class FireSettings(eqx.Module):
             raise ValueError("need 0 < alpha_start < 1 and 0 < f_alpha <= 1")
         if not self.force_scale > 0:
             raise ValueError("force_scale must be > 0")
+        if self.step not in STEPS:
+            raise ValueError(f"step must be one of {STEPS}, got {self.step!r}")
+        if not (isinstance(self.threads, int) and 1 <= self.threads <= 64):
+            raise ValueError(f"threads must be an integer in [1, 64], got {self.threads}")
 
     def relax(self, net: Network, box, positions=None) -> "RelaxResult":
         """The minimiser interface: relax ``net`` in ``box`` by FIRE (see :func:`relax`)."""
@@ -142,7 +160,7 @@ class FireSettings(eqx.Module):
             >>> FireSettings(force_tol=1e-8).flat()
             {'minimiser': 'fire', 'force_tol': 1e-08, 'max_fire_steps': 200000, 'fire_alpha': 0.1}
         """
-        only_flat(self, _FLAT_NAMES)
+        only_flat(self, (*_FLAT_NAMES, *_BACKEND_FIELDS))
         return {"minimiser": self.name,
                 **{name: getattr(self, field) for field, name in _FLAT_NAMES.items()}}
 
@@ -291,6 +309,8 @@ def relax(net: Network, box, positions=None,
         (True, 0.036666667)
     """
     s0 = net.positions if positions is None else positions
+    if settings.step == "compiled":
+        return _relax_compiled(net, box, s0, settings)
     # unwrapped: positions move continuously from the reference (`network.bond_images`)
     _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=False)
 
@@ -317,6 +337,40 @@ def relax(net: Network, box, positions=None,
     f_rms, f_max = force_norms(net, unscale(state.force))
     return relax_result(state.position, total_energy(net, state.position, box), f_rms, f_max,
                         steps, f_rms < tol)
+
+
+def _jax_md_constant(x: float) -> float:
+    """A FIRE constant as jax-md holds it (`jax_md.util.static_cast`: the smallest float type
+    that holds it, float16 for all of ours), back as a Python float."""
+    import numpy as np
+
+    return float(np.asarray(x, np.min_scalar_type(x)))
+
+
+def _relax_compiled(net: Network, box, s0, settings: FireSettings) -> RelaxResult:
+    """`relax` in the compiled loop (`dnet_jax.native.fire_relax`): the same FIRE steps."""
+    from .. import native
+    from ..energy import spring_constants
+    from ..network import bond_images
+
+    if s0.dtype != jnp.float64:
+        raise ValueError(f"FireSettings(step='compiled') runs in float64 only, got positions of "
+                         f"{s0.dtype}; use step='xla' for float32")
+    root_c = settings.force_scale**0.5
+    mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
+            else jnp.ones((), s0.dtype))
+    s, f, steps = native.fire_relax(
+        s0, box, net.bonds, bond_images(net), spring_constants(net), net.l0, net.node_valid,
+        mass, force_scale=settings.force_scale,
+        dt_start=_jax_md_constant(settings.dt_start / root_c),
+        dt_max=_jax_md_constant(settings.dt_max / root_c), n_min=settings.n_min,
+        f_inc=_jax_md_constant(settings.f_inc), f_dec=_jax_md_constant(settings.f_dec),
+        alpha_start=_jax_md_constant(settings.alpha_start),
+        f_alpha=_jax_md_constant(settings.f_alpha), tol=settings.force_tol,
+        max_steps=settings.max_steps, threads=settings.threads)
+    f_rms, f_max = force_norms(net, f)
+    tol = jnp.asarray(settings.force_tol, s0.dtype)
+    return relax_result(s, total_energy(net, s, box), f_rms, f_max, steps, f_rms < tol)
 
 
 relax_jit = jax.jit(relax)

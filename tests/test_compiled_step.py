@@ -1,0 +1,135 @@
+"""The compiled FIRE step (`dnet_jax.native`, ``FireSettings(step="compiled")``) against jax-md's
+FIRE (the reference), and the spatial numbering (`network.spatially_ordered`).
+
+The compiled loop runs jax-md's FIRE step for step on the same analytic forces; only the order
+of the sums differs, so each step's positions differ by round-off (1e-16 relative) and FIRE,
+which is not chaotic away from states with two equilibria, ends within a few ulps times the
+steps: the positions agree to 1e-12 and the step counts exactly on these smooth cases.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from dnet_jax import energy, native
+from dnet_jax.minimise import fire
+from dnet_jax.network import bond_images, pad, spatially_ordered, stack
+
+TOL = fire.FireSettings(force_tol=1e-10)
+COMPILED = fire.FireSettings(force_tol=1e-10, step="compiled")
+
+
+@pytest.fixture(scope="module")
+def loaded(double_net):
+    """The stored double network at eps = 0.3 with 5 bonds broken: a relaxation of ~400 steps."""
+    net = double_net.with_intact(double_net.intact.at[::23].set(False))
+    return net, energy.strained_box(net.box, 0.3)
+
+
+def test_compiled_library_builds_here():
+    """CI and the machines the project runs on have a C++ compiler: the kernels must build (a
+    machine without one gets `NativeUnavailable` with the reason, tested below)."""
+    assert native.available(), native._state.get("error")
+
+
+def test_compiled_relaxation_is_jax_md_fire_to_round_off(loaded):
+    net, box = loaded
+    ref = fire.relax_jit(net, box, net.positions, TOL)
+    out = fire.relax_jit(net, box, net.positions, COMPILED)
+    assert bool(ref.converged) and bool(out.converged) and int(ref.steps) > 100
+    assert int(out.steps) == int(ref.steps)
+    np.testing.assert_allclose(out.positions, ref.positions, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out.energy, ref.energy, rtol=1e-12)
+    assert float(out.rms_force) < 1e-10
+    # two threads split the bond sweep; their sums add in a fixed order: the same minimum
+    two = fire.relax_jit(net, box, net.positions,
+                         fire.FireSettings(force_tol=1e-10, step="compiled", threads=2))
+    np.testing.assert_allclose(two.positions, ref.positions, rtol=0, atol=1e-12)
+
+
+def test_compiled_step_reports_what_it_did_not_reach(loaded):
+    net, box = loaded
+    capped = fire.FireSettings(force_tol=1e-10, max_steps=20, step="compiled")
+    out = fire.relax_jit(net, box, net.positions, capped)
+    assert not bool(out.converged) and int(out.steps) == 20
+    ref = fire.relax_jit(net, box, net.positions, fire.FireSettings(force_tol=1e-10, max_steps=20))
+    np.testing.assert_allclose(out.positions, ref.positions, rtol=0, atol=1e-13)
+
+
+def test_compiled_step_under_vmap_over_padded_networks(double_net, sacrificial_net):
+    """A padded batch (padding nodes and bonds must neither move nor pull) relaxes as each
+    network does alone."""
+    nets = [double_net, sacrificial_net]
+    batch = stack(nets)
+    box = jax.vmap(lambda b: energy.strained_box(b, 0.05))(batch.box)
+    run = jax.jit(jax.vmap(lambda n, b: fire.relax(n, b, None, COMPILED)))
+    out = run(batch, box)
+    for i, net in enumerate(nets):
+        alone = fire.relax_jit(net, energy.strained_box(net.box, 0.05), None, TOL)
+        n = net.n_nodes
+        np.testing.assert_allclose(out.positions[i, :n], alone.positions, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(out.positions[i, n:], batch.positions[i, n:])
+    assert bool(jnp.all(out.converged))
+
+
+def test_compiled_forces_equal_the_package_forces(loaded):
+    net, box = loaded
+    s = net.positions + 1e-3 * jax.random.normal(jax.random.PRNGKey(0), net.positions.shape)
+    want = energy.spring_forces(net, s, box)[0]
+    got = native.spring_forces(s, box, net.bonds, bond_images(net), energy.spring_constants(net),
+                               net.l0, net.node_valid)
+    # each node sums ~6 pulls of order 0.1: round-off 1e-16, absolute
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+    padded = pad(net, net.n_nodes + 3, net.n_bonds + 5)
+    got = native.spring_forces(jnp.concatenate([s, jnp.zeros((3, 2))]), box, padded.bonds,
+                               bond_images(padded), energy.spring_constants(padded),
+                               padded.l0, padded.node_valid)
+    np.testing.assert_allclose(got[:net.n_nodes], want, rtol=0, atol=1e-15)
+    assert float(jnp.abs(got[net.n_nodes:]).max()) == 0.0
+
+
+def test_bad_settings_are_refused_before_running(double_net):
+    with pytest.raises(ValueError, match="step must be one of"):
+        fire.FireSettings(step="fast")
+    with pytest.raises(ValueError, match="threads must be an integer in"):
+        fire.FireSettings(step="compiled", threads=0)
+    net32 = double_net.astype(jnp.float32)
+    with pytest.raises(ValueError, match="float64 only"):
+        fire.relax(net32, net32.box, None, COMPILED)
+    # the backend is not a physics setting: the flat (saved) form is the same
+    assert COMPILED.flat() == TOL.flat()
+
+
+def test_no_compiler_is_reported_with_its_reason(monkeypatch, tmp_path):
+    monkeypatch.setattr(native, "_state", {})
+    monkeypatch.setattr(native, "_compiler", lambda: None)
+    monkeypatch.setenv("DNET_JAX_CACHE", str(tmp_path))
+    with pytest.raises(native.NativeUnavailable, match="no C.. compiler found"):
+        native.library()
+    assert not native.available()
+
+
+def test_spatial_numbering_is_the_same_network(double_net, sacrificial_net):
+    """Renumbering permutes nodes and bonds and changes nothing physical: the energy, the stress
+    and the relaxed state are those of the original (to round-off of the reordered sums), and a
+    double network's sacrificial part stays its seed's single network, node for node and bond
+    for bond."""
+    net = double_net
+    out = spatially_ordered(net)
+    assert spatially_ordered(out) is out
+    bonds = np.asarray(out.bonds)
+    assert np.abs(bonds[:, 0] - bonds[:, 1]).mean() < 0.5 * np.abs(
+        np.asarray(net.bonds)[:, 0] - np.asarray(net.bonds)[:, 1]).mean()
+    box = energy.strained_box(net.box, 0.2)
+    np.testing.assert_allclose(energy.total_energy(out, out.positions, box),
+                               energy.total_energy(net, net.positions, box), rtol=1e-13)
+    np.testing.assert_allclose(energy.stress(out, out.positions, box)["total"],
+                               energy.stress(net, net.positions, box)["total"], rtol=1e-12)
+    a, b = fire.relax_jit(net, box, None, TOL), fire.relax_jit(out, box, None, TOL)
+    np.testing.assert_allclose(b.energy, a.energy, rtol=1e-10)
+    single = spatially_ordered(sacrificial_net)
+    n_s = single.n_nodes
+    np.testing.assert_array_equal(out.positions[:n_s], single.positions)
+    sac = np.asarray(out.kind) == 0
+    np.testing.assert_array_equal(bonds[sac], np.asarray(single.bonds))
