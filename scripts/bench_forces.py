@@ -15,8 +15,18 @@ Reports the time of one evaluation (best of ``--repeat`` runs of ``--calls`` cal
 to the library's measured in the same run, and the largest difference from the library's
 forces. Measured on the 2-core EPYC: ``docs/stretch_speed.md``.
 
+``--fire-steps`` measures instead what a FIRE step costs, in ns per bond, against one compiled
+force pass over the same arrays (`dnet_jax.native.spring_forces`, the floor): the package's
+force pass (`energy.spring_forces`, XLA), jax-md's FIRE step (``FireSettings(step="xla")``)
+and the compiled FIRE step (``step="compiled"``), on the network as generated ("file" order)
+and renumbered along a Morton curve (`network.spatially_ordered`), with ``--threads`` threads
+in the compiled kernels. Steps are timed over a capped relaxation (``--fire-calls`` steps) from
+the affine state at eps = 0.3; docs/engine.md, "The compiled FIRE step".
+
     python scripts/bench_forces.py [--sizes 48 128] [--net-file A.h5 B.h5 ...] [--calls 100]
                                    [-o docs/bench_forces.json]
+    taskset -c 0 python scripts/bench_forces.py --fire-steps --net-file A.h5 ... --threads 1
+    python scripts/bench_forces.py --fire-steps --net-file A.h5 ... --threads 1 2
 """
 
 from __future__ import annotations
@@ -122,6 +132,49 @@ def bench(net, repeat: int, calls: int, eps: float = 0.3) -> list[dict]:
     return list(rows.values())
 
 
+def fire_step_rows(net, threads, repeat: int, steps: int, eps: float = 0.3) -> list[dict]:
+    """ns per bond of the force passes and FIRE steps (module docstring), both numberings."""
+    from dnet_jax import native
+    from dnet_jax.minimise import fire
+    from dnet_jax.network import bond_images, spatially_ordered
+
+    box = energy.strained_box(net.box, jnp.asarray(eps))
+    b = int(net.n_bonds)
+    rows = []
+    for order, nt in (("file", net), ("morton", spatially_ordered(net))):
+        k, im = energy.spring_constants(nt), bond_images(nt)
+        cases = {"force pass, package (XLA)": (jax.jit(
+            lambda s, nt=nt: energy.spring_forces(nt, s, box)[0]), 1)}
+        for th in threads:
+            cases[f"force pass, compiled, {th} thread(s)"] = (jax.jit(
+                lambda s, nt=nt, k=k, im=im, th=th: native.spring_forces(
+                    s, box, nt.bonds, im, k, nt.l0, nt.node_valid, threads=th)), 1)
+        settings = {"FIRE step, jax-md (XLA)": fire.FireSettings(
+            force_tol=1e-14, max_steps=steps)}
+        for th in threads:
+            settings[f"FIRE step, compiled, {th} thread(s)"] = fire.FireSettings(
+                force_tol=1e-14, max_steps=steps, step="compiled", threads=th)
+        for name, st in settings.items():
+            cases[name] = (jax.jit(lambda s, nt=nt, st=st: fire.relax(nt, box, s, st).positions),
+                           steps)
+        times = {}
+        for _ in range(repeat):  # rounds interleaved, so that a busy neighbour hits all alike
+            for name, (fn, per) in cases.items():
+                jax.block_until_ready(fn(nt.positions))
+                t = time.perf_counter()
+                jax.block_until_ready(fn(nt.positions))
+                times[name] = min(times.get(name, np.inf), (time.perf_counter() - t) / per)
+        floor = times[f"force pass, compiled, {threads[0]} thread(s)"]
+        for name, t in times.items():
+            rows.append({"order": order, "case": name, "ms": 1e3 * t, "ns_per_bond": 1e9 * t / b,
+                         "x_compiled_pass": t / floor})
+    floor = next(r["ms"] for r in rows if r["order"] == "morton"
+                 and r["case"] == f"force pass, compiled, {threads[0]} thread(s)")
+    for r in rows:  # against one compiled pass over the spatially ordered arrays
+        r["x_ordered_compiled_pass"] = r["ms"] / floor
+    return rows
+
+
 def _network(size, path=None):
     if path:
         import h5py
@@ -143,6 +196,10 @@ def main(argv=None):
                     help="run or network files (instead of --sizes)")
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--calls", type=int, default=100)
+    ap.add_argument("--fire-steps", action="store_true",
+                    help="time FIRE steps against a compiled force pass instead")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1])
+    ap.add_argument("--fire-calls", type=int, default=200, help="FIRE steps per timed call")
     ap.add_argument("-o", "--out", default="out/bench_forces.json")
     args = ap.parse_args(argv)
     results = []
@@ -150,6 +207,14 @@ def main(argv=None):
     for size, path in jobs:
         net = _network(size, path)
         label = f"{int(round(np.sqrt(net.n_nodes)))}^2 nodes" if size is None else f"{size}^2"
+        if args.fire_steps:
+            for row in fire_step_rows(net, args.threads, args.repeat, args.fire_calls):
+                row.update(size=label, bonds=int(net.n_bonds))
+                results.append(row)
+                print(f"{label:>14s} {row['order']:6s} {row['case']:34s} {row['ms']:8.3f} ms "
+                      f"{row['ns_per_bond']:6.2f} ns/bond  x{row['x_ordered_compiled_pass']:.2f}",
+                      flush=True)
+            continue
         for row in bench(net, args.repeat, args.calls):
             row.update(size=label, bonds=int(net.n_bonds))
             results.append(row)
