@@ -7,6 +7,8 @@ which is not chaotic away from states with two equilibria, ends within a few ulp
 steps: the positions agree to 1e-12 and the step counts exactly on these smooth cases.
 """
 
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -133,3 +135,35 @@ def test_spatial_numbering_is_the_same_network(double_net, sacrificial_net):
     np.testing.assert_array_equal(out.positions[:n_s], single.positions)
     sac = np.asarray(out.kind) == 0
     np.testing.assert_array_equal(bonds[sac], np.asarray(single.bonds))
+
+
+def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
+    """``dnet stretch --fire-step compiled`` records its backend in the run file; the run's
+    results equal the XLA run's (the ring's failure point to 1e-12), and resuming keeps the
+    backend. Bad combinations are refused before anything runs (exit 2)."""
+    import h5py
+
+    from dnet_jax import io, toy
+    from dnet_jax.cli import call
+    from dnet_jax.records import runfile
+
+    net = str(tmp_path / "ring.h5")
+    io.save_network(net, toy.ring())
+    common = ["--d-eps", "0.05", "--max-strain", "0.5", "--json", "--no-plots"]
+    rc, xla = call(["stretch", net, "-o", str(tmp_path / "xla.h5"), *common])
+    rc2, comp = call(["stretch", net, "-o", str(tmp_path / "c.h5"), "--fire-step", "compiled",
+                      *common])
+    assert rc == rc2 == 0
+    for k in ("eps_star", "sigma_star", "broken_sacrificial"):
+        np.testing.assert_allclose(comp[k], xla[k], rtol=1e-12)
+    with h5py.File(tmp_path / "c.h5") as f:
+        assert f["run"].attrs["backend"] == '{"fire_step": "compiled", "fire_threads": 1}'
+    assert runfile.read_run(str(tmp_path / "c.h5"))["backend"]["fire_step"] == "compiled"
+    rc, _ = call(["stretch", "--resume", str(tmp_path / "c.h5"), "--json", "--no-plots"])
+    assert rc == 0
+    for bad in (["--fire-step", "compiled", "--dtype", "float32"], ["--threads", "0"],
+                ["--fire-step", "xla", "--threads", "2"],
+                ["--fire-step", "compiled", "--minimiser", "newton"]):
+        out = str(tmp_path / "bad.h5")
+        rc, msg = call(["stretch", net, "-o", out, *common, *bad])
+        assert rc == 2 and not os.path.exists(out), (bad, msg)

@@ -46,6 +46,32 @@ def _protocol_from_args(args):
     return given, protocol
 
 
+def _fire_backend(args, protocol):
+    """``(step, threads)`` from ``--fire-step`` and ``--threads``, checked (the compiled step
+    runs FIRE in float64 on a CPU, and needs its library to build here); None if neither."""
+    if args.fire_step is None and args.threads is None:
+        return None
+    step = args.fire_step or "compiled"
+    threads = 1 if args.threads is None else args.threads
+    if not 1 <= threads <= 64:
+        raise UsageError(f"--threads must lie in [1, 64], got {threads}")
+    if step == "xla" and args.threads not in (None, 1):
+        raise UsageError("--threads is for --fire-step compiled")
+    if step == "compiled":
+        if args.dtype != "float64":
+            raise UsageError("--fire-step compiled runs in float64 only; use --fire-step xla "
+                             "with --dtype float32")
+        if not args.resume and protocol.minimiser.name != "fire":
+            raise UsageError(f"--fire-step compiled is FIRE's; the minimiser is "
+                             f"{protocol.minimiser.name!r}")
+        from .. import native
+        try:
+            native.library()
+        except native.NativeUnavailable as e:
+            raise UsageError(f"--fire-step compiled: {e}")
+    return step, threads
+
+
 def cmd_stretch(args) -> int:
     """``dnet stretch``: stretch a network to failure into a run file (or resume one).
 
@@ -67,6 +93,9 @@ def cmd_stretch(args) -> int:
         ['run_cascades.png', 'run_end.png', 'run_peak.png', 'run_stress_strain.png']
     """
     given, protocol = _protocol_from_args(args)
+    backend = _fire_backend(args, protocol)
+    if backend and not args.resume:
+        protocol = protocol.with_fire_step(*backend)
     strains = sorted(set(args.snapshot_strain or []))
     if any(not 0 < x <= protocol.stop.max_strain for x in strains):
         raise UsageError(f"--snapshot-strain must lie in (0, max_strain = "
@@ -116,7 +145,7 @@ def cmd_stretch(args) -> int:
 
     if args.resume:
         try:
-            runfile.resume_file(args.resume, callback=progress)
+            runfile.resume_file(args.resume, callback=progress, backend=backend)
         except runfile.RunFileError as e:
             bar.close()
             raise UsageError(str(e))

@@ -23,6 +23,8 @@ Settings are saved with every run file.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax.numpy as jnp
 
@@ -224,6 +226,34 @@ class StretchProtocol(eqx.Module):
             'heun'
         """
         return cls(**saved_protocol(flat))
+
+    def with_fire_step(self, step: str = "compiled", threads: int = 1) -> "StretchProtocol":
+        """The same protocol with its FIRE relaxations run by ``step`` (`FireSettings.step`:
+        ``"xla"``, or ``"compiled"``, the C++ loop, several times faster on a CPU at large
+        sizes) on ``threads`` threads. Not a physics setting: ``flat()`` and ``saved()`` do not
+        change; a run file records it beside them (``backend``) and a resumed run keeps it.
+
+        Examples:
+            >>> p = StretchProtocol().with_fire_step("compiled", threads=2)
+            >>> p.minimiser.step, p.backend(), p.saved() == StretchProtocol().saved()
+            ('compiled', {'fire_step': 'compiled', 'fire_threads': 2}, True)
+            >>> StretchProtocol(minimiser="newton").with_fire_step()
+            Traceback (most recent call last):
+            ...
+            ValueError: with_fire_step: the minimiser is 'newton'; the compiled step is FIRE's
+        """
+        if not isinstance(self.minimiser, FireSettings):
+            raise ValueError(f"with_fire_step: the minimiser is {self.minimiser.name!r}; the "
+                             f"compiled step is FIRE's")
+        fire = dataclasses.replace(self.minimiser, step=step, threads=threads)
+        return type(self)(loading=self.loading, stepping=self.stepping, cascade=self.cascade,
+                          minimiser=fire, stop=self.stop)
+
+    def backend(self) -> dict:
+        """How (not what) the protocol's FIRE relaxations compute: ``fire_step`` and
+        ``fire_threads`` (`with_fire_step`)."""
+        fire = self.minimiser.fire
+        return {"fire_step": fire.step, "fire_threads": fire.threads}
 
     @property
     def fire(self) -> FireSettings:

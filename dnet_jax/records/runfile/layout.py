@@ -89,6 +89,8 @@ def _create(path, net, protocol, spec=None, snapshot_strains=()):
     run.attrs["schema"] = SCHEMA
     run.attrs["positions"] = POSITIONS
     run.attrs["protocol"] = json.dumps(spec_dict(protocol))
+    if hasattr(protocol, "backend"):  # how it computed (the compiled FIRE step): not physics
+        run.attrs["backend"] = json.dumps(protocol.backend())
     run.attrs["snapshot_strains"] = json.dumps([float(x) for x in snapshot_strains])
     run.attrs["dtype"] = str(np.dtype(net.positions.dtype))
     for k, v in provenance().items():

@@ -76,6 +76,7 @@ def _read_run(f) -> dict:
            "events": _read_events(f["events"]),
            "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
     out["snapshot_strains"] = json.loads(f["run"].attrs.get("snapshot_strains", "[]"))
+    out["backend"] = json.loads(f["run"].attrs.get("backend", "{}"))
     # files written before bonds kept fixed images stored positions wrapped into the cell:
     # the states read from them are unwrapped here (`network.unwrap`)
     unwrapped = f["run"].attrs.get("positions", "wrapped") == POSITIONS

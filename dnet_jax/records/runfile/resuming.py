@@ -154,12 +154,16 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
     return state
 
 
-def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None):
+def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None,
+                backend=None):
     """Continue a (possibly killed) run in ``path`` to its end; returns the final state.
 
     A run killed before its first checkpoint (its file holds the network, the protocol and
     perhaps a few events) starts again from the beginning with the file's network, protocol,
-    spec and snapshot strains: the same run as the one that was killed.
+    spec and snapshot strains: the same run as the one that was killed. It runs its FIRE steps
+    where the file says it ran them (``backend``: the compiled step or XLA), so that it
+    continues bitwise, unless ``backend = (step, threads)`` says otherwise (a machine without
+    a compiler goes on by ``("xla", 1)``, equal to round-off).
 
     Examples:
         >>> import numpy as np
@@ -180,9 +184,14 @@ def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=No
 
     cls = protocol_cls or StretchProtocol
     run = read_run(path)
+    protocol = cls.from_saved(run["protocol"])
+    step, threads = backend or (run["backend"].get("fire_step", "xla"),
+                                run["backend"].get("fire_threads", 1))
+    if (step, threads) != ("xla", 1):
+        protocol = protocol.with_fire_step(step, threads)
     if run["checkpoint"] is None:
-        return stretch_to_file(run["network"], cls.from_saved(run["protocol"]), path,
+        return stretch_to_file(run["network"], protocol, path,
                                spec=run["spec"] or None, checkpoint_every=checkpoint_every,
                                callback=callback, snapshot_strains=run["snapshot_strains"])
-    return stretch_to_file(run["network"], cls.from_saved(run["protocol"]), path,
+    return stretch_to_file(run["network"], protocol, path,
                            checkpoint_every=checkpoint_every, callback=callback, _resume=True)
