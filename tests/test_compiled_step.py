@@ -167,3 +167,23 @@ def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
         out = str(tmp_path / "bad.h5")
         rc, msg = call(["stretch", net, "-o", out, *common, *bad])
         assert rc == 2 and not os.path.exists(out), (bad, msg)
+
+
+def test_held_nodes_do_not_move_and_the_patch_sweep_is_the_full_one(loaded):
+    """A patch relaxation (nodes outside the patch held: not valid) by the compiled step sweeps
+    only the bonds that touch the patch; its forces on the patch are the full sweep's, so it
+    is the XLA relaxation of the same patch (which sweeps every bond) to round-off, and the
+    held nodes stay exactly where they were."""
+    import equinox as eqx
+
+    from dnet_jax.breaking.patch import patch_nodes
+
+    net, box = loaded
+    free = patch_nodes(net, net.positions, box, 0, 2.0)
+    assert 5 < int(free.sum()) < net.n_nodes // 2
+    held = eqx.tree_at(lambda m: m.node_valid, net, net.node_valid & free)
+    ref = fire.relax_jit(held, box, net.positions, TOL)
+    out = fire.relax_jit(held, box, net.positions, COMPILED)
+    assert bool(out.converged) and int(out.steps) == int(ref.steps)
+    np.testing.assert_allclose(out.positions, ref.positions, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(out.positions[~free], net.positions[~free])

@@ -41,10 +41,13 @@ struct Net {
   double box[4];
 };
 
-// Forces (scaled by c) from bonds [lo, hi) added into f (zeroed by the caller).
-void bond_sweep(const Net& net, const double* s, double c, int64_t lo, int64_t hi, double* f) {
+// Forces (scaled by c) from bonds [lo, hi) (of `list`, if given) added into f (zeroed by the
+// caller).
+void bond_sweep(const Net& net, const double* s, double c, int64_t lo, int64_t hi, double* f,
+                const int32_t* list = nullptr) {
   const double b00 = net.box[0], b01 = net.box[1], b10 = net.box[2], b11 = net.box[3];
-  for (int64_t e = lo; e < hi; ++e) {
+  for (int64_t at = lo; at < hi; ++at) {
+    const int64_t e = list ? list[at] : at;
     const int32_t i = net.bonds[2 * e], j = net.bonds[2 * e + 1];
     const double u = s[2 * j] - s[2 * i] + net.images[2 * e];
     const double v = s[2 * j + 1] - s[2 * i + 1] + net.images[2 * e + 1];
@@ -60,42 +63,84 @@ void bond_sweep(const Net& net, const double* s, double c, int64_t lo, int64_t h
   }
 }
 
+// The force pass. Where some nodes are held (not `valid`: padding, or the nodes outside a
+// patch relaxation), it sweeps only the bonds that touch a moving node and zeroes only what
+// they touch: the forces on moving nodes are bit for bit those of the full sweep (the same
+// bonds add in the same order), at a cost proportional to the patch.
 class Forces {
  public:
   Forces(const Net& net, int threads) : net_(net), threads_(threads < 1 ? 1 : threads) {
+    bool all = true;
+    for (int64_t i = 0; i < net.n; ++i) all = all && net.valid[i];
+    if (!all) {
+      std::vector<char> touched(static_cast<size_t>(net.n), 0);
+      for (int64_t e = 0; e < net.b; ++e) {
+        const int32_t i = net.bonds[2 * e], j = net.bonds[2 * e + 1];
+        if (net.valid[i] || net.valid[j]) {
+          list_.push_back(static_cast<int32_t>(e));
+          touched[static_cast<size_t>(i)] = touched[static_cast<size_t>(j)] = 1;
+        }
+      }
+      for (int64_t i = 0; i < net.n; ++i)
+        if (touched[static_cast<size_t>(i)]) nodes_.push_back(static_cast<int32_t>(i));
+    }
+    listed_ = !all;
+    count_ = listed_ ? static_cast<int64_t>(list_.size()) : net.b;
     if (threads_ > 1) extra_.assign(static_cast<size_t>(threads_ - 1), std::vector<double>());
     for (auto& buf : extra_) buf.assign(static_cast<size_t>(2 * net.n), 0.0);
   }
 
-  // f <- c * forces(s), zero at invalid nodes.
+  // f <- c * forces(s) at every moving node; zero at held nodes the sweep touches (the
+  // caller zeroes the rest once).
   void operator()(const double* s, double c, double* f) {
-    const int64_t n2 = 2 * net_.n;
-    for (int64_t a = 0; a < n2; ++a) f[a] = 0.0;
+    const int32_t* list = listed_ ? list_.data() : nullptr;
+    clear(f);
     if (threads_ == 1) {
-      bond_sweep(net_, s, c, 0, net_.b, f);
+      bond_sweep(net_, s, c, 0, count_, f, list);
     } else {
       std::vector<std::thread> pool;
-      const int64_t chunk = (net_.b + threads_ - 1) / threads_;
+      const int64_t chunk = (count_ + threads_ - 1) / threads_;
       for (int t = 1; t < threads_; ++t) {
         double* buf = extra_[static_cast<size_t>(t - 1)].data();
-        const int64_t lo = t * chunk, hi = std::min(net_.b, (t + 1) * chunk);
-        pool.emplace_back([this, s, c, lo, hi, buf, n2] {
-          for (int64_t a = 0; a < n2; ++a) buf[a] = 0.0;
-          if (lo < hi) bond_sweep(net_, s, c, lo, hi, buf);
+        const int64_t lo = t * chunk, hi = std::min(count_, (t + 1) * chunk);
+        pool.emplace_back([this, s, c, lo, hi, buf, list] {
+          clear(buf);
+          if (lo < hi) bond_sweep(net_, s, c, lo, hi, buf, list);
         });
       }
-      bond_sweep(net_, s, c, 0, std::min(net_.b, chunk), f);
+      bond_sweep(net_, s, c, 0, std::min(count_, chunk), f, list);
       for (auto& th : pool) th.join();
-      for (auto& buf : extra_)
-        for (int64_t a = 0; a < n2; ++a) f[a] += buf[static_cast<size_t>(a)];
+      for (auto& buf : extra_) {
+        if (listed_) {
+          for (int32_t i : nodes_) {
+            f[2 * i] += buf[2 * static_cast<size_t>(i)];
+            f[2 * i + 1] += buf[2 * static_cast<size_t>(i) + 1];
+          }
+        } else {
+          for (int64_t a = 0; a < 2 * net_.n; ++a) f[a] += buf[static_cast<size_t>(a)];
+        }
+      }
     }
-    for (int64_t i = 0; i < net_.n; ++i)
-      if (!net_.valid[i]) f[2 * i] = f[2 * i + 1] = 0.0;
+    if (listed_) {
+      for (int32_t i : nodes_)
+        if (!net_.valid[i]) f[2 * i] = f[2 * i + 1] = 0.0;
+    }
   }
 
  private:
+  void clear(double* f) const {
+    if (listed_) {
+      for (int32_t i : nodes_) f[2 * i] = f[2 * i + 1] = 0.0;
+    } else {
+      for (int64_t a = 0; a < 2 * net_.n; ++a) f[a] = 0.0;
+    }
+  }
+
   const Net& net_;
   int threads_;
+  bool listed_ = false;
+  int64_t count_ = 0;
+  std::vector<int32_t> list_, nodes_;
   std::vector<std::vector<double>> extra_;
 };
 
@@ -123,10 +168,22 @@ ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
   double* s = s_out->typed_data();
   double* f = f_out->typed_data();
   for (int64_t a = 0; a < n2; ++a) s[a] = s0.typed_data()[a];
+  for (int64_t a = 0; a < n2; ++a) f[a] = 0.0;
   std::vector<double> p(static_cast<size_t>(n2), 0.0);
-  int64_t n_valid = 0;
-  for (int64_t i = 0; i < n; ++i) n_valid += net.valid[i] ? 1 : 0;
-  const double count = static_cast<double>(n_valid > 0 ? n_valid : 1);
+  std::vector<int32_t> moving;  // the nodes that move (all valid ones), ascending
+  for (int64_t i = 0; i < n; ++i)
+    if (net.valid[i]) moving.push_back(static_cast<int32_t>(i));
+  const bool all = static_cast<int64_t>(moving.size()) == n;
+  // Loops over the moving nodes only: held nodes have zero force and velocity, so skipping
+  // them changes no sum (a patch relaxation costs in proportion to its patch).
+  auto each = [&](auto&& body) {
+    if (all) {
+      for (int64_t i = 0; i < n; ++i) body(i);
+    } else {
+      for (int32_t i : moving) body(static_cast<int64_t>(i));
+    }
+  };
+  const double count = static_cast<double>(moving.empty() ? 1 : moving.size());
 
   Forces forces(net, static_cast<int>(threads));
   forces(s, c, f);
@@ -134,8 +191,7 @@ ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
   int64_t n_pos = 0, step = 0;
   // The stopping rule on the physical force F / c: rms over valid nodes below tol.
   double f2 = 0.0;
-  for (int64_t i = 0; i < n; ++i)
-    if (net.valid[i]) f2 += f[2 * i] * f[2 * i] + f[2 * i + 1] * f[2 * i + 1];
+  each([&](int64_t i) { f2 += f[2 * i] * f[2 * i] + f[2 * i + 1] * f[2 * i + 1]; });
   // Each pass: [half kick, drift] (fused with the last step's mixing), forces, [half kick,
   // norms, stopping sum]; jax-md's order of operations, step for step.
   bool first = true;
@@ -145,7 +201,7 @@ ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
     const float dt32 = static_cast<float>(dt);  // jax-md: dt as float32, dt / 2 in float32
     const double dt_2 = static_cast<double>(static_cast<float>(dt32 / 2.0f));
     const double dtd = static_cast<double>(dt32);
-    for (int64_t i = 0; i < n; ++i) {
+    each([&](int64_t i) {
       double px = p[2 * i], py = p[2 * i + 1];
       if (!first) {  // the last step's velocity mixing and reset
         const double mx = px + mix_alpha * (f[2 * i] * p_norm / f_norm - px);
@@ -160,12 +216,12 @@ ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
       const double rx = dtd * px / m, ry = dtd * py / m;  // real step -> fractional
       s[2 * i] += ib[0] * rx + ib[1] * ry;
       s[2 * i + 1] += ib[2] * rx + ib[3] * ry;
-    }
+    });
     first = false;
     forces(s, c, f);
     double ff = 0.0, pp = 0.0, fp = 0.0;
     f2 = 0.0;
-    for (int64_t i = 0; i < n; ++i) {
+    each([&](int64_t i) {
       const double fx = f[2 * i], fy = f[2 * i + 1];
       const double px = p[2 * i] + dt_2 * fx, py = p[2 * i + 1] + dt_2 * fy;
       p[2 * i] = px;
@@ -173,8 +229,8 @@ ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
       ff += fx * fx + fy * fy;
       pp += px * px + py * py;
       fp += fx * px + fy * py;
-      if (net.valid[i]) f2 += fx * fx + fy * fy;
-    }
+      f2 += fx * fx + fy * fy;
+    });
     f_norm = std::sqrt(0.0 + ff + 1e-6);
     p_norm = std::sqrt(pp);
     keep = fp >= 0;
@@ -241,8 +297,10 @@ ffi::Error SpringForcesImpl(ffi::Buffer<ffi::F64> s, ffi::Buffer<ffi::F64> box,
   Net net{sd[0], bd[0], bonds.typed_data(), images.typed_data(), k.typed_data(),
           l0.typed_data(), valid.typed_data(), {}};
   for (int a = 0; a < 4; ++a) net.box[a] = box.typed_data()[a];
+  double* f = f_out->typed_data();
+  for (int64_t a = 0; a < 2 * net.n; ++a) f[a] = 0.0;
   Forces forces(net, static_cast<int>(threads));
-  forces(s.typed_data(), 1.0, f_out->typed_data());
+  forces(s.typed_data(), 1.0, f);
   return ffi::Error::Success();
 }
 
