@@ -170,16 +170,17 @@ def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
 
 
 def test_held_nodes_do_not_move_and_the_patch_sweep_is_the_full_one(loaded):
-    """A patch relaxation (nodes outside the patch held: not valid) by the compiled step sweeps
+    """A patch relaxation (nodes outside a patch held: not valid; also how padding and clamped
+    nodes are held) by the compiled step sweeps
     only the bonds that touch the patch; its forces on the patch are the full sweep's, so it
     is the XLA relaxation of the same patch (which sweeps every bond) to round-off, and the
     held nodes stay exactly where they were."""
     import equinox as eqx
 
-    from dnet_jax.breaking.patch import patch_nodes
-
     net, box = loaded
-    free = patch_nodes(net, net.positions, box, 0, 2.0)
+    u = net.positions - net.positions[0]
+    d = (u - jnp.round(u)) @ box.T
+    free = jnp.sum(d * d, axis=-1) < 2.0**2     # the nodes within 2 of node 0
     assert 5 < int(free.sum()) < net.n_nodes // 2
     held = eqx.tree_at(lambda m: m.node_valid, net, net.node_valid & free)
     ref = fire.relax_jit(held, box, net.positions, TOL)

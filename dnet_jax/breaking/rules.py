@@ -99,8 +99,6 @@ class CascadeResult(eqx.Module):
         break_ratio: ``strain / lam`` of each bond when it broke (NaN if it has not), ``(b,)``.
         warm: what the minimiser ended with (its ``relax_warm`` state; None for FIRE), for
             the relaxations that follow.
-        patches: rounds whose patch relaxation stood in for a full one
-            (`breaking.patch.patch_cascade`; None for the other rules).
 
     Examples:
         >>> import dataclasses
@@ -118,7 +116,6 @@ class CascadeResult(eqx.Module):
     solves: Int[Array, ""]
     factorizations: Int[Array, ""]
     warm: object = None
-    patches: object = None
 
 
 class _Rounds(eqx.Module):

@@ -90,14 +90,6 @@ def _protocol_options(st):
     st.add_argument("--overdamped-atol", type=_float("--overdamped-atol"), default=None,
                     help="overdamped cascade: the integrator's error tolerance per step "
                          "(default 0: the scheme's own, heun 1e-3, rkc 1e-5)")
-    st.add_argument("--patch-radius", type=_float("--patch-radius"), default=None,
-                    help="quasistatic cascade: relax each round first in a patch of this radius "
-                         "(sacrificial bond lengths) around the broken bond, kept where it "
-                         "decides the next round by --patch-margin (default 0: every round in "
-                         "full; docs/engine.md)")
-    st.add_argument("--patch-margin", type=_float("--patch-margin"), default=None,
-                    help="the margin in strain / lam by which a patch state must decide the "
-                         "next round (default 0.02)")
     st.add_argument("--minimiser", choices=["fire", "newton"], default=None,
                     help="relaxation engine (strict: fire; newton: sparse Cholesky-"
                          "preconditioned Newton, float64 CPU)")

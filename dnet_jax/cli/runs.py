@@ -6,6 +6,7 @@ library and writes its output atomically (`cli.common`); the parser that reaches
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import sys
 import time
@@ -25,13 +26,16 @@ def _summary(path, wall_s) -> tuple[dict, set]:
     run = load_run(path)
     out = summarise(run)
     out["command_wall_s"] = wall_s
+    import h5py
+    with h5py.File(path, "r") as f:  # how its FIRE steps ran (`StretchProtocol.backend`)
+        out.update(json.loads(f["run"].attrs.get("backend", "{}")))
     return out, set(run.spec) | set(run.protocol)
 
 
 PROTOCOL_OPTIONS = ("d_eps", "force_tol", "root_tol", "root_method", "cascade", "max_strain",
                     "warm_start", "max_skip", "minimiser", "locate", "factor", "handoff",
                     "handoff_margin", "cascade_minimiser", "cascade_factor_limit", "fire_alpha",
-                    "overdamped_scheme", "overdamped_atol", "patch_radius", "patch_margin")
+                    "overdamped_scheme", "overdamped_atol")
 
 
 def _protocol_from_args(args):

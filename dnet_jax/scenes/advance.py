@@ -301,9 +301,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     if loading.clamps:  # the held nodes are nodes of the network again
         c = eqx.tree_at(lambda c: c.network.node_valid, c, net.node_valid)
     # The overdamped rule counts time steps in `rounds`; its dynamics is one relaxation.
-    # A round whose patch state was accepted (`breaking.patch`) is not a full relaxation.
     cascade_relax = over.astype(jnp.int32) if protocol.cascade.rule == "overdamped" \
-        else c.rounds - (0 if c.patches is None else c.patches)
+        else c.rounds
     # A cascade happened if it broke a bond: a bond over threshold in a state that was not
     # converged can fall back below it when the cascade's first pass relaxes that state.
     broke = jnp.sum(c.n_broken) > 0

@@ -127,12 +127,6 @@ class Cascade(eqx.Module):
             without the field ran it, `scenes.protocol.saved_protocol`).
         atol: overdamped only: the integrator's error tolerance per step (real units); 0 takes
             the scheme's own (``breaking.OVERDAMPED_SCHEMES``).
-        patch_radius: quasistatic only, FIRE only: relax each cascade round first in a patch
-            of this radius (real units: sacrificial bond lengths) around the broken bond, and
-            keep the patch state where it decides the next round by ``patch_margin``
-            (`breaking.patch`); 0 (the default) relaxes every round in full.
-        patch_margin: the margin in ``strain / lam`` by which a patch state must decide the
-            next round (`breaking.patch.patch_decides`).
 
     Examples:
         >>> Cascade().rule, Cascade(rule="overdamped", scheme="rkc").scheme
@@ -150,8 +144,6 @@ class Cascade(eqx.Module):
     handoff_margin: float = 0.0
     scheme: str = eqx.field(static=True, default="rkc")
     atol: float = 0.0
-    patch_radius: float = eqx.field(static=True, default=0.0)
-    patch_margin: float = eqx.field(static=True, default=0.02)
 
     def __check_init__(self):
         _check([
@@ -170,13 +162,7 @@ class Cascade(eqx.Module):
              f"overdamped_scheme must be one of {list(OVERDAMPED_SCHEMES)}, "
              f"got {self.scheme!r}"),
             (0 <= self.atol < 1,
-             f"overdamped_atol must lie in [0, 1) (0: the scheme's own), got {self.atol}"),
-            (0 <= self.patch_radius < 1e6,
-             f"patch_radius must lie in [0, 1e6) (0: no patches), got {self.patch_radius}"),
-            (self.patch_radius == 0 or self.rule == "quasistatic",
-             f"patch_radius is for the quasistatic cascade, not {self.rule!r}"),
-            (0 < self.patch_margin < 1,
-             f"patch_margin must lie in (0, 1), got {self.patch_margin}")])
+             f"overdamped_atol must lie in [0, 1) (0: the scheme's own), got {self.atol}")])
 
 
 class StopSettings(eqx.Module):

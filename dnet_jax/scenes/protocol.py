@@ -49,8 +49,7 @@ _STEPPING = {k: k for k in ("d_eps", "root_tol", "locate", "root_method", "warm_
 _CASCADE = {"cascade": "rule", "cascade_minimiser": "minimiser",
             "cascade_factor_limit": "factor_limit", "handoff": "handoff",
             "handoff_margin": "handoff_margin", "overdamped_scheme": "scheme",
-            "overdamped_atol": "atol", "patch_radius": "patch_radius",
-            "patch_margin": "patch_margin"}
+            "overdamped_atol": "atol"}
 _STOP = {k: k for k in ("max_strain", "stop_fraction", "max_unconverged")}
 _MINIMISER = ("minimiser", "force_tol", "max_fire_steps", "fire_alpha") + tuple(
     NEWTON_FLAT_DEFAULTS)
@@ -58,8 +57,7 @@ FLAT_FIELDS = tuple(_STEPPING) + tuple(_CASCADE) + tuple(_STOP) + _MINIMISER + (
 """Every keyword of the flat form."""
 
 QUIET_DEFAULTS = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"), ("overdamped_atol", 0.0),
-                  ("cascade_factor_limit", 64), ("loading", "uniaxial"), ("patch_radius", 0.0),
-                  ("patch_margin", 0.02))
+                  ("cascade_factor_limit", 64), ("loading", "uniaxial"))
 """Flat fields added after protocols were first saved, left out of a saved protocol at these
 values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid.
 ``overdamped_scheme`` is saved where the cascade is overdamped and its scheme is not Heun; its
@@ -180,10 +178,6 @@ class StretchProtocol(eqx.Module):
             pass
         self.minimiser = minimiser
         self.loading = as_loading(flat.get("loading", loading))
-        if self.cascade.patch_radius > 0 and (
-                self.cascade.minimiser == "same" and self.minimiser.name != "fire"):
-            raise ValueError(f"patch_radius relaxes patches by FIRE; the minimiser is "
-                             f"{self.minimiser.name!r} (use cascade_minimiser 'fire')")
         if self.loading.clamps and self.minimiser.holds_factors:
             raise ValueError(f"loading {self.loading.name!r} holds nodes in place, which "
                              f"minimiser {self.minimiser.name!r} cannot; use minimiser 'fire'")
@@ -282,10 +276,6 @@ class StretchProtocol(eqx.Module):
         relaxer = self.fire if c.minimiser == "fire" else self.minimiser
         if self.minimiser.holds_factors and c.minimiser == "same" and c.rule != "overdamped":
             extra = dict(fallback=self.fire, factor_limit=c.factor_limit)
-        if c.patch_radius > 0:
-            from ..breaking.patch import patch_cascade
-
-            return patch_cascade, relaxer, dict(radius=c.patch_radius, margin=c.patch_margin)
         return CASCADE_RULES[c.rule], relaxer, extra
 
     def replace(self, **changes) -> "StretchProtocol":
