@@ -18,7 +18,7 @@ from dnet_jax import energy, native
 from dnet_jax.minimise import fire
 from dnet_jax.network import bond_images, pad, spatially_ordered, stack
 
-TOL = fire.FireSettings(force_tol=1e-10)
+TOL = fire.FireSettings(force_tol=1e-10, step="xla")
 COMPILED = fire.FireSettings(force_tol=1e-10, step="compiled")
 
 
@@ -55,7 +55,8 @@ def test_compiled_step_reports_what_it_did_not_reach(loaded):
     capped = fire.FireSettings(force_tol=1e-10, max_steps=20, step="compiled")
     out = fire.relax_jit(net, box, net.positions, capped)
     assert not bool(out.converged) and int(out.steps) == 20
-    ref = fire.relax_jit(net, box, net.positions, fire.FireSettings(force_tol=1e-10, max_steps=20))
+    ref = fire.relax_jit(net, box, net.positions,
+                         fire.FireSettings(force_tol=1e-10, max_steps=20, step="xla"))
     np.testing.assert_allclose(out.positions, ref.positions, rtol=0, atol=1e-13)
 
 
@@ -150,7 +151,8 @@ def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
     net = str(tmp_path / "ring.h5")
     io.save_network(net, toy.ring())
     common = ["--d-eps", "0.05", "--max-strain", "0.5", "--json", "--no-plots"]
-    rc, xla = call(["stretch", net, "-o", str(tmp_path / "xla.h5"), *common])
+    rc, xla = call(["stretch", net, "-o", str(tmp_path / "xla.h5"), "--fire-step", "xla",
+                    *common])
     rc2, comp = call(["stretch", net, "-o", str(tmp_path / "c.h5"), "--fire-step", "compiled",
                       *common])
     assert rc == rc2 == 0
@@ -159,6 +161,7 @@ def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
     with h5py.File(tmp_path / "c.h5") as f:
         assert f["run"].attrs["backend"] == '{"fire_step": "compiled", "fire_threads": 1}'
     assert runfile.read_run(str(tmp_path / "c.h5"))["backend"]["fire_step"] == "compiled"
+    assert xla["fire_step"] == "xla" and comp["fire_step"] == "compiled"
     rc, _ = call(["stretch", "--resume", str(tmp_path / "c.h5"), "--json", "--no-plots"])
     assert rc == 0
     for bad in (["--fire-step", "compiled", "--dtype", "float32"], ["--threads", "0"],

@@ -163,11 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "and root_tol of about 1e-5)")
     st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
                     metavar="EPS", help="also keep a snapshot at this strain (repeatable)")
-    st.add_argument("--fire-step", choices=["xla", "compiled"], default=None,
-                    help="where FIRE steps run: xla (jax-md's FIRE, the default) or compiled "
-                         "(the same steps as one C++ loop, CPU and float64: 2.4x faster per "
-                         "step at N_M = 320^2; docs/engine.md). A resumed run keeps its own "
-                         "unless this is given")
+    st.add_argument("--fire-step", choices=["auto", "xla", "compiled"], default=None,
+                    help="where FIRE steps run: compiled (the same steps as jax-md's FIRE as "
+                         "one C++ loop, CPU and float64: 1.6x faster per step at N_M = 128^2, "
+                         "2.4x at 320^2; docs/paper_size.md), xla (jax-md's FIRE: GPUs, "
+                         "float32) or auto (the default: compiled where it can run). A "
+                         "resumed run keeps its own unless this is given")
     st.add_argument("--threads", type=int, default=None, metavar="N",
                     help="threads of the compiled FIRE step (1 to 64; default 1)")
     st.add_argument("--resume", default=None, metavar="RUN.h5",

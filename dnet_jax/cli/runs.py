@@ -55,7 +55,7 @@ def _fire_backend(args, protocol):
     runs FIRE in float64 on a CPU, and needs its library to build here); None if neither."""
     if args.fire_step is None and args.threads is None:
         return None
-    step = args.fire_step or "compiled"
+    step = args.fire_step or "auto"
     threads = 1 if args.threads is None else args.threads
     if not 1 <= threads <= 64:
         raise UsageError(f"--threads must lie in [1, 64], got {threads}")

@@ -55,7 +55,7 @@ from .result import Minimiser, RelaxResult, force_norms, only_flat, relax_result
 from ..network import Network
 
 
-STEPS = ("xla", "compiled")
+STEPS = ("auto", "xla", "compiled")
 """Where a FIRE relaxation runs (`FireSettings.step`)."""
 
 _BACKEND_FIELDS = ("step", "threads")
@@ -80,10 +80,12 @@ class FireSettings(eqx.Module):
             network's stiffest mode (:func:`stability_mass`); without it a stiff matrix
             (``mu_m`` of 1 and more) at large strain makes FIRE oscillate without converging.
         step: where the FIRE loop runs: ``"xla"`` (jax-md's ``fire_descent`` in a jitted
-            ``lax.while_loop``; every platform, float32 and float64) or ``"compiled"`` (the
+            ``lax.while_loop``; every platform, float32 and float64), ``"compiled"`` (the
             same steps as one C++ loop, an XLA FFI custom call: CPU and float64 only,
-            `dnet_jax.native`; equal to round-off and several times faster at large sizes).
-            Not a physics setting: it is saved beside the results, not in the protocol.
+            `dnet_jax.native`; equal to round-off, 1.6x faster per step at ``N_M = 128**2``
+            and 2.4x at ``320**2``) or ``"auto"`` (the default: compiled for float64 on a CPU
+            where the library builds, else XLA; :func:`resolved_step`). Not a physics
+            setting: run files save it beside the protocol, not in it.
         threads: threads of the compiled step's bond sweep (``step="compiled"`` only).
 
     Examples:
@@ -107,7 +109,7 @@ class FireSettings(eqx.Module):
     f_alpha: float = eqx.field(static=True, default=0.99)
     force_scale: float = eqx.field(static=True, default=1e6)
     stable_dt: bool = eqx.field(static=True, default=True)
-    step: str = eqx.field(static=True, default="xla")
+    step: str = eqx.field(static=True, default="auto")
     threads: int = eqx.field(static=True, default=1)
 
     def __check_init__(self):
@@ -309,7 +311,7 @@ def relax(net: Network, box, positions=None,
         (True, 0.036666667)
     """
     s0 = net.positions if positions is None else positions
-    if settings.step == "compiled":
+    if resolved_step(settings, s0.dtype) == "compiled":
         return _relax_compiled(net, box, s0, settings)
     # unwrapped: positions move continuously from the reference (`network.bond_images`)
     _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=False)
@@ -337,6 +339,26 @@ def relax(net: Network, box, positions=None,
     f_rms, f_max = force_norms(net, unscale(state.force))
     return relax_result(state.position, total_energy(net, state.position, box), f_rms, f_max,
                         steps, f_rms < tol)
+
+
+def resolved_step(settings: FireSettings, dtype) -> str:
+    """``"xla"`` or ``"compiled"``: where ``settings`` runs a relaxation in ``dtype`` here
+    (``step="auto"``: compiled for float64 on a CPU where `dnet_jax.native` builds).
+
+    Examples:
+        >>> import jax.numpy as jnp
+        >>> resolved_step(FireSettings(step="xla"), jnp.float64)
+        'xla'
+        >>> resolved_step(FireSettings(), jnp.float32)             # float32: XLA
+        'xla'
+    """
+    if settings.step != "auto":
+        return settings.step
+    if jnp.dtype(dtype) != jnp.float64 or jax.default_backend() != "cpu":
+        return "xla"
+    from .. import native
+
+    return "compiled" if native.available() else "xla"
 
 
 def _jax_md_constant(x: float) -> float:

@@ -229,14 +229,17 @@ class StretchProtocol(eqx.Module):
 
     def with_fire_step(self, step: str = "compiled", threads: int = 1) -> "StretchProtocol":
         """The same protocol with its FIRE relaxations run by ``step`` (`FireSettings.step`:
-        ``"xla"``, or ``"compiled"``, the C++ loop, several times faster on a CPU at large
-        sizes) on ``threads`` threads. Not a physics setting: ``flat()`` and ``saved()`` do not
-        change; a run file records it beside them (``backend``) and a resumed run keeps it.
+        ``"auto"``, the default; ``"xla"``; or ``"compiled"``, the C++ loop, 1.6x to 2.4x
+        faster per step on a CPU at 128^2 to 320^2) on ``threads`` threads. Not a physics
+        setting: ``flat()`` and ``saved()`` do not change; a run file records it beside them
+        (``backend``) and a resumed run keeps it.
 
         Examples:
             >>> p = StretchProtocol().with_fire_step("compiled", threads=2)
             >>> p.minimiser.step, p.backend(), p.saved() == StretchProtocol().saved()
             ('compiled', {'fire_step': 'compiled', 'fire_threads': 2}, True)
+            >>> StretchProtocol().backend("float32")     # the default, resolved: XLA there
+            {'fire_step': 'xla', 'fire_threads': 1}
             >>> StretchProtocol(minimiser="newton").with_fire_step()
             Traceback (most recent call last):
             ...
@@ -249,11 +252,15 @@ class StretchProtocol(eqx.Module):
         return type(self)(loading=self.loading, stepping=self.stepping, cascade=self.cascade,
                           minimiser=fire, stop=self.stop)
 
-    def backend(self) -> dict:
-        """How (not what) the protocol's FIRE relaxations compute: ``fire_step`` and
-        ``fire_threads`` (`with_fire_step`)."""
+    def backend(self, dtype=None) -> dict:
+        """How (not what) the protocol's FIRE relaxations compute: ``fire_step`` (resolved
+        for ``dtype`` where given: `minimise.fire.resolved_step`) and ``fire_threads``
+        (`with_fire_step`)."""
+        from ..minimise.fire import resolved_step
+
         fire = self.minimiser.fire
-        return {"fire_step": fire.step, "fire_threads": fire.threads}
+        step = fire.step if dtype is None else resolved_step(fire, dtype)
+        return {"fire_step": step, "fire_threads": fire.threads}
 
     @property
     def fire(self) -> FireSettings:

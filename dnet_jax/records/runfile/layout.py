@@ -90,7 +90,7 @@ def _create(path, net, protocol, spec=None, snapshot_strains=()):
     run.attrs["positions"] = POSITIONS
     run.attrs["protocol"] = json.dumps(spec_dict(protocol))
     if hasattr(protocol, "backend"):  # how it computed (the compiled FIRE step): not physics
-        run.attrs["backend"] = json.dumps(protocol.backend())
+        run.attrs["backend"] = json.dumps(protocol.backend(net.positions.dtype))
     run.attrs["snapshot_strains"] = json.dumps([float(x) for x in snapshot_strains])
     run.attrs["dtype"] = str(np.dtype(net.positions.dtype))
     for k, v in provenance().items():

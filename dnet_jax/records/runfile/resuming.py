@@ -185,9 +185,10 @@ def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=No
     cls = protocol_cls or StretchProtocol
     run = read_run(path)
     protocol = cls.from_saved(run["protocol"])
+    # a file from before the compiled step ran XLA (and saved no backend)
     step, threads = backend or (run["backend"].get("fire_step", "xla"),
                                 run["backend"].get("fire_threads", 1))
-    if (step, threads) != ("xla", 1):
+    if protocol.minimiser.name == "fire":
         protocol = protocol.with_fire_step(step, threads)
     if run["checkpoint"] is None:
         return stretch_to_file(run["network"], protocol, path,
