@@ -6,7 +6,7 @@ entry point (``jax.config.update("jax_enable_x64", True)`` for the float64 defau
 this package changes no global configuration.
 """
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 from ._lazy import attach as _attach
 

@@ -35,7 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .network import MATRIX, SACRIFICIAL, Network, make_network
+from .network import MATRIX, SACRIFICIAL, Network, make_network, spatially_ordered
 from .packing import (PACKING_MAX_STEPS, PACKING_TOL, SIZE_RATIO, _random_positions,  # noqa: F401
                       _species, disk_radius, overlapping_pairs, relax_packing)
 from .topology import NETWORK_TYPES  # noqa: F401 (re-exported)
@@ -230,7 +230,9 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
     in_m = np.full(n, spec.network != "single-s")
     net = make_network(positions / side, side * np.eye(2), pairs, lengths, mu, lam, kind,
                        in_sacrificial=in_s, in_matrix=in_m, dtype=jnp.float64)
-    return net, report
+    # numbered along a Morton curve (the sacrificial block first): the FIRE step's sweeps walk
+    # memory in order (`network.spatially_ordered`, docs/paper_size.md)
+    return spatially_ordered(net), report
 
 
 BOND_PARAMETERS = ("mu_s", "lam_s", "mu_m", "lam_m")

@@ -61,11 +61,48 @@ def _matches_golden(command, row, h5=None):
         _close(k, got[RENAMED.get(k, k)], v)
     if h5 is not None:
         import h5py
-        ref = np.load(os.path.join(GOLDEN, f"{command}.npz"))
+        ref = _renumbered(np.load(os.path.join(GOLDEN, f"{command}.npz")))
         with h5py.File(h5, "r") as f:
-            for k in ref.files:
-                _close(k, f[k.replace(".", "/")][()].tolist(), ref[k].tolist())
+            for k, v in ref.items():
+                _close(k, f[k.replace(".", "/")][()].tolist(), v.tolist())
     return len(want)
+
+
+def _renumbered(ref) -> dict:
+    """A golden run file's datasets in the numbering the network is read in now: the golden
+    files predate the Morton numbering (dnet_jax 0.3.0), which renumbers the stored network's
+    nodes and bonds when it is read (`io.in_spatial_order`), so every node array is taken in
+    the new node order, every bond array in the new bond order, and bond and node indices
+    mapped. Nothing else changes: the comparison is that the renumbered network gives the
+    same run, to the same 1e-12."""
+    from types import SimpleNamespace
+
+    from dnet_jax.topology import BOND_FIELDS, NODE_FIELDS, spatial_order
+
+    out = {k: ref[k] for k in ref.files}
+    if "network.positions" not in out:
+        return out
+    old = SimpleNamespace(**{k.split(".", 1)[1]: v for k, v in out.items()
+                             if k.startswith("network.")})
+    nodes, bonds = spatial_order(old)
+    n, b = len(nodes), len(bonds)
+    rank, bond_rank = np.empty_like(nodes), np.empty_like(bonds)
+    rank[nodes], bond_rank[bonds] = np.arange(n), np.arange(b)
+    for k, v in out.items():
+        field = k.rsplit(".", 1)[-1]
+        if k == "network.bonds":
+            out[k] = rank[v[bonds]].astype(v.dtype)
+        elif k == "breaks.bond":
+            out[k] = bond_rank[v].astype(v.dtype)
+        elif v.shape[:1] == (n,) and (field in NODE_FIELDS or field in ("velocity",)):
+            out[k] = v[nodes]
+        elif v.shape[:1] == (b,) and (field in BOND_FIELDS or field == "break_ratio"):
+            out[k] = v[bonds]
+    if "breaks.bond" in out:  # an event's breaks are listed by bond index (runfile.new_breaks)
+        order = np.lexsort((out["breaks.bond"], out["breaks.event"]))
+        for k in [k for k in out if k.startswith("breaks.")]:
+            out[k] = out[k][order]
+    return out
 
 
 def _json(capsys):

@@ -113,29 +113,41 @@ def test_no_compiler_is_reported_with_its_reason(monkeypatch, tmp_path):
     assert not native.available()
 
 
-def test_spatial_numbering_is_the_same_network(double_net, sacrificial_net):
-    """Renumbering permutes nodes and bonds and changes nothing physical: the energy, the stress
-    and the relaxed state are those of the original (to round-off of the reordered sums), and a
-    double network's sacrificial part stays its seed's single network, node for node and bond
-    for bond."""
+def test_spatial_numbering_is_the_same_network(double_net, sacrificial_net, tmp_path):
+    """The stored networks are numbered along a Morton curve. Shuffled (a file in another
+    order), renumbering gives them back exactly; the shuffled network has the same energy,
+    stress and relaxed state (to round-off of the reordered sums); reading a shuffled file
+    renumbers it and says so; a double network's sacrificial part stays its seed's single
+    network, node for node and bond for bond."""
+    from dnet_jax import io
+    from dnet_jax.network import Network
+    from dnet_jax.topology import is_spatially_ordered, renumber_arrays
+
     net = double_net
-    out = spatially_ordered(net)
-    assert spatially_ordered(out) is out
-    bonds = np.asarray(out.bonds)
-    assert np.abs(bonds[:, 0] - bonds[:, 1]).mean() < 0.5 * np.abs(
-        np.asarray(net.bonds)[:, 0] - np.asarray(net.bonds)[:, 1]).mean()
+    assert is_spatially_ordered(net) and spatially_ordered(net) is net
+    rng = np.random.default_rng(0)
+    arrays = {f: np.asarray(getattr(net, f)) for f in Network.__dataclass_fields__}
+    shuffled = Network(**{k: jnp.asarray(v) for k, v in renumber_arrays(
+        arrays, rng.permutation(net.n_nodes), rng.permutation(net.n_bonds)).items()})
+    back = spatially_ordered(shuffled)
+    for f in ("positions", "bonds", "l0", "kind", "in_sacrificial"):
+        np.testing.assert_array_equal(getattr(back, f), getattr(net, f), err_msg=f)
     box = energy.strained_box(net.box, 0.2)
-    np.testing.assert_allclose(energy.total_energy(out, out.positions, box),
+    np.testing.assert_allclose(energy.total_energy(shuffled, shuffled.positions, box),
                                energy.total_energy(net, net.positions, box), rtol=1e-13)
-    np.testing.assert_allclose(energy.stress(out, out.positions, box)["total"],
+    np.testing.assert_allclose(energy.stress(shuffled, shuffled.positions, box)["total"],
                                energy.stress(net, net.positions, box)["total"], rtol=1e-12)
-    a, b = fire.relax_jit(net, box, None, TOL), fire.relax_jit(out, box, None, TOL)
+    a, b = fire.relax_jit(net, box, None, TOL), fire.relax_jit(shuffled, box, None, TOL)
     np.testing.assert_allclose(b.energy, a.energy, rtol=1e-10)
-    single = spatially_ordered(sacrificial_net)
-    n_s = single.n_nodes
-    np.testing.assert_array_equal(out.positions[:n_s], single.positions)
-    sac = np.asarray(out.kind) == 0
-    np.testing.assert_array_equal(bonds[sac], np.asarray(single.bonds))
+    path = str(tmp_path / "shuffled.h5")
+    io.save_network(path, shuffled)
+    read, meta = io.load_network(path)
+    assert meta["node_order"] == "morton, renumbered on reading"
+    np.testing.assert_array_equal(read.bonds, net.bonds)
+    n_s = sacrificial_net.n_nodes
+    np.testing.assert_array_equal(net.positions[:n_s], sacrificial_net.positions)
+    sac = np.asarray(net.kind) == 0
+    np.testing.assert_array_equal(np.asarray(net.bonds)[sac], np.asarray(sacrificial_net.bonds))
 
 
 def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):

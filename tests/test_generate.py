@@ -1,11 +1,14 @@
 """Network generation: determinism, stress-free start, pinning, dilution, input checks."""
 
+from types import SimpleNamespace
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from dnet_jax import energy, generate
 from dnet_jax.network import MATRIX, SACRIFICIAL, coordination
+from dnet_jax.topology import BOND_FIELDS, NODE_FIELDS, renumber_arrays, spatial_order
 
 from conftest import SMALL
 
@@ -115,10 +118,16 @@ def test_double_networks_own_matrix_alone(double_built):
         own = generate.build(generate.NetworkSpec(network="double-m", **spec))[0]
         m = np.asarray(double.kind) == MATRIX
         assert bool(jnp.all(own.kind == MATRIX)) and not bool(own.in_sacrificial.any())
-        np.testing.assert_array_equal(np.asarray(own.positions), np.asarray(double.positions))
-        for f in ("bonds", "l0", "mu", "lam"):
-            np.testing.assert_array_equal(np.asarray(getattr(own, f)),
-                                          np.asarray(getattr(double, f))[m], err_msg=f)
+        # numbered along the Morton curve without the double network's sacrificial block
+        # first: the double network's matrix alone, renumbered so, is it exactly
+        arrays = {f: np.asarray(getattr(double, f)) for f in (*NODE_FIELDS, *BOND_FIELDS,
+                                                               "bonds", "box")}
+        arrays = {k: (v[m] if k in BOND_FIELDS or k == "bonds" else v)
+                  for k, v in arrays.items()}
+        arrays["in_sacrificial"] = np.zeros_like(arrays["in_sacrificial"])
+        mine = renumber_arrays(arrays, *spatial_order(SimpleNamespace(**arrays)))
+        for f in ("positions", "bonds", "l0", "mu", "lam"):
+            np.testing.assert_array_equal(np.asarray(getattr(own, f)), mine[f], err_msg=f)
 
 
 def test_dilution_hits_target_exactly_and_is_seeded(double_net):

@@ -36,7 +36,11 @@ def loaded(double_net):
 
 
 def test_tangent_equals_hessian(double_net, loaded):
-    box, _, s, _ = loaded
+    box, relaxed, _, _ = loaded
+    # kicked by 4e-3: some bonds compressed enough that the exact tangent is indefinite
+    # (lowest eigenvalue -0.087 here; the 2e-3 kick's realisation is not, in the stored
+    # network's Morton numbering)
+    s = relaxed + 4e-3 * jax.random.normal(jax.random.PRNGKey(0), relaxed.shape)
     net = double_net.with_intact(double_net.intact.at[:5].set(False))  # broken bonds too
     n2 = 2 * net.n_nodes
     h = jax.hessian(lambda x: energy.total_energy(net, x, box))(s).reshape(n2, n2)

@@ -162,10 +162,10 @@ def random_cracks(net: Network, n_broken: int, kind: int | None = SACRIFICIAL,
     Examples:
         >>> from dnet_jax import toy
         >>> net = toy.double_network()      # N_M = 400: 44 sacrificial nodes, 118 bonds
-        >>> random_cracks(net, 10).tolist()     # 10 of 118 at random: 6 cracks
-        [4, 2, 1, 1, 1, 1]
+        >>> random_cracks(net, 10).tolist()     # 10 of 118 at random: 7 cracks
+        [3, 2, 1, 1, 1, 1, 1]
         >>> random_cracks(net, 40).tolist(), random_cracks(net, 118).tolist()   # a third; all
-        ([30, 5, 3, 2], [118])
+        ([31, 3, 2, 1, 1, 1, 1], [118])
     """
     pool = np.flatnonzero(np.asarray(net.intact, bool)
                           & (True if kind is None else np.asarray(net.kind) == kind))

@@ -22,7 +22,8 @@ import numpy as np
 
 from .. import __version__
 from .files import NATIVE_EXTENSIONS
-from .hdf5 import NetworkFileError, atomic_path, load_network, write_network_group
+from .hdf5 import (NetworkFileError, atomic_path, in_spatial_order, load_network,
+                   write_network_group)
 from ..network import MATRIX, SACRIFICIAL, Network, make_network, validate
 
 
@@ -180,7 +181,8 @@ def read_any(path: str) -> tuple[Network, dict]:
     if ext in NATIVE_EXTENSIONS:
         return load_network(path)
     if ext == ".bin":
-        return read_binv2(path), {"source": "BinV2", "path": os.path.abspath(path)}
+        return in_spatial_order(read_binv2(path), {"source": "BinV2",
+                                                   "path": os.path.abspath(path)})
     raise NetworkFileError(f"{path}: unknown extension {ext!r} (expected .h5, .hdf5 or .bin)")
 
 

@@ -6,7 +6,9 @@ HDF5 layout (``schema`` attribute = :data:`SCHEMA`)::
 
     /network/{positions, box, bonds, l0, mu, lam, kind, intact, bond_valid, node_valid,
               in_sacrificial, in_matrix}          datasets, stored bit-exactly
-    /network.attrs: schema, dnet_jax_version, jax_version, created, spec (JSON), report (JSON)
+    /network.attrs: schema, dnet_jax_version, jax_version, created, spec (JSON), report (JSON),
+                    node_order ("morton": numbered along a Morton curve, as generation numbers;
+                    "file": some other order, renumbered when read: `in_spatial_order`)
 
 Writes go to a temporary file in the same folder that is renamed into place on success, so a
 failed or interrupted write never leaves a half-written file under the requested name
@@ -22,7 +24,7 @@ import h5py
 import jax.numpy as jnp
 import numpy as np
 
-from ..network import Network
+from ..network import Network, is_spatially_ordered, spatially_ordered
 from .files import (_FIELDS, SCHEMA, NetworkFileError, atomic_path,  # noqa: F401 (re-exported)
                     load_arrays, provenance, read_arrays, spec_dict)
 
@@ -51,6 +53,7 @@ def write_network_group(group: h5py.Group, net: Network, spec=None, report=None)
         group.attrs[k] = v
     group.attrs["spec"] = json.dumps(spec_dict(spec))
     group.attrs["report"] = json.dumps(report or {})
+    group.attrs["node_order"] = "morton" if is_spatially_ordered(net) else "file"
 
 
 def read_network_group(group: h5py.Group) -> Network:
@@ -123,7 +126,33 @@ def load_network(path: str) -> tuple[Network, dict]:
         dnet_jax.io.NetworkFileError: ...
     """
     arrays, meta = load_arrays(path)
-    return Network(**{f: jnp.asarray(v) for f, v in arrays.items()}), meta
+    return in_spatial_order(Network(**{f: jnp.asarray(v) for f, v in arrays.items()}), meta)
+
+
+def in_spatial_order(net: Network, meta: dict) -> tuple[Network, dict]:
+    """``(net, meta)`` of a network read from a network file, numbered along a Morton curve
+    (`network.spatially_ordered`): a file in another order (written before dnet_jax 0.3.0, or
+    converted from BinV2) is renumbered, and ``meta["node_order"]`` says so (``"morton,
+    renumbered on reading"``). The network is the same (each bond keeps its ends, image and
+    parameters), so every result is the same up to round-off of reordered sums; bond and node
+    indices are those of the new numbering. Run files keep the numbering they ran in.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax.network import make_network
+        >>> net = make_network([[0.6, 0.1], [0.1, 0.1]], 2.0 * np.eye(2), [[0, 1]],
+        ...                    l0=1.0, mu=1.0, lam=0.5, kind=0)
+        >>> out, meta = in_spatial_order(net, {})
+        >>> np.asarray(out.bonds).tolist(), meta["node_order"]
+        ([[1, 0]], 'morton, renumbered on reading')
+        >>> in_spatial_order(out, {})[1]["node_order"]
+        'morton'
+    """
+    if meta.get("node_order") == "morton":
+        return net, meta
+    out = spatially_ordered(net)
+    return out, {**meta, "node_order": "morton" if out is net else
+                 "morton, renumbered on reading"}
 
 
 # --- propagator results ---------------------------------------------------------------------

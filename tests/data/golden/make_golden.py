@@ -8,7 +8,13 @@ gives the same outputs bit for bit there (every field but wall times, output pat
 summary's renamed and added columns). Run from a checkout of the commit to record:
 
     export XLA_FLAGS=--xla_cpu_use_fusion_emitters=false
-    PYTHONPATH=. python tests/data/golden/make_golden.py
+    PYTHONPATH=. python tests/data/golden/make_golden.py [command ...]
+
+Since dnet_jax 0.3.0 the stored networks are numbered along a Morton curve; tests/test_cli.py
+maps the older stretch golden into that numbering (the same run, to 1e-12). The propagator's
+golden was recorded again then (``make_golden.py propagator``, commit after 1d54079): its
+seeded draw of origin bonds picks by index, so the new numbering draws other origins; with the
+old origins mapped, the new code gives the old maps to 1.7e-16.
 """
 
 import contextlib
@@ -45,9 +51,16 @@ def datasets(path, skip=("wall_s",)):
 def main():
     jax.config.update("jax_enable_x64", True)
     from dnet_jax.cli import main as dnet
+    only = sys.argv[1:] or list(COMMANDS)
+    path = os.path.join(HERE, "cli_outputs.json")
     rows = {}
+    if os.path.exists(path) and only != list(COMMANDS):
+        with open(path) as f:
+            rows = json.load(f)
     with tempfile.TemporaryDirectory() as tmp:
         for name, args in COMMANDS.items():
+            if name not in only:
+                continue
             out = os.path.join(tmp, f"{name}.h5")
             extra = ["-o", out] if name in ("stretch", "propagator") else []
             buf = io.StringIO()
@@ -57,7 +70,7 @@ def main():
             if extra:
                 np.savez_compressed(os.path.join(HERE, f"{name}.npz"), **{
                     k.replace("/", "."): v for k, v in datasets(out).items()})
-    with open(os.path.join(HERE, "cli_outputs.json"), "w") as f:
+    with open(path, "w") as f:
         json.dump(rows, f, indent=1, sort_keys=True)
 
 
