@@ -51,8 +51,18 @@ def _compiler() -> str | None:
 
 
 def cache_dir() -> Path:
-    """Where built libraries are kept: ``$DNET_JAX_CACHE``, else ``~/.cache/dnet_jax``."""
-    return Path(os.environ.get("DNET_JAX_CACHE", Path.home() / ".cache" / "dnet_jax"))
+    """Where built libraries are kept: ``$DNET_JAX_CACHE``, else ``~/.cache/dnet_jax``, else
+    (no writable home) a folder of the user's in the system's temporary directory."""
+    if "DNET_JAX_CACHE" in os.environ:
+        return Path(os.environ["DNET_JAX_CACHE"])
+    home = Path.home() / ".cache" / "dnet_jax"
+    try:
+        home.mkdir(parents=True, exist_ok=True)
+        if os.access(home, os.W_OK):
+            return home
+    except OSError:
+        pass
+    return Path(tempfile.gettempdir()) / f"dnet_jax-{os.getuid()}"
 
 
 def _build() -> Path:
