@@ -304,8 +304,8 @@ def spatially_ordered(net: Network) -> Network:
     """``net`` with its nodes numbered along a Morton curve and its bonds sorted to match
     (`topology.spatial_order`): the same network (every bond keeps its ends, image, length and
     parameters), numbered so that a pass over the bonds walks memory nearly in order: the
-    compiled FIRE step (``FireSettings(step="compiled")``) at ``N_M = 320**2`` runs about a
-    quarter faster on it (docs/engine.md). Host-side (numpy); a network already in order is
+    compiled FIRE step (``FireSettings(step="compiled")``) at ``N_M = 320**2`` runs 1.4x
+    faster on it (docs/paper_size.md). Host-side (numpy); a network already in order is
     returned as it is.
 
     Examples:

@@ -186,7 +186,7 @@ def spatial_order(net) -> tuple[np.ndarray, np.ndarray]:
     """``(node_order, bond_order)``: the permutations that number the nodes along a Morton
     curve of their reference positions and sort the bonds by their lower and then higher end
     in that numbering, so that a pass over the bonds walks the node arrays nearly in order
-    (docs/engine.md, "The compiled FIRE step"). ``new[k] = old[order[k]]``.
+    (docs/paper_size.md, "Numbering"). ``new[k] = old[order[k]]``.
 
     Blocks are kept: the sacrificial nodes (``in_sacrificial``) come first and the sacrificial
     bonds first, each block in curve order, and padding last. A double network's sacrificial
@@ -203,6 +203,9 @@ def spatial_order(net) -> tuple[np.ndarray, np.ndarray]:
         >>> [a.tolist() for a in spatial_order(net)]    # nodes 1, 2, 0; bond (1, 2) first
         [[1, 2, 0], [1, 0]]
     """
+    if np.ndim(net.positions) != 2:
+        raise ValueError(f"spatial_order numbers one network (positions (n, 2)), got positions "
+                         f"of shape {np.shape(net.positions)}; renumber a batch member by member")
     node_valid, bond_valid = np.asarray(net.node_valid), np.asarray(net.bond_valid)
     keys = _morton_keys(net.positions)
     node_order = np.lexsort((np.arange(len(keys)), keys, ~np.asarray(net.in_sacrificial),
@@ -262,6 +265,8 @@ def renumber_arrays(arrays: dict, node_order, bond_order) -> dict:
         out[name] = np.asarray(arrays[name])[node_order]
     for name in BOND_FIELDS:
         out[name] = np.asarray(arrays[name])[bond_order]
-    bonds = np.asarray(arrays["bonds"])
-    out["bonds"] = rank[bonds[bond_order]].astype(bonds.dtype)
+    bonds = np.asarray(arrays["bonds"])[bond_order]
+    valid = np.asarray(out["bond_valid"])[:, None]
+    # padding bonds keep their ends (`network.pad` joins node 0 to itself)
+    out["bonds"] = np.where(valid, rank[bonds], bonds).astype(bonds.dtype)
     return out

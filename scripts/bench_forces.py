@@ -21,7 +21,7 @@ force pass (`energy.spring_forces`, XLA), jax-md's FIRE step (``FireSettings(ste
 and the compiled FIRE step (``step="compiled"``), on the network as generated ("file" order)
 and renumbered along a Morton curve (`network.spatially_ordered`), with ``--threads`` threads
 in the compiled kernels. Steps are timed over a capped relaxation (``--fire-calls`` steps) from
-the affine state at eps = 0.3; docs/engine.md, "The compiled FIRE step".
+the affine state at eps = 0.3; docs/paper_size.md, "The compiled FIRE step".
 
     python scripts/bench_forces.py [--sizes 48 128] [--net-file A.h5 B.h5 ...] [--calls 100]
                                    [-o docs/bench_forces.json]
@@ -150,7 +150,7 @@ def fire_step_rows(net, threads, repeat: int, steps: int, eps: float = 0.3) -> l
                 lambda s, nt=nt, k=k, im=im, th=th: native.spring_forces(
                     s, box, nt.bonds, im, k, nt.l0, nt.node_valid, threads=th)), 1)
         settings = {"FIRE step, jax-md (XLA)": fire.FireSettings(
-            force_tol=1e-14, max_steps=steps)}
+            force_tol=1e-14, max_steps=steps, step="xla")}
         for th in threads:
             settings[f"FIRE step, compiled, {th} thread(s)"] = fire.FireSettings(
                 force_tol=1e-14, max_steps=steps, step="compiled", threads=th)

@@ -495,3 +495,27 @@ def test_every_module_is_an_attribute_after_import_dnet_jax():
                          check=True).stdout.strip().splitlines()[-1]
     count, rest = out.split(" ", 1)
     assert int(count) > 60 and rest == "[] resume", out
+
+
+def test_propagator_is_the_same_on_the_renumbered_network():
+    """The propagator golden was recorded again with the Morton numbering (its seeded origin
+    draw goes by index, so it draws other origins). The one recorded before it, on the file's
+    numbering (tests/data/golden/propagator_file_order.npz, from commit 30030bb), is given back
+    by the renumbered network from the same origins, mapped: to 1e-12 (measured 1.7e-16)."""
+    from types import SimpleNamespace
+
+    from dnet_jax.io import load_network
+    from dnet_jax.response.propagator import PropagatorSettings, propagator
+    from dnet_jax.topology import spatial_order
+
+    old = np.load(os.path.join(GOLDEN, "propagator_file_order.npz"))
+    ref = np.load(os.path.join(GOLDEN, "stretch.npz"))   # holds the file-order network
+    net0 = SimpleNamespace(**{k.split(".", 1)[1]: ref[k] for k in ref.files
+                              if k.startswith("network.")})
+    bond_rank = np.empty(len(ref["network.l0"]), int)
+    bond_rank[spatial_order(net0)[1]] = np.arange(len(bond_rank))
+    net, _ = load_network(NETWORK_FILES["double"])
+    out = propagator(net, PropagatorSettings(n_origins=5, half_width=3),
+                     origins=bond_rank[old["origins"]])
+    for k in ("dsigma_sb", "dsigma_yy", "dsigma_sb_sem", "dsigma_yy_sem"):
+        np.testing.assert_allclose(out[k], old[k], rtol=0, atol=1e-12, err_msg=k)

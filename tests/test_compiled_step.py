@@ -7,6 +7,7 @@ which is not chaotic away from states with two equilibria, ends within a few ulp
 steps: the positions agree to 1e-12 and the step counts exactly on these smooth cases.
 """
 
+import json
 import os
 
 import jax
@@ -176,6 +177,11 @@ def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
     assert xla["fire_step"] == "xla" and comp["fire_step"] == "compiled"
     rc, _ = call(["stretch", "--resume", str(tmp_path / "c.h5"), "--json", "--no-plots"])
     assert rc == 0
+    with h5py.File(tmp_path / "c.h5") as f:   # a finished run resumed: its backend as it was
+        assert f["run"].attrs["backend"] == '{"fire_step": "compiled", "fire_threads": 1}'
+    rc, msg = call(["stretch", "--resume", str(tmp_path / "c.h5"), "--threads", "2",
+                    "--fire-step", "xla"])
+    assert rc == 2 and "--threads is for" in msg
     for bad in (["--fire-step", "compiled", "--dtype", "float32"], ["--threads", "0"],
                 ["--fire-step", "xla", "--threads", "2"],
                 ["--fire-step", "compiled", "--minimiser", "newton"]):
@@ -203,3 +209,72 @@ def test_held_nodes_do_not_move_and_the_patch_sweep_is_the_full_one(loaded):
     assert bool(out.converged) and int(out.steps) == int(ref.steps)
     np.testing.assert_allclose(out.positions, ref.positions, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(out.positions[~free], net.positions[~free])
+    # two threads over the listed bonds: their buffers add on the touched nodes only
+    two = fire.relax_jit(held, box, net.positions,
+                         fire.FireSettings(force_tol=1e-10, step="compiled", threads=2))
+    assert int(two.steps) == int(ref.steps)
+    np.testing.assert_allclose(two.positions, ref.positions, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(two.positions[~free], net.positions[~free])
+
+
+def test_bad_arrays_are_refused_by_the_kernel_not_read_out_of_bounds(loaded):
+    net, box = loaded
+    args = (net.positions, box, net.bonds, bond_images(net), energy.spring_constants(net),
+            net.l0, net.node_valid)
+    bonds = net.bonds.at[3, 1].set(net.n_nodes)             # an index past the last node
+    with pytest.raises(Exception, match="outside"):
+        jax.block_until_ready(native.spring_forces(args[0], box, bonds, *args[3:]))
+    with pytest.raises(Exception, match="l0"):
+        jax.block_until_ready(native.spring_forces(*args[:5], net.l0[:-1], args[6]))
+
+
+def test_every_network_field_is_renumbered():
+    """`topology.renumber_arrays` permutes the fields it names: they must be all of them."""
+    from dnet_jax.network import Network
+    from dnet_jax.topology import BOND_FIELDS, NODE_FIELDS
+
+    assert set(NODE_FIELDS) | set(BOND_FIELDS) | {"bonds", "box"} == set(
+        Network.__dataclass_fields__)
+
+
+def test_a_run_resumed_from_a_checkpoint_keeps_or_changes_its_fire_step(tmp_path, double_net):
+    """Stopped mid-run (an exception in the callback after 12 events), the
+    run resumes from its checkpoint by the FIRE step it recorded, to the uninterrupted run's
+    events bit for bit; told otherwise, it goes on by XLA and says so in the file."""
+    import h5py
+
+    from dnet_jax.records import runfile
+    from dnet_jax.scenes import StretchProtocol
+
+    protocol = StretchProtocol(d_eps=0.02, max_strain=0.4).with_fire_step("compiled")
+    full = str(tmp_path / "full.h5")
+    runfile.stretch_to_file(double_net, protocol, full, checkpoint_every=5)
+    ref = runfile.read_run(full)
+
+    def killed(path):
+        count = []
+
+        def stop(state, ev, wall):
+            count.append(1)
+            if len(count) == 12:
+                raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt):
+            runfile.stretch_to_file(double_net, protocol, path, checkpoint_every=5,
+                                    callback=stop)
+
+    same, other = str(tmp_path / "same.h5"), str(tmp_path / "xla.h5")
+    for path in (same, other):
+        killed(path)
+        assert 0 < runfile.read_run(path)["checkpoint"]["n_events"] < len(ref["events"]["eps"])
+    runfile.resume_file(same, checkpoint_every=5)
+    runfile.resume_file(other, checkpoint_every=5, fire_step="xla")
+    got = runfile.read_run(same)
+    for k in ("eps", "stress", "fire_steps"):
+        np.testing.assert_array_equal(got["events"][k], ref["events"][k], err_msg=k)
+    np.testing.assert_array_equal(got["breaks"]["bond"], ref["breaks"]["bond"])
+    with h5py.File(same) as f, h5py.File(other) as g:
+        assert json.loads(f["run"].attrs["backend"])["fire_step"] == "compiled"
+        assert json.loads(g["run"].attrs["backend"])["fire_step"] == "xla"
+    np.testing.assert_allclose(runfile.read_run(other)["events"]["stress"],
+                               ref["events"]["stress"], rtol=1e-9, atol=1e-12)

@@ -50,30 +50,33 @@ def _protocol_from_args(args):
     return given, protocol
 
 
-def _fire_backend(args, protocol):
-    """``(step, threads)`` from ``--fire-step`` and ``--threads``, checked (the compiled step
-    runs FIRE in float64 on a CPU, and needs its library to build here); None if neither."""
-    if args.fire_step is None and args.threads is None:
-        return None
-    step = args.fire_step or "auto"
-    threads = 1 if args.threads is None else args.threads
-    if not 1 <= threads <= 64:
-        raise UsageError(f"--threads must lie in [1, 64], got {threads}")
-    if step == "xla" and args.threads not in (None, 1):
-        raise UsageError("--threads is for --fire-step compiled")
-    if step == "compiled":
-        if args.dtype != "float64":
-            raise UsageError("--fire-step compiled runs in float64 only; use --fire-step xla "
-                             "with --dtype float32")
-        if not args.resume and protocol.minimiser.name != "fire":
-            raise UsageError(f"--fire-step compiled is FIRE's; the minimiser is "
-                             f"{protocol.minimiser.name!r}")
+def _fire_backend(args, minimiser: str, dtype: str) -> dict:
+    """``{"fire_step", "fire_threads"}`` from ``--fire-step`` and ``--threads`` (those given;
+    empty if neither), checked against the run's minimiser and dtype (a resumed run's own): the
+    compiled step runs FIRE in float64 on a CPU and needs its library to build here."""
+    out = {}
+    if args.fire_step is not None:
+        out["fire_step"] = args.fire_step
+    if args.threads is not None:
+        if not 1 <= args.threads <= 64:
+            raise UsageError(f"--threads must lie in [1, 64], got {args.threads}")
+        out["fire_threads"] = args.threads
+    if not out:
+        return out
+    if minimiser != "fire":
+        raise UsageError(f"--fire-step and --threads are FIRE's; the minimiser is {minimiser!r}")
+    if args.fire_step == "xla" and args.threads not in (None, 1):
+        raise UsageError("--threads is for --fire-step compiled or auto")
+    if args.fire_step == "compiled":
+        if dtype != "float64":
+            raise UsageError(f"--fire-step compiled runs in float64 only, the run is {dtype}; "
+                             f"use --fire-step xla")
         from .. import native
         try:
             native.library()
         except native.NativeUnavailable as e:
             raise UsageError(f"--fire-step compiled: {e}")
-    return step, threads
+    return out
 
 
 def cmd_stretch(args) -> int:
@@ -97,9 +100,12 @@ def cmd_stretch(args) -> int:
         ['run_cascades.png', 'run_end.png', 'run_peak.png', 'run_stress_strain.png']
     """
     given, protocol = _protocol_from_args(args)
-    backend = _fire_backend(args, protocol)
-    if backend and not args.resume:
-        protocol = protocol.with_fire_step(*backend)
+    backend = {}
+    if not args.resume:
+        backend = _fire_backend(args, protocol.minimiser.name, args.dtype)
+        if backend:
+            protocol = protocol.with_fire_step(backend.get("fire_step", "auto"),
+                                               backend.get("fire_threads", 1))
     strains = sorted(set(args.snapshot_strain or []))
     if any(not 0 < x <= protocol.stop.max_strain for x in strains):
         raise UsageError(f"--snapshot-strain must lie in (0, max_strain = "
@@ -118,9 +124,10 @@ def cmd_stretch(args) -> int:
         if not os.path.exists(args.resume):
             raise UsageError(f"--resume: no such file {args.resume!r}")
         try:  # (a run killed before its first checkpoint starts again from its start)
-            runfile.read_run(args.resume)
+            old = runfile.read_run(args.resume)
         except runfile.RunFileError as e:
             raise UsageError(f"--resume: {e}")
+        backend = _fire_backend(args, old["protocol"].get("minimiser", "fire"), old["dtype"])
     elif args.network_file:
         net, meta = _read(args.network_file)
         spec = meta.get("spec") or None   # the file's generation spec: the run's row names it
@@ -149,7 +156,7 @@ def cmd_stretch(args) -> int:
 
     if args.resume:
         try:
-            runfile.resume_file(args.resume, callback=progress, backend=backend)
+            runfile.resume_file(args.resume, callback=progress, **backend)
         except runfile.RunFileError as e:
             bar.close()
             raise UsageError(str(e))

@@ -1,5 +1,10 @@
 """Energy minimisation of a network at fixed box with jax-md's FIRE.
 
+Where it runs (``FireSettings.step``): on a CPU in float64, by default, as one compiled C++ loop
+that takes jax-md's FIRE steps one for one (`dnet_jax.minimise.compiled`, `dnet_jax.native`:
+1.6x to 2.4x faster per step at 128^2 to 320^2, docs/paper_size.md); elsewhere (GPUs, float32,
+``step="xla"``) as jax-md's ``fire_descent`` itself, as described here.
+
 FIRE (Bitzek et al., PRL 97, 170201 (2006)) is damped molecular dynamics that mixes the velocity
 towards the force direction and adapts its time step. Here ``jax_md.minimize.fire_descent``
 runs inside a jitted ``lax.while_loop`` that stops when the rms real-space node force
@@ -33,8 +38,8 @@ Two details of jax-md's FIRE matter here and are handled:
 `FireSettings` is the FIRE minimiser (this module); it runs everywhere, GPUs included.
 
 jax-md stores FIRE's constants at the smallest float type that holds them (``util.static_cast``:
-``f_alpha = 0.99`` becomes float16 0.9897, ``f_inc = 1.1`` becomes 1.0996); that changes the
-FIRE constants in the third digit, not the minimum it converges to. The time step is a float16
+``f_alpha = 0.99`` becomes float16 0.99023, ``f_inc = 1.1`` becomes 1.09961); that changes the
+FIRE constants in the fourth digit, not the minimum it converges to. The time step is a float16
 too (``dt_start / sqrt(force_scale) = 1e-4``): where the force is discontinuous, FIRE's repeated
 halvings underflow it to zero and FIRE stops moving. The forces here are smooth (each bond keeps
 its fixed image, `dnet_jax.network.bond_images`, and positions are never wrapped), so that does
@@ -44,6 +49,8 @@ with two equilibria, benchmarks/LOG.md).
 
 from __future__ import annotations
 
+
+import numbers
 
 import equinox as eqx
 import jax
@@ -86,7 +93,8 @@ class FireSettings(eqx.Module):
             and 2.4x at ``320**2``) or ``"auto"`` (the default: compiled for float64 on a CPU
             where the library builds, else XLA; :func:`resolved_step`). Not a physics
             setting: run files save it beside the protocol, not in it.
-        threads: threads of the compiled step's bond sweep (``step="compiled"`` only).
+        threads: threads of the compiled step's bond sweep, 1 to 64 (the compiled step only;
+            2 pays at ``N_M = 320**2``, 1.3x, and costs below: docs/paper_size.md).
 
     Examples:
         >>> s = FireSettings(force_tol=1e-10)
@@ -127,8 +135,9 @@ class FireSettings(eqx.Module):
             raise ValueError("force_scale must be > 0")
         if self.step not in STEPS:
             raise ValueError(f"step must be one of {STEPS}, got {self.step!r}")
-        if not (isinstance(self.threads, int) and 1 <= self.threads <= 64):
-            raise ValueError(f"threads must be an integer in [1, 64], got {self.threads}")
+        if (isinstance(self.threads, bool) or not isinstance(self.threads, numbers.Integral)
+                or not 1 <= self.threads <= 64):
+            raise ValueError(f"threads must be an integer in [1, 64], got {self.threads!r}")
 
     def relax(self, net: Network, box, positions=None) -> "RelaxResult":
         """The minimiser interface: relax ``net`` in ``box`` by FIRE (see :func:`relax`)."""
@@ -312,7 +321,11 @@ def relax(net: Network, box, positions=None,
     """
     s0 = net.positions if positions is None else positions
     if resolved_step(settings, s0.dtype) == "compiled":
-        return _relax_compiled(net, box, s0, settings)
+        from .compiled import relax_compiled
+
+        mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
+                else jnp.ones((), s0.dtype))
+        return relax_compiled(net, box, s0, settings, mass)
     # unwrapped: positions move continuously from the reference (`network.bond_images`)
     _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=False)
 
@@ -359,40 +372,6 @@ def resolved_step(settings: FireSettings, dtype) -> str:
     from .. import native
 
     return "compiled" if native.available() else "xla"
-
-
-def _jax_md_constant(x: float) -> float:
-    """A FIRE constant as jax-md holds it (`jax_md.util.static_cast`: the smallest float type
-    that holds it, float16 for all of ours), back as a Python float."""
-    import numpy as np
-
-    return float(np.asarray(x, np.min_scalar_type(x)))
-
-
-def _relax_compiled(net: Network, box, s0, settings: FireSettings) -> RelaxResult:
-    """`relax` in the compiled loop (`dnet_jax.native.fire_relax`): the same FIRE steps."""
-    from .. import native
-    from ..energy import spring_constants
-    from ..network import bond_images
-
-    if s0.dtype != jnp.float64:
-        raise ValueError(f"FireSettings(step='compiled') runs in float64 only, got positions of "
-                         f"{s0.dtype}; use step='xla' for float32")
-    root_c = settings.force_scale**0.5
-    mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
-            else jnp.ones((), s0.dtype))
-    s, f, steps = native.fire_relax(
-        s0, box, net.bonds, bond_images(net), spring_constants(net), net.l0, net.node_valid,
-        mass, force_scale=settings.force_scale,
-        dt_start=_jax_md_constant(settings.dt_start / root_c),
-        dt_max=_jax_md_constant(settings.dt_max / root_c), n_min=settings.n_min,
-        f_inc=_jax_md_constant(settings.f_inc), f_dec=_jax_md_constant(settings.f_dec),
-        alpha_start=_jax_md_constant(settings.alpha_start),
-        f_alpha=_jax_md_constant(settings.f_alpha), tol=settings.force_tol,
-        max_steps=settings.max_steps, threads=settings.threads)
-    f_rms, f_max = force_norms(net, f)
-    tol = jnp.asarray(settings.force_tol, s0.dtype)
-    return relax_result(s, total_energy(net, s, box), f_rms, f_max, steps, f_rms < tol)
 
 
 relax_jit = jax.jit(relax)

@@ -1,11 +1,12 @@
 """Compiled kernels behind jax: C++ XLA FFI custom calls, built on first use.
 
-One kernel so far, ``fire_relax.cc``: a whole FIRE relaxation of a spring network as one
-compiled loop on the CPU (`dnet_jax.minimise.fire`, ``FireSettings(step="compiled")``). XLA
-runs each FIRE step of the pure-jax loop as a dozen sweeps over the arrays (two gathers and
-two scatter-adds for the forces, then jax-md's Verlet, norms and mixing); the custom call does
-one sweep over the bonds and one over the nodes, which at ``N_M = 320**2`` makes the step
-several times cheaper (docs/engine.md, "The compiled FIRE step").
+``fire_relax.cc`` holds two CPU kernels: a whole FIRE relaxation of a spring network as one
+compiled loop (``dnet_fire_relax``: `dnet_jax.minimise.compiled`, the default FIRE step on
+CPUs in float64) and its force pass alone (``dnet_spring_forces``: the benchmarks' floor and
+the tests' check). XLA runs each FIRE step of the pure-jax loop as a dozen sweeps over the
+arrays (two gathers and two scatter-adds for the forces, then jax-md's Verlet, norms and
+mixing); the custom call does one sweep over the bonds and one over the nodes, 2.4x cheaper
+at ``N_M = 320**2`` (docs/paper_size.md).
 
 The library is compiled with the system's C++ compiler (``$CXX``, else ``g++``, else ``c++``)
 against the XLA FFI headers that jaxlib ships (``jax.ffi.include_dir()``), once per source and
@@ -24,6 +25,7 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
 import tempfile
@@ -52,7 +54,9 @@ def _compiler() -> str | None:
 
 def cache_dir() -> Path:
     """Where built libraries are kept: ``$DNET_JAX_CACHE``, else ``~/.cache/dnet_jax``, else
-    (no writable home) a folder of the user's in the system's temporary directory."""
+    (no writable home) a private folder (mode 700, the user's own) in the system's temporary
+    directory; a shared folder that another user could write to is refused
+    (`NativeUnavailable`), since the library found there is loaded and run."""
     if "DNET_JAX_CACHE" in os.environ:
         return Path(os.environ["DNET_JAX_CACHE"])
     home = Path.home() / ".cache" / "dnet_jax"
@@ -62,7 +66,13 @@ def cache_dir() -> Path:
             return home
     except OSError:
         pass
-    return Path(tempfile.gettempdir()) / f"dnet_jax-{os.getuid()}"
+    private = Path(tempfile.gettempdir()) / f"dnet_jax-{os.getuid()}"
+    private.mkdir(mode=0o700, exist_ok=True)
+    info = private.stat()
+    if info.st_uid != os.getuid() or info.st_mode & 0o022:
+        raise NativeUnavailable(f"{private} belongs to another user or is writable by others; "
+                                f"set DNET_JAX_CACHE to a folder of your own")
+    return private
 
 
 def _build() -> Path:
@@ -74,8 +84,10 @@ def _build() -> Path:
         raise NativeUnavailable("no C++ compiler found ($CXX, g++, c++, clang++): the compiled "
                                 "FIRE step needs one; use FireSettings(step='xla')")
     include = jax.ffi.include_dir()
-    key = hashlib.sha256(b"\0".join([_SOURCE.read_bytes(), cxx.encode(), " ".join(_FLAGS).encode(),
-                                     jaxlib.__version__.encode()])).hexdigest()[:16]
+    version = subprocess.run([cxx, "--version"], capture_output=True, text=True).stdout
+    key = hashlib.sha256(b"\0".join(x.encode() if isinstance(x, str) else x for x in (
+        _SOURCE.read_bytes(), cxx, version, " ".join(_FLAGS), jaxlib.__version__,
+        platform.machine()))).hexdigest()[:16]
     out = cache_dir() / f"fire_relax_{key}.so"
     if out.exists():
         return out
@@ -129,12 +141,41 @@ def fire_relax(s0, box, bonds, images, k, l0, valid, mass, *, force_scale: float
                dt_start: float, dt_max: float, n_min: int, f_inc: float, f_dec: float,
                alpha_start: float, f_alpha: float, tol: float, max_steps: int,
                threads: int = 1):
-    """One FIRE relaxation in the compiled loop: ``(positions (n, 2), force (n, 2), steps)``.
+    """One FIRE relaxation in the compiled loop: ``(positions (n, 2), force (n, 2), steps ())``.
 
-    The arrays as `dnet_jax.minimise.fire.relax` builds them (float64; ``k`` zero for broken
-    bonds). The FIRE constants are jax-md's after its float16 cast and the force scaling (see
-    ``fire_relax.cc``). Works under ``jax.jit``; under ``jax.vmap`` it runs the batch one
-    network after another.
+    Args:
+        s0: fractional start positions, ``(n, 2)``.
+        box: the box, ``(2, 2)`` (real = box @ fractional; lengths in sacrificial bond lengths).
+        bonds: node pairs ``(b, 2)``, int32, each in ``[0, n)``; images: each bond's fixed
+            image ``(b, 2)`` (whole cells, `network.bond_images`).
+        k: spring constants ``mu / l0`` ``(b,)``, zero for broken or padding bonds; l0: rest
+            lengths ``(b,)``.
+        valid: ``(n,)`` boolean, the nodes that move (padding, clamped or held nodes do not).
+        mass: the FIRE node mass, a scalar (`minimise.fire.stability_mass`).
+        force_scale, dt_start, dt_max, n_min, f_inc, f_dec, alpha_start, f_alpha: jax-md's FIRE
+            constants after its float16 cast and the force scaling
+            (`minimise.compiled.jax_md_constant`).
+        tol: stop below this rms force over the valid nodes (the physical force); max_steps:
+            then stop, ``converged`` false in the caller's result.
+        threads: threads of the bond sweep, 1 to 64.
+
+    The returned force is the physical one, zero at nodes that do not move. Works under
+    ``jax.jit``; under ``jax.vmap`` it runs the batch one network after another. A bad array
+    size or a bond index out of range raises before any memory is touched.
+
+    Examples:
+        >>> import numpy as np
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.energy import spring_constants, strained_box
+        >>> from dnet_jax.network import bond_images
+        >>> net = toy.one_bond()    # one bond along y, at rest
+        >>> s, f, steps = fire_relax(
+        ...     net.positions, strained_box(net.box, 0.1), net.bonds, bond_images(net),
+        ...     spring_constants(net), net.l0, net.node_valid, 1.0, force_scale=1e6,
+        ...     dt_start=1e-4, dt_max=4e-4, n_min=5, f_inc=1.1, f_dec=0.5, alpha_start=0.1,
+        ...     f_alpha=0.99, tol=1e-10, max_steps=10_000)
+        >>> float(np.linalg.norm(np.asarray(f))) < 2e-10, int(steps) > 0   # relaxed to tol
+        (True, True)
     """
     import jax
     import jax.numpy as jnp

@@ -20,6 +20,8 @@
 
 #include <cmath>
 #include <cstdint>
+#include <exception>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -29,7 +31,17 @@ namespace ffi = xla::ffi;
 
 namespace {
 
-inline double half(double x) { return static_cast<double>(static_cast<_Float16>(x)); }
+// x rounded to the nearest float16 value (ties to even), subnormals included: what XLA's
+// float16 arithmetic gives for the product of two float16 numbers (exact in double). Written
+// out rather than with _Float16, which older compilers lack. The values here (time steps,
+// mixing parameters) lie far inside float16's range.
+inline double half(double x) {
+  if (x == 0.0 || !std::isfinite(x)) return x;
+  int e = 0;
+  std::frexp(x, &e);                              // |x| = m 2^e, m in [0.5, 1)
+  const int q = e - 11 > -24 ? e - 11 : -24;      // 11 significant bits; subnormal quantum 2^-24
+  return std::ldexp(std::nearbyint(std::ldexp(x, -q)), q);
+}
 
 struct Net {
   int64_t n, b;
@@ -144,6 +156,20 @@ class Forces {
   std::vector<std::vector<double>> extra_;
 };
 
+// What the kernels need of their inputs: the array sizes of a network of n nodes and b bonds,
+// and every bond's ends among the nodes (else memory out of bounds). Empty if all is well.
+std::string check(const Net& net, size_t box, size_t images, size_t k, size_t l0,
+                  size_t valid) {
+  const size_t n = static_cast<size_t>(net.n), b = static_cast<size_t>(net.b);
+  if (box != 4) return "box must be (2, 2)";
+  if (images != 2 * b || k != b || l0 != b) return "images (b, 2), k (b,), l0 (b,) expected";
+  if (valid != n) return "valid (n,) expected";
+  for (size_t a = 0; a < 2 * b; ++a)
+    if (net.bonds[a] < 0 || static_cast<size_t>(net.bonds[a]) >= n)
+      return "a bond's node index lies outside [0, n)";
+  return "";
+}
+
 ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
                          ffi::Buffer<ffi::F64> inv_box, ffi::Buffer<ffi::S32> bonds,
                          ffi::Buffer<ffi::F64> images, ffi::Buffer<ffi::F64> k,
@@ -159,6 +185,14 @@ ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
     return ffi::Error::InvalidArgument("fire_relax: positions and bonds must be (n, 2), (b, 2)");
   Net net{sd[0], bd[0], bonds.typed_data(), images.typed_data(), k.typed_data(),
           l0.typed_data(), valid.typed_data(), {}};
+  const std::string bad = check(net, box.element_count(), images.element_count(),
+                                k.element_count(), l0.element_count(), valid.element_count());
+  if (!bad.empty()) return ffi::Error::InvalidArgument("fire_relax: " + bad);
+  if (inv_box.element_count() != 4 || mass.element_count() != 1)
+    return ffi::Error::InvalidArgument("fire_relax: inverse box (2, 2) and mass () expected");
+  if (threads < 1 || threads > 64)
+    return ffi::Error::InvalidArgument("fire_relax: threads must lie in [1, 64]");
+  try {
   for (int a = 0; a < 4; ++a) net.box[a] = box.typed_data()[a];
   const double* ib = inv_box.typed_data();
   const double m = mass.typed_data()[0];
@@ -249,6 +283,9 @@ ffi::Error FireRelaxImpl(ffi::Buffer<ffi::F64> s0, ffi::Buffer<ffi::F64> box,
   }
   for (int64_t a = 0; a < n2; ++a) f[a] /= c;
   steps_out->typed_data()[0] = static_cast<int32_t>(step);
+  } catch (const std::exception& e) {  // no exception may cross into XLA
+    return ffi::Error::Internal(std::string("fire_relax: ") + e.what());
+  }
   return ffi::Error::Success();
 }
 
@@ -296,11 +333,20 @@ ffi::Error SpringForcesImpl(ffi::Buffer<ffi::F64> s, ffi::Buffer<ffi::F64> box,
     return ffi::Error::InvalidArgument("spring_forces: positions and bonds must be (n, 2), (b, 2)");
   Net net{sd[0], bd[0], bonds.typed_data(), images.typed_data(), k.typed_data(),
           l0.typed_data(), valid.typed_data(), {}};
+  const std::string bad = check(net, box.element_count(), images.element_count(),
+                                k.element_count(), l0.element_count(), valid.element_count());
+  if (!bad.empty()) return ffi::Error::InvalidArgument("spring_forces: " + bad);
+  if (threads < 1 || threads > 64)
+    return ffi::Error::InvalidArgument("spring_forces: threads must lie in [1, 64]");
   for (int a = 0; a < 4; ++a) net.box[a] = box.typed_data()[a];
-  double* f = f_out->typed_data();
-  for (int64_t a = 0; a < 2 * net.n; ++a) f[a] = 0.0;
-  Forces forces(net, static_cast<int>(threads));
-  forces(s.typed_data(), 1.0, f);
+  try {
+    double* f = f_out->typed_data();
+    for (int64_t a = 0; a < 2 * net.n; ++a) f[a] = 0.0;
+    Forces forces(net, static_cast<int>(threads));
+    forces(s.typed_data(), 1.0, f);
+  } catch (const std::exception& e) {
+    return ffi::Error::Internal(std::string("spring_forces: ") + e.what());
+  }
   return ffi::Error::Success();
 }
 

@@ -248,9 +248,8 @@ class StretchProtocol(eqx.Module):
         if not isinstance(self.minimiser, FireSettings):
             raise ValueError(f"with_fire_step: the minimiser is {self.minimiser.name!r}; the "
                              f"compiled step is FIRE's")
-        fire = dataclasses.replace(self.minimiser, step=step, threads=threads)
-        return type(self)(loading=self.loading, stepping=self.stepping, cascade=self.cascade,
-                          minimiser=fire, stop=self.stop)
+        return dataclasses.replace(self, minimiser=dataclasses.replace(
+            self.minimiser, step=step, threads=threads))
 
     def backend(self, dtype=None) -> dict:
         """How (not what) the protocol's FIRE relaxations compute: ``fire_step`` (resolved
@@ -295,9 +294,13 @@ class StretchProtocol(eqx.Module):
             'overdamped'
         """
         if "cascade" in changes and isinstance(changes["cascade"], str):
-            # the flat field "cascade" (the rule) shares its name with the part: go by flat
-            return StretchProtocol(loading=self.loading, **{
+            # the flat field "cascade" (the rule) shares its name with the part: go by flat,
+            # keeping how FIRE runs (not a flat field)
+            out = StretchProtocol(loading=self.loading, **{
                 k: v for k, v in {**self.flat(), **changes}.items() if k != "loading"})
+            if isinstance(self.minimiser, FireSettings) and out.minimiser.name == "fire":
+                out = out.with_fire_step(self.minimiser.step, self.minimiser.threads)
+            return out
         return StretchProtocol(loading=self.loading, stepping=self.stepping,
                                cascade=self.cascade, minimiser=self.minimiser, stop=self.stop,
                                **changes)

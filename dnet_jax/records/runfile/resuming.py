@@ -48,11 +48,32 @@ def _rebuild(tmp, run, protocol, k):
     f.close()
 
 
-def resume(path, protocol_cls):
+def protocol_of(run: dict, protocol_cls, fire_step: str | None = None,
+                fire_threads: int | None = None):
+    """The protocol a run file ran (`read_run`'s dict), with the FIRE step it ran its
+    relaxations by (its ``backend``; a file from before the compiled step ran XLA), unless
+    ``fire_step`` / ``fire_threads`` say otherwise.
+
+    Examples:
+        >>> from dnet_jax.scenes import StretchProtocol
+        >>> run = {"protocol": StretchProtocol(d_eps=0.05).saved(), "backend": {}}
+        >>> protocol_of(run, StretchProtocol).backend()      # an older file: it ran XLA
+        {'fire_step': 'xla', 'fire_threads': 1}
+    """
+    protocol = protocol_cls.from_saved(run["protocol"])
+    step = fire_step or run["backend"].get("fire_step", "xla")
+    threads = fire_threads or run["backend"].get("fire_threads", 1)
+    if protocol.minimiser.name == "fire":
+        protocol = protocol.with_fire_step(step, threads)
+    return protocol
+
+
+def resume(path, protocol_cls, protocol=None):
     """Reopen a run file for writing from its newest checkpoint.
 
     Returns ``(writer, state, protocol)``; events after the checkpoint are dropped (they are
-    recomputed identically).
+    recomputed identically). ``protocol`` (default: the file's, with its FIRE step:
+    :func:`protocol_of`) is what the run goes on with; the rebuilt file records its backend.
 
     Examples:
         >>> import numpy as np
@@ -75,7 +96,7 @@ def resume(path, protocol_cls):
         raise RunFileError(f"{path}: no checkpoint to resume from")
     cp = run["checkpoint"]
     k = cp["n_events"]
-    protocol = protocol_cls.from_saved(run["protocol"])
+    protocol = protocol_of(run, protocol_cls) if protocol is None else protocol
     net = run["network"]
     dtype = run["dtype"]
     try:  # the rebuilt file replaces the old one atomically
@@ -134,7 +155,7 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
 
     with write_lock(path):
         if _resume:
-            writer, state, protocol = resume(path, type(protocol))
+            writer, state, protocol = resume(path, type(protocol), protocol)
             history = events_of(read_run(path))
         else:
             writer = RunWriter(path, net, protocol, spec, checkpoint_every,
@@ -155,15 +176,15 @@ def stretch_to_file(net, protocol, path, spec=None, checkpoint_every: int = 20, 
 
 
 def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=None,
-                backend=None):
+                fire_step: str | None = None, fire_threads: int | None = None):
     """Continue a (possibly killed) run in ``path`` to its end; returns the final state.
 
     A run killed before its first checkpoint (its file holds the network, the protocol and
     perhaps a few events) starts again from the beginning with the file's network, protocol,
     spec and snapshot strains: the same run as the one that was killed. It runs its FIRE steps
-    where the file says it ran them (``backend``: the compiled step or XLA), so that it
-    continues bitwise, unless ``backend = (step, threads)`` says otherwise (a machine without
-    a compiler goes on by ``("xla", 1)``, equal to round-off).
+    as the file says it ran them (its ``backend``: the step and the threads), so that it
+    continues bit for bit; ``fire_step`` / ``fire_threads`` change that (a machine without a
+    C++ compiler must go on with ``fire_step="xla"``: the same run to round-off).
 
     Examples:
         >>> import numpy as np
@@ -184,12 +205,7 @@ def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=No
 
     cls = protocol_cls or StretchProtocol
     run = read_run(path)
-    protocol = cls.from_saved(run["protocol"])
-    # a file from before the compiled step ran XLA (and saved no backend)
-    step, threads = backend or (run["backend"].get("fire_step", "xla"),
-                                run["backend"].get("fire_threads", 1))
-    if protocol.minimiser.name == "fire":
-        protocol = protocol.with_fire_step(step, threads)
+    protocol = protocol_of(run, cls, fire_step, fire_threads)
     if run["checkpoint"] is None:
         return stretch_to_file(run["network"], protocol, path,
                                spec=run["spec"] or None, checkpoint_every=checkpoint_every,
