@@ -105,13 +105,29 @@ def test_bad_settings_are_refused_before_running(double_net):
     assert COMPILED.flat() == TOL.flat()
 
 
-def test_no_compiler_is_reported_with_its_reason(monkeypatch, tmp_path):
+def test_no_compiler_is_reported_with_its_reason(monkeypatch, tmp_path, capsys):
+    """Without a compiler the compiled step is unavailable and says why; the default then runs
+    jax-md's step, and ``dnet stretch`` says so in one line; asking for it is refused."""
+    from dnet_jax import io, toy
+    from dnet_jax.cli import main
+
     monkeypatch.setattr(native, "_state", {})
     monkeypatch.setattr(native, "_compiler", lambda: None)
     monkeypatch.setenv("DNET_JAX_CACHE", str(tmp_path))
     with pytest.raises(native.NativeUnavailable, match="no C.. compiler found"):
         native.library()
     assert not native.available()
+    assert fire.resolved_step(fire.FireSettings(), jnp.float64) == "xla"
+    net = str(tmp_path / "ring.h5")
+    io.save_network(net, toy.ring())
+    common = ["--d-eps", "0.05", "--max-strain", "0.5", "--json", "--no-plots"]
+    assert main(["stretch", net, "-o", str(tmp_path / "r.h5"), *common]) == 0
+    err = capsys.readouterr().err
+    assert "note: FIRE runs by jax-md's step" in err and "no C++ compiler" in err
+    assert main(["stretch", net, "-o", str(tmp_path / "c.h5"), "--fire-step", "compiled",
+                 *common]) == 2
+    assert not (tmp_path / "c.h5").exists()
+    jax.clear_caches()  # the programs traced here chose XLA: later tests must trace afresh
 
 
 def test_spatial_numbering_is_the_same_network(double_net, sacrificial_net, tmp_path):

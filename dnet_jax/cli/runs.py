@@ -79,6 +79,21 @@ def _fire_backend(args, minimiser: str, dtype: str) -> dict:
     return out
 
 
+def _note_fire_step(protocol, dtype: str) -> None:
+    """One line on stderr where the default FIRE step cannot be the compiled one on a CPU in
+    float64 (no C++ compiler, a failed build): the run goes on by jax-md's, and says why."""
+    import jax
+
+    from ..minimise.fire import resolved_step
+    fire = protocol.minimiser.fire
+    if (fire.step == "auto" and dtype == "float64" and jax.default_backend() == "cpu"
+            and resolved_step(fire, dtype) == "xla"):
+        from .. import native
+        reason = str(native._state.get("error", "")).splitlines()[0]
+        print(f"note: FIRE runs by jax-md's step, not the compiled one (about 2x slower at "
+              f"large sizes): {reason}", file=sys.stderr)
+
+
 def cmd_stretch(args) -> int:
     """``dnet stretch``: stretch a network to failure into a run file (or resume one).
 
@@ -117,6 +132,7 @@ def cmd_stretch(args) -> int:
         raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
     spec = None if (args.network_file or args.resume) else _spec_from_args(args)
     _setup_jax()
+    _note_fire_step(protocol, args.dtype)
     from tqdm import tqdm
 
     from ..records import runfile
