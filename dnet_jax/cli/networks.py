@@ -109,6 +109,20 @@ def cmd_info(args) -> int:
     return 0
 
 
+def _hours(seconds: float) -> str:
+    """A wall time as a person reads it: seconds under 100 s, minutes under 100 min, hours.
+
+    Examples:
+        >>> _hours(17.04), _hours(1190.4), _hours(7200.0)
+        ('17.0 s', '19.8 min', '2.00 h')
+    """
+    if seconds < 100:
+        return f"{seconds:.1f} s"
+    if seconds < 6000:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.2f} h"
+
+
 def _run_info(args, path) -> int:
     from ..analysis.summary import progress
     from ..records.runfile import RunFileError
@@ -129,11 +143,26 @@ def _run_info(args, path) -> int:
                   f"(f = {row['f']:.4g})",
                   f"peak so far: Sigma* = {row['sigma_star']:.6g} at eps* = "
                   f"{row['eps_star']:.6g}",
-                  f"wall time: {row['wall_s'] / 3600:.2f} h, {row['fire_steps']} minimiser "
+                  f"wall time: {_hours(row['wall_s'])}, {row['fire_steps']} minimiser "
                   f"steps, {row['relaxations']} relaxations",
                   f"stop reason: {row['stop_reason']}"]
+    backend = _backend(path)
+    if backend:
+        p = {**p, **backend}
+        lines.append(f"FIRE step: {backend.get('fire_step')} "
+                     f"({backend.get('fire_threads', 1)} thread(s))")
     _emit(args, p, lines)
     return 0
+
+
+def _backend(path) -> dict:
+    """How a run file's FIRE steps ran (``fire_step``, ``fire_threads``; empty for a file from
+    before the compiled step, which ran jax-md's)."""
+    import json
+
+    import h5py
+    with h5py.File(path, "r", swmr=True) as f:  # (a run being written: its writer has it open)
+        return json.loads(f["run"].attrs.get("backend", "{}")) if "run" in f else {}
 
 
 def _sweep_info(args, path) -> int:
