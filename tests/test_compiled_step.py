@@ -20,6 +20,8 @@ from dnet_jax.minimise import fire
 from dnet_jax.network import bond_images, pad, spatially_ordered, stack
 
 TOL = fire.FireSettings(force_tol=1e-10, step="xla")
+needs_compiler = pytest.mark.skipif(native._compiler() is None,
+                                    reason="no C++ compiler here: the compiled step cannot build")
 COMPILED = fire.FireSettings(force_tol=1e-10, step="compiled")
 
 
@@ -30,12 +32,15 @@ def loaded(double_net):
     return net, energy.strained_box(net.box, 0.3)
 
 
+@needs_compiler
 def test_compiled_library_builds_here():
-    """CI and the machines the project runs on have a C++ compiler: the kernels must build (a
-    machine without one gets `NativeUnavailable` with the reason, tested below)."""
+    """Where there is a C++ compiler (CI and the project's machines), the kernels must build; a
+    machine without one gets `NativeUnavailable` with the reason (tested below), and the
+    tests of the compiled step are skipped there."""
     assert native.available(), native._state.get("error")
 
 
+@needs_compiler
 def test_compiled_relaxation_is_jax_md_fire_to_round_off(loaded):
     net, box = loaded
     ref = fire.relax_jit(net, box, net.positions, TOL)
@@ -51,6 +56,7 @@ def test_compiled_relaxation_is_jax_md_fire_to_round_off(loaded):
     np.testing.assert_allclose(two.positions, ref.positions, rtol=0, atol=1e-12)
 
 
+@needs_compiler
 def test_compiled_step_reports_what_it_did_not_reach(loaded):
     net, box = loaded
     capped = fire.FireSettings(force_tol=1e-10, max_steps=20, step="compiled")
@@ -61,6 +67,7 @@ def test_compiled_step_reports_what_it_did_not_reach(loaded):
     np.testing.assert_allclose(out.positions, ref.positions, rtol=0, atol=1e-13)
 
 
+@needs_compiler
 def test_compiled_step_under_vmap_over_padded_networks(double_net, sacrificial_net):
     """A padded batch (padding nodes and bonds must neither move nor pull) relaxes as each
     network does alone."""
@@ -77,6 +84,7 @@ def test_compiled_step_under_vmap_over_padded_networks(double_net, sacrificial_n
     assert bool(jnp.all(out.converged))
 
 
+@needs_compiler
 def test_compiled_forces_equal_the_package_forces(loaded):
     net, box = loaded
     s = net.positions + 1e-3 * jax.random.normal(jax.random.PRNGKey(0), net.positions.shape)
@@ -93,6 +101,7 @@ def test_compiled_forces_equal_the_package_forces(loaded):
     assert float(jnp.abs(got[net.n_nodes:]).max()) == 0.0
 
 
+@needs_compiler
 def test_bad_settings_are_refused_before_running(double_net):
     with pytest.raises(ValueError, match="step must be one of"):
         fire.FireSettings(step="fast")
@@ -167,6 +176,7 @@ def test_spatial_numbering_is_the_same_network(double_net, sacrificial_net, tmp_
     np.testing.assert_array_equal(np.asarray(net.bonds)[sac], np.asarray(sacrificial_net.bonds))
 
 
+@needs_compiler
 def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
     """``dnet stretch --fire-step compiled`` records its backend in the run file; the run's
     results equal the XLA run's (the ring's failure point to 1e-12), and resuming keeps the
@@ -206,6 +216,7 @@ def test_stretch_command_runs_compiled_and_resumes_so(tmp_path):
         assert rc == 2 and not os.path.exists(out), (bad, msg)
 
 
+@needs_compiler
 def test_held_nodes_do_not_move_and_the_patch_sweep_is_the_full_one(loaded):
     """A patch relaxation (nodes outside a patch held: not valid; also how padding and clamped
     nodes are held) by the compiled step sweeps
@@ -233,6 +244,7 @@ def test_held_nodes_do_not_move_and_the_patch_sweep_is_the_full_one(loaded):
     np.testing.assert_array_equal(two.positions[~free], net.positions[~free])
 
 
+@needs_compiler
 def test_bad_arrays_are_refused_by_the_kernel_not_read_out_of_bounds(loaded):
     net, box = loaded
     args = (net.positions, box, net.bonds, bond_images(net), energy.spring_constants(net),
@@ -253,6 +265,7 @@ def test_every_network_field_is_renumbered():
         Network.__dataclass_fields__)
 
 
+@needs_compiler
 def test_a_run_resumed_from_a_checkpoint_keeps_or_changes_its_fire_step(tmp_path, double_net):
     """Stopped mid-run (an exception in the callback after 12 events), the
     run resumes from its checkpoint by the FIRE step it recorded, to the uninterrupted run's
