@@ -114,12 +114,15 @@ def test_bad_settings_are_refused_before_running(double_net):
     assert COMPILED.flat() == TOL.flat()
 
 
+@needs_compiler
 def test_no_compiler_is_reported_with_its_reason(monkeypatch, tmp_path, capsys):
     """Without a compiler the compiled step is unavailable and says why; the default then runs
     jax-md's step, and ``dnet stretch`` says so in one line; asking for it is refused."""
     from dnet_jax import io, toy
     from dnet_jax.cli import main
 
+    native.library()
+    saved_state = dict(native._state)      # the library as built here
     monkeypatch.setattr(native, "_state", {})
     monkeypatch.setattr(native, "_compiler", lambda: None)
     monkeypatch.setenv("DNET_JAX_CACHE", str(tmp_path))
@@ -136,6 +139,16 @@ def test_no_compiler_is_reported_with_its_reason(monkeypatch, tmp_path, capsys):
     assert main(["stretch", net, "-o", str(tmp_path / "c.h5"), "--fire-step", "compiled",
                  *common]) == 2
     assert not (tmp_path / "c.h5").exists()
+    # a run that ran compiled (as the file says) is refused here before it starts, and goes
+    # on with --fire-step xla
+    ran = str(tmp_path / "ran.h5")
+    monkeypatch.setattr(native, "_state", saved_state)
+    assert main(["stretch", net, "-o", ran, "--fire-step", "compiled", *common]) == 0
+    monkeypatch.setattr(native, "_state", {})
+    capsys.readouterr()
+    assert main(["stretch", "--resume", ran, "--json", "--no-plots"]) == 2
+    assert "resume with --fire-step xla" in capsys.readouterr().err
+    assert main(["stretch", "--resume", ran, "--fire-step", "xla", "--json", "--no-plots"]) == 0
     jax.clear_caches()  # the programs traced here chose XLA: later tests must trace afresh
 
 

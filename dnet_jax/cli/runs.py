@@ -144,6 +144,14 @@ def cmd_stretch(args) -> int:
         except runfile.RunFileError as e:
             raise UsageError(f"--resume: {e}")
         backend = _fire_backend(args, old["protocol"].get("minimiser", "fire"), old["dtype"])
+        if old["backend"].get("fire_step") == "compiled" and "fire_step" not in backend:
+            from .. import native
+            try:
+                native.library()
+            except native.NativeUnavailable as e:
+                raise UsageError(f"--resume: {args.resume} ran with the compiled FIRE step, "
+                                 f"which cannot build here ({str(e).splitlines()[0]}); resume "
+                                 f"with --fire-step xla (the same run to round-off)")
     elif args.network_file:
         net, meta = _read(args.network_file)
         spec = meta.get("spec") or None   # the file's generation spec: the run's row names it
