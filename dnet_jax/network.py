@@ -28,8 +28,8 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from .topology import (KIND_NAMES, MATRIX, SACRIFICIAL, coordination,  # noqa: F401 (re-exported)
-                       intact_counts, is_spatially_ordered, renumber_arrays, spatial_order,
-                       validate)
+                       intact_counts, is_identity, is_spatially_ordered, renumber_arrays,
+                       spatial_order, validate)
 
 
 class Network(eqx.Module):
@@ -319,8 +319,7 @@ def spatially_ordered(net: Network) -> Network:
         True
     """
     node_order, bond_order = spatial_order(net)
-    if (np.array_equal(node_order, np.arange(len(node_order)))
-            and np.array_equal(bond_order, np.arange(len(bond_order)))):
+    if is_identity(node_order, bond_order):
         return net
     arrays = {f.name: np.asarray(getattr(net, f.name)) for f in dataclasses.fields(net)}
     out = renumber_arrays(arrays, node_order, bond_order)

@@ -161,12 +161,6 @@ def intact_counts(net) -> tuple[int, int]:
     return int(np.sum(active & (kind == SACRIFICIAL))), int(np.sum(active & (kind == MATRIX)))
 
 
-NODE_ORDERS = ("morton", "file")
-"""How a network's nodes are numbered: along a Morton (Z-order) curve of the reference
-positions, bonds sorted to match (what generation writes and what reading renumbers older
-files to), or as some file had them."""
-
-
 def _morton_keys(positions, bits: int = 16) -> np.ndarray:
     """Z-order keys of fractional positions: the bits of ``x`` and ``y`` (each cut to ``bits``
     bits of the unit cell) interleaved, so that nearby keys are nearby points."""
@@ -208,13 +202,13 @@ def spatial_order(net) -> tuple[np.ndarray, np.ndarray]:
                          f"of shape {np.shape(net.positions)}; renumber a batch member by member")
     node_valid, bond_valid = np.asarray(net.node_valid), np.asarray(net.bond_valid)
     keys = _morton_keys(net.positions)
-    node_order = np.lexsort((np.arange(len(keys)), keys, ~np.asarray(net.in_sacrificial),
-                             ~node_valid))
+    # (lexsort is stable: ties keep their order)
+    node_order = np.lexsort((keys, ~np.asarray(net.in_sacrificial), ~node_valid))
     rank = np.empty_like(node_order)
     rank[node_order] = np.arange(len(node_order))
     ends = rank[np.asarray(net.bonds)]
     lo, hi = ends.min(axis=1), ends.max(axis=1)
-    bond_order = np.lexsort((np.arange(len(lo)), hi, lo, np.asarray(net.kind), ~bond_valid))
+    bond_order = np.lexsort((hi, lo, np.asarray(net.kind), ~bond_valid))
     return node_order, bond_order
 
 
@@ -231,9 +225,18 @@ def is_spatially_ordered(net) -> bool:
         >>> is_spatially_ordered(net)
         True
     """
-    node_order, bond_order = spatial_order(net)
-    return bool(np.array_equal(node_order, np.arange(len(node_order)))
-                and np.array_equal(bond_order, np.arange(len(bond_order))))
+    return is_identity(*spatial_order(net))
+
+
+def is_identity(*orders) -> bool:
+    """Whether every permutation in ``orders`` leaves its array as it is.
+
+    Examples:
+        >>> import numpy as np
+        >>> is_identity(np.arange(3), np.array([1, 0]))
+        False
+    """
+    return all(np.array_equal(o, np.arange(len(o))) for o in orders)
 
 
 NODE_FIELDS = ("positions", "node_valid", "in_sacrificial", "in_matrix")

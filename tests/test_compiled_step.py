@@ -37,7 +37,7 @@ def test_compiled_library_builds_here():
     """Where there is a C++ compiler (CI and the project's machines), the kernels must build; a
     machine without one gets `NativeUnavailable` with the reason (tested below), and the
     tests of the compiled step are skipped there."""
-    assert native.available(), native._state.get("error")
+    assert native.available(), native.reason()
 
 
 @needs_compiler

@@ -146,7 +146,7 @@ def _run_info(args, path) -> int:
                   f"wall time: {_hours(row['wall_s'])}, {row['fire_steps']} minimiser "
                   f"steps, {row['relaxations']} relaxations",
                   f"stop reason: {row['stop_reason']}"]
-    backend = _backend(path)
+    backend = run_backend(path)
     if backend:
         p = {**p, **backend}
         lines.append(f"FIRE step: {backend.get('fire_step')} "
@@ -155,7 +155,7 @@ def _run_info(args, path) -> int:
     return 0
 
 
-def _backend(path) -> dict:
+def run_backend(path) -> dict:
     """How a run file's FIRE steps ran (``fire_step``, ``fire_threads``; empty for a file from
     before the compiled step, which ran jax-md's)."""
     import json

@@ -6,7 +6,6 @@ library and writes its output atomically (`cli.common`); the parser that reaches
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import sys
 import time
@@ -15,7 +14,7 @@ import numpy as np
 
 from .common import UsageError, _emit, _read, _setup_jax
 
-from .networks import _spec_from_args, plot_run
+from .networks import _spec_from_args, plot_run, run_backend
 
 
 def _summary(path, wall_s) -> tuple[dict, set]:
@@ -26,9 +25,7 @@ def _summary(path, wall_s) -> tuple[dict, set]:
     run = load_run(path)
     out = summarise(run)
     out["command_wall_s"] = wall_s
-    import h5py
-    with h5py.File(path, "r") as f:  # how its FIRE steps ran (`StretchProtocol.backend`)
-        out.update(json.loads(f["run"].attrs.get("backend", "{}")))
+    out.update(run_backend(path))  # how its FIRE steps ran (`StretchProtocol.backend`)
     return out, set(run.spec) | set(run.protocol)
 
 
@@ -50,10 +47,17 @@ def _protocol_from_args(args):
     return given, protocol
 
 
-def _fire_backend(args, minimiser: str, dtype: str) -> dict:
+def _fire_backend(args, minimiser: str, dtype: str, ran: str | None = None) -> dict:
     """``{"fire_step", "fire_threads"}`` from ``--fire-step`` and ``--threads`` (those given;
-    empty if neither), checked against the run's minimiser and dtype (a resumed run's own): the
-    compiled step runs FIRE in float64 on a CPU and needs its library to build here."""
+    empty if neither), checked against the run's minimiser and dtype (a resumed run's own, and
+    ``ran``, the FIRE step its file says it ran): the compiled step runs FIRE in float64 on a
+    CPU and needs its library to build here."""
+    if args.fire_step is None and ran == "compiled":  # a resumed run goes on as it ran
+        from .. import native
+        if not native.available():
+            raise UsageError(f"--resume: {args.resume} ran with the compiled FIRE step, which "
+                             f"cannot build here ({native.reason()}); resume with --fire-step "
+                             f"xla (the same run to round-off)")
     out = {}
     if args.fire_step is not None:
         out["fire_step"] = args.fire_step
@@ -72,10 +76,8 @@ def _fire_backend(args, minimiser: str, dtype: str) -> dict:
             raise UsageError(f"--fire-step compiled runs in float64 only, the run is {dtype}; "
                              f"use --fire-step xla")
         from .. import native
-        try:
-            native.library()
-        except native.NativeUnavailable as e:
-            raise UsageError(f"--fire-step compiled: {e}")
+        if not native.available():
+            raise UsageError(f"--fire-step compiled: {native.reason()}")
     return out
 
 
@@ -89,9 +91,8 @@ def _note_fire_step(protocol, dtype: str) -> None:
     if (fire.step == "auto" and dtype == "float64" and jax.default_backend() == "cpu"
             and resolved_step(fire, dtype) == "xla"):
         from .. import native
-        reason = str(native._state.get("error", "")).splitlines()[0]
         print(f"note: FIRE runs by jax-md's step, not the compiled one (about 2x slower at "
-              f"large sizes): {reason}", file=sys.stderr)
+              f"large sizes): {native.reason()}", file=sys.stderr)
 
 
 def cmd_stretch(args) -> int:
@@ -143,15 +144,8 @@ def cmd_stretch(args) -> int:
             old = runfile.read_run(args.resume)
         except runfile.RunFileError as e:
             raise UsageError(f"--resume: {e}")
-        backend = _fire_backend(args, old["protocol"].get("minimiser", "fire"), old["dtype"])
-        if old["backend"].get("fire_step") == "compiled" and "fire_step" not in backend:
-            from .. import native
-            try:
-                native.library()
-            except native.NativeUnavailable as e:
-                raise UsageError(f"--resume: {args.resume} ran with the compiled FIRE step, "
-                                 f"which cannot build here ({str(e).splitlines()[0]}); resume "
-                                 f"with --fire-step xla (the same run to round-off)")
+        backend = _fire_backend(args, old["protocol"].get("minimiser", "fire"), old["dtype"],
+                                ran=old["backend"].get("fire_step"))
     elif args.network_file:
         net, meta = _read(args.network_file)
         spec = meta.get("spec") or None   # the file's generation spec: the run's row names it

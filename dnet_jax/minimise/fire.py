@@ -320,11 +320,11 @@ def relax(net: Network, box, positions=None,
         (True, 0.036666667)
     """
     s0 = net.positions if positions is None else positions
+    mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
+            else jnp.ones((), s0.dtype))
     if resolved_step(settings, s0.dtype) == "compiled":
         from .compiled import relax_compiled
 
-        mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
-                else jnp.ones((), s0.dtype))
         return relax_compiled(net, box, s0, settings, mass)
     # unwrapped: positions move continuously from the reference (`network.bond_images`)
     _, shift = space.periodic_general(box, fractional_coordinates=True, wrapped=False)
@@ -344,8 +344,6 @@ def relax(net: Network, box, positions=None,
     def body(c):
         return _Descent(apply(c.state), c.steps + 1)
 
-    mass = (stability_mass(net, s0, box, settings.dt_max) if settings.stable_dt
-            else jnp.ones((), s0.dtype))
     state0 = init(s0, mass=mass)
     c = jax.lax.while_loop(cond, body, _Descent(state0, jnp.zeros((), jnp.int32)))
     state, steps = c.state, c.steps

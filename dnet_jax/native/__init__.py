@@ -10,9 +10,11 @@ at ``N_M = 320**2`` (docs/paper_size.md).
 
 The library is compiled with the system's C++ compiler (``$CXX``, else ``g++``, else ``c++``)
 against the XLA FFI headers that jaxlib ships (``jax.ffi.include_dir()``), once per source and
-compiler, into ``$DNET_JAX_CACHE`` (default ``~/.cache/dnet_jax``), and registered with XLA as
-``dnet_fire_relax``. Where no compiler is found, :func:`available` is False and
-:func:`library` raises :class:`NativeUnavailable` with the reason; nothing falls back silently.
+compiler, into ``$DNET_JAX_CACHE`` (default ``~/.cache/dnet_jax``), and both targets are
+registered with XLA. Where it cannot build (no compiler, a failed build), :func:`available` is
+False, :func:`reason` says why and :func:`library` raises :class:`NativeUnavailable`; the
+default FIRE step then runs jax-md's (`minimise.fire.resolved_step`), and ``dnet stretch``
+says so in one line.
 
 Examples:
     >>> from dnet_jax import native
@@ -135,6 +137,22 @@ def available() -> bool:
     except NativeUnavailable:
         return False
     return True
+
+
+def reason() -> str:
+    """Why the compiled kernels cannot run here: the first line of the build's error, or ``""``
+    when they can (builds them if needed).
+
+    Examples:
+        >>> from dnet_jax import native
+        >>> native.reason() == "" or not native.available()
+        True
+    """
+    try:
+        library()
+    except NativeUnavailable as e:
+        return str(e).splitlines()[0]
+    return ""
 
 
 def fire_relax(s0, box, bonds, images, k, l0, valid, mass, *, force_scale: float,
