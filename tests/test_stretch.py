@@ -137,7 +137,8 @@ def _check_equilibria(net, proto):
     pytest.param({"root_method": "secant"}, 0.8, marks=pytest.mark.slow),
     pytest.param({"root_method": "secant", "warm_start": "extrapolate"}, 0.57,
                  marks=pytest.mark.slow),
-    ({"root_method": "secant", "warm_start": "extrapolate", "max_skip": 20}, 0.57)])
+    ({"root_method": "secant", "warm_start": "extrapolate", "max_skip": 20}, 0.57),
+    ({"root_method": "secant", "warm_start": "chord", "max_skip": 20}, 0.57)])
 def test_faster_knobs_keep_the_protocol_and_its_breaks(double_net, knobs, max_strain):
     """The strict protocol and the faster root finding and warm start satisfy the protocol's
     invariants at every event, and find the same breaks at the same strains (to the force
@@ -157,7 +158,7 @@ def test_faster_knobs_keep_the_protocol_and_its_breaks(double_net, knobs, max_st
         assert abs(ea - eb) < 1e-6 and na == nb
     total = lambda evs, k: sum(int(getattr(e, k)) for e in evs)
     assert total(events, "relaxations") < 0.7 * total(ref, "relaxations")
-    if knobs.get("warm_start") == "extrapolate":
+    if knobs.get("warm_start") in ("extrapolate", "chord"):
         assert total(events, "fire_steps") < 0.7 * total(ref, "fire_steps")
     if knobs.get("max_skip", 1) > 1:  # jumps over the elastic stretches: fewer events
         assert len(events) < 0.5 * len(ref)

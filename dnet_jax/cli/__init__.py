@@ -64,8 +64,9 @@ def _protocol_options(st):
                     help="strain resolution of a break (strict 1e-8)")
     st.add_argument("--root-method", choices=["bisect", "secant"], default=None,
                     help="how the first crossing is bracketed (strict: bisect)")
-    st.add_argument("--warm-start", choices=["affine", "extrapolate"], default=None,
-                    help="start of each relaxation (strict: affine)")
+    st.add_argument("--warm-start", choices=["affine", "extrapolate", "chord"], default=None,
+                    help="start of each relaxation (strict: affine; chord: along the last "
+                         "velocity through breaks too)")
     st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
                     help="largest number of strain steps one relaxation may jump while no bond "
                          "is predicted to cross (strict: 1)")

@@ -7,7 +7,8 @@ control parameter (the applied strain of the protocol's loading, `dnet_jax.loadi
 1. Step the control parameter by ``d_eps`` towards the target (never past it), which changes
    the boundary condition (the uniaxial stretch: the box only; fractional positions are the
    warm start, optionally extrapolated along the last step's non-affine velocity, or the
-   minimiser's exact tangent ``ds/deps``), and relax with the protocol's minimiser to rms
+   minimiser's exact tangent ``ds/deps``; ``warm_start="chord"`` keeps a velocity through
+   breaks), and relax with the protocol's minimiser to rms
    force ``< force_tol``. With ``max_skip > 1`` a step may jump several grid steps while no
    bond is predicted to cross; a jump that puts a bond over is searched back on the grid.
 2. No bond over threshold: accept the step. Exactly one: break it at that grid value
@@ -83,6 +84,9 @@ SUB_GRID = 0.5
 """A final bracket narrower than this many grid steps is a located crossing's (recorded)."""
 SECANT_TRIES = 2
 """Secant probes that may fail to halve the bracket before a bisection step."""
+CHORD_MIN = 0.05
+"""``warm_start="chord"``: the shortest chord, in grid steps, taken as the velocity after a break
+(a shorter one divides the relaxed states' residual differences by a small strain)."""
 TINY = 1e-300
 """Guard of the secant's division by a load-ratio difference that is zero (float64; in float32
 it is 0 and the division gives inf, which the clip to the bracket handles the same way)."""
@@ -146,7 +150,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     relaxer = protocol.minimiser
     step_s = protocol.stepping
     every = step_s.locate == "every"
-    extrapolate = step_s.warm_start == "extrapolate"
+    chord = step_s.warm_start == "chord"
+    extrapolate = chord or step_s.warm_start == "extrapolate"
     # the step starts along the velocity (extrapolated, or the minimiser's exact tangent)
     follow = extrapolate or relaxer.exact_tangent
     secant = step_s.root_method == "secant"
@@ -320,10 +325,19 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         solves=work[0] + c.solves + start_solves,
         factorizations=work[1] + c.factorizations + start_factors,
         psd_retry=jnp.zeros((), bool))
-    # Non-affine velocity ds/deps of a plain step, for the next warm start; zero after a break
-    # (the break changes the response), unchanged for a stopped member.
+    # Non-affine velocity ds/deps of a plain step, for the next warm start, unchanged for a
+    # stopped member. After a break: zero ("extrapolate"), or ("chord") the chord from the
+    # event's start to the crossing, both relaxed before the cascade, over at least
+    # CHORD_MIN grid steps (else the last velocity): the broken bonds change it near them only.
+    if chord:
+        w = e_hi - e0
+        after = jnp.where(w >= CHORD_MIN * d,
+                          (r_hi.positions - s_acc) / (sgn * jnp.where(w > 0, w, 1.0)),
+                          state.velocity)
+    else:
+        after = 0.0
     velocity = jnp.where(state.done, state.velocity,
-                         jnp.where(broke, 0.0, (c.relax.positions - s_acc)
+                         jnp.where(broke, after, (c.relax.positions - s_acc)
                                    / (sgn * jnp.where(step > 0, step, 1.0))))
     new_state = StretchState(new, c.relax.positions, eps_hi, state.done, c.break_ratio,
                              velocity)

@@ -17,7 +17,7 @@ from ..breaking import CASCADE_RULES, OVERDAMPED_SCHEMES
 
 ROOT_METHODS = ("bisect", "secant")
 LOCATES = ("multiple", "every")
-WARM_STARTS = ("affine", "extrapolate")
+WARM_STARTS = ("affine", "extrapolate", "chord")
 CASCADE_MINIMISERS = ("same", "fire")
 
 GRID_SLACK = 1e-6
@@ -64,9 +64,14 @@ class Stepping(eqx.Module):
             ``strain / lam`` between the bracket ends, probing just either side of the
             predicted crossing, with a bisection step whenever two probes fail to halve the
             bracket). Both stop at the same ``root_tol``.
-        warm_start: ``"affine"`` (each relaxation starts from the last accepted state) or
+        warm_start: ``"affine"`` (each relaxation starts from the last accepted state),
             ``"extrapolate"`` (a step starts along the last step's non-affine velocity
-            ``ds/deps``; a probe from the interpolation between its bracket ends).
+            ``ds/deps``, zero after a break; a probe from the interpolation between its
+            bracket ends) or ``"chord"`` (the same, but after a break the step starts along
+            the chord of the event's relaxed states before its cascade, from its start to
+            the crossing: the velocity of the network as it was, which the few broken bonds
+            change only near them; at ``N_M = 320**2`` it cuts a step's FIRE steps from 250
+            to 45 and a probe's from 24 to 1.4, docs/paper_size.md).
         max_skip: most grid steps one relaxation may jump while no bond is predicted to cross
             (1: every step is relaxed and recorded, the strict protocol). Breaks happen at the
             same grid strains: a jump that puts a bond over is searched back on the grid.

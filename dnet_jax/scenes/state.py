@@ -17,8 +17,9 @@ class StretchState(eqx.Module):
     positions ``(n, 2)``, the strain of that equilibrium, and whether the run has stopped (a
     stopped member of a vmapped batch takes zero-length steps that cost a few force
     evaluations and change nothing), each bond's ``strain / lam`` when it broke (NaN while
-    intact) and the non-affine velocity ``ds/deps`` ``(n, 2)`` of the last plain step (zero after
-    a break; used by ``warm_start="extrapolate"``).
+    intact) and the non-affine velocity ``ds/deps`` ``(n, 2)`` of the last plain step (after a
+    break: zero, or with ``warm_start="chord"`` the chord to the crossing before the cascade;
+    used by ``warm_start="extrapolate"`` and ``"chord"``).
 
     Examples:
         >>> import dataclasses
