@@ -12,7 +12,8 @@ only read), and runs to ``--max-strain`` or ``--events`` events:
 
     python scripts/fire_steps_by_phase.py out/paper_size/d320_seed0.h5 --events 60 \
         --warm-start chord -o benchmarks/results/fire_steps_by_phase_320_chord.json
-    python scripts/fire_steps_by_phase.py d64.h5 --preset fast --max-strain 2.0
+    python scripts/fire_steps_by_phase.py d64.h5 --preset fast --max-strain 2.0 \
+        --cascade-coarse-tol 1e-5
 
 Prints steps per relaxation and per event for each phase; docs/paper_size.md.
 """
@@ -75,6 +76,7 @@ def _start(path, protocol_override):
     import h5py
 
     from dnet_jax.records import runfile
+    from dnet_jax.records.runfile.resuming import protocol_of
     from dnet_jax.scenes import StretchProtocol, StretchState
 
     with h5py.File(path, "r", swmr=True) as f:
@@ -92,7 +94,7 @@ def _start(path, protocol_override):
                          jnp.asarray(cp["positions"]), jnp.asarray(cp["eps"]),
                          jnp.zeros((), bool), jnp.asarray(cp["break_ratio"]),
                          jnp.asarray(cp["velocity"]))
-    return net, state, protocol_override(runfile.protocol_of(run, StretchProtocol))
+    return net, state, protocol_override(protocol_of(run, StretchProtocol))
 
 
 def main(argv=None):
@@ -100,6 +102,8 @@ def main(argv=None):
     ap.add_argument("path", help="network file (.h5) or run file (its newest checkpoint)")
     ap.add_argument("--preset", default="fast", help="for a network file (default fast)")
     ap.add_argument("--warm-start", default=None, help="override the warm start")
+    ap.add_argument("--cascade-coarse-tol", type=float, default=None,
+                    help="override the cascade's coarse tolerance (0: off)")
     ap.add_argument("--max-strain", type=float, default=None)
     ap.add_argument("--events", type=int, default=None, help="stop after this many events")
     ap.add_argument("-o", "--out", default=None, help="JSON summary")
@@ -113,6 +117,8 @@ def main(argv=None):
             changes["warm_start"] = args.warm_start
         if args.max_strain is not None:
             changes["max_strain"] = args.max_strain
+        if args.cascade_coarse_tol is not None:
+            changes["cascade_coarse_tol"] = args.cascade_coarse_tol
         p = p.replace(**changes) if changes else p
         fire = p.minimiser
         traced = TracedFire(**{k: getattr(fire, k) for k in fire.__dataclass_fields__})
@@ -147,7 +153,8 @@ def main(argv=None):
     n = len(events)
     steps = sum(v[1] for v in totals.values())
     summary = {
-        "path": args.path, "warm_start": protocol.stepping.warm_start, "events": n,
+        "path": args.path, "warm_start": protocol.stepping.warm_start,
+        "cascade_coarse_tol": protocol.cascade.coarse_tol, "events": n,
         "break_events": broke, "eps": [events[0]["eps"], events[-1]["eps"]] if events else [],
         "wall_s": wall, "fire_steps": steps,
         "phases": {p: {"relaxations": c, "fire_steps": s, "per_relaxation": s / max(c, 1),

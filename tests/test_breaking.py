@@ -73,6 +73,33 @@ def test_cascade_on_double_network_leaves_no_bond_over_threshold(double_net, cas
     assert int(again.rounds) == 0 and bool(jnp.all(again.network.intact == res.network.intact))
 
 
+def test_coarse_rounds_break_the_same_bonds_and_end_fully_relaxed(double_net, cascade_fn):
+    """Rounds relaxed to a looser tolerance first (``coarse_tol``) break the same bonds in the
+    same order as full relaxations where the next bond is clear by the margin, take fewer FIRE
+    steps, and the cascade still ends at the full tolerance; a margin larger than any
+    overshoot makes every round relax fully (the plain cascade's steps and bonds, to
+    round-off: the coarse state is the full relaxation's start)."""
+    box = energy.strained_box(double_net.box, 0.55)     # a cascade of 9 rounds
+    r0 = relax.relax_jit(double_net, box, None, SETTINGS)
+    ref = cascade_fn(double_net, r0.positions, box)
+    assert int(ref.rounds) >= 5
+    run = jax.jit(lambda n, s, b, m: breaking.quasistatic_cascade(
+        n, s, b, SETTINGS, coarse_tol=1e-6, coarse_margin=m))
+    for margin, fewer in ((0.01, True), (0.9, False)):
+        c = run(double_net, r0.positions, box, margin)
+        assert bool(c.completed) and float(c.relax.rms_force) < SETTINGS.force_tol
+        np.testing.assert_array_equal(c.network.intact, ref.network.intact)
+        assert int(c.rounds) == int(ref.rounds)
+        np.testing.assert_allclose(c.relax.positions, ref.relax.positions, rtol=0, atol=1e-6)
+        if fewer:      # 1,842 against 2,660 when written
+            assert int(c.fire_steps) < 0.85 * int(ref.fire_steps)
+        else:   # every round relaxed twice over: coarse, then on from there to 1e-9
+            assert int(c.fire_steps) >= int(ref.fire_steps) * 0.5
+    with pytest.raises(ValueError, match="FIRE"):
+        breaking.quasistatic_cascade(double_net, r0.positions, box, SETTINGS, coarse_tol=1e-6,
+                                     fallback=SETTINGS, factor_limit=1)
+
+
 def test_all_rule_breaks_every_over_threshold_bond():
     """At eps = 0.15 every chain bond is over threshold: the all rule breaks all six at once,
     where the quasistatic rule breaks one."""

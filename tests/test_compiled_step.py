@@ -102,6 +102,33 @@ def test_compiled_forces_equal_the_package_forces(loaded):
 
 
 @needs_compiler
+@pytest.mark.parametrize("held", [False, True])
+def test_the_packed_pass_is_the_plain_one_bit_for_bit(loaded, held):
+    """A relaxation packs its bonds once (broken ones dropped, images as int8, only bonds at
+    moving nodes); the forces it starts from (``fire_relax`` with no step and no scaling) are
+    the plain pass over every bond (`native.spring_forces`) bit for bit, held nodes and all:
+    the same terms add in the same order, the dropped ones being zeros. Two threads split the
+    packed bonds in two and add the halves after: round-off."""
+    net, box = loaded
+    net = net.with_intact(net.intact.at[::7].set(False))     # 1 bond in 7 broken
+    valid = net.node_valid.at[::5].set(False) if held else net.node_valid
+    s = net.positions + 1e-3 * jax.random.normal(jax.random.PRNGKey(1), net.positions.shape)
+    args = (box, net.bonds, bond_images(net), energy.spring_constants(net), net.l0, valid)
+    plain = native.spring_forces(s, *args)
+    consts = dict(force_scale=1.0, dt_start=1e-4, dt_max=4e-4, n_min=5, f_inc=1.1, f_dec=0.5,
+                  alpha_start=0.1, f_alpha=0.99, tol=1e-10, max_steps=0)
+    for threads in (1, 2):
+        s_out, f, steps = native.fire_relax(s, *args, 1.0, threads=threads, **consts)
+        assert int(steps) == 0
+        np.testing.assert_array_equal(s_out, s)
+        if threads == 1:
+            np.testing.assert_array_equal(f, plain)
+        else:      # each node's ~6 pulls of order 0.1 in another order
+            np.testing.assert_allclose(f, plain, rtol=0, atol=1e-15)
+        assert float(jnp.abs(jnp.where(valid[:, None], 0.0, f)).max()) == 0.0
+
+
+@needs_compiler
 def test_bad_settings_are_refused_before_running(double_net):
     with pytest.raises(ValueError, match="step must be one of"):
         fire.FireSettings(step="fast")

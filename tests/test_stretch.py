@@ -458,6 +458,14 @@ def test_overdamped_atol_reaches_the_cascade_and_is_saved_only_when_set():
     assert spec_dict(StretchProtocol(overdamped_atol=1e-4))["overdamped_atol"] == 1e-4
     with pytest.raises(ValueError, match="overdamped_atol must lie in"):
         StretchProtocol(overdamped_atol=-1e-3)
+    assert "cascade_coarse_tol" not in spec_dict(StretchProtocol())     # quiet at its default
+    assert spec_dict(StretchProtocol(cascade_coarse_tol=1e-5))["cascade_coarse_tol"] == 1e-5
+    for bad, match in (({"cascade_coarse_tol": 1e-5, "cascade": "all"}, "quasistatic"),
+                       ({"cascade_coarse_tol": 1e-7}, "exceed force_tol"),
+                       ({"cascade_coarse_tol": 1e-5, "minimiser": "newton"}, "FIRE"),
+                       ({"cascade_coarse_margin": 0.0}, "cascade_coarse_margin")):
+        with pytest.raises(ValueError, match=match):
+            StretchProtocol(**bad)
     steps = {}
     for atol in (0.0, breaking.OVERDAMPED_SCHEMES["rkc"], 1e-2, 1e-7):
         proto = StretchProtocol(d_eps=0.05, max_strain=0.5, cascade="overdamped",

@@ -17,6 +17,8 @@ the three; they are the building blocks of the stretch-to-failure protocol.
 
 from __future__ import annotations
 
+import dataclasses
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -135,7 +137,7 @@ class _Rounds(eqx.Module):
 
 def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int, break_ratio,
              warm, unfinished, breaking, fallback: Minimiser | None = None,
-             factor_limit: int = 0):
+             factor_limit: int = 0, coarse: Minimiser | None = None, decided=None):
     """The loop both relaxing rules share: relax, then while ``unfinished(net, positions)``
     break bonds (``breaking(net, positions) -> (broken bonds (b,), their ratios (b,))``) and
     relax again. With a ``fallback`` minimiser and ``factor_limit > 0``, the relaxations after
@@ -145,6 +147,13 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
     The first relaxation (of the given state, as it is) runs as the loop's first pass, so that
     the minimiser appears once in the compiled program: a Newton relaxation is a large
     program, and each call site would be compiled on its own.
+
+    With a ``coarse`` minimiser (FIRE at a looser force tolerance) each round relaxes by it
+    first and stops there when ``decided(net, positions)`` (the next bond to break is over its
+    threshold by a margin that the rest of the relaxation cannot undo); otherwise the
+    relaxation goes on from the coarse state to the full tolerance. A round whose relaxation
+    finds nothing more to break always ends at the full tolerance, so the cascade's last
+    state, the one recorded, is fully relaxed.
     """
     warm = settings.prepare(net, positions, box) if warm is None else warm
     ratios0 = jnp.full(net.l0.shape, jnp.nan) if break_ratio is None else break_ratio
@@ -162,13 +171,21 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
         n = n.with_intact(n.intact & ~over)
         broken = broken + jnp.stack([jnp.sum(over & (n.kind == SACRIFICIAL)),
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
-        if fallback is None or factor_limit <= 0:
+        if coarse is not None:
+            rc, warm = coarse.relax_warm(n, box, r.positions, warm)
+            sure = decided(n, rc.positions)
+            r, warm = jax.lax.cond(sure, lambda: (rc, warm),
+                                   lambda: settings.relax_warm(n, box, rc.positions, warm))
+            taken = rc.steps + jnp.where(sure, 0, r.steps)
+        elif fallback is None or factor_limit <= 0:
             r, warm = settings.relax_warm(n, box, r.positions, warm)
+            taken = r.steps
         else:
             r, warm = jax.lax.cond(work[1] < factor_limit,
                                    lambda: settings.relax_warm(n, box, r.positions, warm),
                                    lambda: fallback.relax_warm(n, box, r.positions, warm))
-        return _Rounds(n, r, broken, k + (~fresh).astype(jnp.int32), steps + r.steps,
+            taken = r.steps
+        return _Rounds(n, r, broken, k + (~fresh).astype(jnp.int32), steps + taken,
                        (ok | fresh) & r.converged, jnp.where(over, ratio, ratios), warm,
                        work + work_counts(r), jnp.zeros((), bool))
 
@@ -185,7 +202,8 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
 
 def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = FireSettings(),
                         max_rounds: int = 1_000_000, break_ratio=None, warm=None,
-                        fallback: Minimiser | None = None, factor_limit: int = 0
+                        fallback: Minimiser | None = None, factor_limit: int = 0,
+                        coarse_tol: float = 0.0, coarse_margin: float = 0.01
                         ) -> CascadeResult:
     """Break the most strained over-threshold bond and relax, until none is over threshold.
 
@@ -194,6 +212,14 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
     (its ``prepare``; made here when ``None``); ``break_ratio`` (``(b,)``, NaN for unbroken
     bonds) is carried over from earlier cascades; after ``factor_limit`` factorisations (if
     above 0) the relaxations run on ``fallback`` instead. Jit-compatible and vmappable.
+
+    ``coarse_tol > 0`` (FIRE only) relaxes each round to that rms force first and breaks the
+    next bond from there when the most strained bond is over its threshold by more than
+    ``coarse_margin`` in ``strain / lam`` and ahead of the next by as much (the rest of the
+    relaxation moves ``strain / lam`` by far less: about 1e-5 typically and 1.5e-3 at most
+    between 1e-5 and 1e-6 at ``N_M = 320**2``, docs/paper_size.md); otherwise the round
+    relaxes on to ``settings.force_tol``. The bonds broken from a coarse state record its
+    ratio.
 
     Examples:
         >>> import numpy as np
@@ -217,8 +243,22 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
         one = jnp.zeros(n.l0.shape, bool).at[i].set(True)
         return one, jnp.full(n.l0.shape, ratio)
 
+    coarse, decided = None, None
+    if coarse_tol > 0:
+        if not isinstance(settings, FireSettings) or fallback is not None:
+            raise ValueError("coarse_tol needs a FIRE cascade (cascade_minimiser='fire' or "
+                             "the FIRE minimiser)")
+        coarse = dataclasses.replace(settings, force_tol=coarse_tol)
+
+        def decided(n, s):
+            q = load_ratio(n, s, box)
+            if q.shape[0] < 2:
+                return q[0] > 1.0 + coarse_margin
+            top = jax.lax.top_k(q, 2)[0]
+            return (top[0] > 1.0 + coarse_margin) & (top[0] - top[1] > coarse_margin)
+
     return _cascade(net, positions, box, settings, max_rounds, break_ratio, warm, unfinished,
-                    breaking, fallback, factor_limit)
+                    breaking, fallback, factor_limit, coarse, decided)
 
 
 def work_counts(r: RelaxResult):

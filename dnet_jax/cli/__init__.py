@@ -84,6 +84,12 @@ def _protocol_options(st):
     st.add_argument("--handoff-margin", type=_float("--handoff-margin"), default=None,
                     help="overdamped cascade: hand off only while every bond is below "
                          "1 - this of its threshold (default 0)")
+    st.add_argument("--cascade-coarse-tol", type=_float("--cascade-coarse-tol"), default=None,
+                    help="quasistatic FIRE cascades: relax each round to this rms force first "
+                         "and break from there where the next bond is clear by the margin "
+                         "(default 0: off)")
+    st.add_argument("--cascade-coarse-margin", type=_float("--cascade-coarse-margin"),
+                    default=None, help="the margin in strain / lam (default 0.01)")
     st.add_argument("--overdamped-scheme", choices=["heun", "rkc"], default=None,
                     help="overdamped cascade: the integrator (default rkc, Runge-Kutta-Chebyshev: "
                          "2.8x to 6x faster than heun, explicit Euler-Heun, with the same "

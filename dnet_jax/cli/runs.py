@@ -32,7 +32,8 @@ def _summary(path, wall_s) -> tuple[dict, set]:
 PROTOCOL_OPTIONS = ("d_eps", "force_tol", "root_tol", "root_method", "cascade", "max_strain",
                     "warm_start", "max_skip", "minimiser", "locate", "factor", "handoff",
                     "handoff_margin", "cascade_minimiser", "cascade_factor_limit", "fire_alpha",
-                    "overdamped_scheme", "overdamped_atol")
+                    "overdamped_scheme", "overdamped_atol", "cascade_coarse_tol",
+                    "cascade_coarse_margin")
 
 
 def _protocol_from_args(args):

@@ -132,6 +132,12 @@ class Cascade(eqx.Module):
             without the field ran it, `scenes.protocol.saved_protocol`).
         atol: overdamped only: the integrator's error tolerance per step (real units); 0 takes
             the scheme's own (``breaking.OVERDAMPED_SCHEMES``).
+        coarse_tol, coarse_margin: quasistatic with FIRE only: each round relaxes to rms force
+            ``coarse_tol`` first (0: off) and breaks the next bond from there when the most
+            strained bond is over its threshold, and ahead of the next, by more than
+            ``coarse_margin`` in ``strain / lam``; else it relaxes on to the force tolerance
+            (`breaking.quasistatic_cascade`). The cascade's last round always ends at the
+            force tolerance.
 
     Examples:
         >>> Cascade().rule, Cascade(rule="overdamped", scheme="rkc").scheme
@@ -149,6 +155,8 @@ class Cascade(eqx.Module):
     handoff_margin: float = 0.0
     scheme: str = eqx.field(static=True, default="rkc")
     atol: float = 0.0
+    coarse_tol: float = eqx.field(static=True, default=0.0)
+    coarse_margin: float = 0.01
 
     def __check_init__(self):
         _check([
@@ -167,7 +175,13 @@ class Cascade(eqx.Module):
              f"overdamped_scheme must be one of {list(OVERDAMPED_SCHEMES)}, "
              f"got {self.scheme!r}"),
             (0 <= self.atol < 1,
-             f"overdamped_atol must lie in [0, 1) (0: the scheme's own), got {self.atol}")])
+             f"overdamped_atol must lie in [0, 1) (0: the scheme's own), got {self.atol}"),
+            (0 <= self.coarse_tol < 1,
+             f"cascade_coarse_tol must lie in [0, 1) (0: off), got {self.coarse_tol}"),
+            (self.coarse_tol == 0 or self.rule == "quasistatic",
+             f"cascade_coarse_tol needs the quasistatic cascade, got {self.rule!r}"),
+            (0 < self.coarse_margin < 1,
+             f"cascade_coarse_margin must lie in (0, 1), got {self.coarse_margin}")])
 
 
 class StopSettings(eqx.Module):

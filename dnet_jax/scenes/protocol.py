@@ -49,7 +49,8 @@ _STEPPING = {k: k for k in ("d_eps", "root_tol", "locate", "root_method", "warm_
 _CASCADE = {"cascade": "rule", "cascade_minimiser": "minimiser",
             "cascade_factor_limit": "factor_limit", "handoff": "handoff",
             "handoff_margin": "handoff_margin", "overdamped_scheme": "scheme",
-            "overdamped_atol": "atol"}
+            "overdamped_atol": "atol", "cascade_coarse_tol": "coarse_tol",
+            "cascade_coarse_margin": "coarse_margin"}
 _STOP = {k: k for k in ("max_strain", "stop_fraction", "max_unconverged")}
 _MINIMISER = ("minimiser", "force_tol", "max_fire_steps", "fire_alpha") + tuple(
     NEWTON_FLAT_DEFAULTS)
@@ -57,7 +58,8 @@ FLAT_FIELDS = tuple(_STEPPING) + tuple(_CASCADE) + tuple(_STOP) + _MINIMISER + (
 """Every keyword of the flat form."""
 
 QUIET_DEFAULTS = (("fire_alpha", 0.1), ("overdamped_scheme", "heun"), ("overdamped_atol", 0.0),
-                  ("cascade_factor_limit", 64), ("loading", "uniaxial"))
+                  ("cascade_factor_limit", 64), ("loading", "uniaxial"),
+                  ("cascade_coarse_tol", 0.0), ("cascade_coarse_margin", 0.01))
 """Flat fields added after protocols were first saved, left out of a saved protocol at these
 values (`io.spec_dict`): earlier run files, sweep manifests and point ids stay valid.
 ``overdamped_scheme`` is saved where the cascade is overdamped and its scheme is not Heun; its
@@ -178,6 +180,13 @@ class StretchProtocol(eqx.Module):
             pass
         self.minimiser = minimiser
         self.loading = as_loading(flat.get("loading", loading))
+        c = self.cascade
+        if c.coarse_tol > 0 and not (c.minimiser == "fire" or self.minimiser.name == "fire"):
+            raise ValueError("cascade_coarse_tol needs FIRE cascades (minimiser 'fire' or "
+                             "cascade_minimiser 'fire')")
+        if c.coarse_tol > 0 and not c.coarse_tol > self.fire.force_tol:
+            raise ValueError(f"cascade_coarse_tol must exceed force_tol = "
+                             f"{self.fire.force_tol}, got {c.coarse_tol}")
         if self.loading.clamps and self.minimiser.holds_factors:
             raise ValueError(f"loading {self.loading.name!r} holds nodes in place, which "
                              f"minimiser {self.minimiser.name!r} cannot; use minimiser 'fire'")
@@ -282,6 +291,9 @@ class StretchProtocol(eqx.Module):
         relaxer = self.fire if c.minimiser == "fire" else self.minimiser
         if self.minimiser.holds_factors and c.minimiser == "same" and c.rule != "overdamped":
             extra = dict(fallback=self.fire, factor_limit=c.factor_limit)
+        if c.coarse_tol > 0:
+            extra = dict(coarse_tol=c.coarse_tol,
+                         coarse_margin=jnp.asarray(c.coarse_margin, dtype))
         return CASCADE_RULES[c.rule], relaxer, extra
 
     def replace(self, **changes) -> "StretchProtocol":
