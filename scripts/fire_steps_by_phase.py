@@ -52,22 +52,33 @@ class TracedFire(FireSettings):
     """FIRE that reports each relaxation's call site and steps to the host."""
 
     def relax_warm(self, net, box, positions, warm):
-        site = _site()
+        site, tol = _site(), self.force_tol
         r, warm = super().relax_warm(net, box, positions, warm)
-        jax.debug.callback(lambda steps: _LOG.append((site, int(steps))), r.steps)
+        jax.debug.callback(lambda steps: _LOG.append((site, tol, int(steps))), r.steps)
         return r, warm
 
 
-def _phases(log) -> dict:
-    """One event's relaxations by phase: counts and steps."""
+def _phases(log, force_tol) -> dict:
+    """One event's relaxations by phase: counts and steps. A cascade pass is one relaxation,
+    or (``coarse_tol``) a coarse one and, where it did not decide, its continuation at the
+    full tolerance; the first pass relaxes the given state and is not a round."""
     out = {p: [0, 0] for p in PHASES}
-    search = [s for site, s in log if site == "search"]
-    cascade = [s for site, s in log if site == "cascade"]
+    search = [s for site, _, s in log if site == "search"]
+    assert search and any(site == "cascade" for site, _, _ in log), log
+    passes = []
+    for site, tol, steps in log:
+        if site != "cascade":
+            continue
+        if tol == force_tol and passes and passes[-1][0] != force_tol:
+            passes[-1] = (force_tol, passes[-1][1] + steps)   # the continuation of a coarse one
+        else:
+            passes.append((tol, steps))
+    coarse_only = sum(1 for tol, _ in passes[1:] if tol != force_tol)
     out["step"] = [1, search[0]]
     out["probe"] = [len(search) - 1, sum(search[1:])]
-    assert search and cascade, log
-    out["round"] = [len(cascade) - 1, sum(cascade[1:])]
-    out["fresh_steps"] = cascade[0]
+    out["round"] = [len(passes) - 1, sum(steps for _, steps in passes[1:])]
+    out["fresh_steps"] = passes[0][1]
+    out["rounds_decided_coarse"] = coarse_only
     return out
 
 
@@ -121,6 +132,8 @@ def main(argv=None):
             changes["cascade_coarse_tol"] = args.cascade_coarse_tol
         p = p.replace(**changes) if changes else p
         fire = p.minimiser
+        if not isinstance(fire, FireSettings):
+            ap.error(f"the protocol's minimiser is {fire.name!r}: this script traces FIRE")
         traced = TracedFire(**{k: getattr(fire, k) for k in fire.__dataclass_fields__})
         import equinox as eqx
 
@@ -132,19 +145,21 @@ def main(argv=None):
 
         state = initial_state(net)
     totals = {p: [0, 0] for p in PHASES}
-    events, broke, t0 = [], 0, time.perf_counter()
+    events, broke, decided, t0 = [], 0, 0, time.perf_counter()
     limit = args.events or 10**9
     target = protocol.stop.max_strain
     while len(events) < limit and float(state.eps) < target - 1e-12:
         _LOG.clear()
         state, event = advance_host(state, protocol)[:2]
         jax.effects_barrier()
-        ph = _phases(list(_LOG))
+        ph = _phases(list(_LOG), protocol.fire.force_tol)
         total = sum(ph[p][1] for p in PHASES) + ph["fresh_steps"]
         assert total == int(event.fire_steps), (total, int(event.fire_steps), _LOG)
+        assert 1 + ph["probe"][0] + ph["round"][0] == int(event.relaxations), (ph, event)
         for p in PHASES:
             totals[p][0] += ph[p][0]
             totals[p][1] += ph[p][1]
+        decided += ph["rounds_decided_coarse"]
         broke += int(event.broke)
         events.append({"eps": float(event.eps), "broke": bool(event.broke), **ph})
         if int(state.network.intact.sum()) == 0:
@@ -156,7 +171,7 @@ def main(argv=None):
         "path": args.path, "warm_start": protocol.stepping.warm_start,
         "cascade_coarse_tol": protocol.cascade.coarse_tol, "events": n,
         "break_events": broke, "eps": [events[0]["eps"], events[-1]["eps"]] if events else [],
-        "wall_s": wall, "fire_steps": steps,
+        "wall_s": wall, "fire_steps": steps, "rounds_decided_coarse": decided,
         "phases": {p: {"relaxations": c, "fire_steps": s, "per_relaxation": s / max(c, 1),
                        "per_event": s / max(n, 1), "share": s / max(steps, 1)}
                    for p, (c, s) in totals.items()},
@@ -167,7 +182,7 @@ def main(argv=None):
               f"{v['per_relaxation']:7.1f} a relaxation {v['per_event']:7.1f} an event "
               f"({100 * v['share']:.0f} %)")
     print(f"{n} events ({broke} break events), {steps / max(n, 1):.0f} FIRE steps an event, "
-          f"{wall:.0f} s")
+          f"{wall:.0f} s; {decided} rounds decided at the coarse tolerance")
     if args.out:
         with open(args.out, "w") as f:
             json.dump({**summary, "per_event": events}, f, indent=1)

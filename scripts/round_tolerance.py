@@ -28,23 +28,30 @@ def main(argv=None):
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--tols", type=float, nargs="+", default=[1e-4, 1e-5, 1e-6, 1e-7])
     args = ap.parse_args(argv)
+    import dataclasses
+
     from dnet_jax.breaking.rules import load_ratio
-    from dnet_jax.loading import strained_box
-    from dnet_jax.minimise.fire import FireSettings, relax
+    from dnet_jax.minimise.fire import relax
     from dnet_jax.records.runfile import read_run
+    from dnet_jax.records.runfile.resuming import protocol_of
+    from dnet_jax.scenes import StretchProtocol
 
     run = read_run(args.run)
+    protocol = protocol_of(run, StretchProtocol)
     cp = run["checkpoint"]
     net = run["network"].with_intact(jnp.asarray(cp["intact"]))
     s = jnp.asarray(cp["positions"])
-    box = strained_box(net.box, float(np.ravel(cp["eps"])[0]))
+    box = protocol.loading.box(net.box, float(np.ravel(cp["eps"])[0]))
+    fire = protocol.fire          # the run's FIRE settings, each tolerance in turn
     tols = sorted(args.tols, reverse=True)
-    fns = {t: jax.jit(lambda n, b, x, t=t: relax(n, b, x, FireSettings(force_tol=t)))
+    fns = {t: jax.jit(lambda n, b, x, t=t: relax(n, b, x, dataclasses.replace(fire, force_tol=t)))
            for t in tols}
     for _ in range(args.rounds):
         q = load_ratio(net, s, box)
         b = int(jnp.argmax(q))
-        print(f"break bond {b} at strain/lam {float(q[b]):.8f}")
+        print(f"break bond {b} at strain/lam {float(q[b]):.8f}"
+              + ("" if float(q[b]) > 1 else " (below its threshold: a round as if it had "
+                 "crossed; the checkpoint's state has none over)"))
         net = net.with_intact(net.intact.at[b].set(False))
         out = {}
         for t in tols:

@@ -91,13 +91,20 @@ def test_coarse_rounds_break_the_same_bonds_and_end_fully_relaxed(double_net, ca
         np.testing.assert_array_equal(c.network.intact, ref.network.intact)
         assert int(c.rounds) == int(ref.rounds)
         np.testing.assert_allclose(c.relax.positions, ref.relax.positions, rtol=0, atol=1e-6)
+        # each bond broke at the ratio of the plain cascade's round (a coarse state's is off
+        # by what the rest of that relaxation would move it: below the margin)
+        np.testing.assert_array_equal(np.isnan(c.break_ratio), np.isnan(ref.break_ratio))
+        np.testing.assert_allclose(c.break_ratio, ref.break_ratio, rtol=0, atol=margin / 10)
         if fewer:      # 1,842 against 2,660 when written
             assert int(c.fire_steps) < 0.85 * int(ref.fire_steps)
-        else:   # every round relaxed twice over: coarse, then on from there to 1e-9
-            assert int(c.fire_steps) >= int(ref.fire_steps) * 0.5
-    with pytest.raises(ValueError, match="FIRE"):
-        breaking.quasistatic_cascade(double_net, r0.positions, box, SETTINGS, coarse_tol=1e-6,
-                                     fallback=SETTINGS, factor_limit=1)
+        else:   # no round is clear by 0.9: each relaxes on from its coarse state
+            assert 0.8 * int(ref.fire_steps) < int(c.fire_steps) < 1.3 * int(ref.fire_steps)
+    for bad, match in (({"fallback": SETTINGS, "factor_limit": 1}, "FIRE"),
+                       ({"coarse_margin": -0.01}, "coarse_margin"),
+                       ({"coarse_tol": 1e-10}, "force_tol")):
+        with pytest.raises(ValueError, match=match):
+            breaking.quasistatic_cascade(double_net, r0.positions, box, SETTINGS,
+                                         **{"coarse_tol": 1e-6, **bad})
 
 
 def test_all_rule_breaks_every_over_threshold_bond():

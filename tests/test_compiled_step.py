@@ -129,6 +129,27 @@ def test_the_packed_pass_is_the_plain_one_bit_for_bit(loaded, held):
 
 
 @needs_compiler
+def test_the_packed_pass_with_wide_images_and_more_threads_than_bonds():
+    """Images that are not whole cells stay float64 (the wide path); more threads than bonds
+    leave empty chunks: the same forces as the plain pass either way."""
+    from dnet_jax import toy
+
+    ring = toy.ring()      # 3 bonds
+    box = energy.strained_box(ring.box, 0.1)
+    s = ring.positions + 1e-2 * jax.random.normal(jax.random.PRNGKey(2), ring.positions.shape)
+    consts = dict(force_scale=1.0, dt_start=1e-4, dt_max=4e-4, n_min=5, f_inc=1.1, f_dec=0.5,
+                  alpha_start=0.1, f_alpha=0.99, tol=1e-10, max_steps=0)
+    for images in (bond_images(ring), bond_images(ring) + 0.25):
+        args = (box, ring.bonds, images, energy.spring_constants(ring), ring.l0,
+                ring.node_valid)
+        plain = native.spring_forces(s, *args)
+        assert float(jnp.abs(plain).max()) > 0
+        for threads in (1, 4):
+            f = native.fire_relax(s, *args, 1.0, threads=threads, **consts)[1]
+            np.testing.assert_allclose(f, plain, rtol=0, atol=1e-15)
+
+
+@needs_compiler
 def test_bad_settings_are_refused_before_running(double_net):
     with pytest.raises(ValueError, match="step must be one of"):
         fire.FireSettings(step="fast")

@@ -165,6 +165,38 @@ def test_faster_knobs_keep_the_protocol_and_its_breaks(double_net, knobs, max_st
         assert total(events, "relaxations") < 0.5 * total(ref, "relaxations")
 
 
+def test_the_chord_warm_start_carries_the_velocity_before_the_cascade(double_net):
+    """After a break event, ``warm_start="chord"`` leaves the state the chord of the event's
+    relaxed states before its cascade, ``(s(eps_hi) - s(eps_0)) / (eps_hi - eps_0)`` on the
+    network as it was (recomputed here by relaxing it at the event's strain: equal to the
+    relaxations' tolerance over the strain), where ``"extrapolate"`` leaves zero."""
+    from dnet_jax.minimise import fire
+    from dnet_jax.scenes import initial_state
+    from dnet_jax.scenes.advance import advance_jit
+
+    tol = fire.FireSettings(force_tol=1e-10, step="xla")
+    out = {}
+    for warm in ("extrapolate", "chord"):
+        proto = StretchProtocol(d_eps=2e-2, force_tol=1e-10, root_method="secant",
+                                warm_start=warm, max_strain=0.6)
+        state = initial_state(double_net)
+        while True:
+            new, event = advance_jit(state, proto)
+            if bool(event.broke):
+                break
+            state = new
+        out[warm] = (state, new, event)
+    before, after, event = out["chord"]
+    assert float(jnp.abs(out["extrapolate"][1].velocity).max()) == 0.0
+    e0, e1 = float(before.eps), float(event.eps)
+    r = fire.relax_jit(before.network, energy.strained_box(double_net.box, e1),
+                       before.positions, tol)
+    chord = (r.positions - before.positions) / (e1 - e0)
+    scale = float(jnp.abs(chord).max())
+    assert scale > 1e-3
+    np.testing.assert_allclose(after.velocity, chord, rtol=0, atol=1e-5 * scale)
+
+
 def test_float32_refuses_a_root_tol_below_its_resolution(double_net):
     from dnet_jax.scenes.stretch import check_precision, preset
     with pytest.raises(ValueError, match="root_tol"):

@@ -7,6 +7,8 @@ A bond breaks once its strain ``(l - l0) / l0`` exceeds its threshold ``lam`` (`
 The *quasistatic* cascade (the paper's rule, docs/model.md, protocol step 3): while any intact bond
 is over its threshold, break the most strained one (largest ``strain / lam``; ties go to the
 lowest index) and relax fully with FIRE. Everything runs inside one jitted ``lax.while_loop``.
+With ``coarse_tol`` a round relaxes to that looser force first and breaks the next bond from
+there where it is clear by a margin; the cascade's last state is always fully relaxed.
 The *all* rule (:func:`all_cascade`) breaks every over-threshold bond at once before each
 relaxation: faster, and never fewer breaks. The *overdamped* rule (`overdamped_cascade`, in
 `dnet_jax.breaking.overdamped`, re-exported here) is the one of the authors' code: overdamped
@@ -173,7 +175,10 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
         if coarse is not None:
             rc, warm = coarse.relax_warm(n, box, r.positions, warm)
-            sure = decided(n, rc.positions)
+            # stop at the coarse state only where it converged, a bond is clear to break and
+            # a round is left to break it (the cascade never ends on a coarse state)
+            sure = (rc.converged & decided(n, rc.positions) & unfinished(n, rc.positions)
+                    & (k + (~fresh).astype(jnp.int32) < max_rounds))
             r, warm = jax.lax.cond(sure, lambda: (rc, warm),
                                    lambda: settings.relax_warm(n, box, rc.positions, warm))
             taken = rc.steps + jnp.where(sure, 0, r.steps)
@@ -219,7 +224,8 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
     relaxation moves ``strain / lam`` by far less: about 1e-5 typically and 1.5e-3 at most
     between 1e-5 and 1e-6 at ``N_M = 320**2``, docs/paper_size.md); otherwise the round
     relaxes on to ``settings.force_tol``. The bonds broken from a coarse state record its
-    ratio.
+    ratio. Under ``jax.vmap`` (batched runs) the coarse-or-full choice becomes a select that
+    runs both relaxations: there it costs more than it saves.
 
     Examples:
         >>> import numpy as np
@@ -246,8 +252,14 @@ def quasistatic_cascade(net: Network, positions, box, settings: Minimiser = Fire
     coarse, decided = None, None
     if coarse_tol > 0:
         if not isinstance(settings, FireSettings) or fallback is not None:
-            raise ValueError("coarse_tol needs a FIRE cascade (cascade_minimiser='fire' or "
-                             "the FIRE minimiser)")
+            raise ValueError(f"coarse_tol needs a FIRE cascade (cascade_minimiser='fire' or "
+                             f"the FIRE minimiser), got {type(settings).__name__}"
+                             f"{' with a fallback' if fallback is not None else ''}")
+        if not settings.force_tol < coarse_tol < 1:
+            raise ValueError(f"coarse_tol must lie in (force_tol = {settings.force_tol}, 1), "
+                             f"got {coarse_tol}")
+        if isinstance(coarse_margin, (int, float)) and not 0 < coarse_margin < 1:
+            raise ValueError(f"coarse_margin must lie in (0, 1), got {coarse_margin}")
         coarse = dataclasses.replace(settings, force_tol=coarse_tol)
 
         def decided(n, s):

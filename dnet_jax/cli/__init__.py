@@ -65,8 +65,9 @@ def _protocol_options(st):
     st.add_argument("--root-method", choices=["bisect", "secant"], default=None,
                     help="how the first crossing is bracketed (strict: bisect)")
     st.add_argument("--warm-start", choices=["affine", "extrapolate", "chord"], default=None,
-                    help="start of each relaxation (strict: affine; chord: along the last "
-                         "velocity through breaks too)")
+                    help="start of each relaxation (strict: affine; chord: after a break, "
+                         "along the chord from the event's start to the crossing, before the "
+                         "cascade)")
     st.add_argument("--max-skip", type=_int("--max-skip"), default=None,
                     help="largest number of strain steps one relaxation may jump while no bond "
                          "is predicted to cross (strict: 1)")

@@ -21,8 +21,10 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <condition_variable>
 #include <cstdint>
 #include <exception>
+#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -77,12 +79,20 @@ struct Bonds {
   std::vector<double> wide_store, k_store, l0_store;
 
   void pack(const Net& net, bool all_valid) {
+    const size_t b = static_cast<size_t>(net.b);
+    ij_store.reserve(2 * b);
+    k_store.reserve(b);
+    l0_store.reserve(b);
     small = true;
     for (int64_t e = 0; e < net.b && small; ++e) {
       const double x = net.images[2 * e], y = net.images[2 * e + 1];
       small = x == std::nearbyint(x) && y == std::nearbyint(y) && std::fabs(x) <= 127 &&
               std::fabs(y) <= 127;
     }
+    if (small)
+      im_store.reserve(2 * b);
+    else
+      wide_store.reserve(2 * b);
     for (int64_t e = 0; e < net.b; ++e) {
       const int32_t i = net.bonds[2 * e], j = net.bonds[2 * e + 1];
       if (net.k[e] == 0.0 || !(all_valid || net.valid[i] || net.valid[j])) continue;
@@ -115,16 +125,17 @@ struct Bonds {
   }
 };
 
-// Forces (scaled by c) from bonds [lo, hi) added into f (zeroed by the caller).
+// Forces (scaled by c) from bonds [lo, hi) added into f (zeroed by the caller), where f holds
+// nodes from `base` on: node i's force is f[2 (i - base)], f[2 (i - base) + 1].
 template <typename Image>
 void bond_sweep(const Bonds& p, const Image* im, const double* box, const double* s, double c,
-                int64_t lo, int64_t hi, double* f) {
+                int64_t lo, int64_t hi, double* f, int64_t base) {
   const double b00 = box[0], b01 = box[1], b10 = box[2], b11 = box[3];
   const int32_t* ij = p.ij;
   const double* k = p.k;
   const double* l0 = p.l0;
   for (int64_t e = lo; e < hi; ++e) {
-    const int32_t i = ij[2 * e], j = ij[2 * e + 1];
+    const int64_t i = ij[2 * e], j = ij[2 * e + 1];
     const double u = s[2 * j] - s[2 * i] + static_cast<double>(im[2 * e]);
     const double v = s[2 * j + 1] - s[2 * i + 1] + static_cast<double>(im[2 * e + 1]);
     const double dx = b00 * u + b01 * v;
@@ -132,10 +143,10 @@ void bond_sweep(const Bonds& p, const Image* im, const double* box, const double
     const double l = std::sqrt(dx * dx + dy * dy);
     const double w = c * (k[e] * (l - l0[e]) / (l > 0 ? l : 1.0));
     const double px = w * dx, py = w * dy;
-    f[2 * i] += px;
-    f[2 * i + 1] += py;
-    f[2 * j] -= px;
-    f[2 * j + 1] -= py;
+    f[2 * (i - base)] += px;
+    f[2 * (i - base) + 1] += py;
+    f[2 * (j - base)] -= px;
+    f[2 * (j - base) + 1] -= py;
   }
 }
 
@@ -148,7 +159,8 @@ void bond_sweep(const Bonds& p, const Image* im, const double* box, const double
 // into its own buffer, over the range of node indices its chunk touches (narrow: bonds are in
 // Morton order), and the buffers are added into f in thread order afterwards, so the result
 // does not depend on scheduling. The threads live as long as the pass object (one relaxation)
-// and wait for each pass spinning, so a step pays no thread start.
+// and wait for each pass spinning for a while, then asleep: a step pays no thread start, and an
+// idle pool gives its cores back.
 class Forces {
  public:
   Forces(const Net& net, int threads, bool packed = true)
@@ -211,19 +223,24 @@ class Forces {
       s_ = s;
       c_ = c;
       finished_.store(0, std::memory_order_relaxed);
-      generation_.fetch_add(1, std::memory_order_acq_rel);
+      {
+        std::lock_guard<std::mutex> lock(mutex_);
+        generation_.fetch_add(1, std::memory_order_acq_rel);
+      }
+      wake_.notify_all();
       sweep(s, c, 0, std::min(packed_.count, chunk_), f);
       while (finished_.load(std::memory_order_acquire) < threads_ - 1) std::this_thread::yield();
       for (const Part& part : parts_) {
-        const double* buf = part.buf.data() - 2 * part.node_lo;
+        const double* buf = part.buf.data();  // nodes [node_lo, node_hi)
         if (listed_) {
           for (int32_t i : nodes_) {
             if (i < part.node_lo || i >= part.node_hi) continue;
-            f[2 * i] += buf[2 * i];
-            f[2 * i + 1] += buf[2 * i + 1];
+            f[2 * i] += buf[2 * (i - part.node_lo)];
+            f[2 * i + 1] += buf[2 * (i - part.node_lo) + 1];
           }
         } else {
-          for (int64_t a = 2 * part.node_lo; a < 2 * part.node_hi; ++a) f[a] += buf[a];
+          for (int64_t a = 2 * part.node_lo; a < 2 * part.node_hi; ++a)
+            f[a] += buf[a - 2 * part.node_lo];
         }
       }
     }
@@ -244,17 +261,22 @@ class Forces {
     std::vector<double> buf;   // forces on nodes [node_lo, node_hi), (node_hi - node_lo, 2)
   };
 
-  void sweep(const double* s, double c, int64_t lo, int64_t hi, double* f) const {
+  void sweep(const double* s, double c, int64_t lo, int64_t hi, double* f,
+             int64_t base = 0) const {
     if (lo >= hi) return;
     if (packed_.small)
-      bond_sweep(packed_, packed_.im, box_, s, c, lo, hi, f);
+      bond_sweep(packed_, packed_.im, box_, s, c, lo, hi, f, base);
     else
-      bond_sweep(packed_, packed_.im_wide, box_, s, c, lo, hi, f);
+      bond_sweep(packed_, packed_.im_wide, box_, s, c, lo, hi, f, base);
   }
 
   void halt() {
-    stop_.store(true, std::memory_order_release);
-    generation_.fetch_add(1, std::memory_order_acq_rel);
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      stop_.store(true, std::memory_order_release);
+      generation_.fetch_add(1, std::memory_order_acq_rel);
+    }
+    wake_.notify_all();
     for (auto& th : pool_) th.join();
     pool_.clear();
   }
@@ -263,13 +285,21 @@ class Forces {
     Part& part = parts_[static_cast<size_t>(t - 1)];
     int seen = 0;
     for (;;) {
-      int now;
-      while ((now = generation_.load(std::memory_order_acquire)) == seen)
+      // spin briefly (the next pass comes within a node sweep), then sleep until woken
+      int now = generation_.load(std::memory_order_acquire);
+      for (int spin = 0; now == seen && spin < kSpins; ++spin) {
         std::this_thread::yield();
+        now = generation_.load(std::memory_order_acquire);
+      }
+      if (now == seen) {
+        std::unique_lock<std::mutex> lock(mutex_);
+        wake_.wait(lock, [&] { return generation_.load(std::memory_order_acquire) != seen; });
+        now = generation_.load(std::memory_order_acquire);
+      }
       seen = now;
       if (stop_.load(std::memory_order_acquire)) return;
       std::fill(part.buf.begin(), part.buf.end(), 0.0);
-      sweep(s_, c_, part.lo, part.hi, part.buf.data() - 2 * part.node_lo);
+      sweep(s_, c_, part.lo, part.hi, part.buf.data(), part.node_lo);
       finished_.fetch_add(1, std::memory_order_acq_rel);
     }
   }
@@ -292,6 +322,9 @@ class Forces {
   int64_t chunk_ = 0;
   std::vector<Part> parts_;
   std::vector<std::thread> pool_;
+  static constexpr int kSpins = 20000;  // yields before a worker sleeps (~ a few ms)
+  std::mutex mutex_;
+  std::condition_variable wake_;
   std::atomic<int> generation_{0};
   std::atomic<int> finished_{0};
   std::atomic<bool> stop_{false};

@@ -137,7 +137,7 @@ class Cascade(eqx.Module):
             strained bond is over its threshold, and ahead of the next, by more than
             ``coarse_margin`` in ``strain / lam``; else it relaxes on to the force tolerance
             (`breaking.quasistatic_cascade`). The cascade's last round always ends at the
-            force tolerance.
+            force tolerance. For single runs: in a vmapped batch both relaxations run.
 
     Examples:
         >>> Cascade().rule, Cascade(rule="overdamped", scheme="rkc").scheme
