@@ -25,7 +25,8 @@ jax.config.update("jax_enable_x64", True)
 # computation compiled once in the run is loaded, not recompiled, by another process. Every
 # computation is cached, however quick to compile: network generation runs jax-md's neighbour
 # lists eagerly, a few hundred small programs (about 20 s of compilation per process).
-if "DNET_TEST_JAX_CACHE" not in os.environ:
+_OWN_CACHE = "DNET_TEST_JAX_CACHE" not in os.environ  # made here: removed when the run ends
+if _OWN_CACHE:
     _run = os.environ.get("PYTEST_XDIST_TESTRUNUID")  # the same in every worker of a run
     os.environ["DNET_TEST_JAX_CACHE"] = (
         os.path.join(tempfile.gettempdir(), f"dnet-jax-cache-{_run}") if _run
@@ -108,3 +109,12 @@ def _close_figures():
     import sys
     if "matplotlib.pyplot" in sys.modules:
         sys.modules["matplotlib.pyplot"].close("all")
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The run's compilation cache is the run's: the process that made it (the controller of
+    a run with workers, which hands it to them, or a run without) removes it at the end."""
+    if _OWN_CACHE and not hasattr(session.config, "workerinput"):
+        import shutil
+
+        shutil.rmtree(os.environ["DNET_TEST_JAX_CACHE"], ignore_errors=True)
