@@ -175,9 +175,9 @@ def _cascade(net: Network, positions, box, settings: Minimiser, max_rounds: int,
                                      jnp.sum(over & (n.kind != SACRIFICIAL))]).astype(jnp.int32)
         if coarse is not None:
             rc, warm = coarse.relax_warm(n, box, r.positions, warm)
-            # stop at the coarse state only where it converged, a bond is clear to break and
-            # a round is left to break it (the cascade never ends on a coarse state)
-            sure = (rc.converged & decided(n, rc.positions) & unfinished(n, rc.positions)
+            # stop at the coarse state only where it converged, a bond is clear to break (so
+            # the cascade goes on: it never ends on a coarse state) and a round is left
+            sure = (rc.converged & decided(n, rc.positions)
                     & (k + (~fresh).astype(jnp.int32) < max_rounds))
             r, warm = jax.lax.cond(sure, lambda: (rc, warm),
                                    lambda: settings.relax_warm(n, box, rc.positions, warm))
