@@ -103,12 +103,11 @@ def test_compiled_forces_equal_the_package_forces(loaded):
 
 @needs_compiler
 @pytest.mark.parametrize("held", [False, True])
-def test_the_packed_pass_is_the_plain_one_bit_for_bit(loaded, held):
-    """A relaxation packs its bonds once (broken ones dropped, images as int8, only bonds at
-    moving nodes); the forces it starts from (``fire_relax`` with no step and no scaling) are
-    the plain pass over every bond (`native.spring_forces`) bit for bit, held nodes and all:
-    the same terms add in the same order, the dropped ones being zeros. Two threads split the
-    packed bonds in two and add the halves after: round-off."""
+def test_the_relaxation_pass_is_the_plain_one_bit_for_bit(loaded, held):
+    """The forces a relaxation starts from (``fire_relax`` with no step and no scaling) are
+    the plain pass over every bond (`native.spring_forces`) bit for bit, with broken bonds
+    and held nodes: the same terms add in the same order. Two threads split the bonds in two
+    and add the halves after: round-off."""
     net, box = loaded
     net = net.with_intact(net.intact.at[::7].set(False))     # 1 bond in 7 broken
     valid = net.node_valid.at[::5].set(False) if held else net.node_valid
@@ -129,9 +128,9 @@ def test_the_packed_pass_is_the_plain_one_bit_for_bit(loaded, held):
 
 
 @needs_compiler
-def test_the_packed_pass_with_wide_images_and_more_threads_than_bonds():
-    """Images that are not whole cells stay float64 (the wide path); more threads than bonds
-    leave empty chunks: the same forces as the plain pass either way."""
+def test_the_relaxation_pass_with_fractional_images_and_more_threads_than_bonds():
+    """Images that are not whole cells, and more threads than bonds (empty chunks): the same
+    forces as the plain pass either way."""
     from dnet_jax import toy
 
     ring = toy.ring()      # 3 bonds

@@ -18,13 +18,9 @@
 // `threads` > 1 splits the bond sweep over that many threads, each adding into its own force
 // buffer (summed in a fixed order afterwards, so results do not depend on scheduling).
 
-#include <algorithm>
-#include <atomic>
 #include <cmath>
-#include <condition_variable>
 #include <cstdint>
 #include <exception>
-#include <mutex>
 #include <string>
 #include <thread>
 #include <vector>
@@ -57,190 +53,83 @@ struct Net {
   double box[4];
 };
 
-// The bonds a force pass sweeps. A relaxation packs them once: only those that can pull
-// (k != 0: a broken or padding bond adds a zero) and, where some nodes are held, only those
-// touching a moving node; in their original order, so each node's force adds the same terms in
-// the same order as a sweep over all bonds (bit for bit: the skipped terms are zeros). The
-// images are whole cells, stored as int8 where they fit (always, for `network.bond_images`: a
-// bond spans under half the cell), which takes the streamed data from 40 to 26 bytes a bond;
-// memory traffic is what a step costs at N_M = 320^2. Unpacked, the pass reads the arrays as
-// given (the force pass alone, the benchmarks' plain compiled loop).
-struct Bonds {
-  const int32_t* ij = nullptr;   // (count, 2) node pairs
-  const int8_t* im = nullptr;    // (count, 2) images, when `small`
-  const double* im_wide = nullptr;  // (count, 2) images, otherwise
-  const double* k = nullptr;     // (count,)
-  const double* l0 = nullptr;    // (count,)
-  bool small = false;
-  int64_t count = 0;
-  // storage of the packed arrays
-  std::vector<int32_t> ij_store;
-  std::vector<int8_t> im_store;
-  std::vector<double> wide_store, k_store, l0_store;
-
-  void pack(const Net& net, bool all_valid) {
-    const size_t b = static_cast<size_t>(net.b);
-    ij_store.reserve(2 * b);
-    k_store.reserve(b);
-    l0_store.reserve(b);
-    small = true;
-    for (int64_t e = 0; e < net.b && small; ++e) {
-      const double x = net.images[2 * e], y = net.images[2 * e + 1];
-      small = x == std::nearbyint(x) && y == std::nearbyint(y) && std::fabs(x) <= 127 &&
-              std::fabs(y) <= 127;
-    }
-    if (small)
-      im_store.reserve(2 * b);
-    else
-      wide_store.reserve(2 * b);
-    for (int64_t e = 0; e < net.b; ++e) {
-      const int32_t i = net.bonds[2 * e], j = net.bonds[2 * e + 1];
-      if (net.k[e] == 0.0 || !(all_valid || net.valid[i] || net.valid[j])) continue;
-      ij_store.push_back(i);
-      ij_store.push_back(j);
-      for (int d = 0; d < 2; ++d) {
-        if (small)
-          im_store.push_back(static_cast<int8_t>(net.images[2 * e + d]));
-        else
-          wide_store.push_back(net.images[2 * e + d]);
-      }
-      k_store.push_back(net.k[e]);
-      l0_store.push_back(net.l0[e]);
-    }
-    ij = ij_store.data();
-    im = im_store.data();
-    im_wide = wide_store.data();
-    k = k_store.data();
-    l0 = l0_store.data();
-    count = static_cast<int64_t>(k_store.size());
-  }
-
-  void view(const Net& net) {
-    ij = net.bonds;
-    im_wide = net.images;
-    k = net.k;
-    l0 = net.l0;
-    small = false;
-    count = net.b;
-  }
-};
-
-// Forces (scaled by c) from bonds [lo, hi) added into f (zeroed by the caller), where f holds
-// nodes from `base` on: node i's force is f[2 (i - base)], f[2 (i - base) + 1].
-template <typename Image>
-void bond_sweep(const Bonds& p, const Image* im, const double* box, const double* s, double c,
-                int64_t lo, int64_t hi, double* f, int64_t base) {
-  const double b00 = box[0], b01 = box[1], b10 = box[2], b11 = box[3];
-  const int32_t* ij = p.ij;
-  const double* k = p.k;
-  const double* l0 = p.l0;
-  for (int64_t e = lo; e < hi; ++e) {
-    const int64_t i = ij[2 * e], j = ij[2 * e + 1];
-    const double u = s[2 * j] - s[2 * i] + static_cast<double>(im[2 * e]);
-    const double v = s[2 * j + 1] - s[2 * i + 1] + static_cast<double>(im[2 * e + 1]);
+// Forces (scaled by c) from bonds [lo, hi) (of `list`, if given) added into f (zeroed by the
+// caller).
+void bond_sweep(const Net& net, const double* s, double c, int64_t lo, int64_t hi, double* f,
+                const int32_t* list = nullptr) {
+  const double b00 = net.box[0], b01 = net.box[1], b10 = net.box[2], b11 = net.box[3];
+  for (int64_t at = lo; at < hi; ++at) {
+    const int64_t e = list ? list[at] : at;
+    const int32_t i = net.bonds[2 * e], j = net.bonds[2 * e + 1];
+    const double u = s[2 * j] - s[2 * i] + net.images[2 * e];
+    const double v = s[2 * j + 1] - s[2 * i + 1] + net.images[2 * e + 1];
     const double dx = b00 * u + b01 * v;
     const double dy = b10 * u + b11 * v;
     const double l = std::sqrt(dx * dx + dy * dy);
-    const double w = c * (k[e] * (l - l0[e]) / (l > 0 ? l : 1.0));
+    const double w = c * (net.k[e] * (l - net.l0[e]) / (l > 0 ? l : 1.0));
     const double px = w * dx, py = w * dy;
-    f[2 * (i - base)] += px;
-    f[2 * (i - base) + 1] += py;
-    f[2 * (j - base)] -= px;
-    f[2 * (j - base) + 1] -= py;
+    f[2 * i] += px;
+    f[2 * i + 1] += py;
+    f[2 * j] -= px;
+    f[2 * j + 1] -= py;
   }
 }
 
 // The force pass. Where some nodes are held (not `valid`: padding, or the nodes outside a
 // patch relaxation), it sweeps only the bonds that touch a moving node and zeroes only what
 // they touch: the forces on moving nodes are bit for bit those of the full sweep (the same
-// bonds add in the same order), at a cost proportional to the moving part.
-//
-// With threads > 1 the packed bonds are split into equal chunks; thread t > 0 adds its chunk
-// into its own buffer, over the range of node indices its chunk touches (narrow: bonds are in
-// Morton order), and the buffers are added into f in thread order afterwards, so the result
-// does not depend on scheduling. The threads live as long as the pass object (one relaxation)
-// and wait for each pass spinning for a while, then asleep: a step pays no thread start, and an
-// idle pool gives its cores back.
+// bonds add in the same order), at a cost proportional to the patch.
 class Forces {
  public:
-  Forces(const Net& net, int threads, bool packed = true)
-      : net_(net), threads_(threads < 1 ? 1 : threads) {
+  Forces(const Net& net, int threads) : net_(net), threads_(threads < 1 ? 1 : threads) {
     bool all = true;
     for (int64_t i = 0; i < net.n; ++i) all = all && net.valid[i];
-    listed_ = !all;
-    if (packed) {
-      packed_.pack(net, all);
-    } else {
-      packed_.view(net);  // every bond: every node is cleared and held ones zeroed after
-      listed_ = false;
-      zero_held_ = !all;
-    }
-    for (int a = 0; a < 4; ++a) box_[a] = net.box[a];
-    if (listed_) {
+    if (!all) {
       std::vector<char> touched(static_cast<size_t>(net.n), 0);
       for (int64_t e = 0; e < net.b; ++e) {
         const int32_t i = net.bonds[2 * e], j = net.bonds[2 * e + 1];
-        if (net.valid[i] || net.valid[j])
+        if (net.valid[i] || net.valid[j]) {
+          list_.push_back(static_cast<int32_t>(e));
           touched[static_cast<size_t>(i)] = touched[static_cast<size_t>(j)] = 1;
+        }
       }
       for (int64_t i = 0; i < net.n; ++i)
         if (touched[static_cast<size_t>(i)]) nodes_.push_back(static_cast<int32_t>(i));
     }
-    const int64_t count = packed_.count;
-    chunk_ = (count + threads_ - 1) / threads_;
-    for (int t = 1; t < threads_; ++t) {
-      const int64_t lo = std::min(count, t * chunk_), hi = std::min(count, (t + 1) * chunk_);
-      int64_t first = net.n, last = -1;
-      for (int64_t a = 2 * lo; a < 2 * hi; ++a) {
-        first = std::min<int64_t>(first, packed_.ij[a]);
-        last = std::max<int64_t>(last, packed_.ij[a]);
-      }
-      Part part{lo, hi, first, last + 1, {}};
-      if (part.node_hi > part.node_lo)
-        part.buf.assign(static_cast<size_t>(2 * (part.node_hi - part.node_lo)), 0.0);
-      parts_.push_back(std::move(part));
-    }
-    try {
-      for (int t = 1; t < threads_; ++t) pool_.emplace_back([this, t] { work(t); });
-    } catch (...) {  // no thread may outlive a failed construction
-      halt();
-      throw;
-    }
+    listed_ = !all;
+    count_ = listed_ ? static_cast<int64_t>(list_.size()) : net.b;
+    if (threads_ > 1) extra_.assign(static_cast<size_t>(threads_ - 1), std::vector<double>());
+    for (auto& buf : extra_) buf.assign(static_cast<size_t>(2 * net.n), 0.0);
   }
-
-  ~Forces() { halt(); }
-
-  Forces(const Forces&) = delete;
-  Forces& operator=(const Forces&) = delete;
 
   // f <- c * forces(s) at every moving node; zero at held nodes the sweep touches (the
   // caller zeroes the rest once).
   void operator()(const double* s, double c, double* f) {
+    const int32_t* list = listed_ ? list_.data() : nullptr;
     clear(f);
     if (threads_ == 1) {
-      sweep(s, c, 0, packed_.count, f);
+      bond_sweep(net_, s, c, 0, count_, f, list);
     } else {
-      s_ = s;
-      c_ = c;
-      finished_.store(0, std::memory_order_relaxed);
-      {
-        std::lock_guard<std::mutex> lock(mutex_);
-        generation_.fetch_add(1, std::memory_order_acq_rel);
+      std::vector<std::thread> pool;
+      const int64_t chunk = (count_ + threads_ - 1) / threads_;
+      for (int t = 1; t < threads_; ++t) {
+        double* buf = extra_[static_cast<size_t>(t - 1)].data();
+        const int64_t lo = t * chunk, hi = std::min(count_, (t + 1) * chunk);
+        pool.emplace_back([this, s, c, lo, hi, buf, list] {
+          clear(buf);
+          if (lo < hi) bond_sweep(net_, s, c, lo, hi, buf, list);
+        });
       }
-      wake_.notify_all();
-      sweep(s, c, 0, std::min(packed_.count, chunk_), f);
-      while (finished_.load(std::memory_order_acquire) < threads_ - 1) std::this_thread::yield();
-      for (const Part& part : parts_) {
-        const double* buf = part.buf.data();  // nodes [node_lo, node_hi)
+      bond_sweep(net_, s, c, 0, std::min(count_, chunk), f, list);
+      for (auto& th : pool) th.join();
+      for (auto& buf : extra_) {
         if (listed_) {
           for (int32_t i : nodes_) {
-            if (i < part.node_lo || i >= part.node_hi) continue;
-            f[2 * i] += buf[2 * (i - part.node_lo)];
-            f[2 * i + 1] += buf[2 * (i - part.node_lo) + 1];
+            f[2 * i] += buf[2 * static_cast<size_t>(i)];
+            f[2 * i + 1] += buf[2 * static_cast<size_t>(i) + 1];
           }
         } else {
-          for (int64_t a = 2 * part.node_lo; a < 2 * part.node_hi; ++a)
-            f[a] += buf[a - 2 * part.node_lo];
+          for (int64_t a = 0; a < 2 * net_.n; ++a) f[a] += buf[static_cast<size_t>(a)];
         }
       }
     }
@@ -248,62 +137,9 @@ class Forces {
       for (int32_t i : nodes_)
         if (!net_.valid[i]) f[2 * i] = f[2 * i + 1] = 0.0;
     }
-    if (zero_held_) {
-      for (int64_t i = 0; i < net_.n; ++i)
-        if (!net_.valid[i]) f[2 * i] = f[2 * i + 1] = 0.0;
-    }
   }
 
  private:
-  struct Part {
-    int64_t lo, hi;            // its packed bonds
-    int64_t node_lo, node_hi;  // the node indices they touch
-    std::vector<double> buf;   // forces on nodes [node_lo, node_hi), (node_hi - node_lo, 2)
-  };
-
-  void sweep(const double* s, double c, int64_t lo, int64_t hi, double* f,
-             int64_t base = 0) const {
-    if (lo >= hi) return;
-    if (packed_.small)
-      bond_sweep(packed_, packed_.im, box_, s, c, lo, hi, f, base);
-    else
-      bond_sweep(packed_, packed_.im_wide, box_, s, c, lo, hi, f, base);
-  }
-
-  void halt() {
-    {
-      std::lock_guard<std::mutex> lock(mutex_);
-      stop_.store(true, std::memory_order_release);
-      generation_.fetch_add(1, std::memory_order_acq_rel);
-    }
-    wake_.notify_all();
-    for (auto& th : pool_) th.join();
-    pool_.clear();
-  }
-
-  void work(int t) {
-    Part& part = parts_[static_cast<size_t>(t - 1)];
-    int seen = 0;
-    for (;;) {
-      // spin briefly (the next pass comes within a node sweep), then sleep until woken
-      int now = generation_.load(std::memory_order_acquire);
-      for (int spin = 0; now == seen && spin < kSpins; ++spin) {
-        std::this_thread::yield();
-        now = generation_.load(std::memory_order_acquire);
-      }
-      if (now == seen) {
-        std::unique_lock<std::mutex> lock(mutex_);
-        wake_.wait(lock, [&] { return generation_.load(std::memory_order_acquire) != seen; });
-        now = generation_.load(std::memory_order_acquire);
-      }
-      seen = now;
-      if (stop_.load(std::memory_order_acquire)) return;
-      std::fill(part.buf.begin(), part.buf.end(), 0.0);
-      sweep(s_, c_, part.lo, part.hi, part.buf.data(), part.node_lo);
-      finished_.fetch_add(1, std::memory_order_acq_rel);
-    }
-  }
-
   void clear(double* f) const {
     if (listed_) {
       for (int32_t i : nodes_) f[2 * i] = f[2 * i + 1] = 0.0;
@@ -315,21 +151,9 @@ class Forces {
   const Net& net_;
   int threads_;
   bool listed_ = false;
-  bool zero_held_ = false;
-  double box_[4] = {0, 0, 0, 0};
-  Bonds packed_;
-  std::vector<int32_t> nodes_;
-  int64_t chunk_ = 0;
-  std::vector<Part> parts_;
-  std::vector<std::thread> pool_;
-  static constexpr int kSpins = 20000;  // yields before a worker sleeps (~ a few ms)
-  std::mutex mutex_;
-  std::condition_variable wake_;
-  std::atomic<int> generation_{0};
-  std::atomic<int> finished_{0};
-  std::atomic<bool> stop_{false};
-  const double* s_ = nullptr;
-  double c_ = 0.0;
+  int64_t count_ = 0;
+  std::vector<int32_t> list_, nodes_;
+  std::vector<std::vector<double>> extra_;
 };
 
 // What the kernels need of their inputs: the array sizes of a network of n nodes and b bonds,
@@ -518,7 +342,7 @@ ffi::Error SpringForcesImpl(ffi::Buffer<ffi::F64> s, ffi::Buffer<ffi::F64> box,
   try {
     double* f = f_out->typed_data();
     for (int64_t a = 0; a < 2 * net.n; ++a) f[a] = 0.0;
-    Forces forces(net, static_cast<int>(threads), /*packed=*/false);
+    Forces forces(net, static_cast<int>(threads));
     forces(s.typed_data(), 1.0, f);
   } catch (const std::exception& e) {
     return ffi::Error::Internal(std::string("spring_forces: ") + e.what());
