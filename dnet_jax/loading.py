@@ -22,6 +22,9 @@ A loading is an immutable settings object (``eqx.Module``) with
   ``box0`` (shape ``(2, 2)``, columns the cell vectors);
 * ``reported(stress) -> scalar``: the component of a stress tensor (shape ``(..., 2, 2)``)
   that the scene records;
+* ``conjugate(stress, eps) -> scalar``: the stress work-conjugate to ``eps``, ``dW/deps`` per
+  unit reference area at an equilibrium (the work a scene integrates; zero where the loading
+  device carries no force);
 * ``name``: its name in saved protocols (:func:`loading_named` reads it back).
 
 The other loading is :class:`ClampedStrip`: a strip periodic along x only (`strip_network`
@@ -70,6 +73,9 @@ class Loading(eqx.Module):
     def reported(self, stress) -> Array:
         raise NotImplementedError
 
+    def conjugate(self, stress, eps) -> Array:
+        raise NotImplementedError
+
     clamps = False
     """Whether the loading holds some nodes in place (`constrained`); minimisers that cannot
     hold nodes (Newton projects out a free translation) refuse such a loading."""
@@ -113,6 +119,20 @@ class UniaxialStretch(Loading):
     def reported(self, stress) -> Array:
         return stress[..., 1, 1]
 
+    def conjugate(self, stress, eps) -> Array:
+        """``(Sigma_yy - Sigma_xx) / (1 + eps)``: at constant area ``A`` the cell's lengths
+        change by ``d ln L_y = -d ln L_x = d eps / (1 + eps)``, so an affine change does work
+        ``dW = A (Sigma_yy - Sigma_xx) d eps / (1 + eps)`` on the springs (virial stress,
+        tension positive), and at an equilibrium that is the energy's change.
+
+        Examples:
+            >>> import numpy as np
+            >>> sigma = np.array([[0.5, 0.0], [0.0, 2.0]])
+            >>> float(UNIAXIAL.conjugate(sigma, 0.5))          # (2 - 0.5) / 1.5
+            1.0
+        """
+        return (stress[..., 1, 1] - stress[..., 0, 0]) / (1.0 + eps)
+
 
 UNIAXIAL = UniaxialStretch()
 """The paper's loading, the default of every scene."""
@@ -150,6 +170,17 @@ class ClampedStrip(Loading):
 
     def reported(self, stress) -> Array:
         return stress[..., 1, 1]
+
+    def conjugate(self, stress, eps) -> Array:
+        """``Sigma_yy``: the width is fixed and the area ``A = A0 (1 + eps)``, so ``dW = A
+        Sigma_yy d eps / (1 + eps) = A0 Sigma_yy d eps``.
+
+        Examples:
+            >>> import numpy as np
+            >>> float(ClampedStrip().conjugate(np.array([[0.5, 0.0], [0.0, 2.0]]), 0.5))
+            2.0
+        """
+        return stress[..., 1, 1] + 0.0 * eps
 
     def held(self, net) -> Array:
         """The clamped nodes, ``(n,)``: within ``clamp`` of the strip's lowest and highest

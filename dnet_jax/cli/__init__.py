@@ -1,4 +1,5 @@
-"""The ``dnet`` command line: generate, info, modulus, convert, stretch, sweep, propagator, plot.
+"""The ``dnet`` command line: generate, info, modulus, convert, stretch, cycle, sweep, propagator,
+plot.
 
 Each subcommand parses and checks its arguments, builds a spec, calls the library and writes
 its output atomically. Bad arguments give a one-line error naming the parameter and the allowed
@@ -6,8 +7,8 @@ range, exit status 2 and no output file. ``--json`` prints one JSON object on st
 else there (progress and warnings go to stderr).
 
 The package: ``common`` (errors, parsers, output checks), ``networks`` (the subcommands on
-single files: generate, info, modulus, convert, plot), ``runs`` (stretch, sweep, propagator)
-and, here, the argument parser and ``main``.
+single files: generate, info, modulus, convert, plot), ``runs`` (stretch, sweep, propagator),
+``scenes`` (cycle) and, here, the argument parser and ``main``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from ..topology import NETWORK_TYPES
 from .common import PRESET_NAMES, UsageError, _check_output, _float, _int, _Parser
 from .networks import cmd_convert, cmd_generate, cmd_info, cmd_modulus, cmd_plot
 from .runs import cmd_propagator, cmd_stretch, cmd_sweep
+from .scenes import cmd_cycle
 
 __all__ = ["main", "build_parser", "UsageError", "PRESET_NAMES"]
 
@@ -117,12 +119,12 @@ def _protocol_options(st):
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``dnet`` argument parser: one subcommand per job (generate, info, modulus,
-    convert, stretch, sweep, propagator, plot).
+    convert, stretch, cycle, sweep, propagator, plot).
 
     Examples:
         >>> parser = build_parser()
         >>> parser.prog, len(parser._subparsers._group_actions[0].choices)
-        ('dnet', 8)
+        ('dnet', 9)
         >>> parser.parse_args(["stretch", "--preset", "fast"]).preset
         'fast'
     """
@@ -190,6 +192,32 @@ def build_parser() -> argparse.ArgumentParser:
                     help="replace an existing run file at -o")
     st.add_argument("--json", action="store_true", help=JSON_HELP)
     st.set_defaults(func=cmd_stretch)
+
+    cy = sub.add_parser("cycle", help="cyclic loading: load to each strain, unload to zero "
+                        "stress, reload (Mullins softening, hysteresis)")
+    cy.add_argument("network_file", nargs="?", default=None, help="a network (.h5 or .bin)")
+    cy.add_argument("--strains", type=_float("--strains"), nargs="+", default=None,
+                    metavar="EPS", help="the maximum strain of each cycle, increasing")
+    cy.add_argument("--min-strain", type=_float("--min-strain"), default=None,
+                    help="unloading looks for zero stress down to this strain, in (-0.5, 0) "
+                         "(default -0.2)")
+    _protocol_options(cy)
+    cy.add_argument("--fire-step", choices=["auto", "xla", "compiled"], default=None,
+                    help="where FIRE steps run (as dnet stretch)")
+    cy.add_argument("--threads", type=int, default=None, metavar="N",
+                    help="threads of the compiled FIRE step (1 to 64; default 1)")
+    cy.add_argument("--no-virgin", action="store_true",
+                    help="run no virgin curve (the monotonic stretch that judges whether a "
+                         "reload rejoins it; written beside -o as <name>_virgin.h5)")
+    cy.add_argument("--resume", default=None, metavar="RUN.h5",
+                    help="continue a killed or unfinished cyclic run file")
+    cy.add_argument("--no-plots", action="store_true", help="write no figure beside the run file")
+    cy.add_argument("-o", "--output", default="cycle.h5",
+                    help="the run file to write (default cycle.h5); an existing one is refused "
+                         "unless --overwrite")
+    cy.add_argument("--overwrite", action="store_true", help="replace an existing run file at -o")
+    cy.add_argument("--json", action="store_true", help=JSON_HELP)
+    cy.set_defaults(func=cmd_cycle, dtype="float64")
 
     sw = sub.add_parser("sweep", help="stretch a grid of networks to failure, one run file "
                                       "per point, and tabulate them")
@@ -265,7 +293,7 @@ def main(argv=None) -> int:
             if (os.path.exists(args.output) and not args.overwrite
                     and not getattr(args, "resume", None)):
                 again = (f", or --resume {args.output} to continue it"
-                         if args.func is cmd_stretch else "")
+                         if args.func in (cmd_stretch, cmd_cycle) else "")
                 raise UsageError(f"{args.output} exists; give --overwrite to replace it{again}")
         return args.func(args)
     except UsageError as e:

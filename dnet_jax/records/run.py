@@ -150,11 +150,13 @@ class Recorder:
         self.peak, self.wall = -np.inf, 0.0
         self.provenance = provenance()
 
-    def __call__(self, state, event, wall_s=0.0):
+    def __call__(self, state, event, wall_s=0.0, leg: int = 0, leg_end: bool = False):
         from .runfile import FIELDS
+        from .runfile.layout import SCENE_FIELDS
 
         k = len(self.rows)
-        self.rows.append({n: wall_s if n == "wall_s" else np.asarray(getattr(event, n))
+        scene = {"wall_s": wall_s, "leg": leg, "leg_end": bool(leg_end)}
+        self.rows.append({n: scene[n] if n in SCENE_FIELDS else np.asarray(getattr(event, n))
                           for n in FIELDS})
         self.wall += wall_s
         if bool(event.broke):

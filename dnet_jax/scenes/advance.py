@@ -39,7 +39,7 @@ from jaxtyping import Array
 
 from ..breaking.rules import load_ratio, work_counts
 from ..minimise.result import unrelaxed
-from ..energy import stress
+from ..energy import stress, total_energy
 from ..network import MATRIX, SACRIFICIAL
 from ..response.linear import affine_force
 from .parts import GRID_SLACK, reached
@@ -296,7 +296,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
     bracket = jnp.where((k > 0) & (e_hi - lo < SUB_GRID * d), e_hi - lo, 0.0)
     eps_hi = sgn * e_hi
     box = box_at(e_hi)
-    sigma_before = loading.reported(_sigma(net, r_hi.positions, box))
+    tensors_before = _sigma(net, r_hi.positions, box)
+    sigma_before = loading.reported(tensors_before)
 
     # The cascade (a no-op when nothing is over threshold), by the protocol's rule.
     over = n_hi > 0
@@ -324,7 +325,8 @@ def advance_warm(state: StretchState, protocol: StretchProtocol = StretchProtoco
         bracket=bracket, n_over=n_hi.astype(jnp.int32),
         solves=work[0] + c.solves + start_solves,
         factorizations=work[1] + c.factorizations + start_factors,
-        psd_retry=jnp.zeros((), bool))
+        psd_retry=jnp.zeros((), bool), energy_before=total_energy(net, r_hi.positions, box),
+        conjugate_before=loading.conjugate(tensors_before[0], eps_hi))
     # Non-affine velocity ds/deps of a plain step, for the next warm start, unchanged for a
     # stopped member. After a break: zero ("extrapolate"), or ("chord") the chord from the
     # event's start to the crossing, both relaxed before the cascade, over at least

@@ -66,6 +66,11 @@ class Event(eqx.Module):
         solves, factorizations: sparse solves and Cholesky factorisations (Newton; 0 for FIRE).
         psd_retry: Newton only: CHOLMOD rejected a factor somewhere in the event, which was
             recomputed with a safer one (:func:`advance_host`).
+        energy_before: spring energy at ``eps`` just before the first break (``energy`` for a
+            plain step): what the event's breaks release is ``energy_before - energy``.
+        conjugate_before: the work-conjugate stress there (`Loading.conjugate`, per unit
+            reference area): with the one after the last event it integrates the work done
+            along the step.
 
     Examples:
         >>> import dataclasses
@@ -88,6 +93,8 @@ class Event(eqx.Module):
     solves: Int[Array, ""]
     factorizations: Int[Array, ""]
     psd_retry: Bool[Array, ""]
+    energy_before: Float[Array, ""]
+    conjugate_before: Float[Array, ""]
 
 
 def initial_state(net: Network, eps: float = 0.0) -> StretchState:

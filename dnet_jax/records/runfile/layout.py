@@ -25,8 +25,16 @@ FIELDS = {
     "n_intact": ((2,), "i4"), "relaxations": ((), "i4"), "fire_steps": ((), "i4"),
     "converged": ((), "u1"), "bracket": ((), "f8"), "n_over": ((), "i4"),
     "solves": ((), "i4"), "factorizations": ((), "i4"), "psd_retry": ((), "u1"),
-    "wall_s": ((), "f8"),
+    "energy_before": ((), "f8"), "conjugate_before": ((), "f8"),
+    "wall_s": ((), "f8"), "leg": ((), "i4"), "leg_end": ((), "u1"),
 }
+SCENE_FIELDS = ("wall_s", "leg", "leg_end")
+"""Fields the writer takes from the scene, not from the kernel's `Event`: the event's wall time,
+and where it lies on the scene's loading path: a path is a sequence of *legs* (a leg drives the
+control parameter towards one target: the stretch has one; a cyclic test loads and unloads,
+two a cycle), ``leg`` numbers them and ``leg_end`` marks the event that ends one."""
+MISSING = {"energy_before": np.nan, "conjugate_before": np.nan}
+"""What a field that an older file lacks reads as (others: zero): not recorded."""
 BREAK_FIELDS = {"event": "i8", "bond": "i8", "kind": "i1", "ratio": "f8"}
 EVENT_CHUNK, BREAK_CHUNK = 64, 1024  # rows per HDF5 chunk: the file grows by one at a time
 # Room a write must find on disk before it starts: one chunk of every event and break field
@@ -80,7 +88,19 @@ def _put_snapshot(g, event, eps, sigma, positions, intact):
     g["valid"][0] = 1
 
 
-def _create(path, net, protocol, spec=None, snapshot_strains=()):
+def leg_snapshot(leg: int) -> str:
+    """The name of the snapshot of the state that ends leg ``leg`` (scenes that keep them).
+
+    Examples:
+        >>> leg_snapshot(3)
+        'leg_3'
+    """
+    return f"leg_{leg}"
+
+
+def _create(path, net, protocol, spec=None, snapshot_strains=(), scene=None, legs: int = 0):
+    """A fresh run file; ``scene`` (a dict with its ``name``; default the stretch) is stored
+    in ``run.attrs["scene"]``, and ``legs`` snapshots (`leg_snapshot`) are allocated."""
     from ...io.hdf5 import write_network_group  # JAX: loaded where a run file is made
 
     f = h5py.File(path, "w", libver="latest")
@@ -92,6 +112,8 @@ def _create(path, net, protocol, spec=None, snapshot_strains=()):
     if hasattr(protocol, "backend"):  # how it computed (the compiled FIRE step): not physics
         run.attrs["backend"] = json.dumps(protocol.backend(net.positions.dtype))
     run.attrs["snapshot_strains"] = json.dumps([float(x) for x in snapshot_strains])
+    run.attrs["scene"] = json.dumps(scene or {"name": "stretch"})
+    run.attrs["legs"] = int(legs)
     run.attrs["dtype"] = str(np.dtype(net.positions.dtype))
     for k, v in provenance().items():
         run.attrs[k] = v
@@ -111,6 +133,7 @@ def _create(path, net, protocol, spec=None, snapshot_strains=()):
         g.create_dataset("intact", data=np.zeros(net.n_bonds, "u1"))
         g.create_dataset("break_ratio", data=np.zeros(net.n_bonds))
         g.create_dataset("velocity", data=np.zeros((n, 2)))
-    for name in ["peak", "end"] + [_snapshot_name(x) for x in snapshot_strains]:
+    for name in (["peak", "end"] + [_snapshot_name(x) for x in snapshot_strains]
+                 + [leg_snapshot(j) for j in range(legs)]):
         _new_snapshot(f, name, n, net.n_bonds)
     return f

@@ -12,7 +12,7 @@ import numpy as np
 from ...io import provenance, read_network_group
 from ...network import unwrap
 from ...scenes.protocol import saved_protocol
-from .layout import BREAK_FIELDS, FIELDS, POSITIONS, SCHEMA, RunFileError
+from .layout import BREAK_FIELDS, FIELDS, MISSING, POSITIONS, SCHEMA, RunFileError
 from .status import run_status  # noqa: F401 (re-exported)
 
 
@@ -76,6 +76,8 @@ def _read_run(f) -> dict:
            "events": _read_events(f["events"]),
            "breaks": {k: f["breaks"][k][()] for k in BREAK_FIELDS}, "checkpoint": None}
     out["snapshot_strains"] = json.loads(f["run"].attrs.get("snapshot_strains", "[]"))
+    out["scene"] = json.loads(f["run"].attrs.get("scene", '{"name": "stretch"}'))
+    out["legs"] = int(f["run"].attrs.get("legs", 0))
     out["backend"] = json.loads(f["run"].attrs.get("backend", "{}"))
     # files written before bonds kept fixed images stored positions wrapped into the cell:
     # the states read from them are unwrapped here (`network.unwrap`)
@@ -150,10 +152,10 @@ def _check_shapes(run: dict):
 
 def _read_events(group) -> dict:
     """Every event field; one missing from an older file (solves, factorizations,
-    psd_retry) reads as zeros."""
+    psd_retry, leg, ...) reads as zeros, or as `layout.MISSING` says (NaN: not recorded)."""
     n = group["eps"].shape[0]
-    return {k: group[k][()] if k in group else np.zeros((n,) + FIELDS[k][0], FIELDS[k][1])
-            for k in FIELDS}
+    return {k: group[k][()] if k in group
+            else np.full((n,) + FIELDS[k][0], MISSING.get(k, 0), FIELDS[k][1]) for k in FIELDS}
 
 
 def events_of(run: dict) -> list:

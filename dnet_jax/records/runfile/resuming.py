@@ -23,7 +23,8 @@ def _rebuild(tmp, run, protocol, k):
     """Write the run up to its checkpoint (``k`` events) into a fresh file ``tmp``."""
     cp, net = run["checkpoint"], run["network"]
     breaks_keep = run["breaks"]["event"] < k
-    f = _create(tmp, net, protocol, None, run["snapshot_strains"])
+    f = _create(tmp, net, protocol, None, run["snapshot_strains"], run.get("scene"),
+                run.get("legs", 0))
     f["network"].attrs["spec"] = json.dumps(run["spec"])
     for name in FIELDS:
         d = f["events"][name]
@@ -205,6 +206,10 @@ def resume_file(path, protocol_cls=None, checkpoint_every: int = 20, callback=No
 
     cls = protocol_cls or StretchProtocol
     run = read_run(path)
+    scene = run["scene"].get("name", "stretch")
+    if scene != "stretch":
+        raise RunFileError(f"{path}: a {scene} run, not a stretch; continue it with its own "
+                           f"scene (dnet {scene} --resume)")
     protocol = protocol_of(run, cls, fire_step, fire_threads)
     if run["checkpoint"] is None:
         return stretch_to_file(run["network"], protocol, path,

@@ -15,8 +15,8 @@ import numpy as np
 from .. import disk
 from ...io import atomic_path, spec_dict
 from ...loading import loading_of
-from .layout import (EVENT_CHUNK, BREAK_FIELDS, FIELDS, ROOM, RunWriteError, _create,
-                     _put_snapshot, _snapshot_name)
+from .layout import (EVENT_CHUNK, BREAK_FIELDS, FIELDS, ROOM, SCENE_FIELDS, RunWriteError,
+                     _create, _put_snapshot, _snapshot_name, leg_snapshot)
 
 
 def new_breaks(prev_intact, state, event_index: int) -> dict:
@@ -69,13 +69,13 @@ class RunWriter:
     """
 
     def __init__(self, path, net, protocol, spec=None, checkpoint_every: int = 20, _file=None,
-                 snapshot_strains=()):
+                 snapshot_strains=(), scene=None, legs: int = 0):
         self.path = path
         self.loading = loading_of(spec_dict(protocol))
         if _file is None:  # the header is complete before the file appears at ``path``
             try:
                 with atomic_path(path) as tmp:
-                    _create(tmp, net, protocol, spec, snapshot_strains).close()
+                    _create(tmp, net, protocol, spec, snapshot_strains, scene, legs).close()
             except (OSError, RuntimeError) as e:
                 raise RunWriteError(f"{path}: could not write the run file ({e})") from e
             _file = h5py.File(path, "r+", libver="latest")
@@ -86,6 +86,7 @@ class RunWriter:
         # defer closing it) kept one open: a Dask thread worker failed so once in many runs
         self.f.swmr_mode = True
         self.targets = json.loads(self.f["run"].attrs.get("snapshot_strains", "[]"))
+        self.legs = int(self.f["run"].attrs.get("legs", 0))  # leg-end snapshots kept
         self.every = checkpoint_every
         self.n = self.f["events/eps"].shape[0]
         self.slot = 0
@@ -129,13 +130,17 @@ class RunWriter:
                 disk.abandon(self.f)
         raise self.failed
 
-    def write(self, state, event, wall_s=0.0):
+    def write(self, state, event, wall_s=0.0, leg: int = 0, leg_end: bool = False):
+        """Record ``event`` (and ``state``, the state after it); ``leg`` and ``leg_end``:
+        where it lies on the scene's path (`layout.SCENE_FIELDS`)."""
         if self.failed is not None:
             raise self.failed
-        self._write(state, event, wall_s)
+        self._write(state, event, wall_s, leg, leg_end)
 
-    def _write(self, state, event, wall_s):
-        self._rows.append({name: np.float64(wall_s) if name == "wall_s"
+    def _write(self, state, event, wall_s, leg=0, leg_end=False):
+        scene = {"wall_s": np.float64(wall_s), "leg": np.int32(leg),
+                 "leg_end": np.uint8(bool(leg_end))}
+        self._rows.append({name: scene[name] if name in SCENE_FIELDS
                            else np.asarray(getattr(event, name)) for name in FIELDS})
         intact = np.asarray(state.network.intact)
         if self._prev_intact is None:
@@ -156,6 +161,8 @@ class RunWriter:
             if float(event.eps) >= x and x not in self._taken:
                 self._taken.add(x)
                 self._snaps[_snapshot_name(x)] = snap
+        if leg_end and leg < self.legs:
+            self._snaps[leg_snapshot(leg)] = snap
         self._last = snap
         if self.pending >= self.every or len(self._rows) >= EVENT_CHUNK:
             with self._guard():

@@ -1,0 +1,52 @@
+"""Figures of the scenes beyond the stretch to failure: `cycles` (a cyclic test's stress-strain
+loops over its virgin curve)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._common import _axes
+
+
+def cycles(eps, sigma, legs, virgin_eps=None, virgin_sigma=None, ax=None, title=None):
+    """A cyclic test's stress against strain, one colour per cycle (loading solid, unloading
+    dashed), over the virgin curve (grey) where given; the zero-stress line drawn.
+
+    Args:
+        eps, sigma: strain and reported stress (``Sigma_yy``) after each event, ``(k,)``.
+        legs: each event's leg (``2c`` loads cycle ``c``, ``2c + 1`` unloads it), ``(k,)``.
+        virgin_eps, virgin_sigma: the monotonic stretch of the same network.
+
+    Examples:
+        >>> import numpy as np
+        >>> e = np.array([0.1, 0.2, 0.1, 0.0]); s = np.array([1.0, 2.0, 0.8, 0.0])
+        >>> ax = cycles(e, s, np.array([0, 0, 1, 1]), virgin_eps=e[:2], virgin_sigma=s[:2])
+        >>> len(ax.lines), ax.get_xlabel()
+        (4, 'strain eps')
+    """
+    import matplotlib.pyplot as plt
+
+    ax = _axes(ax)
+    if virgin_eps is not None:
+        ax.plot(virgin_eps, virgin_sigma, color="0.6", lw=2.5, label="virgin", zorder=0)
+    legs = np.asarray(legs)
+    palette = plt.get_cmap("viridis")
+    n = int(legs.max()) // 2 + 1 if legs.size else 0
+    for c in range(n):
+        color = palette(c / max(n - 1, 1))
+        for leg, style in ((2 * c, "-"), (2 * c + 1, "--")):
+            rows = np.flatnonzero(legs == leg)
+            if rows.size:
+                start = rows[:1] - 1 if rows[0] > 0 else rows[:0]
+                idx = np.concatenate([start, rows])
+                e = np.concatenate([[0.0] if rows[0] == 0 else [], np.asarray(eps)[idx]])
+                s = np.concatenate([[0.0] if rows[0] == 0 else [], np.asarray(sigma)[idx]])
+                ax.plot(e, s, style, color=color, lw=1.2,
+                        label=f"cycle {c + 1}" if style == "-" else None)
+    ax.axhline(0.0, color="0.85", lw=0.8, zorder=-1)
+    ax.set_xlabel("strain eps")
+    ax.set_ylabel("stress Sigma_yy (mu_s / length)")
+    if title:
+        ax.set_title(title)
+    ax.legend(frameon=False, fontsize=8)
+    return ax

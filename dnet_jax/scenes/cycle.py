@@ -1,0 +1,302 @@
+"""Cyclic loading: load to each strain in turn, unload to zero stress, reload past the last
+maximum (the Mullins softening and the hysteresis of double-network gels).
+
+The path is a sequence of *legs* on the event kernel (`scenes.advance`): leg ``2k`` loads
+cycle ``k`` to ``strains[k]``, leg ``2k + 1`` unloads it until the stress work-conjugate to the
+strain (`Loading.conjugate`, the force on the loading device per unit length) is zero; the
+next cycle reloads from there. Bonds break by the protocol's rules on every leg, loading or
+unloading (a bond along x is stretched when a uniaxial stretch is undone past zero).
+
+* **Loading legs** step on the grid of ``d_eps`` multiples (a reload from an off-grid zero
+  first steps to the next grid strain), so a reload past the previous maximum meets the
+  strains of a virgin run and its breaks.
+* **Unloading legs** step down by ``d_eps`` until the conjugate stress of an event is at or
+  below zero, then locate the zero-stress point between the last two events by the Illinois
+  variant of regula falsi, each probe an event from the last state above zero (pure: the
+  probes that miss are dropped, their minimiser steps counted in the event kept), to
+  ``|c| <= zero_tol * max c`` of the cycle or a bracket below ``root_tol``. A damaged network
+  may reach zero stress below zero strain; none down to ``min_strain`` stops the run
+  (``no_zero_stress``).
+* Every grid step is relaxed (``max_skip = 1``): the work is integrated step by step
+  (`analysis.work`), and a jump over several steps could also land on another branch.
+
+Stop reasons (`CYCLE_STOPS`): ``done`` (every cycle), ``failed`` (on a loading leg the stress
+fell below ``stop_fraction`` of its peak after a break), ``no_zero_stress``, ``stalled``
+(``max_unconverged`` unconverged events in a row), ``no_intact_bonds``.
+
+`cycle` runs the path; `cycle_report` turns it into the per-cycle observables of the JSON
+summary (work, dissipation by breaks and by snap-throughs, residual energy and strain, reload
+modulus, whether the reload rejoins the virgin curve).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..analysis.work import SNAP_TOL
+from ..network import Network
+from .advance import advance_warm_jit
+from .parts import GRID_SLACK, reached
+from .protocol import StretchProtocol, check_precision
+from .state import initial_state
+
+CYCLE_STOPS = ("done", "failed", "no_zero_stress", "stalled", "no_intact_bonds")
+"""Why a cyclic run stopped (module docstring)."""
+
+
+class CycleSettings(eqx.Module):
+    """What a cyclic test does beyond its protocol: the strains of its cycles and how it finds
+    zero stress.
+
+    Attributes:
+        strains: the maximum strain of each cycle, increasing, each > 0.
+        min_strain: the unloading looks for zero stress down to this strain, in (-0.5, 0).
+        zero_tol: the zero-stress point is located to ``|c| <= zero_tol`` times the cycle's
+            largest conjugate stress, in (0, 0.1).
+        snap_tol: a step is a snap-through where its branch failed to store more than this
+            fraction of its work (`analysis.work`), in (0, 1).
+        max_probes: probes of the zero-stress search, >= 1.
+
+    Examples:
+        >>> CycleSettings(strains=(0.6, 1.0, 1.4)).strains
+        (0.6, 1.0, 1.4)
+        >>> CycleSettings(strains=(0.6, 0.5))
+        Traceback (most recent call last):
+        ...
+        ValueError: strains must be increasing, each > 0, got (0.6, 0.5)
+    """
+
+    strains: tuple = eqx.field(static=True)
+    min_strain: float = eqx.field(static=True, default=-0.2)
+    zero_tol: float = eqx.field(static=True, default=1e-6)
+    snap_tol: float = eqx.field(static=True, default=SNAP_TOL)
+    max_probes: int = eqx.field(static=True, default=40)
+
+    def __init__(self, strains, min_strain=-0.2, zero_tol=1e-6, snap_tol=SNAP_TOL,
+                 max_probes=40):
+        self.strains = tuple(float(x) for x in strains)
+        self.min_strain, self.zero_tol = float(min_strain), float(zero_tol)
+        self.snap_tol, self.max_probes = float(snap_tol), int(max_probes)
+
+    def __check_init__(self):
+        s = self.strains
+        if not s or not all(math.isfinite(x) and x > 0 for x in s) or any(
+                b <= a for a, b in zip(s, s[1:])):
+            raise ValueError(f"strains must be increasing, each > 0, got {s}")
+        checks = [(-0.5 < self.min_strain < 0, "min_strain must lie in (-0.5, 0)",
+                   self.min_strain),
+                  (0 < self.zero_tol < 0.1, "zero_tol must lie in (0, 0.1)", self.zero_tol),
+                  (0 < self.snap_tol < 1, "snap_tol must lie in (0, 1)", self.snap_tol),
+                  (self.max_probes >= 1, "max_probes must be >= 1", self.max_probes)]
+        for ok, msg, got in checks:
+            if not ok:
+                raise ValueError(f"{msg}, got {got}")
+
+    def saved(self) -> dict:
+        """What a run file stores (``run.attrs["scene"]``), read back by ``from_saved``.
+
+        Examples:
+            >>> s = CycleSettings(strains=(0.5, 1.0))
+            >>> CycleSettings.from_saved(s.saved()) == s
+            True
+        """
+        return {"name": "cycle", **{f.name: getattr(self, f.name)
+                                    for f in dataclasses.fields(self)}}
+
+    @classmethod
+    def from_saved(cls, saved: dict) -> "CycleSettings":
+        return cls(**{k: v for k, v in saved.items() if k != "name"})
+
+
+def cycle_protocol(protocol: StretchProtocol, settings: CycleSettings) -> StretchProtocol:
+    """The protocol a cyclic run runs: ``protocol`` with every grid step relaxed
+    (``max_skip = 1``) and ``max_strain`` the last cycle's strain.
+
+    Examples:
+        >>> from dnet_jax.scenes import preset
+        >>> p = cycle_protocol(preset("fast"), CycleSettings(strains=(0.5, 0.8)))
+        >>> p.stepping.max_skip, p.stop.max_strain
+        (1, 0.8)
+    """
+    return protocol.replace(max_skip=1, max_strain=settings.strains[-1])
+
+
+@dataclasses.dataclass
+class CyclePath:
+    """A cyclic run's path: the final state, the events, and each event's leg (``legs``) and
+    whether it ends its leg (``leg_ends``); ``reason`` (`CYCLE_STOPS`) once it stopped."""
+
+    state: object
+    events: list
+    legs: list
+    leg_ends: list
+    reason: str | None = None
+
+
+def _conjugate(loading, event) -> float:
+    return float(loading.conjugate(np.asarray(event.stress)[0], float(event.eps)))
+
+
+def _sigma(loading, event) -> float:
+    return float(loading.reported(np.asarray(event.stress))[0])
+
+
+class _Watch:
+    """The stop rules other than ``done`` and ``no_zero_stress``, fed one event at a time."""
+
+    def __init__(self, protocol):
+        self.protocol, self.peak, self.broke, self.unconverged = protocol, -np.inf, False, 0
+
+    def update(self, event, loading_leg: bool) -> str | None:
+        p = self.protocol
+        sig = _sigma(p.loading, event)
+        self.peak = max(self.peak, sig)
+        self.broke = self.broke or bool(event.broke)
+        self.unconverged = 0 if bool(event.converged) else self.unconverged + 1
+        if int(np.sum(event.n_intact)) == 0:
+            return "no_intact_bonds"
+        if p.stop.max_unconverged > 0 and self.unconverged >= p.stop.max_unconverged:
+            return "stalled"
+        if loading_leg and self.broke and self.peak > 0 and sig < p.stop.stop_fraction * \
+                self.peak:
+            return "failed"
+        return None
+
+
+def replay(path: CyclePath, protocol, settings: CycleSettings):
+    """The stop rules fed a recorded path: ``(watch, reason)``, the rules' state to go on with
+    and why the path stopped (None: it goes on; "done" only once every leg is done).
+
+    Examples:
+        >>> path = CyclePath(None, [], [0, 0, 1], [False, True, True])
+        >>> replay(path, StretchProtocol(), CycleSettings(strains=(0.1,)))[1]
+        'done'
+    """
+    watch, reason = _Watch(protocol), None
+    for ev, leg in zip(path.events, path.legs):
+        reason = watch.update(ev, leg % 2 == 0) or reason
+    legs_done = (path.legs[-1] + int(path.leg_ends[-1])) if path.legs else 0
+    if reason is None and legs_done >= 2 * len(settings.strains):
+        reason = "done"
+    if reason is None and legs_done % 2 and path.legs and path.legs[-1] == legs_done and \
+            reached(-float(path.events[-1].eps), -settings.min_strain, protocol.stepping.d_eps):
+        reason = "no_zero_stress"  # an unloading that found none, read back
+    return watch, reason
+
+
+def _next_grid(eps: float, d: float) -> float:
+    """The first grid strain (a multiple of ``d``) above ``eps`` by more than the slack."""
+    return math.floor(eps / d + GRID_SLACK) * d + d
+
+
+def _with_cost(event, extra_steps: int, extra_relax: int):
+    return eqx.tree_at(lambda e: (e.fire_steps, e.relaxations), event,
+                       (event.fire_steps + extra_steps, event.relaxations + extra_relax))
+
+
+def _unload_event(state, c_state: float, protocol, settings, c_max: float):
+    """One unloading event from ``state`` (conjugate stress ``c_state``): a step down, or the
+    located zero-stress point. Returns ``(state, event, at_zero, floor_reached)``."""
+    loading, d = protocol.loading, protocol.stepping.d_eps
+    new, ev, _ = advance_warm_jit(state, protocol, None, settings.min_strain)
+    c_hi = _conjugate(loading, ev)
+    tol = settings.zero_tol * c_max
+    if c_hi > tol:
+        floor = bool(reached(-float(new.eps), -settings.min_strain, d))
+        return new, ev, False, floor
+    if c_hi >= -tol:
+        return new, ev, True, False
+    # Illinois regula falsi on c(eps) between the last state (c > 0) and this event (c < 0)
+    e_lo, c_lo = float(state.eps), c_state
+    e_hi = float(ev.eps)
+    steps, relax, side = 0, 0, 0
+    for _ in range(settings.max_probes):
+        if abs(e_lo - e_hi) <= protocol.stepping.root_tol:
+            break
+        e = e_hi - c_hi * (e_hi - e_lo) / (c_hi - c_lo)
+        steps, relax = steps + int(ev.fire_steps), relax + int(ev.relaxations)
+        new, ev, _ = advance_warm_jit(state, protocol, None, e)
+        c = _conjugate(loading, ev)
+        if abs(c) <= tol:
+            break
+        if c > 0:
+            e_lo, c_lo = e, c
+            c_hi = c_hi / 2 if side == 1 else c_hi
+            side = 1
+        else:
+            e_hi, c_hi = e, c
+            c_lo = c_lo / 2 if side == -1 else c_lo
+            side = -1
+    return new, _with_cost(ev, steps, relax), True, False
+
+
+def cycle(net: Network, protocol: StretchProtocol, settings: CycleSettings, path=None,
+          callback=None) -> CyclePath:
+    """Run the cyclic test (module docstring) on ``net``, or continue ``path`` (a `CyclePath`
+    read back from a run file: its state, events and legs).
+
+    ``callback(state, event, wall_s, leg, leg_end)`` is called after every event (writing a
+    run file, progress).
+
+    Examples:
+        A chain of six springs along y (threshold 0.5) loaded to 0.1 and 0.2: nothing breaks, so
+        each unloading ends at zero strain and the reload retraces the first loading.
+
+        >>> from dnet_jax.network import make_network
+        >>> import numpy as np
+        >>> pos = np.stack([np.full(6, 0.5), (np.arange(6) + 0.5) / 6], axis=1)
+        >>> chain = make_network(pos, 6 * np.eye(2), [[i, (i + 1) % 6] for i in range(6)],
+        ...                      1.0, 1.0, 0.5, 0)
+        >>> run = cycle(chain, StretchProtocol(d_eps=0.05), CycleSettings(strains=(0.1, 0.2)))
+        >>> run.reason, [round(float(e.eps), 9) + 0.0 for e, end in zip(run.events,
+        ...                                                  run.leg_ends) if end]
+        ('done', [0.1, 0.0, 0.2, 0.0])
+    """
+    protocol = cycle_protocol(protocol, settings)
+    if path is None:
+        path = CyclePath(initial_state(net), [], [], [])
+    check_precision(protocol, path.state.positions.dtype)
+    loading, d = protocol.loading, protocol.stepping.d_eps
+    watch, path.reason = replay(path, protocol, settings)
+    leg = 0 if not path.legs else path.legs[-1] + int(path.leg_ends[-1])
+    c_max = max([_conjugate(loading, e) for e, g in zip(path.events, path.legs)
+                 if g // 2 == leg // 2] + [0.0])
+    state = path.state
+    while path.reason is None and leg < 2 * len(settings.strains):
+        k, unloading = divmod(leg, 2)
+        t = time.perf_counter()
+        if unloading:
+            state, ev, end, floor = _unload_event(state, _conjugate(loading, path.events[-1]),
+                                                  protocol, settings, c_max)
+        else:
+            target = settings.strains[k]
+            if abs(float(state.eps) / d - round(float(state.eps) / d)) > GRID_SLACK:
+                target = min(target, _next_grid(float(state.eps), d))  # back on the grid
+            state, ev, _ = advance_warm_jit(state, protocol, None, target)
+            end, floor = bool(reached(float(state.eps), settings.strains[k], d)), False
+        ev = jax.device_get(ev)
+        path.events.append(ev)
+        path.legs.append(leg)
+        path.leg_ends.append(bool(end))
+        path.state = state
+        if callback is not None:
+            callback(state, ev, time.perf_counter() - t, leg, bool(end))
+        c_max = max(c_max, _conjugate(loading, ev)) if not unloading else c_max
+        path.reason = watch.update(ev, not unloading)
+        if path.reason is None and floor:
+            path.reason = "no_zero_stress"
+        if end:
+            leg += 1
+            c_max = 0.0 if unloading else c_max
+    if path.reason is None:
+        path.reason = "done"
+    path.state = eqx.tree_at(lambda s: s.done, state, jnp.ones((), bool))
+    return path
+

@@ -1,0 +1,211 @@
+"""The cyclic test (`scenes.cycle`, `analysis.work`, `analysis.cycles`, ``dnet cycle``).
+
+Physics checked: a network loaded and unloaded before anything breaks or snaps retraces its
+curve (work and dissipation zero, residual strain zero); on a damaging cycle the work done
+equals what breaks release, what snap-throughs release and the elastic energy left, to the
+integration error of the smooth steps (the check that the conjugate stress is the right one:
+with ``Sigma_yy`` the balance misses by a few per cent); no step stores more than its work; the
+reload after damage is softer and rejoins the virgin curve past the previous maximum. The
+400-node double network of `dnet_jax.toy` keeps each test to seconds.
+"""
+
+import os
+
+import h5py
+import numpy as np
+import pytest
+
+from dnet_jax import toy
+from dnet_jax.analysis.cycles import cycle_observables, virgin_stress
+from dnet_jax.analysis.work import SNAP_TOL, energy_balance
+from dnet_jax.cli import call
+from dnet_jax.energy import area
+from dnet_jax.loading import UNIAXIAL
+from dnet_jax.network import make_network
+from dnet_jax.records import runfile
+from dnet_jax.scenes import StretchProtocol
+from dnet_jax.scenes.cycle import CycleSettings, cycle
+from dnet_jax.scenes.cycle_files import _start, cycle_summary, cycle_to_file
+
+STRICT = StretchProtocol(d_eps=2e-3)
+FIELDS = ("eps", "stress", "energy", "energy_before", "conjugate_before", "n_broken",
+          "sigma_before")
+
+
+def table(path):
+    ev = {k: np.stack([np.asarray(getattr(e, k)) for e in path.events]) for k in FIELDS}
+    ev["leg"], ev["leg_end"] = np.asarray(path.legs), np.asarray(path.leg_ends)
+    return ev
+
+
+@pytest.fixture(scope="module")
+def damaging(tmp_path_factory):
+    """The double network cycled to 0.5 and 0.8 (the first breaks near 0.45), into a file,
+    with its virgin curve."""
+    folder = tmp_path_factory.mktemp("cycle")
+    net = toy.double_network()
+    path = str(folder / "cyc.h5")
+    run = cycle_to_file(net, STRICT, CycleSettings(strains=(0.5, 0.8)), path,
+                        checkpoint_every=25)
+    virgin = str(folder / "virgin.h5")
+    runfile.stretch_to_file(net, STRICT.replace(max_skip=1, max_strain=0.8), virgin)
+    return net, run, path, virgin
+
+
+def test_below_the_first_break_and_snap_a_cycle_retraces_its_curve():
+    """To eps = 0.05 and back: no bond breaks and nothing snaps, so the work over the cycle is
+    the error of the smooth steps' energies and stresses, each relaxed to an rms force of 1e-6
+    (2e-6 of the work of loading alone here; 1e-5 allowed), the residual strain zero to the
+    zero-stress search's tolerance and the energy back to its start."""
+    net = toy.double_network()
+    run = cycle(net, STRICT, CycleSettings(strains=(0.05,)))
+    assert run.reason == "done"
+    ev = table(run)
+    start = _start(net, UNIAXIAL)
+    b = energy_balance(ev, UNIAXIAL, float(area(net.box)), start["energy"], start["conjugate"])
+    (rec,) = cycle_observables(ev, UNIAXIAL, float(area(net.box)), (0.05,), start,
+                               {"virgin": 1.0, "zero": [1.0]})
+    loading_work = float(np.sum(b["work"][ev["leg"] == 0]))
+    assert rec["broken"] == [0, 0] and rec["n_snaps"] == 0 and rec["dissipated"] == 0.0
+    assert abs(rec["work"]) < 1e-5 * loading_work
+    assert abs(rec["residual_energy"]) < 1e-5 * loading_work
+    assert abs(rec["residual_strain"]) < 1e-6
+
+
+def test_work_is_breaks_plus_snaps_plus_residual_energy_on_every_cycle(damaging):
+    """Per cycle, ``work - dissipated - snaps - residual_energy`` is the integration error of
+    the smooth steps: below 1e-4 of the work (the trapezoid's d_eps^2 c'' / 12 at d_eps =
+    2e-3 and the relaxations' rms force 1e-6 give ~1e-6 here). Every break releases energy,
+    no step stores more than its work beyond the noise bound of `analysis.work` (-1e-3 of
+    its scale), and every snap-through loses energy."""
+    net, run, _, _ = damaging
+    ev = table(run)
+    start = _start(net, UNIAXIAL)
+    a0 = float(area(net.box))
+    cycles = cycle_observables(ev, UNIAXIAL, a0, (0.5, 0.8), start,
+                               {"virgin": 1.0, "zero": [1.0, 1.0]})
+    assert [c["complete"] for c in cycles] == [True, True]
+    for c in cycles:
+        assert sum(c["broken"]) > 0 and c["dissipated"] > 0
+        assert abs(c["balance_error"]) < 1e-4 * c["work"]
+    b = energy_balance(ev, UNIAXIAL, a0, start["energy"], start["conjugate"])
+    scale = np.abs(np.diff(np.concatenate([[0.0], ev["eps"]]))) * np.maximum(
+        np.abs(b["conjugate"]), 1e-3 * np.abs(b["conjugate"]).max())
+    assert np.all(b["released"] >= -1e-12)
+    assert np.all(b["loss"] >= -1e-3 * scale)
+    assert np.all(b["loss"][b["snap"]] > SNAP_TOL * scale[b["snap"]])
+
+
+def test_the_balance_needs_the_conjugate_stress_not_sigma_yy(damaging):
+    """With ``Sigma_yy`` in place of ``(Sigma_yy - Sigma_xx) / (1 + eps)`` the same path's
+    energy does not balance: the check above can fail."""
+    net, run, _, _ = damaging
+    ev = table(run)
+
+    class YY(type(UNIAXIAL)):
+        def conjugate(self, stress, eps):
+            return stress[..., 1, 1]
+
+    start = _start(net, UNIAXIAL)
+    ev = dict(ev, conjugate_before=np.asarray(ev["sigma_before"])[:, 0])
+    wrong = cycle_observables(ev, YY(), float(area(net.box)), (0.5, 0.8), start,
+                              {"virgin": 1.0, "zero": [1.0, 1.0]})
+    assert max(abs(c["balance_error"]) / c["work"] for c in wrong) > 1e-2
+
+
+def test_the_reload_is_softer_and_rejoins_the_virgin_curve(damaging):
+    """Mullins softening: at the first cycle's zero-stress end the modulus is below the
+    virgin one; the second loading meets the virgin curve within 2 % past the first maximum.
+    (The strain left is zero here: the reference state, every bond at its rest length, is a
+    zero-stress state of the damaged network too, and this one unloads back into it.)"""
+    _, _, path, virgin = damaging
+    out = cycle_summary(path, virgin)
+    first, second = out["cycles"]
+    assert out["stop_reason"] == "done"
+    assert first["rejoins"] is None and second["rejoins"] is True
+    assert 0.5 < second["rejoin_strain"] <= 0.8
+    assert first["reload_modulus"] < first["virgin_modulus"]
+    assert second["reload_modulus"] < first["reload_modulus"]
+    assert abs(first["residual_strain"]) < 1e-9
+    # the zero-stress ends are located: |c| within zero_tol of the cycle's largest
+    ev = read = runfile.read_run(path)["events"]
+    ends = np.flatnonzero(ev["leg_end"].astype(bool) & (ev["leg"] % 2 == 1))
+    c = UNIAXIAL.conjugate(read["stress"][:, 0], read["eps"])
+    for k, i in enumerate(ends):
+        assert abs(c[i]) <= 1e-6 * np.max(c[ev["leg"] // 2 == k]) + 1e-15
+
+
+def test_a_cyclic_run_resumes_from_a_checkpoint_bit_for_bit(damaging, tmp_path, monkeypatch):
+    """Killed inside the second loading, between checkpoints (the writer closes its file
+    without the checkpoint a clean stop writes, as a kill leaves it), and resumed: the same
+    events, bit for bit."""
+    net, run, path, _ = damaging
+    stop_at = int(np.flatnonzero(np.asarray(run.legs) == 2)[3])
+
+    class Stop(Exception):
+        pass
+
+    def stop(state, ev, wall, leg, end, count=[0]):
+        count[0] += 1
+        if count[0] == stop_at:
+            raise Stop
+
+    part = str(tmp_path / "part.h5")
+    with monkeypatch.context() as m:
+        m.setattr(runfile.RunWriter, "close", lambda self: self.f.close())
+        with pytest.raises(Stop):
+            cycle_to_file(net, STRICT, CycleSettings(strains=(0.5, 0.8)), part,
+                          checkpoint_every=25, callback=stop)
+    assert runfile.read_run(part)["checkpoint"]["n_events"] < stop_at
+    cycle_to_file(None, None, None, part, checkpoint_every=25, resume=True)
+    a, b = runfile.read_run(path)["events"], runfile.read_run(part)["events"]
+    for k in ("eps", "stress", "energy", "leg", "leg_end", "fire_steps"):
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_an_unloading_with_no_zero_stress_in_reach_is_a_stated_stop():
+    """A chain along y whose springs are pre-stretched (rest length 0.7 of their spacing)
+    pulls at every strain above -0.3: unloaded to min_strain = -0.2 it stops there."""
+    pos = np.stack([np.full(6, 0.5), (np.arange(6) + 0.5) / 6], axis=1)
+    chain = make_network(pos, 6 * np.eye(2), [[i, (i + 1) % 6] for i in range(6)], 0.7, 1.0,
+                         1.0, 0)
+    run = cycle(chain, StretchProtocol(d_eps=0.05), CycleSettings(strains=(0.1,)))
+    assert run.reason == "no_zero_stress"
+    assert abs(float(run.events[-1].eps) + 0.2) < 1e-9 and not run.leg_ends[-1]
+
+
+def test_old_run_files_read_the_new_fields_as_not_recorded(tmp_path):
+    path = str(tmp_path / "ring.h5")
+    runfile.stretch_to_file(toy.ring(), StretchProtocol(d_eps=0.05, max_strain=0.5), path)
+    with h5py.File(path, "r+") as f:
+        for k in ("energy_before", "conjugate_before", "leg", "leg_end"):
+            del f["events"][k]
+    ev = runfile.read_run(path)["events"]
+    assert np.isnan(ev["energy_before"]).all() and (ev["leg"] == 0).all()
+
+
+def test_virgin_curve_is_the_branch_before_each_break():
+    t = lambda s: np.array([[[0.0, 0.0], [0.0, s]]] * 3)
+    virgin = {"eps": np.array([0.1, 0.2, 0.3]), "stress": np.stack([t(1.0), t(0.5), t(1.0)]),
+              "sigma_before": np.array([[1.0] * 3, [2.0] * 3, [1.0] * 3])}
+    got = virgin_stress(virgin, np.array([0.05, 0.15, 0.25, 0.3]), UNIAXIAL)
+    np.testing.assert_allclose(got, [np.nan, 1.5, 0.75, 1.0])
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--strains", "0.6", "0.5"], "--strains must be increasing"),
+    (["--strains", "0.0", "0.5"], "--strains must be increasing, each > 0"),
+    (["--strains", "0.5", "--min-strain", "0.1"], "--min-strain must lie in (-0.5, 0)"),
+    (["--strains", "0.5", "--max-strain", "2"], "--max-strain"),
+    ([], "--strains is required"),
+])
+def test_bad_cycle_input_is_refused_before_anything_is_written(tmp_path, argv, says):
+    out = str(tmp_path / "c.h5")
+    rc, err = call(["cycle", toy.NETWORK_FILES["double"], *argv, "-o", out])
+    assert rc == 2 and says in err
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_stretch_resume_refuses_a_cyclic_run(damaging):
+    rc, err = call(["stretch", "--resume", damaging[2]])
+    assert rc == 2 and "dnet cycle --resume" in err
