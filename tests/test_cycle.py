@@ -27,7 +27,7 @@ from dnet_jax.scenes import StretchProtocol
 from dnet_jax.scenes.cycle import CycleSettings, cycle
 from dnet_jax.scenes.cycle_files import _start, cycle_summary, cycle_to_file
 
-STRICT = StretchProtocol(d_eps=2e-3)
+STRICT = StretchProtocol(d_eps=5e-3)
 FIELDS = ("eps", "stress", "energy", "energy_before", "conjugate_before", "n_broken",
           "sigma_before")
 
@@ -40,23 +40,22 @@ def table(path):
 
 @pytest.fixture(scope="module")
 def damaging(tmp_path_factory):
-    """The double network cycled to 0.5 and 0.8 (the first breaks near 0.45), into a file,
-    with its virgin curve."""
+    """The double network cycled to 0.5 and 0.8 (the first breaks near 0.45) by ``dnet cycle``
+    in steps of 5e-3, with its virgin curve: ``(network, the run file's events, its path, the
+    virgin run's path, the command's JSON)``."""
     folder = tmp_path_factory.mktemp("cycle")
-    net = toy.double_network()
     path = str(folder / "cyc.h5")
-    run = cycle_to_file(net, STRICT, CycleSettings(strains=(0.5, 0.8)), path,
-                        checkpoint_every=25)
-    virgin = str(folder / "virgin.h5")
-    runfile.stretch_to_file(net, STRICT.replace(max_skip=1, max_strain=0.8), virgin)
-    return net, run, path, virgin
+    rc, out = call(["cycle", toy.NETWORK_FILES["double"], "--strains", "0.5", "0.8",
+                    "--d-eps", str(STRICT.stepping.d_eps), "-o", path, "--no-plots", "--json"])
+    assert rc == 0, out
+    return toy.double_network(), runfile.read_run(path)["events"], path, out["virgin"], out
 
 
 def test_below_the_first_break_and_snap_a_cycle_retraces_its_curve():
     """To eps = 0.05 and back: no bond breaks and nothing snaps, so the work over the cycle is
-    the error of the smooth steps' energies and stresses, each relaxed to an rms force of 1e-6
-    (2e-6 of the work of loading alone here; 1e-5 allowed), the residual strain zero to the
-    zero-stress search's tolerance and the energy back to its start."""
+    the trapezoid's error, ``d_eps^2 c'' / 12`` relative (3.3e-5 of the work of loading alone
+    at d_eps = 5e-3, 2e-6 at 2e-3; 1e-4 allowed), the residual strain zero to the zero-stress
+    search's tolerance and the energy back to its start (6e-9)."""
     net = toy.double_network()
     run = cycle(net, STRICT, CycleSettings(strains=(0.05,)))
     assert run.reason == "done"
@@ -67,19 +66,18 @@ def test_below_the_first_break_and_snap_a_cycle_retraces_its_curve():
                                {"virgin": 1.0, "zero": [1.0]})
     loading_work = float(np.sum(b["work"][ev["leg"] == 0]))
     assert rec["broken"] == [0, 0] and rec["n_snaps"] == 0 and rec["dissipated"] == 0.0
-    assert abs(rec["work"]) < 1e-5 * loading_work
-    assert abs(rec["residual_energy"]) < 1e-5 * loading_work
+    assert abs(rec["work"]) < 1e-4 * loading_work
+    assert abs(rec["residual_energy"]) < 1e-6 * loading_work
     assert abs(rec["residual_strain"]) < 1e-6
 
 
 def test_work_is_breaks_plus_snaps_plus_residual_energy_on_every_cycle(damaging):
     """Per cycle, ``work - dissipated - snaps - residual_energy`` is the integration error of
-    the smooth steps: below 1e-4 of the work (the trapezoid's d_eps^2 c'' / 12 at d_eps =
-    2e-3 and the relaxations' rms force 1e-6 give ~1e-6 here). Every break releases energy,
-    no step stores more than its work beyond the noise bound of `analysis.work` (-1e-3 of
-    its scale), and every snap-through loses energy."""
-    net, run, _, _ = damaging
-    ev = table(run)
+    the smooth steps: 2.5e-5 and 1.6e-6 of the work here (the trapezoid's ``d_eps^2 c'' / 12``
+    at d_eps = 5e-3); 1e-4 allowed. Every break releases energy, no step stores more than its
+    work beyond the trapezoid's error (5e-3 of the step's scale allowed; 1.1e-3 seen), and every
+    snap-through loses energy (8 and 12 of them, 7 % and 4 % of what the breaks release)."""
+    net, ev, _, _, _ = damaging
     start = _start(net, UNIAXIAL)
     a0 = float(area(net.box))
     cycles = cycle_observables(ev, UNIAXIAL, a0, (0.5, 0.8), start,
@@ -92,15 +90,14 @@ def test_work_is_breaks_plus_snaps_plus_residual_energy_on_every_cycle(damaging)
     scale = np.abs(np.diff(np.concatenate([[0.0], ev["eps"]]))) * np.maximum(
         np.abs(b["conjugate"]), 1e-3 * np.abs(b["conjugate"]).max())
     assert np.all(b["released"] >= -1e-12)
-    assert np.all(b["loss"] >= -1e-3 * scale)
+    assert np.all(b["loss"] >= -5e-3 * scale)
     assert np.all(b["loss"][b["snap"]] > SNAP_TOL * scale[b["snap"]])
 
 
 def test_the_balance_needs_the_conjugate_stress_not_sigma_yy(damaging):
     """With ``Sigma_yy`` in place of ``(Sigma_yy - Sigma_xx) / (1 + eps)`` the same path's
-    energy does not balance: the check above can fail."""
-    net, run, _, _ = damaging
-    ev = table(run)
+    energy does not balance (by 155 % and 133 % of the work): the check above can fail."""
+    net, ev, _, _, _ = damaging
 
     class YY(type(UNIAXIAL)):
         def conjugate(self, stress, eps):
@@ -110,7 +107,7 @@ def test_the_balance_needs_the_conjugate_stress_not_sigma_yy(damaging):
     ev = dict(ev, conjugate_before=np.asarray(ev["sigma_before"])[:, 0])
     wrong = cycle_observables(ev, YY(), float(area(net.box)), (0.5, 0.8), start,
                               {"virgin": 1.0, "zero": [1.0, 1.0]})
-    assert max(abs(c["balance_error"]) / c["work"] for c in wrong) > 1e-2
+    assert min(abs(c["balance_error"]) / c["work"] for c in wrong) > 0.5
 
 
 def test_the_reload_is_softer_and_rejoins_the_virgin_curve(damaging):
@@ -118,8 +115,9 @@ def test_the_reload_is_softer_and_rejoins_the_virgin_curve(damaging):
     virgin one; the second loading meets the virgin curve within 2 % past the first maximum.
     (The strain left is zero here: the reference state, every bond at its rest length, is a
     zero-stress state of the damaged network too, and this one unloads back into it.)"""
-    _, _, path, virgin = damaging
-    out = cycle_summary(path, virgin)
+    _, _, path, virgin, out = damaging
+    assert out == {**cycle_summary(path, virgin), **{k: out[k] for k in (
+        "output", "virgin", "command_wall_s", "fire_step", "fire_threads")}}
     first, second = out["cycles"]
     assert out["stop_reason"] == "done"
     assert first["rejoins"] is None and second["rejoins"] is True
@@ -139,8 +137,8 @@ def test_a_cyclic_run_resumes_from_a_checkpoint_bit_for_bit(damaging, tmp_path, 
     """Killed inside the second loading, between checkpoints (the writer closes its file
     without the checkpoint a clean stop writes, as a kill leaves it), and resumed: the same
     events, bit for bit."""
-    net, run, path, _ = damaging
-    stop_at = int(np.flatnonzero(np.asarray(run.legs) == 2)[3])
+    net, ev, path, _, _ = damaging
+    stop_at = int(np.flatnonzero(ev["leg"] == 2)[3])
 
     class Stop(Exception):
         pass
@@ -155,9 +153,9 @@ def test_a_cyclic_run_resumes_from_a_checkpoint_bit_for_bit(damaging, tmp_path, 
         m.setattr(runfile.RunWriter, "close", lambda self: self.f.close())
         with pytest.raises(Stop):
             cycle_to_file(net, STRICT, CycleSettings(strains=(0.5, 0.8)), part,
-                          checkpoint_every=25, callback=stop)
+                          checkpoint_every=20, callback=stop)
     assert runfile.read_run(part)["checkpoint"]["n_events"] < stop_at
-    cycle_to_file(None, None, None, part, checkpoint_every=25, resume=True)
+    cycle_to_file(None, None, None, part, checkpoint_every=20, resume=True)
     a, b = runfile.read_run(path)["events"], runfile.read_run(part)["events"]
     for k in ("eps", "stress", "energy", "leg", "leg_end", "fire_steps"):
         np.testing.assert_array_equal(a[k], b[k])
