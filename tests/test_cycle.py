@@ -17,7 +17,7 @@ import pytest
 
 from dnet_jax import toy
 from dnet_jax.analysis.cycles import cycle_observables, virgin_stress
-from dnet_jax.analysis.work import SNAP_TOL, energy_balance
+from dnet_jax.analysis.work import energy_balance
 from dnet_jax.cli import call
 from dnet_jax.energy import area
 from dnet_jax.loading import UNIAXIAL
@@ -28,6 +28,7 @@ from dnet_jax.scenes.cycle import CycleSettings, cycle
 from dnet_jax.scenes.cycle_files import _start, cycle_summary, cycle_to_file
 
 STRICT = StretchProtocol(d_eps=5e-3)
+SNAP = 1e-2  # snap_tol at d_eps = 5e-3 (`analysis.work.SNAP_TOL`)
 FIELDS = ("eps", "stress", "energy", "energy_before", "conjugate_before", "n_broken",
           "sigma_before")
 
@@ -46,7 +47,8 @@ def damaging(tmp_path_factory):
     folder = tmp_path_factory.mktemp("cycle")
     path = str(folder / "cyc.h5")
     rc, out = call(["cycle", toy.NETWORK_FILES["double"], "--strains", "0.5", "0.8",
-                    "--d-eps", str(STRICT.stepping.d_eps), "-o", path, "--no-plots", "--json"])
+                    "--d-eps", str(STRICT.stepping.d_eps), "--snap-tol", str(SNAP), "-o", path,
+                    "--no-plots", "--json"])
     assert rc == 0, out
     return toy.double_network(), runfile.read_run(path)["events"], path, out["virgin"], out
 
@@ -65,7 +67,7 @@ def test_below_the_first_break_and_snap_a_cycle_retraces_its_curve():
     (rec,) = cycle_observables(ev, UNIAXIAL, float(area(net.box)), (0.05,), start,
                                {"virgin": 1.0, "zero": [1.0]})
     loading_work = float(np.sum(b["work"][ev["leg"] == 0]))
-    assert rec["broken"] == [0, 0] and rec["n_snaps"] == 0 and rec["dissipated"] == 0.0
+    assert rec["broken"] == 0 and rec["n_snaps"] == 0 and rec["dissipated"] == 0.0
     assert abs(rec["work"]) < 1e-4 * loading_work
     assert abs(rec["residual_energy"]) < 1e-6 * loading_work
     assert abs(rec["residual_strain"]) < 1e-6
@@ -81,17 +83,17 @@ def test_work_is_breaks_plus_snaps_plus_residual_energy_on_every_cycle(damaging)
     start = _start(net, UNIAXIAL)
     a0 = float(area(net.box))
     cycles = cycle_observables(ev, UNIAXIAL, a0, (0.5, 0.8), start,
-                               {"virgin": 1.0, "zero": [1.0, 1.0]})
+                               {"virgin": 1.0, "zero": [1.0, 1.0]}, snap_tol=SNAP)
     assert [c["complete"] for c in cycles] == [True, True]
     for c in cycles:
-        assert sum(c["broken"]) > 0 and c["dissipated"] > 0
+        assert c["broken"] == sum(c["broken_by_kind"]) > 0 and c["dissipated"] > 0
         assert abs(c["balance_error"]) < 1e-4 * c["work"]
-    b = energy_balance(ev, UNIAXIAL, a0, start["energy"], start["conjugate"])
+    b = energy_balance(ev, UNIAXIAL, a0, start["energy"], start["conjugate"], snap_tol=SNAP)
     scale = np.abs(np.diff(np.concatenate([[0.0], ev["eps"]]))) * np.maximum(
         np.abs(b["conjugate"]), 1e-3 * np.abs(b["conjugate"]).max())
     assert np.all(b["released"] >= -1e-12)
     assert np.all(b["loss"] >= -5e-3 * scale)
-    assert np.all(b["loss"][b["snap"]] > SNAP_TOL * scale[b["snap"]])
+    assert np.all(b["loss"][b["snap"]] > SNAP * scale[b["snap"]])
 
 
 def test_the_balance_needs_the_conjugate_stress_not_sigma_yy(damaging):
@@ -106,7 +108,7 @@ def test_the_balance_needs_the_conjugate_stress_not_sigma_yy(damaging):
     start = _start(net, UNIAXIAL)
     ev = dict(ev, conjugate_before=np.asarray(ev["sigma_before"])[:, 0])
     wrong = cycle_observables(ev, YY(), float(area(net.box)), (0.5, 0.8), start,
-                              {"virgin": 1.0, "zero": [1.0, 1.0]})
+                              {"virgin": 1.0, "zero": [1.0, 1.0]}, snap_tol=SNAP)
     assert min(abs(c["balance_error"]) / c["work"] for c in wrong) > 0.5
 
 

@@ -65,7 +65,8 @@ def cycle_observables(events: dict, loading, area0: float, strains, start: dict,
     Returns:
         A list of dicts with ``max_strain``, ``work``, ``dissipated``, ``snaps``, ``n_snaps``,
         ``residual_energy``, ``balance_error``, ``residual_strain``, ``reload_modulus``,
-        ``virgin_modulus``, ``broken`` (``[sacrificial, matrix]`` bonds broken in the cycle)
+        ``virgin_modulus``, ``broken`` (bonds broken in the cycle) and ``broken_by_kind``
+        (``[sacrificial, matrix]``)
         and ``rejoins`` (None for the first cycle, for an unfinished one, or without a virgin
         curve) with ``rejoin_strain``; and ``complete`` (the cycle reached zero stress).
     """
@@ -88,8 +89,10 @@ def cycle_observables(events: dict, loading, area0: float, strains, start: dict,
                "residual_strain": float(events["eps"][unload_end[0]]) if complete else None,
                "reload_modulus": moduli["zero"][k] if k < len(moduli["zero"]) else None,
                "virgin_modulus": moduli["virgin"],
-               "broken": np.sum(np.asarray(events["n_broken"])[rows], axis=0).astype(int)
-               .tolist(), "complete": bool(complete), "rejoins": None, "rejoin_strain": None}
+               "broken": int(np.sum(np.asarray(events["n_broken"])[rows])),
+               "broken_by_kind": np.sum(np.asarray(events["n_broken"])[rows], axis=0)
+               .astype(int).tolist(), "complete": bool(complete), "rejoins": None,
+               "rejoin_strain": None}
         if k > 0 and virgin is not None and load.size:
             past = load[events["eps"][load] > strains[k - 1] * (1 + 1e-9)]
             if past.size:

@@ -33,12 +33,13 @@ from __future__ import annotations
 
 import numpy as np
 
-SNAP_TOL = 1e-2
+SNAP_TOL = 2e-3
 """Default ``snap_tol``: a step whose branch failed to store more than this fraction of its work
 is a snap-through. On the stored 400-node double network cycled to 0.4, 0.8, 1.2 by the strict
-protocol (d_eps = 1e-3), the steps miss by less than 9e-4 of it either way but for 34 that lose
-1e-3 to 19 times it, 32 of those more than 1e-2 (docs/cycles.md). The trapezoid's part of the
-miss grows as ``d_eps^2``: 1.1e-3 at d_eps = 5e-3."""
+protocol (d_eps = 1e-3) the steps miss by less than 9e-4 of it either way but for 34 that lose
+1e-3 to 19 times it; the trapezoid's part of the miss grows as ``d_eps^2`` (1.1e-3 at d_eps =
+5e-3: take ``snap_tol`` 1e-2 there). Smaller snap-throughs count as integration error
+(docs/cycles.md measures how the balance and the snap count move with it)."""
 SCALE_FLOOR = 1e-3
 """A step's work scale is at least this fraction of the path's largest conjugate stress times
 its strain step (near zero stress the step's own stress is no scale)."""

@@ -86,14 +86,15 @@ def cmd_cycle(args) -> int:
         raise UsageError("--max-strain: the last of --strains sets how far a cyclic run goes")
     given, protocol = _protocol_from_args(args)
     if resume and (given or args.preset != "strict" or args.strains is not None
-                   or args.min_strain is not None):
+                   or args.min_strain is not None or args.snap_tol is not None):
         raise UsageError("--resume continues a run with its own settings; give no protocol, "
-                         "--preset, --strains or --min-strain options with it")
+                         "--preset, --strains, --min-strain or --snap-tol options with it")
     settings = None
     if not resume:
         try:
-            settings = CycleSettings(args.strains, **({} if args.min_strain is None else
-                                                      {"min_strain": args.min_strain}))
+            extra = {k: getattr(args, k) for k in ("min_strain", "snap_tol")
+                     if getattr(args, k) is not None}
+            settings = CycleSettings(args.strains, **extra)
         except ValueError as e:
             raise UsageError(f"--{str(e).replace('_', '-')}")
         if not protocol.minimiser.name == "fire":
@@ -104,9 +105,12 @@ def cmd_cycle(args) -> int:
                                                backend.get("fire_threads", 1))
         if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
             raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
-        net, meta = _read(args.network_file) if args.network_file else (None, {})
-        if net is None:
+        if not args.network_file:
             raise UsageError("a network file is required (make one with dnet generate)")
+        _setup_jax()  # float64 arrays from the file
+        net, meta = _read(args.network_file)
+        import jax.numpy as jnp
+        net = net.astype(jnp.float64)
     else:
         if not os.path.exists(resume):
             raise UsageError(f"--resume: no such file {resume!r}")

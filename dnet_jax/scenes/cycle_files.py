@@ -13,7 +13,7 @@ import numpy as np
 
 from ..network import Network
 from .cycle import CyclePath, CycleSettings, cycle, cycle_protocol, replay
-from .protocol import StretchProtocol
+from .protocol import StretchProtocol, check_precision
 
 
 def cycle_to_file(net: Network, protocol: StretchProtocol, settings: CycleSettings, path: str,
@@ -61,6 +61,7 @@ def cycle_to_file(net: Network, protocol: StretchProtocol, settings: CycleSettin
             net = run["network"]
         else:
             protocol = cycle_protocol(protocol, settings)
+            check_precision(protocol, net.positions.dtype)  # before the file appears
             writer = RunWriter(path, net, protocol, spec, checkpoint_every,
                                        scene=settings.saved(), legs=2 * len(settings.strains))
             history = None
