@@ -51,12 +51,12 @@ def main():
     for name, net, *strains in args.run:
         results[name] = run_one(name, net, strains, args.out, args.preset)
     print("| network | cycle | max strain | work | breaks | snap-throughs | energy left | "
-          "residual strain | reload / virgin modulus | bonds broken (S, M) | rejoins at |")
+          "residual strain | modulus at zero / virgin | bonds broken (S, M) | rejoins at |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, res in results.items():
         for c in res["cycles"]:
-            ratio = (c["reload_modulus"] / c["virgin_modulus"]
-                     if c["reload_modulus"] is not None else float("nan"))
+            ratio = (c["modulus_at_zero"] / c["virgin_modulus"]
+                     if c["modulus_at_zero"] is not None else float("nan"))
             strain = c["residual_strain"]
             print(f"| {name} | {c['cycle'] + 1} | {c['max_strain']:.3f} | {c['work']:.4g} | "
                   f"{c['dissipated']:.4g} | {c['snaps']:.3g} ({c['n_snaps']}) | "
@@ -74,17 +74,11 @@ def main():
         import matplotlib.pyplot as plt
 
         from dnet_jax import plot
-        from dnet_jax.loading import loading_of
         from dnet_jax.records.runfile import read_run
 
         fig, axes = plt.subplots(1, len(results), figsize=(5 * len(results), 4))
         for ax, (name, res) in zip(list(getattr(axes, "flat", [axes])), results.items()):
-            run = read_run(res["output"])
-            loading = loading_of(run["protocol"])
-            ev = run["events"]
-            v = read_run(res["virgin"])["events"]
-            plot.cycles(ev["eps"], loading.reported(ev["stress"][:, 0]), ev["leg"], v["eps"],
-                        loading.reported(v["stress"][:, 0]), ax=ax, title=name)
+            plot.cycle_run(read_run(res["output"]), read_run(res["virgin"]), ax=ax, title=name)
         fig.tight_layout()
         fig.savefig(args.figure, dpi=120)
 

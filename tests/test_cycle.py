@@ -113,8 +113,9 @@ def test_the_balance_needs_the_conjugate_stress_not_sigma_yy(damaging):
 
 
 def test_the_reload_is_softer_and_rejoins_the_virgin_curve(damaging):
-    """Mullins softening: at the first cycle's zero-stress end the modulus is below the
-    virgin one; the second loading meets the virgin curve within 2 % past the first maximum.
+    """Mullins softening: the second loading starts softer (the modulus at the first cycle's
+    zero-stress end, below the virgin one), stays below the virgin curve to the first maximum
+    and meets it within 2 % past it.
     (The strain left is zero here: the reference state, every bond at its rest length, is a
     zero-stress state of the damaged network too, and this one unloads back into it.)"""
     _, _, path, virgin, out = damaging
@@ -124,8 +125,16 @@ def test_the_reload_is_softer_and_rejoins_the_virgin_curve(damaging):
     assert out["stop_reason"] == "done"
     assert first["rejoins"] is None and second["rejoins"] is True
     assert 0.5 < second["rejoin_strain"] <= 0.8
-    assert first["reload_modulus"] < first["virgin_modulus"]
-    assert second["reload_modulus"] < first["reload_modulus"]
+    assert first["reload_modulus"] == first["virgin_modulus"]
+    assert second["reload_modulus"] == first["modulus_at_zero"] < first["virgin_modulus"]
+    assert second["modulus_at_zero"] < first["modulus_at_zero"]
+    # below the first maximum the reload is softer than the virgin curve (by more than the
+    # 2 % that counts as rejoining): the test of rejoining can fail
+    ev = runfile.read_run(path)["events"]
+    v = runfile.read_run(virgin)["events"]
+    mid = np.flatnonzero((ev["leg"] == 2) & (np.abs(ev["eps"] - 0.3) < 1e-9))
+    got, ref = ev["sigma_before"][mid, 0], virgin_stress(v, ev["eps"][mid], UNIAXIAL)
+    assert got.size == 1 and got[0] < 0.9 * ref[0]
     assert abs(first["residual_strain"]) < 1e-9
     # the zero-stress ends are located: |c| within zero_tol of the cycle's largest
     ev = read = runfile.read_run(path)["events"]

@@ -7,10 +7,11 @@ cycle ``k`` to its maximum strain, leg ``2k + 1`` unloads it to zero conjugate s
 energies come from `analysis.work` (per unit reference area, units of ``mu_s`` per length);
 the moduli are linear responses ``dSigma_yy / deps`` (`response.linear.moduli`), of the
 virgin network at zero strain and of the state at each cycle's zero-stress end (where the next
-reload starts). The virgin curve is a monotonic stretch of the same network by the same
-protocol; the reload *rejoins* it where, past the previous maximum strain, the stress before
-an event's breaks is within ``REJOIN_TOL`` of the virgin curve's at that strain (the virgin
-branch interpolated linearly between its events, before their breaks).
+reload starts: a cycle's ``reload_modulus`` is the one its loading starts from). The virgin
+curve is a monotonic stretch of the same network by the same protocol; the reload *rejoins*
+it where, past the previous maximum strain, the stress before an event's breaks is within
+``REJOIN_TOL`` of the virgin curve's at that strain (the virgin branch interpolated linearly
+between its events, before their breaks).
 """
 
 from __future__ import annotations
@@ -38,9 +39,11 @@ def virgin_stress(virgin: dict, eps, loading) -> np.ndarray:
         [1.5, 2.0, nan]
     """
     e = np.asarray(virgin["eps"], np.float64)
+    x = np.atleast_1d(np.asarray(eps, np.float64))
+    if e.size < 2:
+        return np.full(x.shape, np.nan)
     after = np.asarray(loading.reported(np.asarray(virgin["stress"])[:, 0]), np.float64)
     before = np.asarray(virgin["sigma_before"], np.float64)[:, 0]
-    x = np.atleast_1d(np.asarray(eps, np.float64))
     i = np.clip(np.searchsorted(e, x, side="left"), 1, max(e.size - 1, 1))
     t = (x - e[i - 1]) / np.where(e[i] > e[i - 1], e[i] - e[i - 1], 1.0)
     out = after[i - 1] + t * (before[i] - after[i - 1])
@@ -64,10 +67,11 @@ def cycle_observables(events: dict, loading, area0: float, strains, start: dict,
 
     Returns:
         A list of dicts with ``max_strain``, ``work``, ``dissipated``, ``snaps``, ``n_snaps``,
-        ``residual_energy``, ``balance_error``, ``residual_strain``, ``reload_modulus``,
-        ``virgin_modulus``, ``broken`` (bonds broken in the cycle) and ``broken_by_kind``
-        (``[sacrificial, matrix]``)
-        and ``rejoins`` (None for the first cycle, for an unfinished one, or without a virgin
+        ``residual_energy``, ``balance_error``, ``residual_strain``, ``reload_modulus`` (at the
+        start of the cycle's loading: the virgin one, then the last cycle's zero-stress end's),
+        ``modulus_at_zero`` (at its own zero-stress end), ``virgin_modulus``, ``broken``
+        (bonds broken in the cycle) and ``broken_by_kind`` (``[sacrificial, matrix]``) and
+        ``rejoins`` (None for the first cycle, for an unfinished one, or without a virgin
         curve) with ``rejoin_strain``; and ``complete`` (the cycle reached zero stress).
     """
     legs = np.asarray(events["leg"])
@@ -87,7 +91,9 @@ def cycle_observables(events: dict, loading, area0: float, strains, start: dict,
         rec = {"cycle": k, "max_strain": float(np.max(events["eps"][load])) if load.size
                else None, "target_strain": float(top), **t,
                "residual_strain": float(events["eps"][unload_end[0]]) if complete else None,
-               "reload_modulus": moduli["zero"][k] if k < len(moduli["zero"]) else None,
+               "reload_modulus": moduli["virgin"] if k == 0 else (
+                   moduli["zero"][k - 1] if k - 1 < len(moduli["zero"]) else None),
+               "modulus_at_zero": moduli["zero"][k] if k < len(moduli["zero"]) else None,
                "virgin_modulus": moduli["virgin"],
                "broken": int(np.sum(np.asarray(events["n_broken"])[rows])),
                "broken_by_kind": np.sum(np.asarray(events["n_broken"])[rows], axis=0)

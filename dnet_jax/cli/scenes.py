@@ -20,16 +20,10 @@ def plot_run_cycles(path: str, virgin: str | None, stem: str) -> list[str]:
     matplotlib.use("Agg")
 
     from .. import plot
-    from ..loading import loading_of
     from ..records.runfile import read_run
 
-    run = read_run(path)
-    loading = loading_of(run["protocol"])
-    ev = run["events"]
-    sig = lambda e: loading.reported(e["stress"][:, 0])
-    v = read_run(virgin)["events"] if virgin else None
-    ax = plot.cycles(ev["eps"], sig(ev), ev["leg"], None if v is None else v["eps"],
-                     None if v is None else sig(v), title=os.path.basename(path))
+    ax = plot.cycle_run(read_run(path), read_run(virgin) if virgin else None,
+                        title=os.path.basename(path))
     _save(ax, f"{stem}_cycles.png")
     return [f"{stem}_cycles.png"]
 
@@ -38,21 +32,35 @@ def _virgin_path(path: str) -> str:
     return os.path.splitext(path)[0] + "_virgin.h5"
 
 
-def _virgin_run(net, protocol, path: str, spec):
+def _check_virgin(net, protocol, path: str) -> bool:
+    """Whether a virgin run file is at ``path`` (a `UsageError` if it is of another network
+    or protocol): checked before the cyclic run starts."""
+    import numpy as np
+
+    from ..records import runfile
+
+    if not os.path.exists(path):
+        return False
+    try:
+        run = runfile.read_run(path)
+    except runfile.RunFileError as e:
+        raise UsageError(f"{path}: {e}; remove it or give --no-virgin")
+    a, b = run["network"], net
+    same = all(np.shape(getattr(a, k)) == np.shape(getattr(b, k)) and np.array_equal(
+        np.asarray(getattr(a, k)), np.asarray(getattr(b, k)))
+        for k in ("positions", "box", "bonds", "l0", "mu", "lam", "kind"))
+    if run["protocol"] != protocol.saved() or not same:
+        raise UsageError(f"{path}: a virgin run of another network or protocol; remove it or "
+                         f"give --no-virgin")
+    return True
+
+
+def _virgin_run(net, protocol, path: str, spec, exists: bool):
     """The virgin curve: the monotonic stretch of ``net`` by the cycles' protocol into
     ``path``, continued if a run file is there, reused if it is done."""
     from ..records import runfile
 
-    if os.path.exists(path):
-        import numpy as np
-
-        run = runfile.read_run(path)
-        same = (run["network"].positions.shape == net.positions.shape
-                and np.array_equal(np.asarray(run["network"].positions),
-                                   np.asarray(net.positions)))
-        if run["protocol"] != protocol.saved() or not same:
-            raise UsageError(f"{path}: a virgin run of another network or protocol; remove "
-                             f"it or give --no-virgin")
+    if exists:
         if runfile.run_status(path) != "done":
             runfile.resume_file(path)
         return
@@ -135,24 +143,23 @@ def cmd_cycle(args) -> int:
         spec, path = meta.get("spec") or None, args.output
         _note_fire_step(protocol, "float64")
     t0 = time.perf_counter()
-    counts = {"events": 0}
 
     def progress(state, ev, wall, leg, end):
-        counts["events"] += 1
         if sys.stderr.isatty():
             print(f"\rcycle {leg // 2 + 1}/{len(settings.strains)} "
                   f"{'unloading' if leg % 2 else 'loading'}: eps {float(ev.eps):.4f}",
                   end="", file=sys.stderr)
 
+    virgin = None if args.no_virgin else _virgin_path(path)
+    virgin_there = virgin is not None and _check_virgin(net, cycle_protocol(protocol, settings),
+                                                        virgin)
     try:
         cycle_to_file(net, protocol, settings, path, spec=spec, callback=progress,
                       resume=bool(resume))
     except runfile.RunFileError as e:
         raise UsageError(str(e))
-    virgin = None
-    if not args.no_virgin:
-        virgin = _virgin_path(path)
-        _virgin_run(net, cycle_protocol(protocol, settings), virgin, spec)
+    if virgin is not None:
+        _virgin_run(net, cycle_protocol(protocol, settings), virgin, spec, virgin_there)
     if sys.stderr.isatty():
         print(file=sys.stderr)
     out = cycle_summary(path, virgin)

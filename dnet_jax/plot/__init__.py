@@ -6,7 +6,7 @@
   `run_sheet`.
 - `plot.response`: the linear response: `propagator_map`, `propagator_profile`,
   `propagator_decay` (Fig. 3), `modulus_ratio` (Fig. 4e, f), `design_front`.
-- `plot.scenes`: the scenes beyond the stretch: `cycles` (a cyclic test's loops).
+- `plot.scenes`: the scenes beyond the stretch: `cycles`, `cycle_run` (a cyclic test's loops).
 - `plot.sweeps`: sweep tables and many runs: `failure_vs`, `failure_panels` (Fig. 4),
   `finite_size`, `cascade_ccdf`, `rigid_fraction`, `damage_curves`.
 
@@ -27,12 +27,12 @@ from .response import (design_front, modulus_ratio, propagator_decay, propagator
                        propagator_profile)
 from .runs import (cascade_sizes, fig2, network, run_figures, run_sheet, snapshot,
                    stress_strain)
-from .scenes import cycles
+from .scenes import cycle_run, cycles
 from .sweeps import (LABELS, cascade_ccdf, damage_curves, failure_panels, failure_vs,
                      finite_size, rigid_fraction)
 
-__all__ = ["COLORS", "LABELS", "cascade_ccdf", "cascade_sizes", "cycles", "damage_curves",
-           "design_front",
+__all__ = ["COLORS", "LABELS", "cascade_ccdf", "cascade_sizes", "cycle_run", "cycles",
+           "damage_curves", "design_front",
            "failure_panels", "failure_vs", "fig2", "finite_size", "modulus_ratio", "network",
            "propagator_decay", "propagator_map", "propagator_profile", "rigid_fraction",
            "run_figures", "run_sheet", "snapshot", "stress_strain"]

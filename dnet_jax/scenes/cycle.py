@@ -8,15 +8,17 @@ next cycle reloads from there. Bonds break by the protocol's rules on every leg,
 unloading (a bond along x is stretched when a uniaxial stretch is undone past zero).
 
 * **Loading legs** step on the grid of ``d_eps`` multiples (a reload from an off-grid zero
-  first steps to the next grid strain), so a reload past the previous maximum meets the
-  strains of a virgin run and its breaks.
+  first steps to the next grid strain), the grid of a virgin run's steps (a located crossing
+  lies off it, in either run).
 * **Unloading legs** step down by ``d_eps`` until the conjugate stress of an event is at or
-  below zero, then locate the zero-stress point between the last two events by the Illinois
+  below zero, then locate the zero-stress point between the last two states by the Illinois
   variant of regula falsi, each probe an event from the last state above zero (pure: the
   probes that miss are dropped, their minimiser steps counted in the event kept), to
-  ``|c| <= zero_tol * max c`` of the cycle or a bracket below ``root_tol``. A damaged network
-  may reach zero stress below zero strain; none down to ``min_strain`` stops the run
-  (``no_zero_stress``).
+  ``|c| <= zero_tol * max c`` of the cycle's loading or a bracket below ``root_tol`` (else
+  the closest probe, flagged not converged). A step whose breaks take the stress through
+  zero at a fixed strain is recorded and the zero sought above it, on the new branch. A
+  damaged network may reach zero stress below zero strain; none down to ``min_strain``
+  stops the run (``no_zero_stress``).
 * Every grid step is relaxed (``max_skip = 1``): the work is integrated step by step
   (`analysis.work`), and a jump over several steps could also land on another branch.
 
@@ -154,7 +156,10 @@ class _Watch:
     def __init__(self, protocol):
         self.protocol, self.peak, self.broke, self.unconverged = protocol, -np.inf, False, 0
 
-    def update(self, event, loading_leg: bool) -> str | None:
+    def update(self, event, loading_leg: bool, previous_max: float = 0.0) -> str | None:
+        """The rule that stops the run after ``event`` (None: none). ``failed`` is judged on
+        loading legs past ``previous_max``, the last cycle's maximum strain (a reload starts
+        from zero stress, far below the peak, and fails only where it breaks new ground)."""
         p = self.protocol
         sig = _sigma(p.loading, event)
         self.peak = max(self.peak, sig)
@@ -164,8 +169,8 @@ class _Watch:
             return "no_intact_bonds"
         if p.stop.max_unconverged > 0 and self.unconverged >= p.stop.max_unconverged:
             return "stalled"
-        if loading_leg and self.broke and self.peak > 0 and sig < p.stop.stop_fraction * \
-                self.peak:
+        fresh = loading_leg and float(event.eps) > previous_max
+        if fresh and self.broke and self.peak > 0 and sig < p.stop.stop_fraction * self.peak:
             return "failed"
         return None
 
@@ -181,7 +186,7 @@ def replay(path: CyclePath, protocol, settings: CycleSettings):
     """
     watch, reason = _Watch(protocol), None
     for ev, leg in zip(path.events, path.legs):
-        reason = watch.update(ev, leg % 2 == 0) or reason
+        reason = watch.update(ev, leg % 2 == 0, _previous_max(settings, leg)) or reason
     legs_done = (path.legs[-1] + int(path.leg_ends[-1])) if path.legs else 0
     if reason is None and legs_done >= 2 * len(settings.strains):
         reason = "done"
@@ -189,6 +194,12 @@ def replay(path: CyclePath, protocol, settings: CycleSettings):
             reached(-float(path.events[-1].eps), -settings.min_strain, protocol.stepping.d_eps):
         reason = "no_zero_stress"  # an unloading that found none, read back
     return watch, reason
+
+
+def _previous_max(settings: CycleSettings, leg: int) -> float:
+    """The maximum strain of the cycle before leg ``leg``'s (0 for the first)."""
+    k = leg // 2
+    return settings.strains[k - 1] if k > 0 else 0.0
 
 
 def _next_grid(eps: float, d: float) -> float:
@@ -201,40 +212,83 @@ def _with_cost(event, extra_steps: int, extra_relax: int):
                        (event.fire_steps + extra_steps, event.relaxations + extra_relax))
 
 
-def _unload_event(state, c_state: float, protocol, settings, c_max: float):
-    """One unloading event from ``state`` (conjugate stress ``c_state``): a step down, or the
-    located zero-stress point. Returns ``(state, event, at_zero, floor_reached)``."""
-    loading, d = protocol.loading, protocol.stepping.d_eps
-    new, ev, _ = advance_warm_jit(state, protocol, None, settings.min_strain)
-    c_hi = _conjugate(loading, ev)
-    tol = settings.zero_tol * c_max
-    if c_hi > tol:
-        floor = bool(reached(-float(new.eps), -settings.min_strain, d))
-        return new, ev, False, floor
-    if c_hi >= -tol:
-        return new, ev, True, False
-    # Illinois regula falsi on c(eps) between the last state (c > 0) and this event (c < 0)
-    e_lo, c_lo = float(state.eps), c_state
-    e_hi = float(ev.eps)
-    steps, relax, side = 0, 0, 0
-    for _ in range(settings.max_probes):
-        if abs(e_lo - e_hi) <= protocol.stepping.root_tol:
+class _Unload(eqx.Module):
+    """What one unloading call gives: the state and event to record, whether they end the
+    leg (the zero-stress point), and whether the strain floor was reached without it."""
+
+    state: object
+    event: object
+    at_zero: bool
+    floor: bool
+
+
+def _locate_zero(start, c_start: float, first, protocol, tol: float, max_probes: int):
+    """Illinois regula falsi for zero conjugate stress between the recorded state ``start``
+    (``c_start``) and the event ``first`` from it, whose stress has the other sign; every probe
+    is an event from ``start`` (pure: the misses are dropped, their cost added to the kept
+    one). Returns ``(state, event)``: the probe with the smallest ``|c|``, flagged not
+    converged unless ``|c| <= tol`` or the bracket closed below ``root_tol``."""
+    loading = protocol.loading
+    new, ev = first[0], first[1]
+    e_a, c_a = float(start.eps), c_start
+    e_b, c_b = float(ev.eps), _conjugate(loading, ev)
+    best = (abs(c_b), new, ev)
+    steps, relax, side, closed = 0, 0, 0, False
+    for _ in range(max_probes):
+        if abs(e_a - e_b) <= protocol.stepping.root_tol:
+            closed = True
             break
-        e = e_hi - c_hi * (e_hi - e_lo) / (c_hi - c_lo)
         steps, relax = steps + int(ev.fire_steps), relax + int(ev.relaxations)
-        new, ev, _ = advance_warm_jit(state, protocol, None, e)
-        c = _conjugate(loading, ev)
+        target = e_b - c_b * (e_b - e_a) / (c_b - c_a)
+        new, ev, _ = advance_warm_jit(start, protocol, None, target)
+        e, c = float(ev.eps), _conjugate(loading, ev)  # where the kernel ended, not the target
+        if abs(c) < best[0]:
+            best = (abs(c), new, ev)
         if abs(c) <= tol:
             break
-        if c > 0:
-            e_lo, c_lo = e, c
-            c_hi = c_hi / 2 if side == 1 else c_hi
+        if (c > 0) == (c_a > 0):
+            e_a, c_a = e, c
+            c_b = c_b / 2 if side == 1 else c_b
             side = 1
         else:
-            e_hi, c_hi = e, c
-            c_lo = c_lo / 2 if side == -1 else c_lo
+            e_b, c_b = e, c
+            c_a = c_a / 2 if side == -1 else c_a
             side = -1
-    return new, _with_cost(ev, steps, relax), True, False
+    err, new, ev = best
+    ev = _with_cost(ev, steps - int(ev.fire_steps), relax - int(ev.relaxations))
+    if not (err <= tol or closed):
+        ev = eqx.tree_at(lambda e: e.converged, ev, np.zeros((), bool))
+    return new, ev
+
+
+def _unload_event(state, c_state: float, protocol, settings, c_max: float) -> _Unload:
+    """One unloading event from ``state`` (conjugate stress ``c_state``, recorded): a step
+    down, a step that breaks through zero stress (recorded; the search goes on from the state
+    after it), or the located zero-stress point."""
+    loading, d = protocol.loading, protocol.stepping.d_eps
+    tol = settings.zero_tol * c_max
+    locate = lambda first, c0: _Unload(*_locate_zero(state, c0, first, protocol, tol,
+                                                     settings.max_probes), True, False)
+    if abs(c_state) <= tol:  # the loading ended at zero stress (a network that carries none)
+        new, ev, _ = advance_warm_jit(state, protocol, None, state.eps)
+        return _Unload(new, ev, True, False)
+    if c_state < -tol:
+        # a break took the stress below zero at a fixed strain: zero lies above, on the new
+        # branch; step back up (by d_eps at a time, towards the cycle's maximum) to bracket it
+        up = advance_warm_jit(state, protocol, None, float(state.eps) + d)
+        c_up = _conjugate(loading, up[1])
+        if c_up >= -tol:
+            return locate(up, c_state) if c_up > tol else _Unload(up[0], up[1], True, False)
+        return _Unload(up[0], up[1], False, False)
+    new, ev, _ = advance_warm_jit(state, protocol, None, settings.min_strain)
+    c_hi = _conjugate(loading, ev)
+    if c_hi > tol:
+        return _Unload(new, ev, False, bool(reached(-float(new.eps), -settings.min_strain, d)))
+    if c_hi >= -tol:
+        return _Unload(new, ev, True, False)
+    if bool(ev.broke) and float(ev.conjugate_before) > tol:
+        return _Unload(new, ev, False, False)  # broke through zero: no zero on this branch
+    return locate((new, ev), c_state)
 
 
 def cycle(net: Network, protocol: StretchProtocol, settings: CycleSettings, path=None,
@@ -267,14 +321,15 @@ def cycle(net: Network, protocol: StretchProtocol, settings: CycleSettings, path
     watch, path.reason = replay(path, protocol, settings)
     leg = 0 if not path.legs else path.legs[-1] + int(path.leg_ends[-1])
     c_max = max([_conjugate(loading, e) for e, g in zip(path.events, path.legs)
-                 if g // 2 == leg // 2] + [0.0])
+                 if g == 2 * (leg // 2)] + [0.0])  # over this cycle's loading, as it ran
     state = path.state
     while path.reason is None and leg < 2 * len(settings.strains):
         k, unloading = divmod(leg, 2)
         t = time.perf_counter()
         if unloading:
-            state, ev, end, floor = _unload_event(state, _conjugate(loading, path.events[-1]),
-                                                  protocol, settings, c_max)
+            u = _unload_event(state, _conjugate(loading, path.events[-1]), protocol, settings,
+                              c_max)
+            state, ev, end, floor = u.state, u.event, u.at_zero, u.floor
         else:
             target = settings.strains[k]
             if abs(float(state.eps) / d - round(float(state.eps) / d)) > GRID_SLACK:
@@ -289,7 +344,7 @@ def cycle(net: Network, protocol: StretchProtocol, settings: CycleSettings, path
         if callback is not None:
             callback(state, ev, time.perf_counter() - t, leg, bool(end))
         c_max = max(c_max, _conjugate(loading, ev)) if not unloading else c_max
-        path.reason = watch.update(ev, not unloading)
+        path.reason = watch.update(ev, not unloading, _previous_max(settings, leg))
         if path.reason is None and floor:
             path.reason = "no_zero_stress"
         if end:
