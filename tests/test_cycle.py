@@ -218,3 +218,36 @@ def test_bad_cycle_input_is_refused_before_anything_is_written(tmp_path, argv, s
 def test_a_stretch_resume_refuses_a_cyclic_run(damaging):
     rc, err = call(["stretch", "--resume", damaging[2]])
     assert rc == 2 and "dnet cycle --resume" in err
+
+
+def test_the_conjugate_stress_is_the_energy_derivative_along_the_loading():
+    """At an equilibrium ``dE/deps / A0`` equals `Loading.conjugate`: central differences of
+    relaxed energies (FIRE to rms force 1e-11, h = 1e-4: error ~h^2 E''' ~ 1e-8 relative) on
+    the double network under the uniaxial stretch at eps = 0.2, and on the series chain of
+    `test_kernel` held by the clamped strip's clamps at eps = 0.03."""
+    import jax.numpy as jnp
+
+    from dnet_jax.energy import stress, total_energy
+    from dnet_jax.loading import ClampedStrip, strip_network
+    from dnet_jax.minimise.fire import FireSettings, relax_jit
+
+    from test_breaking import chain
+
+    fire = FireSettings(force_tol=1e-11, max_steps=200_000)
+    series = strip_network(chain(lam=(0.5,) * 6).with_params(
+        mu=jnp.array([1.0, 2.0, 1.0, 4.0, 1.0, 1.0])))
+    for net, loading, eps in ((toy.double_network(), UNIAXIAL, 0.2),
+                              (series, ClampedStrip(clamp=0.05), 0.03)):
+        free = loading.constrained(net)
+        h = 1e-4
+        energies, s_mid = [], None
+        for e in (eps - h, eps, eps + h):
+            box = loading.box(net.box, e)
+            r = relax_jit(free, box, net.positions if s_mid is None else s_mid, fire)
+            assert bool(r.converged)
+            s_mid = r.positions if s_mid is None else s_mid
+            energies.append(float(total_energy(net, r.positions, box)))
+            if e == eps:
+                c = float(loading.conjugate(stress(net, r.positions, box)["total"], e))
+        derivative = (energies[2] - energies[0]) / (2 * h) / float(area(net.box))
+        np.testing.assert_allclose(derivative, c, rtol=1e-6)

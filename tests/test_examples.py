@@ -29,7 +29,7 @@ SLOW = {
     "dnet_jax.sweep.workers.run_batch",
     "dnet_jax.sweep.workers.dask_executor",
     "dnet_jax.cli.networks.cmd_generate", "dnet_jax.cli.runs.cmd_stretch",
-    "dnet_jax.cli.runs.cmd_sweep", "dnet_jax.cli.runs.cmd_propagator",
+    "dnet_jax.cli.runs.cmd_sweep", "dnet_jax.cli.networks.cmd_propagator",
     "dnet_jax.cli.networks.plot_run", "dnet_jax.cli.scenes.cmd_cycle",
     # each compiles a CHOLMOD or CG program of its own (1 to 3 s): slow to keep the default
     # suite under 4 min (measured: 4 min 07 s on a clean clone with them)

@@ -7,7 +7,7 @@ range, exit status 2 and no output file. ``--json`` prints one JSON object on st
 else there (progress and warnings go to stderr).
 
 The package: ``common`` (errors, parsers, output checks), ``networks`` (the subcommands on
-single files: generate, info, modulus, convert, plot), ``runs`` (stretch, sweep, propagator),
+single files: generate, info, modulus, convert, plot, propagator), ``runs`` (stretch, sweep),
 ``scenes`` (cycle) and, here, the argument parser and ``main``.
 """
 
@@ -19,8 +19,8 @@ import sys
 
 from ..topology import NETWORK_TYPES
 from .common import PRESET_NAMES, UsageError, _check_output, _float, _int, _Parser
-from .networks import cmd_convert, cmd_generate, cmd_info, cmd_modulus, cmd_plot
-from .runs import cmd_propagator, cmd_stretch, cmd_sweep
+from .networks import cmd_convert, cmd_generate, cmd_info, cmd_modulus, cmd_plot, cmd_propagator
+from .runs import cmd_stretch, cmd_sweep
 from .scenes import cmd_cycle
 
 __all__ = ["main", "build_parser", "UsageError", "PRESET_NAMES"]
@@ -181,6 +181,13 @@ def build_parser() -> argparse.ArgumentParser:
                          "resumed run keeps its own unless this is given")
     st.add_argument("--threads", type=int, default=None, metavar="N",
                     help="threads of the compiled FIRE step (1 to 64; default 1)")
+    st.add_argument("--rate", type=_float("--rate"), default=None,
+                    help="stretch at this finite strain rate (strain per tau = zeta l0 / "
+                         "mu_s): overdamped nodes, bonds breaking the moment they cross; "
+                         "events every --d-eps of strain (docs/rate.md)")
+    st.add_argument("--rate-atol", type=_float("--rate-atol"), default=None,
+                    help="--rate: the integrator's local error tolerance, in (0, 0.1) "
+                         "(default 1e-5, real length units)")
     st.add_argument("--resume", default=None, metavar="RUN.h5",
                     help="continue a killed or unfinished run file")
     st.add_argument("--no-plots", action="store_true",

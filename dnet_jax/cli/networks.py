@@ -1,5 +1,6 @@
 """The ``dnet`` subcommands on single files: ``generate`` (a network), ``info`` (a network
-file, a run file or a sweep directory), ``modulus``, ``convert`` and ``plot``. Each checks its
+file, a run file or a sweep directory), ``modulus``, ``convert``, ``plot`` and ``propagator``
+(the stress propagator of one network). Each checks its
 arguments, calls the library and writes its output atomically (`cli.common`); the parser that
 reaches them is in ``cli/__init__.py``, the commands that run stretches in `cli.runs`."""
 
@@ -330,4 +331,63 @@ def cmd_plot(args) -> int:
     ax.set_title(os.path.basename(args.network_file))
     _save(ax, args.output)
     print(json.dumps({"output": args.output}) if args.json else f"wrote {args.output}")
+    return 0
+
+
+def cmd_propagator(args) -> int:
+    """``dnet propagator``: the stress propagator of one broken sacrificial bond.
+
+    Examples:
+        The propagator of the stored double network (`dnet_jax.toy`), 20 origins asked (all 16
+        that qualify are used):
+
+        >>> import os, tempfile
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.cli import call
+        >>> path = os.path.join(tempfile.mkdtemp(), "prop.h5")
+        >>> rc, out = call(["propagator", toy.NETWORK_FILES["double"], "-o", path,
+        ...                "--n-origins", "20", "--half-width", "2", "--json"])
+        >>> rc, out["n_origins"], out["x"], os.path.exists(path)
+        (0, 16, [-2.0, -1.0, 0.0, 1.0, 2.0], True)
+        >>> [round(v, 3) for v in out["dsigma_sb"]]       # y = 0 row: the x-neighbours gain stress
+        [0.006, 0.085, 0.124, 0.069, 0.011]
+    """
+    from ..response.propagator import PropagatorSettings
+    try:
+        settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,
+                                      max_angle=args.max_angle, half_width=args.half_width,
+                                      seed=args.seed, nonlinear=args.nonlinear,
+                                      solver=args.solver)
+    except ValueError as e:
+        raise UsageError(str(e))
+    if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
+        raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
+    _setup_jax()
+    import warnings
+
+    from ..io import write_propagator
+    from ..response.propagator import propagator
+    net, _ = _read(args.network_file)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # empty squares average to NaN
+        try:
+            res = propagator(net, settings)
+        except ValueError as e:
+            raise UsageError(str(e))
+    wall = time.perf_counter() - t0
+    write_propagator(args.output, res, settings, source=os.path.abspath(args.network_file))
+    out = {"x": res["x"].tolist(), "dsigma_sb": res["dsigma_sb_profile"].tolist(),
+           "dsigma_sb_sem": res["dsigma_sb_profile_sem"].tolist(),
+           "dsigma_yy": res["dsigma_yy_profile"].tolist(),
+           "dsigma_yy_sem": res["dsigma_yy_profile_sem"].tolist(),
+           "n_origins": res["n_origins"], "converged": res["converged"], "wall_s": wall,
+           "output": args.output}
+    h = len(res["x"]) // 2
+    lines = [f"n_origins = {res['n_origins']}, wall_s = {wall:.1f}, wrote {args.output}",
+             "x  dsigma_sb  dsigma_yy (y = 0 row, per unit origin sigma_sb)"]
+    lines += [f"{x:+.0f}  {a:+.4f}  {b:+.4f}" for x, a, b in
+              zip(res["x"][h - 3:h + 4], res["dsigma_sb_profile"][h - 3:h + 4],
+                  res["dsigma_yy_profile"][h - 3:h + 4])]
+    _emit(args, out, lines)
     return 0

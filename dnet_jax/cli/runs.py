@@ -1,5 +1,5 @@
-"""The ``dnet`` subcommands that run the physics: ``stretch`` (one run file), ``sweep`` (a
-sweep directory) and ``propagator``. Each checks its arguments before any work, calls the
+"""The ``dnet`` subcommands that run the physics: ``stretch`` (one run file, quasistatic or at a
+finite rate) and ``sweep`` (a sweep directory). Each checks its arguments before any work, calls the
 library and writes its output atomically (`cli.common`); the parser that reaches them is in
 ``cli/__init__.py``, the commands on single files in `cli.networks`."""
 
@@ -46,6 +46,32 @@ def _protocol_from_args(args):
     except ValueError as e:
         raise UsageError(str(e))
     return given, protocol
+
+
+RATE_OPTIONS = ("d_eps", "max_strain")
+"""The protocol options a finite-rate stretch uses (the recording interval, the end); the
+others set the quasistatic minimiser, root finding and cascades, which the dynamics replaces."""
+
+
+def _rate_settings(args, given: dict):
+    """`scenes.rate.RateSettings` from ``--rate`` (None without it), the protocol options it
+    cannot use refused."""
+    if args.rate is None:
+        return None
+    from ..scenes.rate import RateSettings
+    unused = sorted(set(given) - set(RATE_OPTIONS))
+    if unused or args.preset != "strict":
+        names = [f"--{k.replace('_', '-')}" for k in unused] or [f"--preset {args.preset}"]
+        raise UsageError(f"{', '.join(names)}: not used by a finite-rate stretch (--rate), "
+                         f"whose dynamics replaces the quasistatic relaxations; it takes "
+                         f"--d-eps (the recording interval) and --max-strain")
+    if args.resume:
+        raise UsageError("--resume continues a run with its own settings; give no --rate")
+    try:
+        return RateSettings(rate=args.rate, **({} if args.rate_atol is None
+                                               else {"atol": args.rate_atol}))
+    except ValueError as e:
+        raise UsageError(f"--{str(e).replace('_', '-')}")
 
 
 def _fire_backend(args, minimiser: str, dtype: str, ran: str | None = None) -> dict:
@@ -117,6 +143,7 @@ def cmd_stretch(args) -> int:
         ['run_cascades.png', 'run_end.png', 'run_peak.png', 'run_stress_strain.png']
     """
     given, protocol = _protocol_from_args(args)
+    rate = _rate_settings(args, given)
     backend = {}
     if not args.resume:
         backend = _fire_backend(args, protocol.minimiser.name, args.dtype)
@@ -175,7 +202,11 @@ def cmd_stretch(args) -> int:
 
     if args.resume:
         try:
-            runfile.resume_file(args.resume, callback=progress, **backend)
+            if old["scene"].get("name") == "rate":
+                from ..scenes.rate import resume_rate_file
+                resume_rate_file(args.resume, callback=progress)
+            else:
+                runfile.resume_file(args.resume, callback=progress, **backend)
         except runfile.RunFileError as e:
             bar.close()
             raise UsageError(str(e))
@@ -184,14 +215,22 @@ def cmd_stretch(args) -> int:
         import jax.numpy as jnp
         path = args.output
         try:
-            runfile.stretch_to_file(net.astype(jnp.dtype(args.dtype)), protocol, path,
-                                    spec=spec, callback=progress, snapshot_strains=strains)
+            if rate is not None:
+                from ..scenes.rate import rate_to_file
+                rate_to_file(net.astype(jnp.dtype(args.dtype)), protocol, rate, path,
+                             spec=spec, callback=progress)
+            else:
+                runfile.stretch_to_file(net.astype(jnp.dtype(args.dtype)), protocol, path,
+                                        spec=spec, callback=progress, snapshot_strains=strains)
         except runfile.RunFileError as e:  # another process is writing the same file
             bar.close()
             raise UsageError(str(e))
     bar.close()
     out, params = _summary(path, time.perf_counter() - t0)
     out["output"] = path
+    scene = runfile.read_run(path)["scene"]
+    if scene.get("name") == "rate":
+        out["rate"] = scene["rate"]
     if not args.no_plots:
         out["plots"] = plot_run(path, os.path.splitext(path)[0])
     _emit(args, out, [f"{k} = {v}" for k, v in out.items() if k not in params])
@@ -305,62 +344,3 @@ def cmd_sweep(args) -> int:
     _emit(args, out, [f"{k} = {v}" for k, v in out.items() if k != "errors"]
           + [f"failed {p}: {e}" for p, e in out["errors"].items()])
     return 1 if failed else 0
-
-
-def cmd_propagator(args) -> int:
-    """``dnet propagator``: the stress propagator of one broken sacrificial bond.
-
-    Examples:
-        The propagator of the stored double network (`dnet_jax.toy`), 20 origins asked (all 16
-        that qualify are used):
-
-        >>> import os, tempfile
-        >>> from dnet_jax import toy
-        >>> from dnet_jax.cli import call
-        >>> path = os.path.join(tempfile.mkdtemp(), "prop.h5")
-        >>> rc, out = call(["propagator", toy.NETWORK_FILES["double"], "-o", path,
-        ...                "--n-origins", "20", "--half-width", "2", "--json"])
-        >>> rc, out["n_origins"], out["x"], os.path.exists(path)
-        (0, 16, [-2.0, -1.0, 0.0, 1.0, 2.0], True)
-        >>> [round(v, 3) for v in out["dsigma_sb"]]       # y = 0 row: the x-neighbours gain stress
-        [0.006, 0.085, 0.124, 0.069, 0.011]
-    """
-    from ..response.propagator import PropagatorSettings
-    try:
-        settings = PropagatorSettings(eps0=args.eps0, n_origins=args.n_origins,
-                                      max_angle=args.max_angle, half_width=args.half_width,
-                                      seed=args.seed, nonlinear=args.nonlinear,
-                                      solver=args.solver)
-    except ValueError as e:
-        raise UsageError(str(e))
-    if os.path.splitext(args.output)[1].lower() not in (".h5", ".hdf5"):
-        raise UsageError(f"-o/--output must end in .h5, got {args.output!r}")
-    _setup_jax()
-    import warnings
-
-    from ..io import write_propagator
-    from ..response.propagator import propagator
-    net, _ = _read(args.network_file)
-    t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # empty squares average to NaN
-        try:
-            res = propagator(net, settings)
-        except ValueError as e:
-            raise UsageError(str(e))
-    wall = time.perf_counter() - t0
-    write_propagator(args.output, res, settings, source=os.path.abspath(args.network_file))
-    out = {"x": res["x"].tolist(), "dsigma_sb": res["dsigma_sb_profile"].tolist(),
-           "dsigma_sb_sem": res["dsigma_sb_profile_sem"].tolist(),
-           "dsigma_yy": res["dsigma_yy_profile"].tolist(),
-           "dsigma_yy_sem": res["dsigma_yy_profile_sem"].tolist(),
-           "n_origins": res["n_origins"], "converged": res["converged"], "wall_s": wall,
-           "output": args.output}
-    h = len(res["x"]) // 2
-    lines = [f"n_origins = {res['n_origins']}, wall_s = {wall:.1f}, wrote {args.output}",
-             "x  dsigma_sb  dsigma_yy (y = 0 row, per unit origin sigma_sb)"]
-    lines += [f"{x:+.0f}  {a:+.4f}  {b:+.4f}" for x, a, b in
-              zip(res["x"][h - 3:h + 4], res["dsigma_sb_profile"][h - 3:h + 4],
-                  res["dsigma_yy_profile"][h - 3:h + 4])]
-    _emit(args, out, lines)
-    return 0

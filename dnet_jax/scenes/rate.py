@@ -263,3 +263,64 @@ def stretch_at_rate(net: Network, protocol: StretchProtocol, settings: RateSetti
             callback(state, ev, time.perf_counter() - t)
         rule.update(ev)
     return eqx.tree_at(lambda s: s.done, state, jnp.ones((), bool)), events
+
+
+def rate_to_file(net: Network, protocol: StretchProtocol, settings: RateSettings, path: str,
+                 spec=None, checkpoint_every: int = 20, callback=None):
+    """:func:`stretch_at_rate` writing every event to the run file at ``path``
+    (`records.runfile`; the settings in ``run.attrs["scene"]``). A killed run resumes bit for
+    bit (`resume_rate_file`): each interval's integration starts afresh from the state at its
+    grid strain.
+
+    Examples:
+        >>> import os, tempfile
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.records.runfile import read_run
+        >>> where = os.path.join(tempfile.mkdtemp(), "rate.h5")
+        >>> _ = rate_to_file(toy.ring(), StretchProtocol(d_eps=0.05, max_strain=0.3),
+        ...                  RateSettings(rate=0.1), where)
+        >>> run = read_run(where)
+        >>> run["scene"]["rate"], run["events"]["eps"].round(6).tolist()
+        (0.1, [0.05, 0.1, 0.15, 0.2, 0.25, 0.3])
+    """
+    from ..records.runfile import RunWriter, write_lock
+    from .protocol import check_precision
+
+    check_precision(protocol, net.positions.dtype)  # before the file appears
+    with write_lock(path):
+        writer = RunWriter(path, net, protocol, spec, checkpoint_every, scene=settings.saved())
+        return _run_into(writer, net, protocol, settings, None, None, callback)
+
+
+def _run_into(writer, net, protocol, settings, state, history, callback):
+    def record(st, ev, wall):
+        writer.write(st, ev, wall)
+        if callback is not None:
+            callback(st, ev, wall)
+
+    with writer:
+        state, _ = stretch_at_rate(net, protocol, settings, state, history, record)
+        writer.finish()
+    return state
+
+
+def resume_rate_file(path: str, checkpoint_every: int = 20, callback=None):
+    """Continue the finite-rate run file at ``path`` from its newest checkpoint (from its
+    start if it has none) to its end; returns the final state."""
+    from ..records.runfile import read_run, write_lock
+    from ..records.runfile.reader import events_of
+    from ..records.runfile.resuming import protocol_of, resume
+
+    run = read_run(path)
+    if run["scene"].get("name") != "rate":
+        raise ValueError(f"{path}: a {run['scene'].get('name')} run, not a finite-rate one")
+    settings = RateSettings.from_saved(run["scene"])
+    protocol = protocol_of(run, StretchProtocol)
+    if run["checkpoint"] is None:
+        return rate_to_file(run["network"], protocol, settings, path, run["spec"] or None,
+                            checkpoint_every, callback)
+    with write_lock(path):
+        writer, state, protocol = resume(path, StretchProtocol)
+        writer.every = checkpoint_every
+        history = events_of(read_run(path))
+        return _run_into(writer, run["network"], protocol, settings, state, history, callback)
