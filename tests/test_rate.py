@@ -3,9 +3,10 @@
 Physics checked: under a slow drive the dynamics follows the quasistatic branch (the elastic
 stress of a chain to round-off of the integrator, the stored sacrificial network's curve to
 1 % at 1e-3 per tau, the double network's failure point to 0.5 %, the last in the slow
-suite), and its limit is the quasistatic protocol with the overdamped cascade rule, whose cascades are the same dynamics; a fast drive carries the
-network past it (a higher peak, later). A run killed between checkpoints resumes bit for
-bit; bad rates are refused before anything is written.
+suite), and its limit is the quasistatic protocol with the overdamped cascade rule, whose
+cascades are the same dynamics; a fast drive carries the network past it (a higher peak,
+later). A run killed between checkpoints resumes bit for bit; bad rates are refused before
+anything is written.
 """
 
 import os
