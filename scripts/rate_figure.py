@@ -52,13 +52,13 @@ def main():
         runs[f"rate {r:g}"] = run(f"rate_{r:g}", [args.network, "--rate", str(r), *ends],
                                   args.out)
     ref = runs["quasistatic"]
-    print("| run | eps* | Sigma* | eps* / quasistatic | Sigma* / quasistatic | f | wall s |")
+    print("| run | eps* | Sigma* | eps* / quasistatic | Sigma* / quasistatic | f | wall s (events) |")
     print("|---|---|---|---|---|---|---|")
     for name, s in runs.items():
         print(f"| {name} | {s['eps_star']:.4f} | {s['sigma_star']:.4f} | "
               f"{s['eps_star'] / ref['eps_star']:.4f} | "
               f"{s['sigma_star'] / ref['sigma_star']:.4f} | {s['f']:.4f} | "
-              f"{s['command_wall_s']:.0f} |")
+              f"{s['wall_s']:.0f} |")
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"command": " ".join(sys.argv), "runs": runs}, f, indent=1)

@@ -114,6 +114,7 @@ class CycleSettings(eqx.Module):
 
     @classmethod
     def from_saved(cls, saved: dict) -> "CycleSettings":
+        """The settings a run file saved (:meth:`saved`; example there)."""
         return cls(**{k: v for k, v in saved.items() if k != "name"})
 
 
@@ -293,11 +294,19 @@ def _unload_event(state, c_state: float, protocol, settings, c_max: float) -> _U
 
 def cycle(net: Network, protocol: StretchProtocol, settings: CycleSettings, path=None,
           callback=None) -> CyclePath:
-    """Run the cyclic test (module docstring) on ``net``, or continue ``path`` (a `CyclePath`
-    read back from a run file: its state, events and legs).
+    """Run the cyclic test (module docstring) on ``net``, or continue ``path``.
 
-    ``callback(state, event, wall_s, leg, leg_end)`` is called after every event (writing a
-    run file, progress).
+    Args:
+        net: a relaxed network at zero strain (ignored when ``path`` is given).
+        protocol: the stretch protocol of every leg (`cycle_protocol` sets ``max_skip = 1``).
+        settings: the cycles' strains and the zero-stress search.
+        path: a `CyclePath` read back from a run file (its state, events and legs), to go on
+            from; None starts afresh.
+        callback: ``f(state, event, wall_s, leg, leg_end)`` after every event (writing a run
+            file, progress).
+
+    Returns:
+        The `CyclePath` to its end, with ``reason`` (`CYCLE_STOPS`).
 
     Examples:
         A chain of six springs along y (threshold 0.5) loaded to 0.1 and 0.2: nothing breaks, so

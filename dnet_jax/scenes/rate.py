@@ -87,6 +87,12 @@ class RateSettings(eqx.Module):
 
     @classmethod
     def from_saved(cls, saved: dict) -> "RateSettings":
+        """The settings a run file saved (:meth:`saved`).
+
+        Examples:
+            >>> RateSettings.from_saved(RateSettings(rate=0.01).saved()) == RateSettings(0.01)
+            True
+        """
         return cls(**{k: v for k, v in saved.items() if k != "name"})
 
 
