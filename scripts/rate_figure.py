@@ -52,7 +52,8 @@ def main():
         runs[f"rate {r:g}"] = run(f"rate_{r:g}", [args.network, "--rate", str(r), *ends],
                                   args.out)
     ref = runs["quasistatic"]
-    print("| run | eps* | Sigma* | eps* / quasistatic | Sigma* / quasistatic | f | wall s (events) |")
+    print("| run | eps* | Sigma* | eps* / quasistatic | Sigma* / quasistatic | f | "
+          "wall s (events) |")
     print("|---|---|---|---|---|---|---|")
     for name, s in runs.items():
         print(f"| {name} | {s['eps_star']:.4f} | {s['sigma_star']:.4f} | "
