@@ -119,7 +119,7 @@ def test_the_reload_is_softer_and_rejoins_the_virgin_curve(damaging):
     (The strain left is zero here: the reference state, every bond at its rest length, is a
     zero-stress state of the damaged network too, and this one unloads back into it.)"""
     _, _, path, virgin, out = damaging
-    assert out == {**cycle_summary(path, virgin), **{k: out[k] for k in (
+    assert out == {**cycle_summary(path, virgin, SNAP), **{k: out[k] for k in (
         "output", "virgin", "command_wall_s", "fire_step", "fire_threads")}}
     first, second = out["cycles"]
     assert out["stop_reason"] == "done"
@@ -206,6 +206,7 @@ def test_virgin_curve_is_the_branch_before_each_break():
     (["--strains", "0.0", "0.5"], "--strains must be increasing, each > 0"),
     (["--strains", "0.5", "--min-strain", "0.1"], "--min-strain must lie in (-0.5, 0)"),
     (["--strains", "0.5", "--max-strain", "2"], "--max-strain"),
+    (["--strains", "0.5", "--snap-tol", "1"], "--snap-tol must lie in (0, 1)"),
     ([], "--strains is required"),
 ])
 def test_bad_cycle_input_is_refused_before_anything_is_written(tmp_path, argv, says):

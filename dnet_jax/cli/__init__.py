@@ -209,9 +209,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="unloading looks for zero stress down to this strain, in (-0.5, 0) "
                          "(default -0.2)")
     cy.add_argument("--snap-tol", type=_float("--snap-tol"), default=None,
-                    help="a strain step is an elastic snap-through where its branch stores "
-                         "less than its work by more than this fraction of it, in (0, 1) "
-                         "(default 2e-3, for d_eps = 1e-3; 1e-2 at d_eps = 5e-3)")
+                    help="the summary counts a strain step as an elastic snap-through where "
+                         "its branch stores less than its work by more than this fraction of "
+                         "it, in (0, 1) (default 2e-3, for d_eps = 1e-3; 1e-2 at d_eps = "
+                         "5e-3); also with --resume")
     _protocol_options(cy)
     cy.add_argument("--fire-step", choices=["auto", "xla", "compiled"], default=None,
                     help="where FIRE steps run (as dnet stretch)")

@@ -82,7 +82,7 @@ def cmd_cycle(args) -> int:
         >>> rc, res["stop_reason"], [c["max_strain"] for c in res["cycles"]]
         (0, 'done', [0.2, 0.3])
         >>> sorted(res["cycles"][0])[:6]
-        ['balance_error', 'broken', 'complete', 'cycle', 'dissipated', 'max_strain']
+        ['balance_error', 'broken', 'broken_by_kind', 'complete', 'cycle', 'dissipated']
     """
     from ..scenes.cycle import CycleSettings
 
@@ -94,14 +94,15 @@ def cmd_cycle(args) -> int:
         raise UsageError("--max-strain: the last of --strains sets how far a cyclic run goes")
     given, protocol = _protocol_from_args(args)
     if resume and (given or args.preset != "strict" or args.strains is not None
-                   or args.min_strain is not None or args.snap_tol is not None):
+                   or args.min_strain is not None):
         raise UsageError("--resume continues a run with its own settings; give no protocol, "
-                         "--preset, --strains, --min-strain or --snap-tol options with it")
+                         "--preset, --strains or --min-strain options with it")
+    if args.snap_tol is not None and not 0 < args.snap_tol < 1:
+        raise UsageError(f"--snap-tol must lie in (0, 1), got {args.snap_tol}")
     settings = None
     if not resume:
         try:
-            extra = {k: getattr(args, k) for k in ("min_strain", "snap_tol")
-                     if getattr(args, k) is not None}
+            extra = {k: getattr(args, k) for k in ("min_strain",) if getattr(args, k) is not None}
             settings = CycleSettings(args.strains, **extra)
         except ValueError as e:
             raise UsageError(f"--{str(e).replace('_', '-')}")
@@ -162,7 +163,8 @@ def cmd_cycle(args) -> int:
         _virgin_run(net, cycle_protocol(protocol, settings), virgin, spec, virgin_there)
     if sys.stderr.isatty():
         print(file=sys.stderr)
-    out = cycle_summary(path, virgin)
+    out = cycle_summary(path, virgin, **({} if args.snap_tol is None else
+                                         {"snap_tol": args.snap_tol}))
     out.update({"output": path, "virgin": virgin, "command_wall_s": time.perf_counter() - t0,
                 **run_backend(path)})
     if not args.no_plots:

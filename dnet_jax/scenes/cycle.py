@@ -42,7 +42,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..analysis.work import SNAP_TOL
 from ..network import Network
 from .advance import advance_warm_jit
 from .parts import GRID_SLACK, reached
@@ -62,8 +61,6 @@ class CycleSettings(eqx.Module):
         min_strain: the unloading looks for zero stress down to this strain, in (-0.5, 0).
         zero_tol: the zero-stress point is located to ``|c| <= zero_tol`` times the cycle's
             largest conjugate stress, in (0, 0.1).
-        snap_tol: a step is a snap-through where its branch failed to store more than this
-            fraction of its work (`analysis.work`), in (0, 1).
         max_probes: probes of the zero-stress search, >= 1.
 
     Examples:
@@ -78,14 +75,12 @@ class CycleSettings(eqx.Module):
     strains: tuple = eqx.field(static=True)
     min_strain: float = eqx.field(static=True, default=-0.2)
     zero_tol: float = eqx.field(static=True, default=1e-6)
-    snap_tol: float = eqx.field(static=True, default=SNAP_TOL)
     max_probes: int = eqx.field(static=True, default=40)
 
-    def __init__(self, strains, min_strain=-0.2, zero_tol=1e-6, snap_tol=SNAP_TOL,
-                 max_probes=40):
+    def __init__(self, strains, min_strain=-0.2, zero_tol=1e-6, max_probes=40):
         self.strains = tuple(float(x) for x in strains)
         self.min_strain, self.zero_tol = float(min_strain), float(zero_tol)
-        self.snap_tol, self.max_probes = float(snap_tol), int(max_probes)
+        self.max_probes = int(max_probes)
 
     def __check_init__(self):
         s = self.strains
@@ -95,7 +90,6 @@ class CycleSettings(eqx.Module):
         checks = [(-0.5 < self.min_strain < 0, "min_strain must lie in (-0.5, 0)",
                    self.min_strain),
                   (0 < self.zero_tol < 0.1, "zero_tol must lie in (0, 0.1)", self.zero_tol),
-                  (0 < self.snap_tol < 1, "snap_tol must lie in (0, 1)", self.snap_tol),
                   (self.max_probes >= 1, "max_probes must be >= 1", self.max_probes)]
         for ok, msg, got in checks:
             if not ok:
@@ -114,8 +108,9 @@ class CycleSettings(eqx.Module):
 
     @classmethod
     def from_saved(cls, saved: dict) -> "CycleSettings":
-        """The settings a run file saved (:meth:`saved`; example there)."""
-        return cls(**{k: v for k, v in saved.items() if k != "name"})
+        """The settings a run file saved (:meth:`saved`; example there). ``snap_tol``, which
+        files of 2026-12-22 saved with them, is the summary's (`cycle_files.cycle_summary`)."""
+        return cls(**{k: v for k, v in saved.items() if k not in ("name", "snap_tol")})
 
 
 def cycle_protocol(protocol: StretchProtocol, settings: CycleSettings) -> StretchProtocol:

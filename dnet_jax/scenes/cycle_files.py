@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..analysis.work import SNAP_TOL
+
 from ..network import Network
 from .cycle import CyclePath, CycleSettings, cycle, cycle_protocol, replay
 from .protocol import StretchProtocol, check_precision
@@ -87,9 +89,12 @@ def _start(net, loading) -> dict:
             "conjugate": float(loading.conjugate(st, 0.0)), "eps": 0.0}
 
 
-def cycle_summary(path: str, virgin_path: str | None = None) -> dict:
+def cycle_summary(path: str, virgin_path: str | None = None,
+                  snap_tol: float = SNAP_TOL) -> dict:
     """The observables of the cyclic run file at ``path`` (`analysis.cycles`), judged against
-    the virgin curve of the stretch run file ``virgin_path`` (None: ``rejoins`` not judged).
+    the virgin curve of the stretch run file ``virgin_path`` (None: ``rejoins`` not judged),
+    with steps losing more than ``snap_tol`` of their work counted as snap-throughs
+    (`analysis.work`; in (0, 1)).
 
     Returns ``{"cycles": [...], "stop_reason", "events", "strains", "wall_s"}``; the moduli
     (``virgin_modulus``, each cycle's ``reload_modulus`` at its zero-stress end) are the
@@ -97,6 +102,8 @@ def cycle_summary(path: str, virgin_path: str | None = None) -> dict:
     """
     import jax.numpy as jnp
 
+    if not 0 < snap_tol < 1:
+        raise ValueError(f"snap_tol must lie in (0, 1), got {snap_tol}")
     from ..analysis.cycles import cycle_observables
     from ..energy import area
     from ..loading import loading_of
@@ -121,7 +128,7 @@ def cycle_summary(path: str, virgin_path: str | None = None) -> dict:
     cycles = cycle_observables(ev, loading, float(area(net.box)), settings.strains,
                                _start(net, loading),
                                {"virgin": float(m0.G), "zero": zero}, virgin,
-                               settings.snap_tol)
+                               snap_tol)
     from ..records.runfile.reader import events_of
 
     recorded = CyclePath(None, events_of(run), ev["leg"].tolist(),
