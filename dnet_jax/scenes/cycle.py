@@ -126,15 +126,21 @@ def cycle_protocol(protocol: StretchProtocol, settings: CycleSettings) -> Stretc
     return protocol.replace(max_skip=1, max_strain=settings.strains[-1])
 
 
-@dataclasses.dataclass
+@dataclasses.dataclass(frozen=True)
 class CyclePath:
-    """A cyclic run's path: the final state, the events, and each event's leg (``legs``) and
-    whether it ends its leg (``leg_ends``); ``reason`` (`CYCLE_STOPS`) once it stopped."""
+    """A cyclic run's path (immutable): the state after its last event, the events (host
+    records), and each event's leg (``legs``) and whether it ends its leg (``leg_ends``), as
+    tuples; ``reason`` (`CYCLE_STOPS`) once it stopped, None while it goes on.
+
+    Examples:
+        >>> CyclePath(None, (), (), ()).reason is None
+        True
+    """
 
     state: object
-    events: list
-    legs: list
-    leg_ends: list
+    events: tuple
+    legs: tuple
+    leg_ends: tuple
     reason: str | None = None
 
 
@@ -176,7 +182,7 @@ def replay(path: CyclePath, protocol, settings: CycleSettings):
     and why the path stopped (None: it goes on; "done" only once every leg is done).
 
     Examples:
-        >>> path = CyclePath(None, [], [0, 0, 1], [False, True, True])
+        >>> path = CyclePath(None, (), (0, 0, 1), (False, True, True))
         >>> replay(path, StretchProtocol(), CycleSettings(strains=(0.1,)))[1]
         'done'
     """
@@ -319,19 +325,20 @@ def cycle(net: Network, protocol: StretchProtocol, settings: CycleSettings, path
     """
     protocol = cycle_protocol(protocol, settings)
     if path is None:
-        path = CyclePath(initial_state(net), [], [], [])
+        path = CyclePath(initial_state(net), (), (), ())
     check_precision(protocol, path.state.positions.dtype)
     loading, d = protocol.loading, protocol.stepping.d_eps
-    watch, path.reason = replay(path, protocol, settings)
-    leg = 0 if not path.legs else path.legs[-1] + int(path.leg_ends[-1])
-    c_max = max([_conjugate(loading, e) for e, g in zip(path.events, path.legs)
+    watch, reason = replay(path, protocol, settings)
+    events, legs, ends = list(path.events), list(path.legs), list(path.leg_ends)
+    leg = 0 if not legs else legs[-1] + int(ends[-1])
+    c_max = max([_conjugate(loading, e) for e, g in zip(events, legs)
                  if g == 2 * (leg // 2)] + [0.0])  # over this cycle's loading, as it ran
     state = path.state
-    while path.reason is None and leg < 2 * len(settings.strains):
+    while reason is None and leg < 2 * len(settings.strains):
         k, unloading = divmod(leg, 2)
         t = time.perf_counter()
         if unloading:
-            u = _unload_event(state, _conjugate(loading, path.events[-1]), protocol, settings,
+            u = _unload_event(state, _conjugate(loading, events[-1]), protocol, settings,
                               c_max)
             state, ev, end, floor = u.state, u.event, u.at_zero, u.floor
         else:
@@ -341,21 +348,18 @@ def cycle(net: Network, protocol: StretchProtocol, settings: CycleSettings, path
             state, ev, _ = advance_warm_jit(state, protocol, None, target)
             end, floor = bool(reached(float(state.eps), settings.strains[k], d)), False
         ev = jax.device_get(ev)
-        path.events.append(ev)
-        path.legs.append(leg)
-        path.leg_ends.append(bool(end))
-        path.state = state
+        events.append(ev)
+        legs.append(leg)
+        ends.append(bool(end))
         if callback is not None:
             callback(state, ev, time.perf_counter() - t, leg, bool(end))
         c_max = max(c_max, _conjugate(loading, ev)) if not unloading else c_max
-        path.reason = watch.update(ev, not unloading, _previous_max(settings, leg))
-        if path.reason is None and floor:
-            path.reason = "no_zero_stress"
+        reason = watch.update(ev, not unloading, _previous_max(settings, leg))
+        if reason is None and floor:
+            reason = "no_zero_stress"
         if end:
             leg += 1
             c_max = 0.0 if unloading else c_max
-    if path.reason is None:
-        path.reason = "done"
-    path.state = eqx.tree_at(lambda s: s.done, state, jnp.ones((), bool))
-    return path
+    return CyclePath(eqx.tree_at(lambda s: s.done, state, jnp.ones((), bool)), tuple(events),
+                     tuple(legs), tuple(ends), reason or "done")
 

@@ -58,8 +58,9 @@ def cycle_to_file(net: Network, protocol: StretchProtocol, settings: CycleSettin
         if resume:
             writer, state, protocol = resume_run(path, StretchProtocol)
             run = read_run(path)
-            history = CyclePath(state, events_of(run), run["events"]["leg"].tolist(),
-                                run["events"]["leg_end"].astype(bool).tolist())
+            history = CyclePath(state, tuple(events_of(run)),
+                                tuple(run["events"]["leg"].tolist()),
+                                tuple(run["events"]["leg_end"].astype(bool).tolist()))
             net = run["network"]
         else:
             protocol = cycle_protocol(protocol, settings)
@@ -131,8 +132,8 @@ def cycle_summary(path: str, virgin_path: str | None = None,
                                snap_tol)
     from ..records.runfile.reader import events_of
 
-    recorded = CyclePath(None, events_of(run), ev["leg"].tolist(),
-                         ev["leg_end"].astype(bool).tolist())
+    recorded = CyclePath(None, tuple(events_of(run)), tuple(ev["leg"].tolist()),
+                         tuple(ev["leg_end"].astype(bool).tolist()))
     reason = replay(recorded, StretchProtocol.from_saved(run["protocol"]), settings)[1]
     return {"cycles": cycles, "stop_reason": reason,
             "events": int(ev["eps"].shape[0]), "strains": list(settings.strains),
