@@ -70,6 +70,9 @@ class NetworkSpec(eqx.Module):
             ``[0.9, 1.5]``: well above jamming (about 0.84), where a packing is rigid. Left out
             of saved specs (`io.spec_dict`) at its default, so the files and sweep point ids
             made before it existed stay valid.
+        aspect: the box's width over its height, ``L_x / L_y``, in ``[1/16, 16]`` (default 1,
+            the paper's square; a strip for the notched test is several times wider than high);
+            the area stays ``N_S``. Left out of saved specs at its default, as ``phi_m``.
 
     Examples:
         >>> spec = NetworkSpec(n_matrix=400, M=3.0, seed=1)
@@ -92,10 +95,11 @@ class NetworkSpec(eqx.Module):
     z_m: float | None = eqx.field(static=True, default=None)
     packing_tol: float = eqx.field(static=True, default=PACKING_TOL)
     phi_m: float = eqx.field(static=True, default=1.0)
+    aspect: float = eqx.field(static=True, default=1.0)
 
     #: fields left out of a saved spec at these values (`io.spec_dict`): added after specs
     #: were first saved, so that earlier files and sweep point ids stay as they were
-    quiet_defaults = (("phi_m", 1.0),)
+    quiet_defaults = (("phi_m", 1.0), ("aspect", 1.0))
 
     def __check_init__(self):
         _require(self.network in NETWORK_TYPES,
@@ -126,6 +130,8 @@ class NetworkSpec(eqx.Module):
                  f"phi_m must lie in [0.9, 1.5], got {self.phi_m}")
         _require(self.phi_m == 1.0 or self.network != "single-s",
                  "phi_m (the matrix packing's area fraction) needs a matrix network")
+        _require(_finite(self.aspect) and 1 / 16 <= self.aspect <= 16,
+                 f"aspect (L_x / L_y) must lie in [1/16, 16], got {self.aspect}")
 
     @property
     def n_sacrificial(self) -> int:
@@ -133,7 +139,22 @@ class NetworkSpec(eqx.Module):
 
     @property
     def box_side(self) -> float:
+        """The side of the square box (``aspect = 1``), ``sqrt(N_S)``."""
         return math.sqrt(self.n_sacrificial)
+
+    @property
+    def box_sides(self):
+        """The box: ``box_side`` (a float) for a square, ``(L_x, L_y)`` with ``L_x L_y = N_S``
+        and ``L_x / L_y = aspect`` otherwise.
+
+        Examples:
+            >>> NetworkSpec(n_matrix=576).box_sides, NetworkSpec(n_matrix=576, aspect=4).box_sides
+            (8.0, (16.0, 4.0))
+        """
+        if self.aspect == 1.0:
+            return self.box_side
+        return (math.sqrt(self.n_sacrificial * self.aspect),
+                math.sqrt(self.n_sacrificial / self.aspect))
 
 
 def _keys(seed: int):
@@ -177,7 +198,7 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
         (64, 64, 8.0)
     """
     k_s, k_m, k_z = _keys(spec.seed)
-    n_s, n_m, side = spec.n_sacrificial, spec.n_matrix, spec.box_side
+    n_s, n_m, side = spec.n_sacrificial, spec.n_matrix, spec.box_sides
     r_s, r_m = disk_radius(n_s, side), disk_radius(n_m, side) * math.sqrt(spec.phi_m)
     report = {"N_S": n_s, "N_M": n_m, "L": side, "R_s": r_s, "R_m": r_m,
               "M_effective": math.sqrt(n_m / n_s)}
@@ -228,7 +249,8 @@ def build(spec: NetworkSpec) -> tuple[Network, dict]:
     in_s = np.zeros(n, bool)
     in_s[: n_s if spec.network in ("double", "single-s") else 0] = True
     in_m = np.full(n, spec.network != "single-s")
-    net = make_network(positions / side, side * np.eye(2), pairs, lengths, mu, lam, kind,
+    sides = np.broadcast_to(np.asarray(side, np.float64), (2,))
+    net = make_network(positions / sides, np.diag(sides), pairs, lengths, mu, lam, kind,
                        in_sacrificial=in_s, in_matrix=in_m, dtype=jnp.float64)
     # numbered along a Morton curve (the sacrificial block first): the FIRE step's sweeps walk
     # memory in order (`network.spatially_ordered`, docs/paper_size.md)

@@ -44,16 +44,37 @@ def _require(ok: bool, msg: str):
         raise ValueError(msg)
 
 
-def disk_radius(n: int, side: float) -> float:
-    """Small radius R of ``n`` bidisperse disks (R, 1.4 R, equal numbers) at area fraction 1.
+def box_area(side) -> float:
+    """The area of a periodic box of side ``side`` (a float: a square) or sides ``(L_x, L_y)``.
+
+    Examples:
+        >>> box_area(10.0), box_area((20.0, 5.0))
+        (100.0, 100.0)
+    """
+    return float(side) ** 2 if np.ndim(side) == 0 else float(np.prod(side))
+
+
+def _box(side):
+    """``side`` as jax-md and numpy take it: a float for a square (its historical path, bit for
+    bit), an array ``(L_x, L_y)`` for a rectangle."""
+    return float(side) if np.ndim(side) == 0 else np.asarray(side, np.float64)
+
+
+def disk_radius(n: int, side) -> float:
+    """Small radius R of ``n`` bidisperse disks (R, 1.4 R, equal numbers) at area fraction 1 in
+    a box of side ``side`` (or sides ``(L_x, L_y)``).
 
     Examples:
         >>> import numpy as np
         >>> R = disk_radius(100, 10.0)             # 50 disks of R and 50 of 1.4 R fill 10 x 10
         >>> round(R, 6), round(float(50 * np.pi * (R**2 + (1.4 * R)**2)), 9)
         (0.463761, 100.0)
+        >>> disk_radius(100, (20.0, 5.0)) == R    # the same area
+        True
     """
-    return side / math.sqrt(math.pi * (n / 2) * (1.0 + SIZE_RATIO**2))
+    if np.ndim(side) == 0:
+        return side / math.sqrt(math.pi * (n / 2) * (1.0 + SIZE_RATIO**2))
+    return math.sqrt(box_area(side)) / math.sqrt(math.pi * (n / 2) * (1.0 + SIZE_RATIO**2))
 
 
 def _sigma_matrix(radius: float) -> np.ndarray:
@@ -61,9 +82,10 @@ def _sigma_matrix(radius: float) -> np.ndarray:
     return r[:, None] + r[None, :]
 
 
-def relax_packing(positions, species, radius: float, side: float, pinned=None,
+def relax_packing(positions, species, radius: float, side, pinned=None,
                   tol: float = PACKING_TOL, max_steps: int = PACKING_MAX_STEPS):
-    """Relax soft bidisperse disks in a periodic square box with FIRE and a neighbour list.
+    """Relax soft bidisperse disks in a periodic box (square, or rectangular with ``side =
+    (L_x, L_y)``) with FIRE and a neighbour list.
 
     The FIRE loop is compiled once per ``(radius, side, tol, max_steps)`` and number of disks
     (species and pinning are arguments, not constants), so every seed of a sweep's size reuses
@@ -73,7 +95,7 @@ def relax_packing(positions, species, radius: float, side: float, pinned=None,
         positions: real start positions, shape ``(n, 2)`` in ``[0, side)``.
         species: size class 0 (radius R) or 1 (1.4 R), shape ``(n,)``.
         radius: small radius R.
-        side: box side.
+        side: box side (a float), or sides ``(L_x, L_y)``.
         pinned: optional boolean mask, shape ``(n,)``; pinned disks do not move.
         tol: stop at ``max_i |F_i| < tol``.
 
@@ -94,8 +116,8 @@ def relax_packing(positions, species, radius: float, side: float, pinned=None,
     _require(jax.config.jax_enable_x64, "disk packings need float64: enable jax_enable_x64 "
              "(jax.config.update('jax_enable_x64', True)) before generating networks")
     n = positions.shape[0]
-    allocate, init, run = _packing_program(float(radius), float(side), float(tol),
-                                           int(max_steps))
+    key = float(side) if np.ndim(side) == 0 else tuple(float(v) for v in side)
+    allocate, init, run = _packing_program(float(radius), key, float(tol), int(max_steps))
     species = jnp.asarray(species)
     free = jnp.ones(n, bool) if pinned is None else ~jnp.asarray(pinned, bool)
     x = jnp.asarray(positions)
@@ -118,11 +140,12 @@ def relax_packing(positions, species, radius: float, side: float, pinned=None,
 
 
 @functools.lru_cache(maxsize=32)
-def _packing_program(radius: float, side: float, tol: float, max_steps: int):
+def _packing_program(radius: float, side, tol: float, max_steps: int):
     """``(allocate, init, run)`` of one packing size: the jax-md neighbour list, FIRE's
     initial state and a jitted loop of up to ``_PACKING_CHUNK`` FIRE steps (it stops early at
     ``tol`` or when the neighbour list overflows)."""
     sigma = _sigma_matrix(radius)
+    side = _box(side)
     displacement, shift = space.periodic(side)
     neighbor_fn, pair_energy = jmd_energy.soft_sphere_neighbor_list(
         displacement, side, species=None, sigma=jnp.asarray(sigma),
@@ -180,7 +203,8 @@ def _packing_program(radius: float, side: float, tol: float, max_steps: int):
         nb = nb.set(cell_size=None if nb.cell_size is None else float(nb.cell_size))
         if nb.cell_list_fn is None:
             return nb
-        per_cell = n / max(1, int(side // nb.cell_size)) ** 2
+        per_cell = n / (max(1, int(side // nb.cell_size)) ** 2 if np.ndim(side) == 0
+                        else max(1, int(np.prod(side // nb.cell_size))))
         occupancy = math.ceil(_PAIRS_PER_DISK * n)
         capacity = math.ceil(1.5 * (per_cell + 4 * math.sqrt(per_cell) + 2))
         canonical = nb.max_occupancy <= occupancy and nb.cell_list_capacity <= capacity
@@ -220,6 +244,7 @@ def overlapping_pairs(positions, species, radius: float, side: float):
     from scipy.spatial import cKDTree
 
     sigma = _sigma_matrix(radius)
+    side = _box(side)
     positions = np.asarray(positions, np.float64)
     tree = cKDTree(np.mod(positions, side), boxsize=side)
     ij = tree.query_pairs(float(sigma.max()), output_type="ndarray")
@@ -240,5 +265,7 @@ def _species(n: int) -> np.ndarray:
     return s
 
 
-def _random_positions(key, n: int, side: float) -> np.ndarray:
-    return np.array(jax.random.uniform(key, (n, 2), jnp.float64, 0.0, side))
+def _random_positions(key, n: int, side) -> np.ndarray:
+    if np.ndim(side) == 0:
+        return np.array(jax.random.uniform(key, (n, 2), jnp.float64, 0.0, side))
+    return np.array(jax.random.uniform(key, (n, 2), jnp.float64)) * np.asarray(side)

@@ -185,3 +185,27 @@ def test_M_just_above_one_is_allowed():
     net, rep = generate.build(generate.NetworkSpec(network="double", n_matrix=400, M=1.2, seed=1))
     assert rep["N_S"] == 278 and net.n_nodes == 400
     assert int((net.kind == SACRIFICIAL).sum()) > 0 and int((net.kind == MATRIX).sum()) > 0
+
+
+def test_a_rectangular_box_packs_like_the_square():
+    """``aspect = 4``: a 16 x 4 box of the same area (N_S = 64), packings relaxed to the same
+    tolerance, the same coordination as the square to a few per cent (finite-size noise of
+    576 disks), every bond well inside half the height (its fixed image is unambiguous); the
+    square's spec saves no ``aspect`` (files and sweep point ids unchanged)."""
+    import numpy as np
+
+    from dnet_jax.generate import NetworkSpec, build
+    from dnet_jax.io import spec_dict
+
+    square, _ = build(NetworkSpec(n_matrix=576, seed=2))
+    strip, report = build(NetworkSpec(n_matrix=576, seed=2, aspect=4.0))
+    np.testing.assert_allclose(np.asarray(strip.box), np.diag([16.0, 4.0]))
+    assert report["sacrificial_packing"]["max_force"] < 1e-10
+    assert report["matrix_packing"]["max_force"] < 1e-10
+    z = lambda net, kind: 2 * int(np.sum(np.asarray(net.kind) == kind)) / (
+        64 if kind == 0 else 576)
+    for kind in (0, 1):
+        assert abs(z(strip, kind) / z(square, kind) - 1) < 0.05
+    assert float(np.max(np.asarray(strip.l0))) < 0.4 * 4.0
+    assert "aspect" not in spec_dict(NetworkSpec(n_matrix=576))
+    assert spec_dict(NetworkSpec(n_matrix=576, aspect=4.0))["aspect"] == 4.0

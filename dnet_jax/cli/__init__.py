@@ -51,6 +51,9 @@ def _generation_options(p, default_n):
                         "the paper's; 1.05 raises z_m at M = 3 from 5.14 to 5.35)")
     p.add_argument("--seed", type=_int("--seed"), default=0,
                    help="seed of the packings and the dilution (default 0)")
+    p.add_argument("--aspect", type=_float("--aspect"), default=1.0,
+                   help="the box's width over its height L_x / L_y, in [1/16, 16] (default 1, "
+                        "the paper's square; 4 for a strip); the area stays N_S")
 
 
 def _protocol_options(st):

@@ -41,7 +41,8 @@ def _spec_from_args(args):
     try:
         return NetworkSpec(network=args.network, n_matrix=args.n_matrix, M=args.M,
                            mu_s=args.mu_s, lam_s=args.lam_s, mu_m=args.mu_m, lam_m=args.lam_m,
-                           seed=args.seed, z_m=args.z_m, phi_m=args.phi_m)
+                           seed=args.seed, z_m=args.z_m, phi_m=args.phi_m,
+                           aspect=args.aspect)
     except ValueError as e:
         raise UsageError(str(e))
 
