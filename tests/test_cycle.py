@@ -25,7 +25,7 @@ from dnet_jax.network import make_network
 from dnet_jax.records import runfile
 from dnet_jax.scenes import StretchProtocol
 from dnet_jax.scenes.cycle import CycleSettings, cycle
-from dnet_jax.scenes.cycle_files import _start, cycle_summary, cycle_to_file
+from dnet_jax.scenes.cycle_files import cycle_summary, cycle_to_file, start_of
 
 STRICT = StretchProtocol(d_eps=5e-3)
 SNAP = 1e-2  # snap_tol at d_eps = 5e-3 (`analysis.work.SNAP_TOL`)
@@ -62,7 +62,7 @@ def test_below_the_first_break_and_snap_a_cycle_retraces_its_curve():
     run = cycle(net, STRICT, CycleSettings(strains=(0.05,)))
     assert run.reason == "done"
     ev = table(run)
-    start = _start(net, UNIAXIAL)
+    start = start_of(net, UNIAXIAL)
     b = energy_balance(ev, UNIAXIAL, float(area(net.box)), start["energy"], start["conjugate"])
     (rec,) = cycle_observables(ev, UNIAXIAL, float(area(net.box)), (0.05,), start,
                                {"virgin": 1.0, "zero": [1.0]})
@@ -80,7 +80,7 @@ def test_work_is_breaks_plus_snaps_plus_residual_energy_on_every_cycle(damaging)
     work beyond the trapezoid's error (5e-3 of the step's scale allowed; 1.1e-3 seen), and every
     snap-through loses energy (8 and 12 of them, 7 % and 4 % of what the breaks release)."""
     net, ev, _, _, _ = damaging
-    start = _start(net, UNIAXIAL)
+    start = start_of(net, UNIAXIAL)
     a0 = float(area(net.box))
     cycles = cycle_observables(ev, UNIAXIAL, a0, (0.5, 0.8), start,
                                {"virgin": 1.0, "zero": [1.0, 1.0]}, snap_tol=SNAP)
@@ -105,7 +105,7 @@ def test_the_balance_needs_the_conjugate_stress_not_sigma_yy(damaging):
         def conjugate(self, stress, eps):
             return stress[..., 1, 1]
 
-    start = _start(net, UNIAXIAL)
+    start = start_of(net, UNIAXIAL)
     ev = dict(ev, conjugate_before=np.asarray(ev["sigma_before"])[:, 0])
     wrong = cycle_observables(ev, YY(), float(area(net.box)), (0.5, 0.8), start,
                               {"virgin": 1.0, "zero": [1.0, 1.0]}, snap_tol=SNAP)

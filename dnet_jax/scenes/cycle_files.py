@@ -81,7 +81,17 @@ def cycle_to_file(net: Network, protocol: StretchProtocol, settings: CycleSettin
     return out
 
 
-def _start(net, loading) -> dict:
+def start_of(net, loading) -> dict:
+    """Where a path from ``net``'s own positions at zero strain starts: its spring ``energy``,
+    ``conjugate`` stress (`Loading.conjugate`) and ``eps`` (0), what `analysis.work` needs.
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> from dnet_jax.loading import UNIAXIAL
+        >>> s = start_of(toy.ring(), UNIAXIAL)      # a ring at rest: no energy, no stress
+        >>> abs(s["energy"]) < 1e-15, abs(s["conjugate"]) < 1e-15, s["eps"]
+        (True, True, 0.0)
+    """
     from ..energy import stress, total_energy
 
     box = loading.box(net.box, 0.0)
@@ -127,7 +137,7 @@ def cycle_summary(path: str, virgin_path: str | None = None,
     virgin = read_run(virgin_path)["events"] if virgin_path else None
     m0 = moduli(net, loading=loading)
     cycles = cycle_observables(ev, loading, float(area(net.box)), settings.strains,
-                               _start(net, loading),
+                               start_of(net, loading),
                                {"virgin": float(m0.G), "zero": zero}, virgin,
                                snap_tol)
     from ..records.runfile.reader import events_of
