@@ -153,26 +153,29 @@ def _sigma(loading, event) -> float:
 
 
 class _Watch:
-    """The stop rules other than ``done`` and ``no_zero_stress``, fed one event at a time."""
+    """The stop rules of a cyclic run but ``done`` and ``no_zero_stress``, fed one event at a
+    time: the stretch's (`scenes.stop.StopRule`: ``no_intact_bonds``, ``stalled``) and
+    ``failed``, the stretch's stress drop judged on loading legs past the previous maximum."""
 
     def __init__(self, protocol):
-        self.protocol, self.peak, self.broke, self.unconverged = protocol, -np.inf, False, 0
+        from .stop import StopRule
+
+        self.protocol, self.peak, self.broke = protocol, -np.inf, False
+        self.rule = StopRule(protocol)  # (its stress drop and strain limit are the legs')
 
     def update(self, event, loading_leg: bool, previous_max: float = 0.0) -> str | None:
         """The rule that stops the run after ``event`` (None: none). ``failed`` is judged on
         loading legs past ``previous_max``, the last cycle's maximum strain (a reload starts
         from zero stress, far below the peak, and fails only where it breaks new ground)."""
-        p = self.protocol
-        sig = _sigma(p.loading, event)
+        sig = _sigma(self.protocol.loading, event)
         self.peak = max(self.peak, sig)
         self.broke = self.broke or bool(event.broke)
-        self.unconverged = 0 if bool(event.converged) else self.unconverged + 1
-        if int(np.sum(event.n_intact)) == 0:
-            return "no_intact_bonds"
-        if p.stop.max_unconverged > 0 and self.unconverged >= p.stop.max_unconverged:
-            return "stalled"
+        self.rule.update(event)
+        if self.rule.reason in ("no_intact_bonds", "stalled"):
+            return self.rule.reason
         fresh = loading_leg and float(event.eps) > previous_max
-        if fresh and self.broke and self.peak > 0 and sig < p.stop.stop_fraction * self.peak:
+        if fresh and self.broke and self.peak > 0 and \
+                sig < self.protocol.stop.stop_fraction * self.peak:
             return "failed"
         return None
 
