@@ -205,7 +205,7 @@ def test_virgin_curve_is_the_branch_before_each_break():
     (["--strains", "0.6", "0.5"], "--strains must be increasing"),
     (["--strains", "0.0", "0.5"], "--strains must be increasing, each > 0"),
     (["--strains", "0.5", "--min-strain", "0.1"], "--min-strain must lie in (-0.5, 0)"),
-    (["--strains", "0.5", "--max-strain", "2"], "--max-strain"),
+    (["--strains", "0.5", "--max-strain", "2"], "unrecognized arguments: --max-strain"),
     (["--strains", "0.5", "--snap-tol", "1"], "--snap-tol must lie in (0, 1)"),
     ([], "--strains is required"),
 ])
@@ -214,6 +214,19 @@ def test_bad_cycle_input_is_refused_before_anything_is_written(tmp_path, argv, s
     rc, err = call(["cycle", toy.NETWORK_FILES["double"], *argv, "-o", out])
     assert rc == 2 and says in err
     assert os.listdir(tmp_path) == []
+
+
+def test_a_finished_cyclic_run_resumes_to_its_summary_and_recounts_snaps(damaging):
+    """``dnet cycle --resume`` on a finished run (and its virgin run) gives its summary again;
+    with ``--snap-tol`` the snap-throughs are recounted from the same file."""
+    _, _, path, _, out = damaging
+    rc, again = call(["cycle", "--resume", path, "--snap-tol", str(SNAP), "--no-plots",
+                      "--json"])
+    assert rc == 0, again
+    assert again["cycles"] == out["cycles"] and again["virgin"] == out["virgin"]
+    rc, loose = call(["cycle", "--resume", path, "--snap-tol", "0.5", "--no-plots", "--json"])
+    assert rc == 0 and sum(c["n_snaps"] for c in loose["cycles"]) < sum(
+        c["n_snaps"] for c in out["cycles"])
 
 
 def test_a_stretch_resume_refuses_a_cyclic_run(damaging):

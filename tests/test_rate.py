@@ -116,7 +116,7 @@ def test_dnet_stretch_at_a_rate_reports_it(tmp_path):
     (["--rate", "-1"], "--rate must be > 0"),
     (["--rate", "0.1", "--cascade", "overdamped"], "--cascade: not used by a finite-rate"),
     (["--rate", "0.1", "--preset", "fast"], "--preset fast: not used by a finite-rate"),
-    (["--rate", "0.1", "--rate-atol", "1"], "--atol must lie in (0, 0.1)"),
+    (["--rate", "0.1", "--rate-atol", "1"], "--rate-atol must lie in (0, 0.1)"),
 ])
 def test_bad_rates_are_refused_before_anything_is_written(tmp_path, argv, says):
     rc, err = call(["stretch", toy.NETWORK_FILES["double"], *argv, "-o",

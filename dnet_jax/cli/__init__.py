@@ -56,8 +56,9 @@ def _generation_options(p, default_n):
                         "the paper's square; 4 for a strip); the area stays N_S")
 
 
-def _protocol_options(st):
-    """The protocol options of ``dnet stretch`` (and ``dnet sweep``)."""
+def _protocol_options(st, max_strain: bool = True):
+    """The protocol options of ``dnet stretch`` (and ``dnet sweep``; ``dnet cycle`` without
+    ``--max-strain``, which its strains set)."""
     st.add_argument("--preset", choices=sorted(PRESET_NAMES), default="strict",
                     help="protocol settings to start from (default strict: the paper's "
                          "protocol); the options below override it")
@@ -79,8 +80,9 @@ def _protocol_options(st):
     st.add_argument("--fire-alpha", type=_float("--fire-alpha"), default=None,
                     help="FIRE's initial velocity mixing alpha_start (default 0.1; 0.2 took "
                          "20-37%% fewer FIRE steps to failure; docs/stretch_speed.md)")
-    st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
-                    help="stop at this strain (default 3)")
+    if max_strain:
+        st.add_argument("--max-strain", type=_float("--max-strain"), default=None,
+                        help="stop at this strain (default 3)")
     st.add_argument("--cascade", choices=["quasistatic", "all", "overdamped"], default=None,
                     help="cascade rule (strict: quasistatic)")
     st.add_argument("--handoff", type=_float("--handoff"), default=None,
@@ -214,9 +216,9 @@ def build_parser() -> argparse.ArgumentParser:
     cy.add_argument("--snap-tol", type=_float("--snap-tol"), default=None,
                     help="the summary counts a strain step as an elastic snap-through where "
                          "its branch stores less than its work by more than this fraction of "
-                         "it, in (0, 1) (default 2e-3, for d_eps = 1e-3; 1e-2 at d_eps = "
-                         "5e-3); also with --resume")
-    _protocol_options(cy)
+                         "it, in (0, 1) (default 2e-3, chosen for the default d_eps = 1e-3; "
+                         "give 1e-2 with --d-eps 5e-3); also with --resume")
+    _protocol_options(cy, max_strain=False)
     cy.add_argument("--fire-step", choices=["auto", "xla", "compiled"], default=None,
                     help="where FIRE steps run (as dnet stretch)")
     cy.add_argument("--threads", type=int, default=None, metavar="N",
@@ -232,7 +234,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "unless --overwrite")
     cy.add_argument("--overwrite", action="store_true", help="replace an existing run file at -o")
     cy.add_argument("--json", action="store_true", help=JSON_HELP)
-    cy.set_defaults(func=cmd_cycle, dtype="float64")
+    cy.set_defaults(func=cmd_cycle, dtype="float64", max_strain=None)
 
     sw = sub.add_parser("sweep", help="stretch a grid of networks to failure, one run file "
                                       "per point, and tabulate them")

@@ -153,8 +153,26 @@ def _run_info(args, path) -> int:
         p = {**p, **backend}
         lines.append(f"FIRE step: {backend.get('fire_step')} "
                      f"({backend.get('fire_threads', 1)} thread(s))")
+    scene = run_scene(path)
+    p = {**p, "scene": scene}
+    if scene.get("name") != "stretch":
+        what = ", ".join(f"{k} {v}" for k, v in scene.items() if k != "name")
+        lines.insert(1, f"scene: {scene.get('name')} ({what})")
+        if scene.get("name") == "cycle":  # its own stop rules: dnet cycle --resume reports them
+            lines = [line for line in lines if not line.startswith("stop reason:")]
     _emit(args, p, lines)
     return 0
+
+
+def run_scene(path) -> dict:
+    """The scene a run file ran (``run.attrs["scene"]``: its name and settings; a file from
+    before scenes were named is a stretch)."""
+    import json
+
+    import h5py
+    with h5py.File(path, "r", swmr=True) as f:
+        return json.loads(f["run"].attrs.get("scene", '{"name": "stretch"}')) if "run" in f \
+            else {"name": "stretch"}
 
 
 def run_backend(path) -> dict:

@@ -71,7 +71,7 @@ def _rate_settings(args, given: dict):
         return RateSettings(rate=args.rate, **({} if args.rate_atol is None
                                                else {"atol": args.rate_atol}))
     except ValueError as e:
-        raise UsageError(f"--{str(e).replace('_', '-')}")
+        raise UsageError(f"--{str(e).replace('atol', 'rate_atol').replace('_', '-')}")
 
 
 def _fire_backend(args, minimiser: str, dtype: str, ran: str | None = None) -> dict:

@@ -49,7 +49,9 @@ def _check_virgin(net, protocol, path: str) -> bool:
     same = all(np.shape(getattr(a, k)) == np.shape(getattr(b, k)) and np.array_equal(
         np.asarray(getattr(a, k)), np.asarray(getattr(b, k)))
         for k in ("positions", "box", "bonds", "l0", "mu", "lam", "kind"))
-    if run["protocol"] != protocol.saved() or not same:
+    from ..io import spec_dict
+    from ..scenes.protocol import saved_protocol
+    if run["protocol"] != saved_protocol(spec_dict(protocol)) or not same:  # as files store it
         raise UsageError(f"{path}: a virgin run of another network or protocol; remove it or "
                          f"give --no-virgin")
     return True
@@ -90,8 +92,6 @@ def cmd_cycle(args) -> int:
     if not resume and args.strains is None:
         raise UsageError("--strains is required (the maximum strain of each cycle, "
                          "increasing), unless --resume")
-    if args.max_strain is not None:
-        raise UsageError("--max-strain: the last of --strains sets how far a cyclic run goes")
     given, protocol = _protocol_from_args(args)
     if resume and (given or args.preset != "strict" or args.strains is not None
                    or args.min_strain is not None):
