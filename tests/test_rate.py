@@ -106,6 +106,7 @@ def test_dnet_stretch_at_a_rate_reports_it(tmp_path):
     rc, res = call(["stretch", toy.NETWORK_FILES["double"], "--rate", "0.05", "--d-eps", "0.01",
                     "--max-strain", "0.3", "-o", out, "--no-plots", "--json"])
     assert rc == 0 and res["rate"] == 0.05 and res["stop_reason"] == "max_strain"
+    assert res["rate_atol"] == 1e-5 and "cascade" not in res and "force_tol" not in res
     rc, res = call(["stretch", "--resume", out, "--no-plots", "--json"])
     assert rc == 0 and res["rate"] == 0.05
 

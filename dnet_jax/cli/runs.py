@@ -49,6 +49,11 @@ def _protocol_from_args(args):
 
 
 RATE_OPTIONS = ("d_eps", "max_strain")
+QUASISTATIC_ONLY = (set(PROTOCOL_OPTIONS) - set(RATE_OPTIONS)) | {
+    "max_fire_steps", "max_root_trials", "renew_cg", "low_rank", "cholmod", "fire_step",
+    "fire_threads", "solves", "factorizations", "psd_retries"}
+"""Summary keys a finite-rate run leaves out: settings and counts of the quasistatic
+relaxations that its dynamics replaces."""
 """The protocol options a finite-rate stretch uses (the recording interval, the end); the
 others set the quasistatic minimiser, root finding and cascades, which the dynamics replaces."""
 
@@ -229,8 +234,10 @@ def cmd_stretch(args) -> int:
     out, params = _summary(path, time.perf_counter() - t0)
     out["output"] = path
     scene = runfile.read_run(path)["scene"]
-    if scene.get("name") == "rate":
-        out["rate"] = scene["rate"]
+    if scene.get("name") == "rate":  # the quasistatic settings it did not use left out
+        out = {k: v for k, v in out.items() if k not in QUASISTATIC_ONLY}
+        params -= QUASISTATIC_ONLY
+        out.update(rate=scene["rate"], rate_atol=scene["atol"])
     if not args.no_plots:
         out["plots"] = plot_run(path, os.path.splitext(path)[0])
     _emit(args, out, [f"{k} = {v}" for k, v in out.items() if k not in params])
