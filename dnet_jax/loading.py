@@ -180,7 +180,8 @@ class ClampedStrip(Loading):
             >>> float(ClampedStrip().conjugate(np.array([[0.5, 0.0], [0.0, 2.0]]), 0.5))
             2.0
         """
-        return stress[..., 1, 1] + 0.0 * eps
+        return jnp.broadcast_to(stress[..., 1, 1], jnp.broadcast_shapes(
+            jnp.shape(stress)[:-2], jnp.shape(eps)))
 
     def held(self, net) -> Array:
         """The clamped nodes, ``(n,)``: within ``clamp`` of the strip's lowest and highest

@@ -1,12 +1,11 @@
-"""All plotting lives here (one package, four modules by subject). Every function takes
+"""All plotting lives here (one package, three modules by subject). Every function takes
 ``ax=None`` (or ``axes=None``) and returns what it drew on.
 
 - `plot.runs`: one network and one run: `network` (the paper's Fig. 1 colours),
   `stress_strain` (Fig. 2 with its parts), `cascade_sizes`, `fig2`, `snapshot`, `run_figures`,
-  `run_sheet`.
+  `run_sheet`, `cycles` and `cycle_run` (a cyclic test's loops).
 - `plot.response`: the linear response: `propagator_map`, `propagator_profile`,
   `propagator_decay` (Fig. 3), `modulus_ratio` (Fig. 4e, f), `design_front`.
-- `plot.scenes`: the scenes beyond the stretch: `cycles`, `cycle_run` (a cyclic test's loops).
 - `plot.sweeps`: sweep tables and many runs: `failure_vs`, `failure_panels` (Fig. 4),
   `finite_size`, `cascade_ccdf`, `rigid_fraction`, `damage_curves`.
 
@@ -25,9 +24,8 @@ Examples:
 from ._common import COLORS
 from .response import (design_front, modulus_ratio, propagator_decay, propagator_map,
                        propagator_profile)
-from .runs import (cascade_sizes, fig2, network, run_figures, run_sheet, snapshot,
-                   stress_strain)
-from .scenes import cycle_run, cycles
+from .runs import (cascade_sizes, cycle_run, cycles, fig2, network, run_figures, run_sheet,
+                   snapshot, stress_strain)
 from .sweeps import (LABELS, cascade_ccdf, damage_curves, failure_panels, failure_vs,
                      finite_size, rigid_fraction)
 

@@ -80,7 +80,7 @@ class CycleSettings(eqx.Module):
     def __init__(self, strains, min_strain=-0.2, zero_tol=1e-6, max_probes=40):
         self.strains = tuple(float(x) for x in strains)
         self.min_strain, self.zero_tol = float(min_strain), float(zero_tol)
-        self.max_probes = int(max_probes)
+        self.max_probes = max_probes
 
     def __check_init__(self):
         s = self.strains
@@ -90,7 +90,8 @@ class CycleSettings(eqx.Module):
         checks = [(-0.5 < self.min_strain < 0, "min_strain must lie in (-0.5, 0)",
                    self.min_strain),
                   (0 < self.zero_tol < 0.1, "zero_tol must lie in (0, 0.1)", self.zero_tol),
-                  (self.max_probes >= 1, "max_probes must be >= 1", self.max_probes)]
+                  (isinstance(self.max_probes, int) and self.max_probes >= 1,
+                   "max_probes must be an integer >= 1", self.max_probes)]
         for ok, msg, got in checks:
             if not ok:
                 raise ValueError(f"{msg}, got {got}")
