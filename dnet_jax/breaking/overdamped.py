@@ -42,6 +42,22 @@ RKC_MAX_STAGES = 1000
 """The most stages of one RKC step (a step size limit ``BETA RKC_MAX_STAGES**2 / lambda_max``)."""
 
 
+def stable_dt(net: Network):
+    """The explicit time step cap ``DT_CAP / max_i sum_b k_b`` of the overdamped flow (the
+    Gershgorin bound of `overdamped_cascade`'s docstring; ``2 / stable_dt`` bounds the largest
+    decay rate, which sets an RKC step's stage count).
+
+    Examples:
+        >>> from dnet_jax import toy
+        >>> float(stable_dt(toy.ring()))      # each node of the ring: two springs, mu / l0 = 1
+        0.25
+    """
+    k = net.mu / net.l0 * net.active
+    k_node = (jax.ops.segment_sum(k, net.bonds[:, 0], net.n_nodes)
+              + jax.ops.segment_sum(k, net.bonds[:, 1], net.n_nodes))
+    return DT_CAP / jnp.maximum(jnp.max(k_node), TINY)
+
+
 class _Flow(eqx.Module):
     """The carry of the overdamped integration."""
 
@@ -135,9 +151,7 @@ def overdamped_cascade(net: Network, positions, box, settings: Minimiser = FireS
     ratios0 = jnp.where(first, ratios0.at[i].set(ratio), ratios0)
     inv_box_t = jnp.linalg.inv(box).T
     to_frac = lambda d: d @ inv_box_t
-    k_node = (jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 0], net.n_nodes)
-              + jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 1], net.n_nodes))
-    dt_cap = DT_CAP / jnp.maximum(jnp.max(k_node), TINY)
+    dt_cap = stable_dt(net)
     handoff = jnp.asarray(handoff, positions.dtype)
     below = 1.0 - jnp.asarray(handoff_margin, positions.dtype)
     warm = settings.prepare(net, positions, box) if warm is None else warm

@@ -122,6 +122,18 @@ def _protocol_options(st, max_strain: bool = True):
                          "exact at equilibria only; tensile: its tensile part always)")
 
 
+def _fire_options(p):
+    """Where the FIRE steps of ``dnet stretch`` and ``dnet cycle`` run."""
+    p.add_argument("--fire-step", choices=["auto", "xla", "compiled"], default=None,
+                    help="where FIRE steps run: compiled (the same steps as jax-md's FIRE as "
+                         "one C++ loop, CPU and float64: 1.6x faster per step at N_M = 128^2, "
+                         "2.4x at 320^2; docs/paper_size.md), xla (jax-md's FIRE: GPUs, "
+                         "float32) or auto (the default: compiled where it can run). A "
+                         "resumed run keeps its own unless this is given")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                    help="threads of the compiled FIRE step (1 to 64; default 1)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``dnet`` argument parser: one subcommand per job (generate, info, modulus,
     convert, stretch, cycle, sweep, propagator, plot).
@@ -178,14 +190,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "and root_tol of about 1e-5)")
     st.add_argument("--snapshot-strain", type=_float("--snapshot-strain"), action="append",
                     metavar="EPS", help="also keep a snapshot at this strain (repeatable)")
-    st.add_argument("--fire-step", choices=["auto", "xla", "compiled"], default=None,
-                    help="where FIRE steps run: compiled (the same steps as jax-md's FIRE as "
-                         "one C++ loop, CPU and float64: 1.6x faster per step at N_M = 128^2, "
-                         "2.4x at 320^2; docs/paper_size.md), xla (jax-md's FIRE: GPUs, "
-                         "float32) or auto (the default: compiled where it can run). A "
-                         "resumed run keeps its own unless this is given")
-    st.add_argument("--threads", type=int, default=None, metavar="N",
-                    help="threads of the compiled FIRE step (1 to 64; default 1)")
+    _fire_options(st)
     st.add_argument("--rate", type=_float("--rate"), default=None,
                     help="stretch at this finite strain rate (strain per tau = zeta l0 / "
                          "mu_s): overdamped nodes, bonds breaking the moment they cross; "
@@ -219,10 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "it, in (0, 1) (default 2e-3, chosen for the default d_eps = 1e-3; "
                          "give 1e-2 with --d-eps 5e-3); also with --resume")
     _protocol_options(cy, max_strain=False)
-    cy.add_argument("--fire-step", choices=["auto", "xla", "compiled"], default=None,
-                    help="where FIRE steps run (as dnet stretch)")
-    cy.add_argument("--threads", type=int, default=None, metavar="N",
-                    help="threads of the compiled FIRE step (1 to 64; default 1)")
+    _fire_options(cy)
     cy.add_argument("--no-virgin", action="store_true",
                     help="run no virgin curve (the monotonic stretch that judges whether a "
                          "reload rejoins it; written beside -o as <name>_virgin.h5)")

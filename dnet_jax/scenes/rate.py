@@ -30,11 +30,12 @@ import jax
 import jax.numpy as jnp
 from jaxtyping import Array
 
-from ..breaking.overdamped import (DT_CAP, MAX_GROWTH, RKC_ERR_F, RKC_ERR_Y, RKC_MAX_STAGES,
-                                   RKC_SAFETY, RKC_SHRINK, TINY)
-from ..energy import bond_vectors, node_forces, stress, total_energy
+from ..breaking.overdamped import (MAX_GROWTH, RKC_ERR_F, RKC_ERR_Y, RKC_MAX_STAGES, RKC_SAFETY,
+                                   RKC_SHRINK, TINY, stable_dt)
+from ..energy import bond_vectors, node_forces, total_energy
 from ..minimise import rkc
 from ..network import MATRIX, SACRIFICIAL, Network
+from .advance import _sigma
 from .parts import GRID_SLACK
 from .protocol import StretchProtocol
 from .state import Event, StretchState
@@ -108,11 +109,6 @@ class _Flow(eqx.Module):
     sigma_before: Array  # (3,) reported stress just before the interval's first break
 
 
-def _sigma3(net, s, box, loading):
-    st = stress(net, s, box)
-    return loading.reported(jnp.stack([st["total"], st["sacrificial"], st["matrix"]]))
-
-
 def advance_rate(state: StretchState, protocol: StretchProtocol, settings: RateSettings):
     """Integrate from ``state`` to the next grid strain (``d_eps`` multiples, never past
     ``max_strain``) at the settings' rate; returns ``(new_state, event)``. Pure and jittable.
@@ -157,9 +153,7 @@ def advance_rate(state: StretchState, protocol: StretchProtocol, settings: RateS
         v = f @ jnp.linalg.inv(box).T
         return jnp.concatenate([v, jnp.stack([rate, jnp.zeros((), dtype)])[None]]), dv, ln
 
-    k_node = (jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 0], n)
-              + jax.ops.segment_sum(net.mu / net.l0 * net.active, net.bonds[:, 1], n))
-    rho = 2.0 * jnp.maximum(jnp.max(k_node), TINY) / DT_CAP
+    rho = 2.0 / stable_dt(net)  # a bound on the flow's largest decay rate
     h_max = rkc.BETA * RKC_MAX_STAGES**2 / rho
 
     def cond(c):
@@ -182,7 +176,7 @@ def advance_rate(state: StretchState, protocol: StretchProtocol, settings: RateS
         over = ok & (ratio > 1.0)
         any_over = jnp.any(over)
         first = any_over & (jnp.sum(c.broken) == 0)
-        sig = jax.lax.cond(first, lambda: _sigma3(nw, y_try[:n], box, loading),
+        sig = jax.lax.cond(first, lambda: loading.reported(_sigma(nw, y_try[:n], box)),
                            lambda: c.sigma_before)
         n_new = nw.with_intact(nw.intact & ~over)
         f_new = jax.lax.cond(any_over, lambda: flow(n_new, y_try)[0], lambda: f_end)
@@ -192,8 +186,8 @@ def advance_rate(state: StretchState, protocol: StretchProtocol, settings: RateS
         broken = c.broken + jnp.stack([jnp.sum(over & (nw.kind == SACRIFICIAL)),
                                        jnp.sum(over & (nw.kind != SACRIFICIAL))]).astype(
                                            jnp.int32)
-        keep = lambda a, b: jnp.where(ok, a, b)
-        return _Flow(jax.tree_util.tree_map(keep, n_new, nw), keep(y_try, y),
+        keep = lambda a, b: jnp.where(ok, a, b)  # (a rejected step breaks nothing: n_new)
+        return _Flow(n_new, keep(y_try, y),
                      keep(f_new, f1), jnp.where(ok, dt_next, dt * grow), broken,
                      c.steps + ok.astype(jnp.int32), c.evals + stages,
                      jnp.where(over, ratio, c.ratios), sig)
@@ -206,8 +200,7 @@ def advance_rate(state: StretchState, protocol: StretchProtocol, settings: RateS
     c = jax.lax.while_loop(cond, body, init)
     new, s = c.network, c.y[:n]
     box = loading.box(net.box, target)
-    st = stress(new, s, box)
-    tensors = jnp.stack([st["total"], st["sacrificial"], st["matrix"]])
+    tensors = _sigma(new, s, box)
     broke = jnp.sum(c.broken) > 0
     kind = new.kind
     n_intact = jnp.stack([jnp.sum(new.active & (kind == SACRIFICIAL)),
